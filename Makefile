@@ -42,7 +42,7 @@ bench: setup
 	$(PY) -m sim.isolate -- $(PY) -m bench $(BENCH_ARGS)
 
 demo: setup
-	$(PY) -m sim.isolate -- $(PY) -m launch.demo $(DEMO_ARGS)
+	$(PY) -m sim.isolate -- $(PY) -m mrobot_launch.demo $(DEMO_ARGS)
 
 clean:
 	rm -rf build .pytest_cache .hypothesis

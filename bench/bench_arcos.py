@@ -22,7 +22,7 @@ import tty
 import lcm
 
 import lcmtypes
-from common.lcmbus import Bus
+from mrobot_common.lcmbus import Bus
 from onboard.arcosd import ArcosDaemon, Settings
 from onboard.drivers import arcos_commands as C
 from onboard.drivers.arcos_packet import PacketReader, command, frame, parse_command

@@ -30,10 +30,10 @@ import sys
 from dataclasses import dataclass
 
 import lcmtypes
-from common import channels
-from common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop,
+from mrobot_common import channels
+from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop,
                            run_main, setup_logging)
-from common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from onboard.drivers import arcos_commands as cmds
 from onboard.drivers.arcos_link import (CLOSING, OPENING, SYNCING, ArcosLink, LinkDown,
                                         check_url, open_serial)

@@ -21,10 +21,10 @@ import cv2
 import numpy as np
 
 import lcmtypes
-from common import channels
-from common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop, run_main,
+from mrobot_common import channels
+from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop, run_main,
                            setup_logging)
-from common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 
 log = logging.getLogger("onboard.camerad")
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".pgm", ".ppm", ".tif", ".tiff")

@@ -7,7 +7,7 @@ The namespace has only the loopback interface, brought up, with one route:
 
 When no namespace can be made (not root and no user namespaces, no
 ``unshare``/``ip``), the harness says so on stderr and falls back to
-:data:`common.lcmbus.SIM_FALLBACK_URL` (``ttl=0``, a port distinct from the
+:data:`mrobot_common.lcmbus.SIM_FALLBACK_URL` (``ttl=0``, a port distinct from the
 robots' default) with ``MROBOT_ISOLATION=ttl0``. ``--require`` makes that an error.
 
 CLI::
@@ -26,7 +26,7 @@ import shutil
 import subprocess
 import sys
 
-from common.lcmbus import SIM_FALLBACK_URL
+from mrobot_common.lcmbus import SIM_FALLBACK_URL
 
 ISOLATED_URL = "udpm://239.255.76.67:7667?ttl=0"
 ENV_FLAG = "MROBOT_ISOLATION"

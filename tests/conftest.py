@@ -17,7 +17,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from common.lcmbus import SIM_FALLBACK_URL  # noqa: E402
+from mrobot_common.lcmbus import SIM_FALLBACK_URL  # noqa: E402
 
 if not os.environ.get("MROBOT_ISOLATION"):
     os.environ["LCM_DEFAULT_URL"] = SIM_FALLBACK_URL

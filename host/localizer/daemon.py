@@ -30,10 +30,10 @@ import cv2
 import numpy as np
 
 import lcmtypes
-from common import channels
-from common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
+from mrobot_common import channels
+from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                            setup_logging)
-from common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from host.localizer import intrinsics as intrinsics_mod
 from host.localizer.board import THESIS_BOARD, Board
 from host.localizer.detect import DetectParams, detect_markers

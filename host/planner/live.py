@@ -39,9 +39,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common import channels
-from common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
-from common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common import channels
+from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 
 from . import avoidance, neighbours
 from .controller import control, guard_range, step_accelerations
@@ -109,7 +109,7 @@ def team_model(name: str, where: str) -> RobotModel:
 
 
 def load_team(path: str) -> list[TeamEntry]:
-    """The robots of a team file, read with the launcher's parser (``launch.team``,
+    """The robots of a team file, read with the launcher's parser (``mrobot_launch.team``,
     so errors name the file, line and field).
 
     Per robot: ``id``, ``model`` (variants such as "p3dx-sh" map to the base model),
@@ -118,7 +118,7 @@ def load_team(path: str) -> list[TeamEntry]:
     simulator places the robot there and its odometry starts at zero), or
     ``x_m``/``y_m``/``theta_rad``; the identity when neither is given.
     """
-    from launch import team as team_file
+    from mrobot_launch import team as team_file
     team = team_file.load(path)
     if not team.robots:
         raise ConfigError(f"{path}: needs a [[robot]] list")

@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-from common.daemon import EXIT_LINK, EXIT_USAGE
+from mrobot_common.daemon import EXIT_LINK, EXIT_USAGE
 
 COMMANDS = ["info", "metrics"]
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from common import channels
+from mrobot_common import channels
 from host.replay.logread import ReadStats, events
 
 

@@ -8,7 +8,7 @@ from typing import Iterator
 
 import struct
 
-from common import channels
+from mrobot_common import channels
 
 
 @dataclass

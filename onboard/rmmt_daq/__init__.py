@@ -8,7 +8,7 @@ cycles per tile, 810 for a 90-degree turn on one wheel).
 What exists today is only the message layer it will speak: the types
 ``daq_status_t``, ``tile_sample_t`` (72 temperatures, tile, heading) and
 ``encoder_pulse_t`` in ``lcmtypes/``, and the channels ``R{id}_DAQ_STATUS``,
-``R{id}_TILE_SAMPLE`` and ``R{id}_ENCODER_PULSES`` in ``common.channels``,
+``R{id}_TILE_SAMPLE`` and ``R{id}_ENCODER_PULSES`` in ``mrobot_common.channels``,
 whose owner is this package. There is no daemon here yet, so nothing in the
 launcher's table starts one.
 """

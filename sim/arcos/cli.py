@@ -11,7 +11,7 @@ import logging
 import os
 import sys
 
-from common.daemon import EXIT_CODES_HELP, ConfigError, Loop, run_main, setup_logging
+from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, Loop, run_main, setup_logging
 from sim.arcos.config import build_config, load_world, parse_delay, parse_starts
 from sim.arcos.models import MODELS
 

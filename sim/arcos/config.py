@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.daemon import ConfigError
+from mrobot_common.daemon import ConfigError
 from sim.arcos.faults import FAULT_KEYS
 from sim.arcos.models import RobotSpec, get_model
 

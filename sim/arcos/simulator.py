@@ -23,7 +23,7 @@ import threading
 
 import numpy as np
 
-from common.daemon import Clock, Loop
+from mrobot_common.daemon import Clock, Loop
 from sim.arcos.faults import LinkFaults
 from sim.arcos.firmware import Firmware
 from sim.arcos.physics import Fleet
@@ -113,10 +113,10 @@ class Simulator:
             self.close()
             raise
         if self.lcm is None and cfg.lcm_url:
-            from common.lcmbus import open_lcm
+            from mrobot_common.lcmbus import open_lcm
             self.lcm = open_lcm(cfg.lcm_url)
         if self.lcm is not None:
-            from common.lcmbus import Bus
+            from mrobot_common.lcmbus import Bus
             self.bus = Bus(self.lcm, clock=self.clock.monotonic, utime=self._utime)
         self._t0 = self.clock.monotonic()
         return self.endpoints

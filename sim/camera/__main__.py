@@ -16,7 +16,7 @@ import sys
 import cv2
 import numpy as np
 
-from common.daemon import EXIT_CODES_HELP, ConfigError, run_main
+from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, run_main
 
 EPILOG = EXIT_CODES_HELP + """
 

@@ -11,8 +11,8 @@ import pytest
 
 import lcmtypes
 from arcos_fw_peer import FwPeer
-from common.daemon import ConfigError
-from common.lcmbus import Bus
+from mrobot_common.daemon import ConfigError
+from mrobot_common.lcmbus import Bus
 from onboard import arcosd
 from onboard.arcosd import ArcosDaemon, Settings
 from onboard.drivers import arcos_commands as C

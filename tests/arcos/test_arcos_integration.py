@@ -16,7 +16,7 @@ import lcm
 import pytest
 
 import lcmtypes
-from common.lcmbus import Bus
+from mrobot_common.lcmbus import Bus
 from onboard.arcosd import ArcosDaemon, Settings
 
 MC = lcmtypes.motion_cmd_t

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from common.daemon import FakeClock
+from mrobot_common.daemon import FakeClock
 from onboard.drivers import arcos_commands as C
 from onboard.drivers.arcos_link import (CLOSING, OPENING, SYNCING, UP, ArcosLink, LinkDown,
                                         SerialTransport, check_url)

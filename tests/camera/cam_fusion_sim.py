@@ -16,9 +16,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import lcmtypes  # noqa: E402
-from common import channels  # noqa: E402
-from common.daemon import FakeClock  # noqa: E402
-from common.lcmbus import Bus  # noqa: E402
+from mrobot_common import channels  # noqa: E402
+from mrobot_common.daemon import FakeClock  # noqa: E402
+from mrobot_common.lcmbus import Bus  # noqa: E402
 from host.localizer.board import THESIS_BOARD  # noqa: E402
 from host.localizer.daemon import LocalizerCore  # noqa: E402
 from host.localizer.fusion import Rig, compose, relative, wrap  # noqa: E402

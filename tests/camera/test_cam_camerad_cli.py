@@ -9,9 +9,9 @@ import lcm
 import numpy as np
 
 import lcmtypes
-from common import channels
-from common.daemon import FakeClock
-from common.lcmbus import Bus
+from mrobot_common import channels
+from mrobot_common.daemon import FakeClock
+from mrobot_common.lcmbus import Bus
 from host.localizer import thesis_data
 from host.localizer.daemon import LocalizerCore
 from host.localizer.fusion import Rig

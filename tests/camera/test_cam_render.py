@@ -6,8 +6,8 @@ import lcm
 import numpy as np
 
 import lcmtypes
-from common import channels
-from common.lcmbus import Bus
+from mrobot_common import channels
+from mrobot_common.lcmbus import Bus
 from host.localizer import error_analysis
 from host.localizer.board import THESIS_BOARD as B
 from host.localizer.detect import detect_markers

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-PACKAGES = ["common", "launch", "host", "onboard", "sim", "bench", "lcmtypes"]
+PACKAGES = ["mrobot_common", "mrobot_launch", "host", "onboard", "sim", "bench", "lcmtypes"]
 
 
 def runnable_modules() -> list[str]:
@@ -35,7 +35,7 @@ def console_scripts() -> dict[str, str]:
 
 def test_there_are_clis():
     mods = runnable_modules()
-    assert {"launch", "sim.isolate", "host.replay", "bench"} <= set(mods)
+    assert {"mrobot_launch", "sim.isolate", "host.replay", "bench"} <= set(mods)
 
 
 @pytest.mark.parametrize("module", runnable_modules())

@@ -9,8 +9,8 @@ import time
 import lcm
 
 import lcmtypes
-from common import lcmbus
-from common.daemon import EXIT_LINK, EXIT_OK, EXIT_USAGE, ConfigError, LinkError, Loop, run_main
+from mrobot_common import lcmbus
+from mrobot_common.daemon import EXIT_LINK, EXIT_OK, EXIT_USAGE, ConfigError, LinkError, Loop, run_main
 
 
 def test_timers_fire_in_order_on_fixed_deadlines():
@@ -68,8 +68,8 @@ def test_sigterm_during_loop_exits_cleanly_with_memq(py_env):
     """A signal while the loop waits on a memq:// LCM fd must not crash the process."""
     code = textwrap.dedent("""
         import lcm, sys
-        from common import lcmbus
-        from common.daemon import Loop
+        from mrobot_common import lcmbus
+        from mrobot_common.daemon import Loop
         lc = lcm.LCM("memq://"); bus = lcmbus.Bus(lc)
         loop = Loop(); loop.install_signal_handlers()
         loop.add_reader(bus.fileno(), lambda: bus.drain(0))

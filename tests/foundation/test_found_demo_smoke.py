@@ -30,7 +30,7 @@ def test_launcher_records_ground_truth_log(tmp_path, py_env):
         links = {{ arcos = "socket://127.0.0.1:8302" }}
     """))
     argv, env, mode = isolate.isolated_command(
-        [sys.executable, "-m", "launch.demo", "--team", str(team), "--duration", "4",
+        [sys.executable, "-m", "mrobot_launch.demo", "--team", str(team), "--duration", "4",
          "--out", str(tmp_path / "out")], require=True)
     env.update({k: v for k, v in py_env.items() if k == "PYTHONPATH"})
     res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=120)

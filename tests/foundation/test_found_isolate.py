@@ -7,7 +7,7 @@ import textwrap
 
 import pytest
 
-from common.lcmbus import SIM_FALLBACK_URL, TEAM_URL
+from mrobot_common.lcmbus import SIM_FALLBACK_URL, TEAM_URL
 from sim import isolate
 
 PUB = textwrap.dedent("""

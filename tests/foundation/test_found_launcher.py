@@ -11,11 +11,11 @@ import lcm
 import pytest
 
 import lcmtypes
-from common.daemon import ConfigError, FakeClock
-from launch import team as team_mod
-from launch.__main__ import plan
-from launch.supervisor import BACKOFF, FAILED, RUNNING, ProcSpec, Supervisor
-from launch.table import DAEMONS
+from mrobot_common.daemon import ConfigError, FakeClock
+from mrobot_launch import team as team_mod
+from mrobot_launch.__main__ import plan
+from mrobot_launch.supervisor import BACKOFF, FAILED, RUNNING, ProcSpec, Supervisor
+from mrobot_launch.table import DAEMONS
 
 SLEEPER = """
 import os, signal, sys, time
@@ -85,7 +85,7 @@ def test_missing_team_file_is_a_config_error(tmp_path):
 
 def test_cli_bad_team_file_exits_2(tmp_path, py_env):
     path = write_team(tmp_path, "[[robot]]\nid = -4\nmodel = \"amigo\"\n")
-    res = subprocess.run([sys.executable, "-m", "launch", str(path)], capture_output=True,
+    res = subprocess.run([sys.executable, "-m", "mrobot_launch", str(path)], capture_output=True,
                          text=True, env=py_env, timeout=30)
     assert res.returncode == 2
     assert f"{path}:2: robot[0].id" in res.stderr
@@ -185,7 +185,7 @@ def _start_launcher(tmp_path, py_env, extra_proc="", grace=2.0):
         restart = "always"
         {extra_proc}
     """)
-    proc = subprocess.Popen([sys.executable, "-m", "launch", str(path), "--grace", str(grace),
+    proc = subprocess.Popen([sys.executable, "-m", "mrobot_launch", str(path), "--grace", str(grace),
                              "--backoff-max", "0.5"], env=py_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert _wait(lambda: _pids(pa) and _pids(pb)), proc.stderr.read() if proc.poll() is not None else ""
@@ -256,7 +256,7 @@ def test_killed_child_is_restarted_and_status_published(tmp_path, py_env, udpm_u
 def test_every_table_row_builds_a_command_its_module_accepts(tmp_path, py_env):
     """Each daemon of the process table runs a real module, and every option the
     table passes is one that module's --help documents."""
-    from launch.table import Ctx, build_argv
+    from mrobot_launch.table import Ctx, build_argv
     path = write_team(tmp_path, """
         [[robot]]
         id = 0

@@ -3,7 +3,7 @@ import lcm
 import pytest
 
 import lcmtypes
-from common import lcmbus
+from mrobot_common import lcmbus
 
 
 def _state(seq=None):

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 import lcmtypes
-from common import channels
+from mrobot_common import channels
 
 LCM_DIR = Path(lcmtypes.__file__).parent
 EMBEDDED = {"auth_t"}          # structs carried inside messages, never on a channel

@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 def test_demo_team_deploys_without_collisions(tmp_path, py_env):
     out = tmp_path / "demo"
     argv, env, mode = isolate.isolated_command(
-        [sys.executable, "-m", "launch.demo", "--team", str(REPO / "teams" / "demo.toml"),
+        [sys.executable, "-m", "mrobot_launch.demo", "--team", str(REPO / "teams" / "demo.toml"),
          "--duration", "60", "--out", str(out)], require=True)
     env["PYTHONPATH"] = py_env["PYTHONPATH"]
     res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=400)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 import lcmtypes
-from common import channels
+from mrobot_common import channels
 
 
 class Plant:

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import lcmtypes
-from common import channels
-from common.daemon import ConfigError, FakeClock
-from common.lcmbus import Bus
+from mrobot_common import channels
+from mrobot_common.daemon import ConfigError, FakeClock
+from mrobot_common.lcmbus import Bus
 from host.planner.live import PlannerCore, TeamEntry, load_team, main
 from host.planner.params import AMIGO, P3DX, preset
 from host.planner.placement import place
@@ -161,7 +161,7 @@ def test_daemon_help_and_bad_option():
 def test_select_loop_runs_and_stops_robots_on_exit():
     import time
 
-    from common.daemon import Clock
+    from mrobot_common.daemon import Clock
     from host.planner.live import run
     lc = lcm.LCM("memq://")
     got = []

@@ -6,7 +6,7 @@ import time
 
 import serial
 
-from common.daemon import FakeClock
+from mrobot_common.daemon import FakeClock
 from onboard.drivers.arcos_packet import PacketReader, command
 from sim.arcos import Simulator, build_config
 

@@ -7,7 +7,7 @@ import lcm
 import numpy as np
 
 import lcmtypes
-from common.daemon import FakeClock
+from mrobot_common.daemon import FakeClock
 from onboard.drivers.arcos_sip import decode_sip
 from sim.arcos import Simulator
 from sim.arcos.world import World

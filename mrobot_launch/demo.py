@@ -15,16 +15,16 @@ import sys
 import time
 from pathlib import Path
 
-from common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK
-from launch import team as team_mod
-from launch.table import DAEMONS
+from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK
+from mrobot_launch import team as team_mod
+from mrobot_launch.table import DAEMONS
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_TEAM = REPO / "teams" / "demo.toml"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m launch.demo",
+    p = argparse.ArgumentParser(prog="python -m mrobot_launch.demo",
                                 description="Run the simulated team, record its LCM log, report "
                                             "metrics and figures from the log.",
                                 epilog=EXIT_CODES_HELP + ".")
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     if iso == "none":
         print("demo: WARNING: not isolated; run it with `make demo` (sim.isolate)", file=sys.stderr)
     t0 = time.monotonic()
-    rc = subprocess.run([sys.executable, "-m", "launch", str(args.team), "--duration", str(duration),
+    rc = subprocess.run([sys.executable, "-m", "mrobot_launch", str(args.team), "--duration", str(duration),
                          "--log-dir", str(out), "-v"]).returncode
     print(f"demo: launcher exited {rc} after {time.monotonic() - t0:.1f} s", flush=True)
     if rc != 0:

@@ -20,7 +20,7 @@ from typing import Callable
 
 import lcm
 
-from common import channels as _channels
+from mrobot_common import channels as _channels
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""``python -m launch TEAM.toml``: start the processes a team file lists and supervise them."""
+"""``python -m mrobot_launch TEAM.toml``: start the processes a team file lists and supervise them."""
 from __future__ import annotations
 
 import argparse
@@ -8,19 +8,19 @@ import os
 import sys
 from pathlib import Path
 
-from common import lcmbus
-from common.daemon import (EXIT_CODES_HELP, EXIT_OK, EXIT_USAGE, Clock, ConfigError, Loop,
+from mrobot_common import lcmbus
+from mrobot_common.daemon import (EXIT_CODES_HELP, EXIT_OK, EXIT_USAGE, Clock, ConfigError, Loop,
                            run_main, setup_logging)
-from launch import team as team_mod
-from launch.supervisor import ProcSpec, Supervisor
-from launch.table import DAEMONS, Ctx, build_argv
+from mrobot_launch import team as team_mod
+from mrobot_launch.supervisor import ProcSpec, Supervisor
+from mrobot_launch.table import DAEMONS, Ctx, build_argv
 
 log = logging.getLogger("launch")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m launch",
+        prog="python -m mrobot_launch",
         description="Start the daemons a team file lists for this machine, restart a crashed "
                     "one with back-off, publish PROCESS_STATUS, and stop them all on "
                     "Ctrl-C/SIGTERM (SIGINT, then SIGKILL after --grace).",

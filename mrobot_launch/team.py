@@ -33,8 +33,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.channels import MAX_ROBOT_ID
-from common.daemon import ConfigError
+from mrobot_common.channels import MAX_ROBOT_ID
+from mrobot_common.daemon import ConfigError
 
 MODELS = ("p3dx", "p3dx-sh", "amigo", "amigo-sh", "patrolbot", "patrolbot-sh")
 RESTART_POLICIES = ("always", "on-failure", "never")

@@ -11,7 +11,7 @@ import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.daemon import EXIT_USAGE, Clock
+from mrobot_common.daemon import EXIT_USAGE, Clock
 
 log = logging.getLogger("launch")
 
@@ -201,7 +201,7 @@ class Supervisor:
         if self.bus is None:
             return
         import lcmtypes
-        from common import channels
+        from mrobot_common import channels
         m = lcmtypes.process_status_t()
         m.host = self.host
         m.name = p.spec.name

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Callable
 from urllib.parse import urlparse
 
-from common import channels
-from common.daemon import ConfigError
-from launch.team import Robot, Team
+from mrobot_common import channels
+from mrobot_common.daemon import ConfigError
+from mrobot_launch.team import Robot, Team
 
 
 @dataclass
