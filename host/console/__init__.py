@@ -1,0 +1,1 @@
+"""The base station's web console (``python -m host.console``); see docs/console.md."""

@@ -1,0 +1,106 @@
+"""``python -m host.console``: the base station's web console.
+
+Serves the Team page (the live deployment: every robot's odometry, fused and
+ground-truth pose, neighbourhood edges, layer depths, commanded vs measured
+speed, link and process status, stop-all) on http://127.0.0.1:8080/ and bridges
+LCM to the browser over one WebSocket per page. ``--bind 0.0.0.0`` (or an
+address of the team network) opens it to other machines.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+
+from mrobot_common import cliargs
+from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, run_main, setup_logging
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+
+from .core import ConsoleCore, Settings
+from .server import ConsoleServer
+
+log = logging.getLogger("host.console")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = Settings()
+    p = argparse.ArgumentParser(
+        prog="python -m host.console",
+        description="Web console of the base station: the live team view with stop-all, "
+                    "bridging LCM and the browser (WebSockets). Pages ship with the package; "
+                    "no internet needed.",
+        epilog=EXIT_CODES_HELP + ".")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDR",
+                   help="address to listen on (default %(default)s: this machine only; "
+                        "0.0.0.0 opens it to the team network)")
+    p.add_argument("--port", type=cliargs.int_range(0, 65535), default=8080,
+                   help="TCP port (default %(default)s; 0 = any free port, printed at start)")
+    p.add_argument("--team", default=None, metavar="TEAM.toml",
+                   help="team file: robot ids, models, radii and odometry origins "
+                        "(start = [x_m, y_m, theta_deg]); without it robots appear when heard")
+    add_lcm_args(p)
+    p.add_argument("--snapshot-hz", type=cliargs.float_range(0.5, 120.0), default=d.snapshot_hz,
+                   help="team snapshots per second sent to each page (default %(default)s)")
+    p.add_argument("--heartbeat", type=cliargs.float_range(0.02, 10.0), default=d.heartbeat_s,
+                   metavar="S", help="heartbeat period the pages use (default %(default)s s)")
+    p.add_argument("--deadman-timeout", type=cliargs.float_range(0.1, 60.0),
+                   default=d.heartbeat_timeout_s, metavar="S",
+                   help="dead-man: a page holding control that is silent this long loses it "
+                        "and its robots are stopped (default %(default)s s)")
+    p.add_argument("--stop-repeat-hz", type=cliargs.float_range(1.0, 100.0),
+                   default=d.stop_repeat_hz,
+                   help="while stop-all is engaged, stops are re-sent to every robot this "
+                        "often (default %(default)s)")
+    p.add_argument("--stale-after", type=cliargs.positive_float, default=d.stale_s, metavar="S",
+                   help="data older than this is shown stale (default %(default)s s)")
+    p.add_argument("-v", "--verbose", action="count", default=1)
+    return p
+
+
+async def serve(core: ConsoleCore, bind: str, port: int, install_signals: bool = True) -> None:
+    stopping = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    if install_signals:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(s, stopping.set)
+
+    def ready(bound):
+        host = f"[{bind}]" if ":" in bind else bind
+        print(f"host.console: serving http://{host}:{bound}/team", flush=True)
+
+    await ConsoleServer(core).run(bind, port, stopping, ready)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, "host.console")
+
+    def body():
+        team = None
+        if args.team:
+            from host.planner.live import load_team
+            team = load_team(args.team)
+        settings = Settings(snapshot_hz=args.snapshot_hz, heartbeat_s=args.heartbeat,
+                            heartbeat_timeout_s=args.deadman_timeout,
+                            stop_repeat_hz=args.stop_repeat_hz, stale_s=args.stale_after)
+        if settings.heartbeat_timeout_s <= settings.heartbeat_s:
+            raise ConfigError(f"--deadman-timeout ({settings.heartbeat_timeout_s:g} s) must be "
+                              f"longer than --heartbeat ({settings.heartbeat_s:g} s)")
+        lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
+        clock = Clock()
+        bus = Bus(lc, clock.monotonic, clock.utime)
+        core = ConsoleCore(bus, clock, settings, team)
+        try:
+            asyncio.run(serve(core, args.bind, args.port))
+        finally:
+            bus.close()
+        log.info("console stopped; %d command(s) sent", sum(core.commands.sent.values()))
+        return 0
+
+    return run_main(body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,258 @@
+// Team page: one WebSocket, the latest snapshot drawn on a canvas every
+// animation frame, the tables refreshed a few times a second.
+"use strict";
+
+const state = {
+  ws: null, client: null, heartbeatMs: 250, hbTimer: null,
+  snap: null, snapNew: false, events: 0,
+  view: null,          // sticky world bounds {x0, y0, x1, y1}
+};
+
+// measured in the page; read by the tests and the benchmark
+const stats = window.consoleStats = {
+  frames: 0, drawn: 0, snapshots: 0, fps: 0, robots: 0,
+  latencyMs: [],       // per drawn snapshot: draw time - snapshot build time
+  lastReply: null,
+};
+
+const $ = (id) => document.getElementById(id);
+
+function send(obj) {
+  if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify(obj));
+}
+
+function connect() {
+  const ws = new WebSocket(`ws://${location.host}/ws`);
+  state.ws = ws;
+  ws.onopen = () => { $("conn-status").textContent = "connected"; $("conn-status").className = "pill up"; };
+  ws.onclose = () => {
+    $("conn-status").textContent = "disconnected"; $("conn-status").className = "pill down";
+    clearInterval(state.hbTimer); state.client = null;
+    setTimeout(connect, 1000);
+  };
+  ws.onmessage = (ev) => {
+    const m = JSON.parse(ev.data);
+    if (m.type === "snapshot") { state.snap = m; state.snapNew = true; stats.snapshots++; }
+    else if (m.type === "welcome") {
+      state.client = m.client; state.heartbeatMs = m.heartbeat_s * 1000;
+      clearInterval(state.hbTimer);
+      state.hbTimer = setInterval(() => send({ type: "hb" }), state.heartbeatMs);
+    } else if (m.type === "reply") {
+      stats.lastReply = m;
+      if (!m.ok) addEvent("refused: " + m.text, true);
+    }
+  };
+}
+
+function addEvent(text, local) {
+  const li = document.createElement("li");
+  li.textContent = text;
+  if (local) li.className = "local";
+  const ol = $("events");
+  ol.insertBefore(li, ol.firstChild);
+  while (ol.children.length > 30) ol.removeChild(ol.lastChild);
+}
+
+// ---- drawing ---------------------------------------------------------------
+
+function bestPose(r) { return r.fused && !r.stale.fused ? r.fused : (r.odo || r.truth || r.fused); }
+
+function updateView(robots) {
+  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
+  for (const r of robots) for (const p of [r.odo, r.fused, r.truth]) {
+    if (!p) continue;
+    x0 = Math.min(x0, p[0] - r.r); x1 = Math.max(x1, p[0] + r.r);
+    y0 = Math.min(y0, p[1] - r.r); y1 = Math.max(y1, p[1] + r.r);
+  }
+  if (!isFinite(x0)) return;
+  const m = 0.8;
+  const want = { x0: x0 - m, y0: y0 - m, x1: x1 + m, y1: y1 + m };
+  const v = state.view;
+  if (!v) { state.view = want; return; }
+  // grow at once, shrink slowly: the picture does not jitter
+  const k = 0.02;
+  v.x0 = want.x0 < v.x0 ? want.x0 : v.x0 + k * (want.x0 - v.x0);
+  v.y0 = want.y0 < v.y0 ? want.y0 : v.y0 + k * (want.y0 - v.y0);
+  v.x1 = want.x1 > v.x1 ? want.x1 : v.x1 + k * (want.x1 - v.x1);
+  v.y1 = want.y1 > v.y1 ? want.y1 : v.y1 + k * (want.y1 - v.y1);
+}
+
+const DEPTH_COLOURS = ["#90caf9", "#a5d6a7", "#fff59d", "#ffcc80", "#ef9a9a", "#ce93d8"];
+
+function draw() {
+  stats.frames++;
+  const snap = state.snap;
+  if (!snap || !state.snapNew) return;
+  state.snapNew = false;
+  const cv = $("map"), g = cv.getContext("2d");
+  const robots = snap.robots;
+  updateView(robots);
+  g.clearRect(0, 0, cv.width, cv.height);
+  const v = state.view;
+  if (!v) return;
+  const s = Math.min(cv.width / (v.x1 - v.x0), cv.height / (v.y1 - v.y0));
+  const X = (x) => (x - v.x0) * s, Y = (y) => cv.height - (y - v.y0) * s;
+  // 1 m grid
+  g.strokeStyle = "#eceff1"; g.lineWidth = 1; g.beginPath();
+  for (let x = Math.ceil(v.x0); x <= v.x1; x++) { g.moveTo(X(x), 0); g.lineTo(X(x), cv.height); }
+  for (let y = Math.ceil(v.y0); y <= v.y1; y++) { g.moveTo(0, Y(y)); g.lineTo(cv.width, Y(y)); }
+  g.stroke();
+  // neighbourhood edges (each once)
+  const byId = new Map(robots.map((r) => [r.id, r]));
+  g.strokeStyle = "#9e9e9e"; g.beginPath();
+  for (const r of robots) {
+    const p = bestPose(r);
+    if (!p || !r.nbrs) continue;
+    for (const j of r.nbrs) {
+      const q = byId.get(j);
+      if (!q || (j < r.id && q.nbrs && q.nbrs.includes(r.id))) continue;
+      const pq = bestPose(q);
+      if (pq) { g.moveTo(X(p[0]), Y(p[1])); g.lineTo(X(pq[0]), Y(pq[1])); }
+    }
+  }
+  g.stroke();
+  for (const r of robots) drawRobot(g, r, X, Y, s);
+  if (snap.stop_all.engaged) {
+    g.fillStyle = "rgba(198,40,40,0.85)"; g.font = "bold 20px DejaVu Sans, sans-serif";
+    g.fillText("STOP-ALL ENGAGED", 12, 28);
+  }
+  stats.drawn++;
+  stats.robots = robots.length;
+  stats.latencyMs.push(Date.now() - snap.utime / 1000);
+  if (stats.latencyMs.length > 600) stats.latencyMs.splice(0, stats.latencyMs.length - 600);
+}
+
+function arrow(g, x, y, th, len, dashed, colour) {
+  if (!isFinite(len) || Math.abs(len) < 1) return;
+  const ex = x + len * Math.cos(th), ey = y - len * Math.sin(th);
+  g.strokeStyle = colour; g.setLineDash(dashed ? [4, 3] : []); g.lineWidth = 2;
+  g.beginPath(); g.moveTo(x, y); g.lineTo(ex, ey); g.stroke(); g.setLineDash([]); g.lineWidth = 1;
+}
+
+function drawRobot(g, r, X, Y, s) {
+  const rad = Math.max(3, r.r * s);
+  if (r.truth) {   // ground truth: a green cross
+    const x = X(r.truth[0]), y = Y(r.truth[1]);
+    g.strokeStyle = "#2e7d32"; g.lineWidth = 2; g.beginPath();
+    g.moveTo(x - 5, y - 5); g.lineTo(x + 5, y + 5); g.moveTo(x - 5, y + 5); g.lineTo(x + 5, y - 5);
+    g.stroke(); g.lineWidth = 1;
+  }
+  if (r.fused) {   // fused: dashed orange outline
+    g.strokeStyle = "#ef6c00"; g.setLineDash([3, 3]);
+    g.beginPath(); g.arc(X(r.fused[0]), Y(r.fused[1]), rad, 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
+  }
+  const p = r.odo || r.truth;
+  if (!p) return;
+  const x = X(p[0]), y = Y(p[1]);
+  g.fillStyle = r.depth === undefined ? "#e0e0e0" : DEPTH_COLOURS[Math.min(r.depth, DEPTH_COLOURS.length - 1)];
+  g.globalAlpha = r.stale.state ? 0.35 : 1.0;
+  g.beginPath(); g.arc(x, y, rad, 0, 2 * Math.PI); g.fill();
+  g.strokeStyle = r.odo ? "#1565c0" : "#2e7d32"; g.stroke();
+  g.beginPath(); g.moveTo(x, y); g.lineTo(x + rad * Math.cos(p[2]), y - rad * Math.sin(p[2])); g.stroke();
+  g.globalAlpha = 1.0;
+  const scale = 2.5 * s;      // arrow length: 2.5 s of travel
+  arrow(g, x, y, p[2], (r.v || 0) * scale, false, "#37474f");
+  const c = r.cmd;
+  if (c && c.mode === "velocity") arrow(g, x, y, p[2], c.v * scale, true, "#c62828");
+  else if (c && c.mode === "wheel") arrow(g, x, y, p[2], 0.5 * (c.left + c.right) * scale, true, "#c62828");
+  g.fillStyle = "#000"; g.font = "11px DejaVu Sans, sans-serif";
+  g.fillText(String(r.id) + (r.depth !== undefined ? ":" + r.depth : ""), x + rad + 2, y - 2);
+}
+
+// ---- tables -------------------------------------------------------------------
+
+const fmt = (v, d = 2) => (v === null || v === undefined) ? "-" : Number(v).toFixed(d);
+const fmtPose = (p) => p ? `${fmt(p[0])}, ${fmt(p[1])}, ${fmt(p[2] * 180 / Math.PI, 0)}` : "-";
+
+function cmdText(c) {
+  if (!c) return "-";
+  switch (c.mode) {
+    case "velocity": return `vel ${fmt(c.v)} m/s`;
+    case "accel": return `acc ${fmt(c.a)} m/s² ≤${fmt(c.vmax)}`;
+    case "wheel": return `wheel ${fmt(c.left)}/${fmt(c.right)}`;
+    default: return c.mode;
+  }
+}
+
+function setCell(td, text, cls) {
+  if (td.textContent !== text) td.textContent = text;
+  const c = cls || "";
+  if (td.className !== c) td.className = c;
+}
+
+function renderTables() {
+  const snap = state.snap;
+  if (!snap) return;
+  const tbody = $("robots").tBodies[0];
+  const rows = new Map([...tbody.rows].map((tr) => [tr.dataset.robot, tr]));
+  for (const r of snap.robots) {
+    let tr = rows.get(String(r.id));
+    if (!tr) {
+      tr = tbody.insertRow();
+      tr.dataset.robot = String(r.id);
+      for (let i = 0; i < 12; i++) tr.insertCell();
+    }
+    rows.delete(String(r.id));
+    const err = r.odo && r.truth ? Math.hypot(r.odo[0] - r.truth[0], r.odo[1] - r.truth[1]) : null;
+    const link = r.links ? Object.entries(r.links).map(([k, l]) => `${k} ${l.state}`).join(" ") : "-";
+    const linkBad = r.links && Object.values(r.links).some((l) => l.state !== "up");
+    const age = r.age.state !== undefined ? r.age.state : null;
+    const cells = [
+      [String(r.id)], [r.model || "-"],
+      [fmtPose(r.odo), r.stale.state ? "stale" : ""], [fmtPose(r.fused), r.stale.fused ? "stale" : ""],
+      [fmtPose(r.truth), r.stale.truth ? "stale" : ""], [fmt(err, 3)],
+      [fmt(r.v)], [fmt(r.v_truth)], [cmdText(r.cmd), r.stale.cmd ? "stale" : ""],
+      [r.depth === undefined ? "-" : `${r.depth}${r.released ? "" : " held"}`],
+      [link, linkBad ? "bad" : ""], [fmt(age, 1), r.stale.state ? "stale" : ""],
+    ];
+    cells.forEach(([t, c], i) => setCell(tr.cells[i], t, c));
+  }
+  for (const tr of rows.values()) tr.remove();
+  $("robot-count").textContent = String(snap.robots.length);
+  const pb = $("processes").tBodies[0];
+  while (pb.rows.length > snap.processes.length) pb.deleteRow(-1);
+  snap.processes.forEach((p, i) => {
+    const tr = pb.rows[i] || pb.insertRow();
+    while (tr.cells.length < 6) tr.insertCell();
+    tr.dataset.process = p.name;
+    [p.host, p.name, p.state, String(p.pid), String(p.restarts), fmt(p.uptime, 0)]
+      .forEach((t, k) => setCell(tr.cells[k], t, k === 2 && p.state !== "running" ? "bad" : (p.stale ? "stale" : "")));
+  });
+  renderControl(snap);
+  for (const e of snap.events) if (e.n > state.events) { state.events = e.n; addEvent(e.text, false); }
+}
+
+function renderControl(snap) {
+  const holder = snap.control.team;
+  const mine = holder && holder.client === state.client;
+  const cs = $("control-status");
+  cs.textContent = mine ? "you control the team" : holder ? `watching (${holder.name} has control)` : "watching";
+  cs.className = mine ? "pill mine" : "pill";
+  $("take-control").disabled = !!mine;
+  $("release-control").disabled = !mine;
+  const st = $("stop-status");
+  st.textContent = snap.stop_all.engaged ? `STOPPED (${snap.stop_all.by})` : "running";
+  st.className = snap.stop_all.engaged ? "pill engaged" : "pill";
+  $("resume-all").disabled = !(mine && snap.stop_all.engaged);
+}
+
+// ---- wiring ---------------------------------------------------------------------
+
+$("stop-all").onclick = () => send({ type: "stop_all" });
+$("resume-all").onclick = () => send({ type: "resume_all" });
+$("take-control").onclick = () => send({ type: "take", resource: "team" });
+$("release-control").onclick = () => send({ type: "release", resource: "team" });
+
+let fpsFrames = 0, fpsT0 = performance.now();
+function frame(t) {
+  draw();
+  fpsFrames++;
+  if (t - fpsT0 >= 1000) {
+    stats.fps = fpsFrames * 1000 / (t - fpsT0); fpsFrames = 0; fpsT0 = t;
+    $("fps").textContent = `${stats.fps.toFixed(0)} fps`;
+  }
+  requestAnimationFrame(frame);
+}
+requestAnimationFrame(frame);
+setInterval(renderTables, 200);
+connect();

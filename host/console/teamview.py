@@ -1,0 +1,206 @@
+"""The live picture of a team, aggregated from LCM for the Team page.
+
+Every message updates one slot per robot (latest wins); :meth:`TeamView.snapshot`
+turns the whole team into one compact JSON-ready dict, built at most once per
+frame budget whatever the message rate (50 robots publish ~1700 messages/s at
+the registry's nominal rates; the browser gets ~30 snapshots/s).
+
+Frames: ``R<id>_STATE`` poses are each robot's own odometry; with a team file the
+odometry origin (``start = [x_m, y_m, theta_deg]``, as the planner reads it) maps
+them into the common frame of the fused poses and the simulator's ground truth.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from mrobot_common import channels
+
+_R = 3  # decimals in snapshots (mm, mrad)
+
+
+def _f(v):
+    return round(v, _R) if v is not None and math.isfinite(v) else None
+
+
+def _wrap(a):
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@dataclass
+class RobotSlot:
+    robot_id: int
+    model: str = ""
+    radius_m: float | None = None
+    origin: tuple = (0.0, 0.0, 0.0)
+    state: dict | None = None
+    fused: dict | None = None
+    truth: dict | None = None
+    cmd: dict | None = None
+    depth: dict | None = None
+    links: dict = field(default_factory=dict)
+    seen: dict = field(default_factory=dict)     # kind -> monotonic receive time
+
+
+MODE_NAMES = {0: "stop", 1: "velocity", 2: "accel", 3: "wheel", 4: "estop"}
+LINK_NAMES = {0: "down", 1: "connecting", 2: "up", 3: "error"}
+PROC_NAMES = {0: "starting", 1: "running", 2: "backoff", 3: "stopping", 4: "stopped", 5: "failed"}
+
+
+class TeamView:
+    def __init__(self, bus, clock, team=None, stale_s: float = 1.0):
+        """``team``: entries with ``robot_id``, ``model`` (``.name``, ``.radius_m``)
+        and ``origin`` (``host.planner.live.load_team``); robots not in it are
+        added when first heard."""
+        self.bus = bus
+        self.clock = clock
+        self.stale_s = stale_s
+        self.robots: dict[int, RobotSlot] = {}
+        self.processes: dict[tuple[str, str], dict] = {}
+        self.sim_time_s = None
+        self.collisions_now = None
+        self.bad = 0              # robot id in the message differs from the channel's
+        self.messages = 0
+        self.version = 0          # bumped on every accepted message
+        for e in team or []:
+            self.robots[e.robot_id] = RobotSlot(e.robot_id, e.model.name, e.model.radius_m,
+                                                tuple(e.origin))
+        sub = bus.subscribe
+        sub(channels.get("STATE").regex(), self._on_state)
+        sub(channels.get("FUSED_POSE").regex(), self._on_fused)
+        sub(channels.get("MOTION_CMD").regex(), self._on_cmd)
+        sub(channels.get("LAYER_DEPTH").regex(), self._on_depth)
+        sub(channels.get("LINK").regex(), self._on_link)
+        sub(channels.channel("SIM_GROUND_TRUTH"), self._on_truth)
+        sub(channels.channel("PROCESS_STATUS"), self._on_process)
+
+    # -- input -----------------------------------------------------------------
+    def _slot(self, ch: str, msg_id: int | None) -> RobotSlot | None:
+        entry = channels.lookup(ch)
+        rid = entry[1] if entry else None
+        if rid is None or (msg_id is not None and msg_id != rid):
+            self.bad += 1
+            return None
+        s = self.robots.get(rid)
+        if s is None:
+            s = self.robots[rid] = RobotSlot(rid)
+        self.messages += 1
+        self.version += 1
+        return s
+
+    def _seen(self, s: RobotSlot, kind: str):
+        s.seen[kind] = self.clock.monotonic()
+
+    def _on_state(self, ch, m):
+        s = self._slot(ch, m.robot_id)
+        if s is None:
+            return
+        ox, oy, oth = s.origin
+        c, si = math.cos(oth), math.sin(oth)
+        s.state = {"x": ox + c * m.x_m - si * m.y_m, "y": oy + si * m.x_m + c * m.y_m,
+                   "th": _wrap(m.theta_rad + oth), "v": m.v_mps, "w": m.omega_radps,
+                   "battery_v": m.battery_v, "stall": bool(m.stall_left or m.stall_right),
+                   "bumpers": bool(m.front_bumpers or m.rear_bumpers),
+                   "motors": bool(m.motors_enabled), "link": m.link_state, "utime": m.utime}
+        self._seen(s, "state")
+
+    def _on_fused(self, ch, m):
+        s = self._slot(ch, m.robot_id)
+        if s is None:
+            return
+        s.fused = {"x": m.x_m, "y": m.y_m, "th": m.theta_rad, "v": m.v_mps,
+                   "camera_updates": m.camera_updates, "utime": m.utime}
+        self._seen(s, "fused")
+
+    def _on_cmd(self, ch, m):
+        s = self._slot(ch, m.robot_id)
+        if s is None:
+            return
+        s.cmd = {"mode": MODE_NAMES.get(m.mode, str(m.mode)), "v": m.v_mps, "w": m.omega_radps,
+                 "a": m.accel_mps2, "alpha": m.alpha_radps2, "vmax": m.max_v_mps,
+                 "left": m.left_mps, "right": m.right_mps, "sender": m.auth.sender_id,
+                 "utime": m.utime}
+        self._seen(s, "cmd")
+
+    def _on_depth(self, ch, m):
+        s = self._slot(ch, m.robot_id)
+        if s is None:
+            return
+        s.depth = {"depth": m.depth, "released": bool(m.released),
+                   "nbrs": list(m.neighbour_id)}
+        self._seen(s, "depth")
+
+    def _on_link(self, ch, m):
+        s = self._slot(ch, m.robot_id)
+        if s is None:
+            return
+        s.links[m.link_name or "link"] = {
+            "state": LINK_NAMES.get(m.state, str(m.state)), "ok": m.packets_ok,
+            "bad": m.packets_bad, "age": m.last_packet_age_s, "error": m.last_error}
+        self._seen(s, "link")
+
+    def _on_truth(self, ch, m):
+        self.messages += 1
+        self.version += 1
+        now = self.clock.monotonic()
+        self.sim_time_s = m.sim_time_s
+        self.collisions_now = m.collisions_now
+        for i in range(m.n):
+            rid = m.robot_id[i]
+            if not 0 <= rid <= channels.MAX_ROBOT_ID:
+                self.bad += 1
+                continue
+            s = self.robots.get(rid)
+            if s is None:
+                s = self.robots[rid] = RobotSlot(rid)
+            s.truth = {"x": m.x_m[i], "y": m.y_m[i], "th": m.theta_rad[i], "v": m.v_mps[i]}
+            if s.radius_m is None and m.radius_m[i] > 0:
+                s.radius_m = m.radius_m[i]
+            s.seen["truth"] = now
+
+    def _on_process(self, ch, m):
+        self.messages += 1
+        self.version += 1
+        self.processes[(m.host, m.name)] = {
+            "host": m.host, "name": m.name, "pid": m.pid,
+            "state": PROC_NAMES.get(m.state, str(m.state)), "restarts": m.restarts,
+            "exit": m.last_exit_code, "uptime": _f(m.uptime_s), "message": m.message,
+            "seen": self.clock.monotonic()}
+
+    # -- output ----------------------------------------------------------------
+    def robot_ids(self) -> list[int]:
+        return sorted(self.robots)
+
+    def snapshot(self) -> dict:
+        now = self.clock.monotonic()
+        robots = [self._robot_json(s, now) for _, s in sorted(self.robots.items())]
+        procs = []
+        for _, p in sorted(self.processes.items()):
+            q = {k: v for k, v in p.items() if k != "seen"}
+            q["stale"] = now - p["seen"] > 3.0     # the launcher publishes every second
+            procs.append(q)
+        return {"utime": self.clock.utime(), "robots": robots, "processes": procs,
+                "sim_time_s": _f(self.sim_time_s), "collisions_now": self.collisions_now,
+                "messages": self.messages, "bad": self.bad}
+
+    def _robot_json(self, s: RobotSlot, now: float) -> dict:
+        age = {k: round(now - t, 2) for k, t in s.seen.items()}
+        stale = {k: a > self.stale_s for k, a in age.items()}
+
+        def pose(p):
+            return None if p is None else [_f(p["x"]), _f(p["y"]), _f(p["th"])]
+        st, cmd, dp = s.state, s.cmd, s.depth
+        out = {"id": s.robot_id, "model": s.model, "r": _f(s.radius_m) or 0.3,
+               "odo": pose(st), "fused": pose(s.fused), "truth": pose(s.truth),
+               "v": _f(st["v"]) if st else None, "w": _f(st["w"]) if st else None,
+               "v_truth": _f(s.truth["v"]) if s.truth else None,
+               "battery_v": _f(st["battery_v"]) if st else None,
+               "stall": st["stall"] if st else False, "age": age, "stale": stale}
+        if cmd is not None:
+            out["cmd"] = {k: (_f(v) if isinstance(v, float) else v) for k, v in cmd.items()
+                          if k != "utime"}
+        if dp is not None:
+            out["depth"], out["released"], out["nbrs"] = dp["depth"], dp["released"], dp["nbrs"]
+        if s.links:
+            out["links"] = {k: {**v, "age": _f(v["age"])} for k, v in s.links.items()}
+        return out
