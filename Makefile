@@ -11,7 +11,7 @@ LCMS   := $(wildcard lcmtypes/*.lcm)
 GEN    := build/lcmgen/mrobot/__init__.py
 PYTEST_ARGS ?=
 
-.PHONY: setup lcmgen test test-fast bench demo clean help
+.PHONY: setup lcmgen test test-fast bench demo clean help browser-deps
 
 help:
 	@echo "make setup   - create .venv, install pinned deps, generate LCM bindings"
@@ -19,6 +19,7 @@ help:
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
 	@echo "make clean   - remove build output (keeps .venv)"
+	@echo "make browser-deps - install the Debian packages the browser tests need (root or sudo)"
 
 $(STAMP): requirements.txt pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -43,6 +44,14 @@ bench: setup
 
 demo: setup
 	$(PY) -m sim.isolate -- $(PY) -m mrobot_launch.demo $(DEMO_ARGS)
+
+# Debian packages of the browser tests (tests/console): headless Chromium, driven by
+# Playwright from the tests (never `playwright install`); .ci/run installs the same.
+BROWSER_DEBS := chromium fonts-dejavu-core
+browser-deps:
+	@if command -v chromium >/dev/null; then echo "chromium present: $$(chromium --version)"; else \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(BROWSER_DEBS); fi
 
 clean:
 	rm -rf build .pytest_cache .hypothesis

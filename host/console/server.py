@@ -93,7 +93,7 @@ class ConsoleServer:
         for path in PAGES:
             self.app.router.add_get(path, self.page)
         self.app.router.add_get("/static/{name}", self.static)
-        self.app.router.add_get("/favicon.ico", lambda r: web.Response(status=204))
+        self.app.router.add_get("/favicon.ico", self.no_icon)
         self.snapshots_built = 0
 
     # -- http --------------------------------------------------------------------
@@ -114,6 +114,9 @@ class ConsoleServer:
                                                                 "application/octet-stream")
         return web.Response(body=f.read_bytes(), content_type=ctype,
                             headers={"Cache-Control": "no-cache"})
+
+    async def no_icon(self, request):
+        return web.Response(status=204)
 
     async def api_snapshot(self, request):
         return web.json_response(self.core.snapshot())
