@@ -131,18 +131,12 @@ function arrow(g, x, y, th, len, dashed, colour) {
 
 function drawRobot(g, r, X, Y, s) {
   const rad = Math.max(3, r.r * s);
-  if (r.truth) {   // ground truth: a green cross
-    const x = X(r.truth[0]), y = Y(r.truth[1]);
-    g.strokeStyle = "#2e7d32"; g.lineWidth = 2; g.beginPath();
-    g.moveTo(x - 5, y - 5); g.lineTo(x + 5, y + 5); g.moveTo(x - 5, y + 5); g.lineTo(x + 5, y - 5);
-    g.stroke(); g.lineWidth = 1;
-  }
   if (r.fused) {   // fused: dashed orange outline
     g.strokeStyle = "#ef6c00"; g.setLineDash([3, 3]);
     g.beginPath(); g.arc(X(r.fused[0]), Y(r.fused[1]), rad, 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
   }
   const p = r.odo || r.truth;
-  if (!p) return;
+  if (!p) { drawTruth(g, r, X, Y); return; }
   const x = X(p[0]), y = Y(p[1]);
   g.fillStyle = r.depth === undefined ? "#e0e0e0" : DEPTH_COLOURS[Math.min(r.depth, DEPTH_COLOURS.length - 1)];
   g.globalAlpha = r.stale.state ? 0.35 : 1.0;
@@ -157,6 +151,15 @@ function drawRobot(g, r, X, Y, s) {
   else if (c && c.mode === "wheel") arrow(g, x, y, p[2], 0.5 * (c.left + c.right) * scale, true, "#c62828");
   g.fillStyle = "#000"; g.font = "11px DejaVu Sans, sans-serif";
   g.fillText(String(r.id) + (r.depth !== undefined ? ":" + r.depth : ""), x + rad + 2, y - 2);
+  drawTruth(g, r, X, Y);
+}
+
+function drawTruth(g, r, X, Y) {   // ground truth: a green cross on top
+  if (!r.truth) return;
+  const x = X(r.truth[0]), y = Y(r.truth[1]);
+  g.strokeStyle = "#2e7d32"; g.lineWidth = 2; g.beginPath();
+  g.moveTo(x - 5, y - 5); g.lineTo(x + 5, y + 5); g.moveTo(x - 5, y + 5); g.lineTo(x + 5, y - 5);
+  g.stroke(); g.lineWidth = 1;
 }
 
 // ---- tables -------------------------------------------------------------------

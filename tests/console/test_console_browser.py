@@ -1,0 +1,291 @@
+"""The Team page in a real browser (Debian's headless Chromium via Playwright) on a
+running simulated team: the ARCOS firmware simulator, one onboard.arcosd per robot
+over TCP, the live planner and the console, all started by the launcher inside the
+isolated network. Checks that every robot is shown, that stop-all stops the robots
+(measured on the simulator's ground truth, independently of the console), and the
+control and dead-man rules with two pages. Screenshots go to the test's tmp dir."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import lcm
+import pytest
+
+import lcmtypes
+from console_browser import chromium
+
+# compact start (centre distances 0.7-0.8 m): the planner spreads them to 1.3 m
+ROBOTS = [(0, "p3dx-sh", 0.3, (0.0, 0.0, 0.0)), (1, "amigo", 0.1, (0.8, 0.0, 90.0)),
+          (2, "p3dx-sh", 0.3, (0.0, 0.8, 180.0)), (3, "amigo", 0.1, (0.8, 0.8, -90.0))]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _free_block(n: int) -> int:
+    for base in range(21000, 60000, 97):
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket()
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free block of TCP ports")
+
+
+def team_file(path: Path, console_port: int, arcos_base: int) -> Path:
+    body = f"""\
+        [team]
+        name = "console-test"
+        log_dir = "{path}"
+
+        [sim]
+        daemons = ["sim_arcos"]
+
+        [base]
+        daemons = ["planner"]
+
+        [daemon.planner]
+        args = ["--desired-distance", "1.3", "--alert-distance", "0.9", "--avoidance", "layered"]
+        start_delay_s = 1.0
+
+        [[process]]
+        name = "console"
+        cmd = ["{{python}}", "-m", "host.console", "--team", "{path / 'team.toml'}",
+               "--port", "{console_port}", "--deadman-timeout", "1.0"]
+        """
+    body = textwrap.dedent(body)
+    for rid, mdl, rad, (x, y, th) in ROBOTS:
+        body += textwrap.dedent(f"""
+            [[robot]]
+            id = {rid}
+            model = "{mdl}"
+            radius_m = {rad}
+            start = [{x}, {y}, {th}]
+            daemons = ["arcosd"]
+            links = {{ arcos = "socket://127.0.0.1:{arcos_base + rid}" }}
+            """)
+    f = path / "team.toml"
+    f.write_text(body)
+    return f
+
+
+class Truth:
+    """Independent observer: the simulator's ground truth over LCM."""
+
+    def __init__(self, url: str):
+        self.lc = lcm.LCM(url)
+        self.speeds: list[tuple[float, list[float]]] = []
+        self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
+        self.stop = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _on(self, ch, data):
+        m = lcmtypes.sim_ground_truth_t.decode(data)
+        self.speeds.append((time.monotonic(), [abs(v) for v in m.v_mps]))
+
+    def _run(self):
+        while not self.stop:
+            self.lc.handle_timeout(100)
+
+    def max_speed(self, since: float, until: float | None = None) -> float:
+        vals = [max(v) for t, v in self.speeds if t >= since and (until is None or t <= until) and v]
+        assert vals, "no ground truth in the window"
+        return max(vals)
+
+    def close(self):
+        self.stop = True
+        self.t.join(2)
+
+
+def _snapshot(port):
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/snapshot", timeout=2) as r:
+        return json.loads(r.read())
+
+
+def _wait(pred, timeout, what):
+    t = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < t:
+        try:
+            last = pred()
+            if last:
+                return last
+        except OSError:
+            pass
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+@pytest.fixture(scope="module")
+def team(tmp_path_factory):
+    if os.environ.get("MROBOT_ISOLATION") != "netns":
+        raise AssertionError("the browser tests run the team inside the isolated network: "
+                             "run them through `make test` or `python -m sim.isolate -- pytest`")
+    d = tmp_path_factory.mktemp("console_team")
+    repo = str(Path(__file__).resolve().parents[2])
+    py_env = dict(os.environ, PYTHONUNBUFFERED="1",
+                  PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    port = _free_port()
+    f = team_file(d, port, _free_block(len(ROBOTS)))
+    launcher = subprocess.Popen([sys.executable, "-m", "mrobot_launch", str(f), "--log-dir", str(d),
+                                 "--duration", "300", "--grace", "3"], env=py_env,
+                                stdout=subprocess.DEVNULL, stderr=open(d / "launcher.err", "w"))
+    truth = Truth(os.environ["LCM_DEFAULT_URL"])
+    try:
+        def ready():
+            s = _snapshot(port)
+            rs = s["robots"]
+            ok = (len(rs) == len(ROBOTS) and all(r["odo"] and r["truth"] and "depth" in r
+                                                  for r in rs))
+            return s if ok else None
+        _wait(ready, 60, "every robot's state, ground truth and layer depth in the console")
+        yield {"port": port, "dir": d, "truth": truth, "url": f"http://127.0.0.1:{port}/team"}
+    finally:
+        truth.close()
+        launcher.send_signal(signal.SIGINT)
+        try:
+            launcher.wait(20)
+        except subprocess.TimeoutExpired:
+            launcher.kill()
+            launcher.wait()
+
+
+def _open(ctx, url):
+    page = ctx.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(url)
+    page.wait_for_function("window.consoleStats && consoleStats.snapshots > 2", timeout=10000)
+    page.errors = errors
+    return page
+
+
+def _release_stop(page):
+    """Take control, resume, release (leaves the team running and nobody in control)."""
+    page.click("#take-control")
+    page.wait_for_selector("#control-status.mine", timeout=5000)
+    if page.is_enabled("#resume-all"):
+        page.click("#resume-all")
+    page.wait_for_function("document.getElementById('stop-status').textContent === 'running'",
+                           timeout=5000)
+    page.click("#release-control")
+    page.wait_for_function("!document.getElementById('control-status').classList.contains('mine')",
+                           timeout=5000)
+
+
+def test_team_page_shows_every_robot_of_the_running_team(team):
+    with chromium() as ctx:
+        page = _open(ctx, team["url"])
+        page.wait_for_function(f"document.querySelectorAll('#robots tbody tr').length === {len(ROBOTS)}",
+                               timeout=10000)
+        # wait until every row has odometry, ground truth, a depth and an 'up' link
+        page.wait_for_function("""() => [...document.querySelectorAll('#robots tbody tr')].every(tr =>
+            tr.cells[2].textContent !== '-' && tr.cells[4].textContent !== '-' &&
+            tr.cells[9].textContent !== '-' && tr.cells[10].textContent.includes('arcos up'))""",
+                               timeout=15000)
+        rows = page.eval_on_selector_all("#robots tbody tr", "rs => rs.map(r => r.dataset.robot)")
+        assert sorted(map(int, rows)) == [r[0] for r in ROBOTS]
+        procs = page.eval_on_selector_all("#processes tbody tr", "rs => rs.map(r => r.dataset.process)")
+        for name in ["sim_arcos", "planner", "console"] + [f"arcosd@r{r[0]}" for r in ROBOTS]:
+            assert name in procs, procs
+        # odometry agrees with the simulator's truth (same frame through the team origins)
+        snap = _snapshot(team["port"])
+        for r in snap["robots"]:
+            assert abs(r["odo"][0] - r["truth"][0]) < 0.1 and abs(r["odo"][1] - r["truth"][1]) < 0.1
+            assert r["cmd"]["sender"] == "planner@base"
+        page.wait_for_timeout(1000)
+        stats = page.evaluate("({fps: consoleStats.fps, drawn: consoleStats.drawn, robots: consoleStats.robots})")
+        assert stats["robots"] == len(ROBOTS) and stats["drawn"] > 5 and stats["fps"] > 5
+        assert page.errors == []
+        shot = team["dir"] / "team_page.png"
+        page.screenshot(path=str(shot), full_page=True)
+        assert shot.stat().st_size > 20000
+        print(f"screenshot {shot}; {stats}")
+
+
+def test_stop_all_stops_every_robot(team):
+    truth = team["truth"]
+    with chromium() as ctx:
+        page = _open(ctx, team["url"])
+        # the planner is spreading the compact start: someone is moving
+        _wait(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
+        page.click("#stop-all")
+        page.wait_for_function("document.getElementById('stop-status').textContent.startsWith('STOPPED')",
+                               timeout=5000)
+        t0 = time.monotonic()
+        time.sleep(3.0)
+        v = truth.max_speed(t0 + 1.0, t0 + 3.0)
+        print(f"max ground-truth speed 1-3 s after stop-all: {v:.4f} m/s")
+        assert v < 0.02
+        page.screenshot(path=str(team["dir"] / "stop_all.png"), full_page=True)
+        _release_stop(page)
+        assert page.errors == []
+
+
+def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
+    truth = team["truth"]
+    with chromium() as ctx:
+        a = _open(ctx, team["url"])
+        b = _open(ctx, team["url"])
+        a.click("#take-control")
+        a.wait_for_selector("#control-status.mine", timeout=5000)
+        b.wait_for_function("document.getElementById('control-status').textContent.startsWith('watching (')",
+                            timeout=5000)
+        b.click("#take-control")                     # refused: a has it
+        b.wait_for_function("consoleStats.lastReply && consoleStats.lastReply.ok === false", timeout=5000)
+        assert "controlled by" in b.evaluate("consoleStats.lastReply.text")
+        assert "refused" in b.inner_text("#events")
+        assert b.is_disabled("#resume-all")
+        b.screenshot(path=str(team["dir"] / "watcher.png"))
+        # a's page hangs (its script is paused in the debugger, the socket stays open):
+        # no more heartbeats
+        cdp = ctx.new_cdp_session(a)
+        cdp.send("Debugger.enable")
+        cdp.send("Debugger.pause")
+        t0 = time.monotonic()
+        b.wait_for_function("document.getElementById('stop-status').textContent.includes('dead-man')",
+                            timeout=6000)
+        dt = time.monotonic() - t0
+        assert 0.8 < dt < 4.0, dt                    # timeout 1.0 s + check period + snapshot
+        assert "dead-man" in b.inner_text("#events")
+        time.sleep(2.5)
+        v = truth.max_speed(time.monotonic() - 1.5)
+        print(f"dead-man after {dt:.2f} s; max speed afterwards {v:.4f} m/s")
+        assert v < 0.02
+        b.screenshot(path=str(team["dir"] / "dead_man.png"), full_page=True)
+        # the hung page comes back as a watcher
+        cdp.send("Debugger.resume")
+        a.wait_for_function("!document.getElementById('control-status').classList.contains('mine')",
+                            timeout=5000)
+        # b takes over, resumes; then b's page closes: dead-man again (socket closed)
+        b.click("#take-control")
+        b.wait_for_selector("#control-status.mine", timeout=5000)
+        b.click("#resume-all")
+        a.wait_for_function("document.getElementById('stop-status').textContent === 'running'",
+                            timeout=5000)
+        b.close()
+        a.wait_for_function("document.getElementById('stop-status').textContent.includes('page closed')",
+                            timeout=5000)
+        _release_stop(a)
+        assert a.errors == []
