@@ -1,0 +1,139 @@
+"""Lower bounds on any coverage path of a tile grid (moves and turns).
+
+A path visits tiles ``t_0 .. t_M`` (M moves, each to a 4-neighbour) and every
+target tile at least once. Its moves split into *groups*: maximal runs of moves
+along one axis (a reversal along the line, driving backward, stays in the group;
+changing axis is one 90 deg turn). ``turns = groups - 1``.
+
+Moves. The path has M + 1 positions; every visited tile is one of them, so
+``M >= N - 1``. Tiles alternate colours on a checkerboard, so at most
+``ceil((M + 1) / 2)`` positions have one colour; visiting all ``max(B, W)``
+tiles of the larger class needs ``M >= 2 max(B, W) - 2``.
+
+Turns. A group lies on one straight line of free tiles, inside one *maximal
+segment* (a maximal horizontal or vertical run of free tiles, of length >= 2:
+a group has at least one move). The segments holding the path's groups cover
+every target tile, so with h horizontal and v vertical segments among them
+the path has at least h horizontal and v vertical groups, and consecutive
+groups alternate axes, so ``groups >= max(h + v, 2 h - 1, 2 v - 1)``. Hence
+
+    turns >= min over segment covers C of max(h + v, 2h - 1, 2v - 1) - 1
+
+(a cover: every target tile lies on a chosen segment). For ``h + v`` alone the
+minimum is the minimum vertex cover of the bipartite graph (horizontal
+segments, vertical segments, one edge per tile), equal to its maximum
+matching (Konig), computed exactly; the balanced minimum is a small integer
+programme solved with HiGHS (``scipy.optimize.milp``); if HiGHS stops at its
+time limit its proven dual bound is used, so the figure is always a bound.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import Bounds, LinearConstraint, milp
+from scipy.sparse.csgraph import maximum_bipartite_matching
+
+
+def segments(free: np.ndarray):
+    """Maximal runs: ``hseg``/``vseg`` [rows, cols] segment ids (-1 blocked), lengths."""
+    rows, cols = free.shape
+    hseg = np.full(free.shape, -1, dtype=np.int64)
+    vseg = np.full(free.shape, -1, dtype=np.int64)
+    hlen, vlen = [], []
+    for r in range(rows):
+        c = 0
+        while c < cols:
+            if free[r, c]:
+                c1 = c
+                while c1 < cols and free[r, c1]:
+                    c1 += 1
+                hseg[r, c:c1] = len(hlen)
+                hlen.append(c1 - c)
+                c = c1
+            else:
+                c += 1
+    for c in range(cols):
+        r = 0
+        while r < rows:
+            if free[r, c]:
+                r1 = r
+                while r1 < rows and free[r1, c]:
+                    r1 += 1
+                vseg[r:r1, c] = len(vlen)
+                vlen.append(r1 - r)
+                r = r1
+            else:
+                r += 1
+    return hseg, vseg, np.array(hlen), np.array(vlen)
+
+
+def move_bound(targets: np.ndarray) -> int:
+    n = int(targets.sum())
+    if n <= 1:
+        return 0
+    rr, cc = np.nonzero(targets)
+    black = int(((rr + cc) % 2 == 0).sum())
+    return max(n - 1, 2 * max(black, n - black) - 2)
+
+
+def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0) -> dict:
+    """Lower bounds on turns; also returns the balanced cover found (for the planner)."""
+    hseg, vseg, hlen, vlen = segments(free)
+    rr, cc = np.nonzero(targets)
+    n = len(rr)
+    if n <= 1:
+        return {"turns": 0, "line_cover": 0, "balanced": 0, "exact": True,
+                "cover_h": [], "cover_v": []}
+    hs, vs = hseg[rr, cc], vseg[rr, cc]
+    hok, vok = hlen[hs] >= 2, vlen[vs] >= 2
+    if not np.all(hok | vok):
+        raise ValueError("a target tile has no free neighbour: no path can visit it and move on")
+    nh, nv = len(hlen), len(vlen)
+    # Konig: minimum line cover = maximum matching of usable (H, V) pairs; a tile
+    # with only one usable segment forces that segment
+    forced_h = set(hs[~vok].tolist())
+    forced_v = set(vs[~hok].tolist())
+    keep = hok & vok & ~np.isin(hs, list(forced_h)) & ~np.isin(vs, list(forced_v))
+    g = sparse.csr_matrix((np.ones(int(keep.sum())), (hs[keep], vs[keep])), shape=(nh, nv))
+    matching = maximum_bipartite_matching(g, perm_type="column")
+    line_cover = len(forced_h) + len(forced_v) + int((matching >= 0).sum())
+    # balanced: min z, z >= h + v, z >= 2h - 1, z >= 2v - 1, cover every target tile
+    nx = nh + nv
+    cvec = np.zeros(nx + 1)
+    cvec[-1] = 1.0
+    rows_, cols_, vals = [], [], []
+    for i in range(n):
+        if hok[i]:
+            rows_.append(i), cols_.append(hs[i]), vals.append(1.0)
+        if vok[i]:
+            rows_.append(i), cols_.append(nh + vs[i]), vals.append(1.0)
+    cover = sparse.csr_matrix((vals, (rows_, cols_)), shape=(n, nx + 1))
+    hmask = np.r_[np.ones(nh), np.zeros(nv)]
+    vmask = np.r_[np.zeros(nh), np.ones(nv)]
+    zcol = np.r_[np.zeros(nx), 1.0]
+    a = np.vstack([np.r_[hmask + vmask, 0.0] - zcol,       # h + v - z <= 0
+                   np.r_[2 * hmask, 0.0] - zcol,           # 2h - z <= 1
+                   np.r_[2 * vmask, 0.0] - zcol])          # 2v - z <= 1
+    ub = np.ones(nx + 1)
+    ub[:nh][hlen < 2] = 0.0
+    ub[nh:nx][vlen < 2] = 0.0
+    ub[-1] = np.inf
+    res = milp(cvec, integrality=np.r_[np.ones(nx), 1.0],
+               bounds=Bounds(np.zeros(nx + 1), ub),
+               constraints=[LinearConstraint(cover, lb=1.0),
+                            LinearConstraint(a, ub=[0.0, 1.0, 1.0])],
+               options={"time_limit": time_limit_s})
+    exact = res.status == 0
+    if res.x is not None:
+        dual = getattr(res, "mip_dual_bound", None)
+        balanced = round(res.fun) if exact else math.ceil((dual if dual is not None else 0) - 1e-6)
+        x = res.x[:nx] > 0.5
+        cover_h = np.nonzero(x[:nh])[0].tolist()
+        cover_v = np.nonzero(x[nh:])[0].tolist()
+    else:
+        balanced, cover_h, cover_v = math.ceil(line_cover / 2) * 2 - 1, [], []
+    turns = max(line_cover, balanced) - 1
+    return {"turns": int(turns), "line_cover": line_cover, "balanced": int(balanced),
+            "exact": exact, "cover_h": cover_h, "cover_v": cover_v}

@@ -1,0 +1,306 @@
+"""Autonomous scan: a coverage path over every free tile, with turn and move
+bounds (:mod:`host.rmmt.bounds`) and replanning when a tile turns out blocked.
+
+The cart moves one tile forward (``f``) or backward (``b``) along its heading, or
+turns 90 deg in place (``l`` counter-clockwise, ``r`` clockwise): the thesis's
+keys. A *move* is one tile; a *turn* is one 90 deg turn command (driving
+backward needs none).
+
+Method. The floor's maximal straight segments are the only places a straight
+run can lie; a cover of the target tiles by segments with few segments per
+axis (the one the turn bound's integer programme finds), or all horizontal /
+all vertical segments, gives the *lines* to sweep. A greedy chain then
+repeatedly picks the line whose uncovered part can be reached most cheaply
+from the cart's current tile and heading (Dijkstra over (tile, heading) states,
+cost = moves + w x turns), drives there and sweeps the uncovered part end to
+end. Several covers and turn weights are tried; the plan with the smallest
+estimated time (moves + 1.5 turns) wins. Revisited tiles are crossed without a
+new acquisition (``acquire`` false).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import dijkstra
+
+from . import bounds
+from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
+
+TURN_WEIGHTS = (0.6, 1.5, 4.0)
+TIME_TURN_MOVES = 1.5          # a 90 deg turn costs about 1.5 tile moves of time
+
+
+@dataclass
+class Plan:
+    tiles: list                      # (row, col) per state, start first
+    headings: list                   # heading index per state
+    commands: list                   # "f" "b" "l" "r" between consecutive states
+    acquire: list                    # per state: first visit of a target tile
+    moves: int = 0
+    turns: int = 0
+    unreachable: list = field(default_factory=list)
+    bounds: dict = field(default_factory=dict)
+    variant: str = ""
+    plan_s: float = 0.0
+
+    def report(self) -> dict:
+        b = self.bounds
+        return {"moves": self.moves, "turns": self.turns, "tiles": int(sum(self.acquire)),
+                "move_bound": b.get("moves"), "turn_bound": b.get("turns"),
+                "move_ratio": self.moves / b["moves"] if b.get("moves") else 1.0,
+                "turn_ratio": self.turns / b["turns"] if b.get("turns") else
+                (1.0 if self.turns == 0 else float("inf")),
+                "turn_bound_exact": b.get("exact"), "unreachable": self.unreachable,
+                "variant": self.variant, "plan_s": self.plan_s}
+
+    def to_json(self) -> dict:
+        return {**self.report(),
+                "steps": [{"tile": [int(r), int(c)], "heading_deg": HEADINGS_DEG[k],
+                           "acquire": bool(a), "command": cmd}
+                          for (r, c), k, a, cmd in zip(self.tiles, self.headings, self.acquire,
+                                                       [None] + self.commands)]}
+
+
+class _Floor:
+    """(tile, heading) state graph over the passable tiles."""
+
+    def __init__(self, free: np.ndarray, turn_weight: float):
+        self.free = free
+        rows, cols = free.shape
+        self.cols = cols
+        n = rows * cols
+        src, dst, w = [], [], []
+        idx = np.arange(n).reshape(rows, cols)
+        for k, (dr, dc) in enumerate(STEPS):
+            a = np.zeros_like(free)
+            b = np.zeros_like(free)
+            # tiles whose step along k stays on a free tile
+            r0, r1 = max(0, -dr), rows - max(0, dr)
+            c0, c1 = max(0, -dc), cols - max(0, dc)
+            ok = free[r0:r1, c0:c1] & free[r0 + dr:r1 + dr, c0 + dc:c1 + dc]
+            s = idx[r0:r1, c0:c1][ok]
+            t = idx[r0 + dr:r1 + dr, c0 + dc:c1 + dc][ok]
+            # forward along heading k, and backward along the opposite heading
+            for hk in (k, (k + 2) % 4):
+                src.append(s * 4 + hk), dst.append(t * 4 + hk), w.append(np.ones(len(s)))
+            del a, b
+        cells = idx[free]
+        for dk in (1, 3):
+            for k in range(4):
+                src.append(cells * 4 + k), dst.append(cells * 4 + (k + dk) % 4)
+                w.append(np.full(len(cells), turn_weight))
+        src, dst, w = np.concatenate(src), np.concatenate(dst), np.concatenate(w)
+        self.g = sparse.csr_matrix((w, (src, dst)), shape=(n * 4, n * 4))
+
+    def state(self, r, c, k):
+        return (r * self.cols + c) * 4 + k
+
+    def unstate(self, s):
+        cell, k = divmod(int(s), 4)
+        return divmod(cell, self.cols) + (k,)
+
+
+def _lines(free, targets, axes, cover=None):
+    """Lines to sweep: (cells [L, 2] in order, axis heading index) per segment."""
+    hseg, vseg, hlen, vlen = bounds.segments(free)
+    out = []
+    rr, cc = np.nonzero(targets)
+    if cover is not None:
+        hs, vs = set(cover[0]), set(cover[1])
+    else:
+        hs = set(hseg[rr, cc][hlen[hseg[rr, cc]] >= 2].tolist()) if "h" in axes else set()
+        vs = set(vseg[rr, cc][vlen[vseg[rr, cc]] >= 2].tolist()) if "v" in axes else set()
+        # tiles no chosen line reaches get their other segment
+        for r, c in zip(rr, cc):
+            if hseg[r, c] not in hs and vseg[r, c] not in vs:
+                (hs if hlen[hseg[r, c]] >= 2 else vs).add(int(hseg[r, c] if hlen[hseg[r, c]] >= 2
+                                                               else vseg[r, c]))
+    for s in sorted(hs):
+        r, c = np.nonzero(hseg == s)
+        out.append((np.stack([r, c], 1), 0))
+    for s in sorted(vs):
+        r, c = np.nonzero(vseg == s)
+        out.append((np.stack([r, c], 1), 3))
+    return out
+
+
+def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0):
+    todo = targets.copy()
+    r, c = start
+    states = [(r, c, k0)]
+    todo[r, c] = False
+    cur = floor.state(r, c, k0)
+    if not lines:
+        return states, todo
+    cells = np.concatenate([ln for ln, _ in lines])            # every line's tiles, in order
+    lid = np.concatenate([np.full(len(ln), i) for i, (ln, _) in enumerate(lines)])
+    axis = np.array([ax for _, ax in lines])
+    flat = cells[:, 0] * floor.cols + cells[:, 1]
+    while todo.any():
+        dist, pred = dijkstra(floor.g, indices=cur, return_predecessors=True)
+        idx = np.nonzero(todo[cells[:, 0], cells[:, 1]])[0]
+        if len(idx) == 0:
+            break
+        ids, first = np.unique(lid[idx], return_index=True)
+        last = np.r_[first[1:], len(idx)] - 1
+        a_end, b_end = idx[first], idx[last]                   # uncovered hull of each line
+        span = b_end - a_end
+        # candidates: enter at either end, sweeping towards the other, heading along
+        # the sweep (drive forward) or against it (drive backward)
+        ent = np.r_[a_end, a_end, b_end, b_end]
+        ext = np.r_[b_end, b_end, a_end, a_end]
+        ax = axis[ids]
+        kk = np.r_[ax, (ax + 2) % 4, (ax + 2) % 4, ax]
+        st = flat[ent] * 4 + kk
+        d = dist[st]
+        key = np.lexsort((-np.r_[span, span, span, span], d))
+        j = key[0]
+        if not np.isfinite(d[j]):
+            break                                               # the rest is unreachable
+        goal, a, b, hk = int(st[j]), int(ent[j]), int(ext[j]), int(kk[j])
+        hop = []
+        s = goal
+        while s != cur:
+            hop.append(s)
+            s = pred[s]
+        for s in reversed(hop):
+            states.append(floor.unstate(s))
+        step = 1 if b >= a else -1
+        for i in range(a + step, b + step, step):
+            states.append((int(cells[i][0]), int(cells[i][1]), hk))
+        for rr_, cc_, _ in states[-(len(hop) + abs(b - a)) - 1:]:
+            todo[rr_, cc_] = False
+        cur = floor.state(*states[-1])
+    return states, todo
+
+
+def _plan_from_states(states, targets):
+    seen = np.zeros_like(targets)
+    tiles, heads, cmds, acq = [], [], [], []
+    moves = turns = 0
+    for i, (r, c, k) in enumerate(states):
+        if i:
+            pr, pc, pk = states[i - 1]
+            if (r, c) == (pr, pc):
+                cmds.append("l" if k == (pk + 1) % 4 else "r")
+                turns += 1
+            else:
+                dr, dc = r - pr, c - pc
+                cmds.append("f" if (dr, dc) == STEPS[k] else "b")
+                moves += 1
+        tiles.append((r, c))
+        heads.append(k)
+        acq.append(bool(targets[r, c] and not seen[r, c]))
+        seen[r, c] = True
+    return Plan(tiles, heads, cmds, acq, moves, turns)
+
+
+def reachable(free: np.ndarray, start) -> np.ndarray:
+    seen = np.zeros_like(free)
+    stack = [tuple(start)]
+    seen[start] = True
+    rows, cols = free.shape
+    while stack:
+        r, c = stack.pop()
+        for dr, dc in STEPS:
+            q = (r + dr, c + dc)
+            if 0 <= q[0] < rows and 0 <= q[1] < cols and free[q] and not seen[q]:
+                seen[q] = True
+                stack.append(q)
+    return seen
+
+
+def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True) -> Plan:
+    """A path from the grid's start visiting every reachable target (default: every
+    free tile); unreachable targets are listed in ``Plan.unreachable``."""
+    t0 = time.perf_counter()
+    free = grid.free
+    tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
+    reach = reachable(free, grid.start)
+    unreachable = [tuple(map(int, x)) for x in np.argwhere(tg & ~reach)]
+    tg &= reach
+    k0 = heading_index(grid.heading_deg)
+    tb = bounds.turn_bound(free, tg) if tg.sum() > 1 else {"turns": 0, "cover_h": [], "cover_v": [],
+                                                             "exact": True}
+    covers = [("balanced", None, (tb["cover_h"], tb["cover_v"])), ("rows", "h", None),
+              ("columns", "v", None)]
+    best = None
+    for w in TURN_WEIGHTS:
+        floor = _Floor(free, w)
+        for name, axes, cover in covers:
+            if cover is not None and not (cover[0] or cover[1]):
+                continue
+            if cover is None and w != TURN_WEIGHTS[1]:
+                continue                        # all-rows / all-columns: one weight
+            lines = _lines(free, tg, axes or "hv", cover)
+            states, left = _chain(floor, tg, lines, grid.start, k0)
+            if left.any():
+                continue
+            p = _plan_from_states(states, tg)
+            p.variant = f"{name}, turn weight {w:g}"
+            score = p.moves + TIME_TURN_MOVES * p.turns
+            if best is None or score < best[0]:
+                best = (score, p)
+    p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
+    p.unreachable = unreachable
+    if with_bounds:
+        p.bounds = {"moves": bounds.move_bound(tg), "turns": tb["turns"],
+                    "line_cover": tb.get("line_cover"), "balanced": tb.get("balanced"),
+                    "exact": tb["exact"]}
+    p.plan_s = time.perf_counter() - t0
+    return p
+
+
+@dataclass
+class ScanReport:
+    visited: list            # tiles acquired, in order
+    skipped: list            # targets never reached (behind discovered obstacles)
+    discovered: list         # tiles found blocked during the scan
+    replans: int
+    moves: int
+    turns: int
+
+
+def scan(grid: Grid, blocked_truth) -> ScanReport:
+    """Execute :func:`plan` on a floor where ``blocked_truth`` tiles are blocked
+    although the grid says free; each is discovered when the cart is about to
+    enter it, and the rest is replanned from where the cart stands."""
+    truth = set(map(tuple, blocked_truth))
+    known = grid.free.copy()
+    targets = grid.free & reachable(grid.free, grid.start)
+    done = np.zeros_like(targets)
+    visited, discovered = [], []
+    replans = moves = turns = 0
+    g = grid
+    p = plan(g, targets, with_bounds=False)
+    i = 0
+    r, c = grid.start
+    k = heading_index(grid.heading_deg)
+    done[r, c] = True
+    visited.append((r, c))
+    while i < len(p.commands):
+        cmd = p.commands[i]
+        nr, nc = p.tiles[i + 1]
+        if cmd in "fb" and (nr, nc) in truth:
+            discovered.append((nr, nc))
+            known[nr, nc] = False
+            targets[nr, nc] = False
+            replans += 1
+            g = Grid(known, (r, c), HEADINGS_DEG[k])
+            p = plan(g, targets & ~done, with_bounds=False)
+            i = 0
+            continue
+        if cmd in "fb":
+            moves += 1
+        else:
+            turns += 1
+        r, c, k = nr, nc, p.headings[i + 1]
+        if targets[r, c] and not done[r, c]:
+            done[r, c] = True
+            visited.append((r, c))
+        i += 1
+    skipped = [tuple(map(int, x)) for x in np.argwhere(targets & ~done)]
+    return ScanReport(visited, skipped, discovered, replans, moves, turns)

@@ -1,0 +1,159 @@
+"""Coverage planner and its bounds: legal complete paths, bounds checked against
+brute-force optima on small floors, replanning around tiles found blocked."""
+import heapq
+import itertools
+
+import numpy as np
+import pytest
+
+from host.rmmt import bounds, coverage
+from host.rmmt.grid import STEPS, Grid, from_text, rack_rows
+
+
+def check_path(grid: Grid, p: coverage.Plan, targets=None):
+    tg = grid.free if targets is None else targets
+    assert p.tiles[0] == tuple(grid.start)
+    k = p.headings[0]
+    for i, cmd in enumerate(p.commands):
+        (r0, c0), (r1, c1) = p.tiles[i], p.tiles[i + 1]
+        k1 = p.headings[i + 1]
+        assert grid.free[r1, c1]
+        if cmd in "lr":
+            assert (r0, c0) == (r1, c1) and k1 == (k + (1 if cmd == "l" else 3)) % 4
+        else:
+            d = STEPS[k] if cmd == "f" else tuple(-x for x in STEPS[k])
+            assert (r1 - r0, c1 - c0) == d and k1 == k
+        k = k1
+    seen = {t for t in p.tiles}
+    assert all(tuple(t) in seen for t in np.argwhere(tg))
+    assert p.moves == sum(c in "fb" for c in p.commands)
+    assert p.turns == sum(c in "lr" for c in p.commands)
+    acquired = [t for t, a in zip(p.tiles, p.acquire) if a]
+    assert len(acquired) == len(set(acquired)) == int(tg.sum())
+
+
+def brute_force(free):
+    """Fewest moves and fewest axis changes of any path from any tile covering all."""
+    cells = [tuple(x) for x in np.argwhere(free)]
+    ix = {c: i for i, c in enumerate(cells)}
+    full = (1 << len(cells)) - 1
+    nb = {c: [(c[0] + dr, c[1] + dc, 0 if dr == 0 else 1) for dr, dc in STEPS
+              if (c[0] + dr, c[1] + dc) in ix] for c in cells}
+    best_moves = best_turns = None
+    # moves: BFS over (tile, visited)
+    frontier = {(c, 1 << ix[c]) for c in cells}
+    seen = set(frontier)
+    m = 0
+    while best_moves is None:
+        if any(v == full for _, v in frontier):
+            best_moves = m
+            break
+        nxt = set()
+        for c, v in frontier:
+            for r, cc, _ in nb[c]:
+                s = ((r, cc), v | 1 << ix[(r, cc)])
+                if s not in seen:
+                    seen.add(s)
+                    nxt.add(s)
+        frontier, m = nxt, m + 1
+    # turns: Dijkstra over (tile, axis, visited), one per axis change
+    pq = [(0, c, -1, 1 << ix[c]) for c in cells]
+    dist = {}
+    while pq:
+        d, c, ax, v = heapq.heappop(pq)
+        if v == full:
+            best_turns = d
+            break
+        if dist.get((c, ax, v), 1e9) <= d and (c, ax, v) in dist:
+            continue
+        dist[(c, ax, v)] = d
+        for r, cc, a in nb[c]:
+            heapq.heappush(pq, (d + (ax != -1 and a != ax), (r, cc), a, v | 1 << ix[(r, cc)]))
+    return best_moves, best_turns
+
+
+SMALL = ["S..\n...\n...", "S.#.\n....\n.#..", ".#.\nS..\n.#.", "S....\n.#.#.\n.....",
+         "..#\nS..\n#..\n...", "S.\n..\n.#\n..", ".S.\n#.#\n..."]
+
+
+@pytest.mark.parametrize("pic", SMALL)
+def test_bounds_never_exceed_the_brute_force_optimum_and_plans_never_beat_it(pic):
+    g = from_text(pic)
+    moves_opt, turns_opt = brute_force(g.free)
+    tb = bounds.turn_bound(g.free, g.free)
+    mb = bounds.move_bound(g.free)
+    assert mb <= moves_opt and tb["turns"] <= turns_opt
+    p = coverage.plan(g)
+    check_path(g, p)
+    assert p.moves >= moves_opt
+    axes = [p.tiles[i][0] != p.tiles[i + 1][0] for i, c in enumerate(p.commands) if c in "fb"]
+    axis_changes = sum(a != b for a, b in zip(axes, axes[1:]))
+    assert p.turns >= axis_changes >= turns_opt
+
+
+def test_bounds_on_shapes_with_known_answers():
+    # a rectangle: N - 1 moves, 2 min(rows, cols) - 2 turns (boustrophedon is optimal)
+    for rows, cols in [(3, 7), (6, 4), (1, 5), (5, 5)]:
+        free = np.ones((rows, cols), bool)
+        assert bounds.move_bound(free) == rows * cols - 1
+        assert bounds.turn_bound(free, free)["turns"] == 2 * min(rows, cols) - 2
+    # a plus sign: 1 centre tile, 4 arm tiles of the other colour: 2 * 4 - 2 = 6 moves
+    plus = from_text("#S#\n...\n#.#")
+    assert bounds.move_bound(plus.free) == 6 == brute_force(plus.free)[0]
+    assert bounds.turn_bound(plus.free, plus.free)["turns"] == 1
+
+
+def test_rack_rows_meet_the_goals_and_every_tile_is_visited():
+    for kw in [{}, {"end_aisle": 3}, {"rack_depth": 2}]:
+        g = rack_rows(**kw)
+        p = coverage.plan(g)
+        check_path(g, p)
+        r = p.report()
+        assert r["move_ratio"] <= 1.05 and r["turn_ratio"] <= 1.3, (kw, r)
+        assert r["turn_bound_exact"]
+
+
+def test_unreachable_tiles_are_reported_not_planned():
+    g = from_text("S..#..\n...#..\n...#..")
+    p = coverage.plan(g)
+    assert sorted(p.unreachable) == [(r, c) for r in range(3) for c in (4, 5)]
+    reach = coverage.reachable(g.free, g.start)
+    check_path(g, p, reach)
+
+
+def test_heading_must_be_a_right_angle():
+    with pytest.raises(ValueError):
+        Grid(np.ones((2, 2), bool), (0, 0), 45.0)
+    with pytest.raises(ValueError):
+        Grid(np.array([[0, 1]], bool), (0, 0))
+
+
+def test_scan_replans_around_discovered_obstacles_and_reports_what_it_skipped():
+    # the tile (2, 5) is the only way into the pocket on the right
+    pic = ("S....#...\n"
+           ".....#...\n"
+           "........#\n"
+           ".....#...\n"
+           ".....####")
+    g = from_text(pic)
+    pocket = {(r, c) for r in range(4) for c in range(6, 9) if g.free[r, c]}
+    rep = coverage.scan(g, [(2, 5), (1, 1)])
+    assert set(rep.discovered) <= {(2, 5), (1, 1)} and rep.replans == len(rep.discovered)
+    expected = {tuple(t) for t in np.argwhere(g.free)} - pocket - {(2, 5), (1, 1)}
+    assert set(rep.visited) == expected
+    assert len(rep.visited) == len(set(rep.visited))
+    if (2, 5) in rep.discovered:
+        assert set(rep.skipped) == pocket
+    # on the true floor (obstacles known in advance) the same tiles are covered
+    truth = g.blocked_copy([(2, 5), (1, 1)])
+    p = coverage.plan(truth)
+    assert set(p.unreachable) == pocket
+
+
+def test_scan_without_surprises_follows_the_plan():
+    g = rack_rows(rows=10, cols=12)
+    rep = coverage.scan(g, [])
+    p = coverage.plan(g)
+    assert rep.replans == 0 and rep.skipped == []
+    assert (rep.moves, rep.turns) == (p.moves, p.turns)
+    assert len(rep.visited) == int(g.free.sum())
