@@ -1,0 +1,226 @@
+"""Thermal scan data on the floor grid, and the per-level maps (Fig. 5.17).
+
+The minimal dataset interface the maps and the report need (the scanner's
+dataset on disk is bound to it by a small adapter):
+
+- a :class:`Room`: the tile grid (``free``), and the racks, each a list of tiles
+  with the heading its front (air inlet) faces (:data:`grid.HEADINGS_DEG`);
+- a :class:`Scan`: per tile, 72 temperatures in degrees C as ``[8, 3, 3]``
+  (level 0 = 0.5 ft ... level 7 = 7.5 ft above the floor; a 3 x 3 grid per
+  level) with a validity mask of the same shape (open or out-of-range
+  thermocouples are invalid: never a number).
+
+The value of a tile at a level is the mean of that level's valid sensors; a tile
+with no reading, or no valid sensor at that level, is *missing* and shown as
+such, never interpolated.
+"""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .grid import HEADINGS_DEG, STEPS
+
+LEVELS = 8
+LEVELS_FT = tuple(0.5 + i for i in range(LEVELS))
+
+
+@dataclass
+class Rack:
+    name: str
+    tiles: list                  # (row, col), in order along the rack row
+    front_deg: float             # heading the front (inlet) faces
+    row_name: str = ""
+
+
+@dataclass
+class Room:
+    free: np.ndarray             # bool [rows, cols]
+    racks: list = field(default_factory=list)
+
+    def rack_mask(self) -> np.ndarray:
+        m = np.zeros(self.free.shape, bool)
+        for rk in self.racks:
+            for r, c in rk.tiles:
+                m[r, c] = True
+        return m
+
+
+def front_tile(tile, front_deg, sign=1):
+    dr, dc = STEPS[HEADINGS_DEG.index(int(front_deg) % 360)]
+    return tile[0] + sign * dr, tile[1] + sign * dc
+
+
+@dataclass
+class Scan:
+    temps: dict = field(default_factory=dict)    # (row, col) -> float [8, 3, 3]
+    valid: dict = field(default_factory=dict)    # (row, col) -> bool [8, 3, 3]
+
+    def add(self, tile, temps, valid=None):
+        t = np.asarray(temps, float).reshape(LEVELS, 3, 3)
+        v = np.isfinite(t) if valid is None else (np.asarray(valid, bool).reshape(LEVELS, 3, 3)
+                                                   & np.isfinite(t))
+        self.temps[tuple(tile)] = np.where(v, t, np.nan)
+        self.valid[tuple(tile)] = v
+
+    def level_value(self, tile, level) -> float:
+        """Mean of the valid sensors of one level at one tile (NaN = missing)."""
+        t = self.temps.get(tuple(tile))
+        if t is None:
+            return float("nan")
+        v = self.valid[tuple(tile)][level]
+        return float(t[level][v].mean()) if v.any() else float("nan")
+
+    def level_grid(self, shape, level) -> np.ndarray:
+        g = np.full(shape, np.nan)
+        for tile in self.temps:
+            if 0 <= tile[0] < shape[0] and 0 <= tile[1] < shape[1]:
+                g[tile] = self.level_value(tile, level)
+        return g
+
+
+def colour_range(scan: Scan, shape) -> tuple[float, float]:
+    vals = np.concatenate([scan.level_grid(shape, k).ravel() for k in range(LEVELS)])
+    vals = vals[np.isfinite(vals)]
+    if len(vals) == 0:
+        return 15.0, 35.0
+    return float(np.floor(vals.min())), float(np.ceil(vals.max()))
+
+
+def write_level_csv(path: Path, room: Room, grid: np.ndarray) -> None:
+    """One level as a grid: degrees C with 2 decimals, ``rack``/``blocked``, empty = missing."""
+    racks = room.rack_mask()
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["row\\col"] + list(range(grid.shape[1])))
+        for r in range(grid.shape[0]):
+            cells = []
+            for c in range(grid.shape[1]):
+                if racks[r, c]:
+                    cells.append("rack")
+                elif not room.free[r, c]:
+                    cells.append("blocked")
+                else:
+                    cells.append("" if not np.isfinite(grid[r, c]) else f"{grid[r, c]:.2f}")
+            w.writerow([r] + cells)
+
+
+def _draw_room(ax, room: Room):
+    from matplotlib.patches import Rectangle
+    rows, cols = room.free.shape
+    racks = room.rack_mask()
+    for r in range(rows):
+        for c in range(cols):
+            if not room.free[r, c] and not racks[r, c]:
+                ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, color="#424242"))
+    for rk in room.racks:
+        for t in rk.tiles:
+            ax.add_patch(Rectangle((t[1] - 0.5, t[0] - 0.5), 1, 1, facecolor="#9e9e9e",
+                                   edgecolor="#212121", lw=0.6))
+            fr, fc = front_tile(t, rk.front_deg)
+            mx, my = (t[1] + fc) / 2, (t[0] + fr) / 2          # the front face's edge
+            if fr == t[0]:
+                ax.plot([mx, mx], [t[0] - 0.5, t[0] + 0.5], color="#1565c0", lw=2)
+            else:
+                ax.plot([t[1] - 0.5, t[1] + 0.5], [my, my], color="#1565c0", lw=2)
+        if rk.tiles:
+            r0, c0 = rk.tiles[0]
+            ax.text(c0, r0, rk.name, ha="center", va="center", fontsize=5, color="#000")
+
+
+def level_maps(room: Room, scan: Scan, out: Path, levels=range(LEVELS)) -> list[Path]:
+    """One PNG and one CSV per level, all on one colour scale; returns the PNGs."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+    out.mkdir(parents=True, exist_ok=True)
+    vmin, vmax = colour_range(scan, room.free.shape)
+    cmap = plt.get_cmap("jet").with_extremes(bad=(0.0, 0.0, 0.0, 0.0))
+    written = []
+    for k in levels:
+        g = scan.level_grid(room.free.shape, k)
+        write_level_csv(out / f"level_{k}_{LEVELS_FT[k]:.1f}ft.csv", room, g)
+        fig, ax = plt.subplots(figsize=(8, 6.5), dpi=110)
+        missing = room.free & ~np.isfinite(g)
+        ax.imshow(np.where(missing, 1.0, np.nan), cmap="Greys", vmin=0, vmax=4,
+                  interpolation="nearest")
+        rr, cc = np.nonzero(missing)
+        ax.scatter(cc, rr, marker="x", s=12, color="#757575", lw=0.8)
+        im = ax.imshow(np.where(room.free, g, np.nan), cmap=cmap, vmin=vmin, vmax=vmax,
+                       interpolation="nearest")
+        _draw_room(ax, room)
+        ax.set_xlim(-0.5, room.free.shape[1] - 0.5)
+        ax.set_ylim(room.free.shape[0] - 0.5, -0.5)
+        ax.set_title(f"Temperature at {LEVELS_FT[k]:.1f} ft above the floor")
+        ax.set_xlabel("tile column (2 ft)")
+        ax.set_ylabel("tile row (2 ft)")
+        fig.colorbar(im, ax=ax, label="temperature [deg C]", shrink=0.8)
+        ax.legend(handles=[Patch(facecolor="#9e9e9e", edgecolor="#212121", label="rack"),
+                           Patch(facecolor="#1565c0", label="rack front (inlet)"),
+                           Patch(facecolor="#eeeeee", edgecolor="#757575", label="missing (x)")],
+                  loc="upper right", fontsize=7, framealpha=0.9)
+        p = out / f"level_{k}_{LEVELS_FT[k]:.1f}ft.png"
+        fig.tight_layout()
+        fig.savefig(p)
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+def inlet_face(room: Room, scan: Scan, row_name: str) -> tuple[list, np.ndarray]:
+    """Racks of one row and their inlet temperatures [racks, levels] (NaN = missing)."""
+    racks = [rk for rk in room.racks if rk.row_name == row_name]
+    if not racks:
+        raise ValueError(f"no rack row {row_name!r}; rows: "
+                         f"{sorted({rk.row_name for rk in room.racks})}")
+    vals = np.full((sum(len(rk.tiles) for rk in racks), LEVELS), np.nan)
+    names = []
+    i = 0
+    for rk in racks:
+        for t in rk.tiles:
+            ft = front_tile(t, rk.front_deg)
+            for k in range(LEVELS):
+                vals[i, k] = scan.level_value(ft, k)
+            names.append(rk.name)
+            i += 1
+    return names, vals
+
+
+def inlet_face_3d(room: Room, scan: Scan, row_name: str, path: Path) -> Path:
+    """A 3-D view of one rack row's inlet faces: position along the row x height,
+    coloured by the inlet temperature on the maps' colour scale; missing = grey."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import cm, colors
+    names, vals = inlet_face(room, scan, row_name)
+    vmin, vmax = colour_range(scan, room.free.shape)
+    norm = colors.Normalize(vmin, vmax)
+    n = len(names)
+    X, Z = np.meshgrid(np.arange(n + 1), np.arange(LEVELS + 1))
+    Y = np.zeros_like(X, dtype=float)
+    fc = cm.jet(norm(np.nan_to_num(vals.T, nan=vmin)))
+    fc[~np.isfinite(vals.T)] = (0.75, 0.75, 0.75, 1.0)
+    fig = plt.figure(figsize=(9, 5), dpi=110)
+    ax = fig.add_subplot(projection="3d")
+    ax.plot_surface(X, Y, Z, facecolors=fc, shade=False, rstride=1, cstride=1,
+                    edgecolor="#333", linewidth=0.3)
+    ax.bar3d(np.arange(n), np.full(n, 0.02), np.zeros(n), 0.95, 1.5, LEVELS,
+             color="#9e9e9e", alpha=0.15, shade=False)
+    ax.set_xlabel("rack tile along the row")
+    ax.set_zlabel("height [ft]")
+    ax.set_zticks(range(LEVELS + 1))
+    ax.set_zticklabels([f"{z:g}" for z in range(LEVELS + 1)])
+    ax.set_yticks([])
+    ax.view_init(elev=18, azim=-65)
+    ax.set_title(f"Inlet faces of rack row {row_name}")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap="jet"), ax=ax, shrink=0.6,
+                 label="inlet temperature [deg C]")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
