@@ -33,7 +33,7 @@ TEAM = "team"
 
 @dataclass
 class Settings:
-    snapshot_hz: float = 30.0          # team snapshots per second to each page
+    snapshot_hz: float = 20.0          # team snapshots per second to each page (states come at 10 Hz)
     heartbeat_s: float = 0.25          # how often pages send a heartbeat
     heartbeat_timeout_s: float = 1.0   # dead-man: control lost after this silence
     stop_repeat_hz: float = 10.0       # stop-all re-sent this often (the planner commands at 5 Hz)

@@ -257,5 +257,5 @@ function frame(t) {
   requestAnimationFrame(frame);
 }
 requestAnimationFrame(frame);
-setInterval(renderTables, 200);
+setInterval(renderTables, 250);
 connect();
