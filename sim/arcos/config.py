@@ -13,7 +13,8 @@ World file (all sections optional; lengths in metres, angles in degrees)::
     [[robot]]                  # robot 0, 1, ... in order
     model = "amigo"
     name = "amigo1"
-    serial = "SIM"             # CONFIGpac serial; ARIA treats "SIM" as a simulator
+    serial = "AMG-0042"        # CONFIGpac serial (default "SIM" with MobileSim emulation)
+    mobilesim = true           # MobileSim commands/packets: simulated laser, SIMSTAT, reset
     start = [1.0, 0.0, 90.0]
     radius_m = 0.1
     wheel_imbalance = 0.004    # D_left / D_right - 1 (true, hidden from the firmware)
@@ -38,7 +39,7 @@ from mrobot_common.daemon import ConfigError
 from sim.arcos.faults import FAULT_KEYS
 from sim.arcos.models import RobotSpec, get_model
 
-ROBOT_KEYS = {"model", "name", "serial", "start", "radius_m", "wheel_imbalance", "tick_scale_error",
+ROBOT_KEYS = {"model", "name", "serial", "mobilesim", "start", "radius_m", "wheel_imbalance", "tick_scale_error",
               "track_error", "motor_tau_s", "slip_noise", "startup_delay_s", *FAULT_KEYS}
 TRUTH_KEYS = ("wheel_imbalance", "tick_scale_error", "track_error")
 # standard deviations of the seeded true errors when not given explicitly
@@ -168,7 +169,8 @@ def build_config(n_robots=None, models=None, world=None, starts=None, seed=0,
         try:
             spec = RobotSpec(
                 model=model, name=str(e.get("name", f"robot{i}")),
-                serial=str(e.get("serial", "SIM")), start=start,
+                serial=None if e.get("serial") is None else str(e["serial"]),
+                mobilesim=bool(e.get("mobilesim", True)), start=start,
                 radius_m=None if e.get("radius_m") is None else float(e["radius_m"]),
                 startup_delay_s=parse_delay(e.get("startup_delay_s", 0.5),
                                             f"{where}: startup_delay_s"),

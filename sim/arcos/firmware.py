@@ -15,10 +15,9 @@ import logging
 import math
 import struct
 
-from onboard.drivers.arcos_packet import PacketError, parse_command, split_bytes, to_uint16
-
 from sim.arcos import sipgen
 from sim.arcos.physics import DEG, MODE_POS, wrap_pi
+from sim.arcos.wire import WireError, check_args, int_arg, two_bytes
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +31,15 @@ BUMPSTALL, HOSTBAUD, ESTOP, BATTERYINFO = 44, 50, 55, 62
 ROTKP, ROTKV, ROTKI, TRANSKP, TRANSKV, TRANSKI = 82, 83, 84, 85, 86, 87
 REVCOUNT, DRIFTFACTOR, TICKSMM = 88, 89, 93
 SIM_SET_POSE = 224          # MobileSim extension: three int32 LE (x mm, y mm, th deg)
+# MobileSim / AMRISim simulator commands (ARIA ArCommands; AMRISim EmulatePioneer):
+# the SRISim-era laser commands 35-38 (what ARIA's ArSimulatedLaser sends) and
+# their SIM_LRF_* successors 230-233 (an int, then a laser index byte)
+OLD_LRF_ENABLE, OLD_LRF_START, OLD_LRF_END, OLD_LRF_INC = 35, 36, 37, 38
+SIM_RESET, SIM_LRF_ENABLE, SIM_LRF_START, SIM_LRF_END, SIM_LRF_RES = 225, 230, 231, 232, 233
+SIM_CTRL, SIM_STAT, SIM_MESSAGE, SIM_EXIT = 236, 237, 238, 239
+LASER_CMDS = {OLD_LRF_ENABLE: "enable", OLD_LRF_START: "start", OLD_LRF_END: "end",
+              OLD_LRF_INC: "inc", SIM_LRF_ENABLE: "enable", SIM_LRF_START: "start",
+              SIM_LRF_END: "end", SIM_LRF_RES: "inc"}
 MOTION_CMDS = {MOVE, ROTATE, VEL, HEAD, DHEAD, RVEL, DCHEAD, VEL2}
 
 FRONT_BUMP_BITS = 0x3E00    # bits 9-13: five front bumper segments
@@ -41,7 +49,7 @@ STALL_BITS = 0x0101         # left and right wheel stall
 
 class Firmware:
     def __init__(self, i: int, spec, fleet, emit, *, sip_cycle_s=0.1, watchdog_s=2.0,
-                 serial="SIM", draw_delay=None, watchdog_resume=False):
+                 serial=None, draw_delay=None, watchdog_resume=False):
         self.i = i
         self.spec = spec
         self.model = spec.model
@@ -50,7 +58,15 @@ class Firmware:
         self.name = spec.name or f"robot{i}"
         self.sip_cycle_s = float(sip_cycle_s)
         self.watchdog_s = float(watchdog_s)
+        self.mobilesim = bool(getattr(spec, "mobilesim", True))
+        if serial is None:
+            serial = spec.serial
+        if serial is None:
+            # ARIA takes a peer with serial "SIM" for MobileSim (and then expects its
+            # simulated laser); only claim it when we emulate MobileSim
+            serial = "SIM" if self.mobilesim else f"ARCOS-SIM-{i}"
         self.serial = serial
+        self._reset_sim_devices()
         self.draw_delay = draw_delay      # callable -> start-up delay for an enable
         self.state = SYNC0
         self.last_rx = -math.inf
@@ -85,6 +101,22 @@ class Firmware:
         self.bumpstall = 0
         self.sonar_on = True
 
+    def _reset_sim_devices(self):
+        """MobileSim devices back to their power-on state (laser off, no SIMSTAT)."""
+        self.laser_on = False
+        self.laser_extended = False
+        self.laser_fov = [-90.0, 90.0]        # degrees, ARIA's LMS2xx default
+        self.laser_inc = 1.0                  # degrees
+        self.simstat_mode = 0                 # 0 off, 1 one packet, 2 every SIP
+        self.sim_messages = 0
+
+    def laser_angles(self):
+        """Reading directions (degrees, robot frame), first to last."""
+        lo, hi = min(self.laser_fov), max(self.laser_fov)
+        inc = self.laser_inc if self.laser_inc > 0 else 1.0
+        n = int(math.floor((hi - lo) / inc + 1e-9)) + 1
+        return [lo + k * inc for k in range(n)]
+
     @property
     def is_open(self) -> bool:
         return self.state == OPEN
@@ -99,6 +131,7 @@ class Firmware:
         self.encoder_mode = 0
         self.watchdog_tripped = False
         self._saved_setpoint = None
+        self._reset_sim_devices()
         self._restore_flash()
 
     # ------------------------------------------------------------------
@@ -116,23 +149,26 @@ class Firmware:
             else:
                 self.counts["bad_args"] += 1
             return
+        cmd = payload[0]
         try:
-            cmd, argtype, value = parse_command(payload)
-        except PacketError:
+            check_args(payload)
+            intval = int_arg(payload)
+        except WireError:
             self.counts["bad_args"] += 1
             return
         self.last_rx = now
         if self.watchdog_tripped:
             self._clear_watchdog()
-        intval = value if isinstance(value, int) else None
         if len(self.history) > 64:
             del self.history[:32]
-        self.history.append((now, cmd, value))
+        self.history.append((now, cmd, intval))
         if self.state != OPEN:
             self._handle_sync(cmd, now)
             return
         self.counts["commands"] += 1
-        self._dispatch(cmd, intval, argtype, value, now)
+        if self.mobilesim and self._sim_command(cmd, intval, payload):
+            return
+        self._dispatch(cmd, intval, now)
 
     def _handle_sync(self, cmd, now):
         st = self.state
@@ -165,7 +201,50 @@ class Firmware:
             self.state = SYNC0                  # wrong SYNC: restart, no reply
             self.counts["ignored"] += 1
 
-    def _dispatch(self, cmd, iv, argtype, value, now):
+    def _sim_command(self, cmd, iv, payload) -> bool:
+        """MobileSim's simulator commands; True when ``cmd`` was one of them."""
+        if cmd in LASER_CMDS:
+            if iv is None:
+                self.counts["bad_args"] += 1
+                return True
+            what = LASER_CMDS[cmd]
+            if what == "enable":
+                self.laser_on = bool(iv)
+                self.laser_extended = iv == 2
+            elif what == "start":
+                self.laser_fov[0] = float(iv)
+            elif what == "end":
+                self.laser_fov[1] = float(iv)
+            elif iv > 0:
+                self.laser_inc = iv / 100.0
+            else:
+                self.counts["bad_args"] += 1
+            return True
+        if cmd == SIM_RESET:
+            f, i, st = self.fleet, self.i, self.spec.start
+            f.stop(i)
+            f.reset_odometry(i)
+            f.x[i], f.y[i], f.th[i] = st[0], st[1], wrap_pi(st[2] * DEG)
+            return True
+        if cmd == SIM_STAT:
+            self.simstat_mode = 0 if not iv else (1 if iv == 1 else 2)
+            return True
+        if cmd in (SIM_CTRL, SIM_EXIT, SIM_MESSAGE):
+            # map loading, exit and log messages have no counterpart here: counted only
+            self.sim_messages += 1
+            return True
+        return False
+
+    def simstat_packet(self) -> bytes:
+        f, i = self.fleet, self.i
+        if self.simstat_mode == 1:
+            self.simstat_mode = 0
+        ms = int(round(self.sip_cycle_s * 1000))
+        return sipgen.frame(sipgen.simstat_payload(
+            ms, ms, ms, (round(f.x[i] * 1000), round(f.y[i] * 1000),
+                         round(math.degrees(f.th[i])))))
+
+    def _dispatch(self, cmd, iv, now):
         f, i = self.fleet, self.i
         if cmd in MOTION_CMDS:
             if iv is None:
@@ -232,21 +311,21 @@ class Firmware:
         elif cmd == DRIFTFACTOR:
             f.drift[i] = iv
         elif cmd == REVCOUNT:
-            rc = to_uint16(iv)
+            rc = iv & 0xFFFF
             if rc > 0:
                 f.rev_count[i] = rc
             else:
                 self.counts["bad_args"] += 1
         elif ROTKP <= cmd <= TRANSKI:
             key = ("rot_kp", "rot_kv", "rot_ki", "trans_kp", "trans_kv", "trans_ki")[cmd - ROTKP]
-            self.pids[key] = to_uint16(iv)
+            self.pids[key] = iv & 0xFFFF
         else:
             self.counts["ignored"] += 1
 
     def _motion(self, cmd, iv):
         f, i = self.fleet, self.i
         if cmd == VEL2:
-            left, right = split_bytes(iv)
+            left, right = two_bytes(iv)
             vl, vr = left * self.model.vel2_divisor, right * self.model.vel2_divisor
             track = f.fw_track_mm()[i]
             f.set_vel(i, (vl + vr) / 2.0, (vr - vl) / track / DEG)
@@ -324,14 +403,18 @@ class Firmware:
         th_units = int(round(f.odo_th[i] / m.angle_conv))
         if th_units >= 2048:
             th_units -= 4096
-        control = 0
+        # CONTROL: the heading servo's setpoint in THPOS units (ARIA reports it
+        # as CONTROL - THPOS); with no heading goal the setpoint is the heading
+        control = th_units
         if f.rmode[i] == MODE_POS:
-            control = int(round(wrap_pi(f.head_goal[i] - f.odo_th[i]) / m.angle_conv))
+            control = int(round(wrap_pi(f.head_goal[i]) / m.angle_conv))
+            if control >= 2048:
+                control -= 4096
         fields = sipgen.SipFields(
             xpos=int(round(f.odo_x[i] / m.dist_conv)), ypos=int(round(f.odo_y[i] / m.dist_conv)),
             thpos=th_units, lvel=int(round(vl / m.vel_conv)), rvel=int(round(vr / m.vel_conv)),
             battery=m.battery_dv, stall_bumpers=stall, control=control, flags=flags,
-            sonars=sonar_readings, battery_x10=m.battery_dv * 10,
+            sonars=sonar_readings, battery_x10=m.battery_dv,
             rotvel=int(round((vr - vl) / track / DEG * 10)),
             moving=bool(abs(vl) > 0.5 or abs(vr) > 0.5))
         out = sipgen.sip_packet(fields)

@@ -9,9 +9,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-# Sonar poses (x mm, y mm, heading deg): robot geometry is shared with the driver's
-# parameter tables (protocol notes §7; ARIA amigo / patrolbot-sh params).
-from onboard.drivers.arcos_params import AMIGO_SONARS, P3DX_SONARS, PATROLBOT_SONARS  # noqa: E402,F401
+# Sonar poses (x mm, y mm, heading deg) of ARIA's robot parameter files (protocol notes
+# §7 for the P3-DX; ARIA's amigo and patrolbot-sh tables). The simulator keeps its own
+# copy so that it shares nothing with the host driver.
+P3DX_SONARS = (
+    (69, 136, 90), (114, 119, 50), (148, 78, 30), (166, 27, 10),
+    (166, -27, -10), (148, -78, -30), (114, -119, -50), (69, -136, -90),
+    (-157, -136, -90), (-203, -119, -130), (-237, -78, -150), (-255, -27, -170),
+    (-255, 27, 170), (-237, 78, 150), (-203, 119, 130), (-157, 136, 90),
+)
+AMIGO_SONARS = (
+    (76, 100, 90), (125, 75, 41), (150, 30, 15), (150, -30, -15),
+    (125, -75, -41), (76, -100, -90), (-140, -58, -145), (-140, 58, 145),
+)
+PATROLBOT_SONARS = (
+    (83, 229, 90), (169, 202, 55), (232, 134, 30), (263, 46, 10),
+    (263, -46, -10), (232, -134, -30), (169, -202, -55), (83, -229, -90),
+    (-83, -229, -90), (-169, -202, -125), (-232, -134, -150), (-263, -46, -170),
+    (-263, 46, 170), (-232, 134, 150), (-169, 202, 125), (-83, 229, 90),
+)
 
 
 @dataclass(frozen=True)
@@ -49,8 +65,12 @@ class RobotModel:
     rear_sonar: int = 1
     front_bumps: int = 5
     rear_bumps: int = 5
-    battery_dv: int = 130          # decivolts
+    battery_dv: int = 130          # volts x 10 (SIP BATTERY and BATTERYX10)
     firmware_version: str = "S.0"
+    # simulated laser (MobileSim emulation): x offset of ARIA's default laser
+    # (params/p3dx.p 18 mm, p3dx-sh.p 21 mm; UNCONFIRMED for the other models)
+    laser_x_mm: float = 21.0
+    laser_max_mm: int = 32000
 
     def with_(self, **kw) -> "RobotModel":
         return replace(self, **kw)
@@ -59,7 +79,7 @@ class RobotModel:
 MODELS: dict[str, RobotModel] = {
     "p3dx": RobotModel(
         key="p3dx", robot_class="Pioneer", subclass="p3dx", dist_conv=0.485,
-        radius_m=0.25),
+        radius_m=0.25, laser_x_mm=18.0),
     "p3dx-sh": RobotModel(
         key="p3dx-sh", robot_class="Pioneer", subclass="p3dx-sh", dist_conv=1.0,
         radius_m=0.3),
@@ -69,7 +89,7 @@ MODELS: dict[str, RobotModel] = {
         vel_conv=0.6154, radius_m=0.1, track_mm=280.0, ticks_mm=33, rev_count=3629,
         trans_vel_top=1000, rot_vel_top=360, trans_vel_max=750, rot_vel_max=200,
         sonars=AMIGO_SONARS, sonars_per_sip=4, sonar_max_mm=4000,
-        front_bumps=0, rear_bumps=0, battery_dv=124),
+        front_bumps=0, rear_bumps=0, battery_dv=124, laser_x_mm=0.0),
     # PatrolBot: larger differential-drive base. Values UNCONFIRMED.
     "patrolbot": RobotModel(
         key="patrolbot", robot_class="Pioneer", subclass="patrolbot-sh", dist_conv=1.0,
@@ -109,7 +129,9 @@ class RobotSpec:
 
     model: RobotModel
     name: str = ""
-    serial: str = "SIM"                 # CONFIGpac serial number
+    serial: str | None = None           # CONFIGpac serial; None: "SIM" with MobileSim
+                                        # emulation (ARIA's test), else "ARCOS-SIM-<i>"
+    mobilesim: bool = True              # MobileSim commands and packets (laser, SIMSTAT)
     start: tuple = (0.0, 0.0, 0.0)      # x m, y m, theta deg
     radius_m: float | None = None
     # true physical errors (the calibration values must compensate them)

@@ -10,7 +10,7 @@
   simultaneous connection is refused (closed at once).
 
 :class:`RobotLink` joins them to one firmware: input bytes -> fault filter ->
-:class:`PacketReader` -> firmware; firmware output -> fault filter -> the TCP
+:class:`~sim.arcos.wire.Scanner` -> firmware; firmware output -> fault filter -> the TCP
 client if one is connected, else the pty. Writes never block: bytes a full
 buffer does not take are dropped and counted, as a serial line would lose them.
 """
@@ -25,7 +25,7 @@ import struct
 import termios
 import tty
 
-from onboard.drivers.arcos_packet import PacketReader
+from sim.arcos.wire import Scanner
 
 log = logging.getLogger(__name__)
 
@@ -169,8 +169,8 @@ class RobotLink:
         self.faults = faults
         self.pty = pty
         self.tcp = tcp
-        self.pty_reader = PacketReader()
-        self.tcp_reader = PacketReader()
+        self.pty_reader = Scanner()
+        self.tcp_reader = Scanner()
         self.bytes_out = 0
         self.bytes_overflow = 0
         self.stale_flushed = 0
@@ -196,14 +196,14 @@ class RobotLink:
             self.bytes_overflow += self.pty.write(data)
 
     # -- input -----------------------------------------------------------------
-    def _deliver(self, reader: PacketReader, data: bytes, now: float):
+    def _deliver(self, reader: Scanner, data: bytes, now: float):
         if not self.faults.active:
             self._feed(reader, data, now)
             return
         for rd, chunk in self.faults.inbound(data, now, tag=reader):
             self._feed(rd, chunk, now)
 
-    def _feed(self, reader: PacketReader, data: bytes, now: float):
+    def _feed(self, reader: Scanner, data: bytes, now: float):
         if reader is self.tcp_reader or reader is self.pty_reader:   # not a stale session
             for payload in reader.feed(data):
                 self.fw.handle(payload, now)
@@ -217,7 +217,7 @@ class RobotLink:
         conn = self.tcp.accept()
         if conn is None:
             return False
-        self.tcp_reader = PacketReader()
+        self.tcp_reader = Scanner()
         self.fw.reset_session("new TCP connection")
         log.info("robot %d: TCP client connected on port %d", self.fw.i, self.tcp.port)
         return True

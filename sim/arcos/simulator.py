@@ -24,6 +24,7 @@ import threading
 import numpy as np
 
 from mrobot_common.daemon import Clock, Loop
+from sim.arcos import sipgen
 from sim.arcos.faults import LinkFaults
 from sim.arcos.firmware import Firmware
 from sim.arcos.physics import Fleet
@@ -50,7 +51,7 @@ class Simulator:
             draw = (lambda lo=lo, hi=hi: float(self.rng.uniform(lo, hi)) if hi > lo else lo)
             self.firmwares.append(Firmware(
                 i, spec, self.fleet, emit=self._emitter(i), sip_cycle_s=config.sip_cycle_s,
-                watchdog_s=config.watchdog_s, serial=spec.serial, draw_delay=draw,
+                watchdog_s=config.watchdog_s, draw_delay=draw,
                 watchdog_resume=config.watchdog_resume))
         self.links: list[RobotLink] = []
         self.endpoints: list[dict] = []
@@ -206,6 +207,7 @@ class Simulator:
             ranges = self.world.ray_ranges(np.concatenate(ox), np.concatenate(oy),
                                            np.concatenate(ang), np.concatenate(owner),
                                            f.x, f.y, f.radius, maxr)
+        scans = self._laser_scans([fw for fw in due if fw.laser_on])
         pos = 0
         for fw, nums in zip(due, batches):
             readings = []
@@ -213,7 +215,39 @@ class Simulator:
                 r = ranges[pos:pos + len(nums)]
                 pos += len(nums)
                 readings = [(k, int(round(v * 1000.0))) for k, v in zip(nums, r)]
-            self.links[fw.i].send(fw.build_sip(now, readings), now)
+            out = fw.build_sip(now, readings)
+            if fw.i in scans:
+                m = fw.model
+                pose = (int(round(f.odo_x[fw.i] / m.dist_conv)), int(round(f.odo_y[fw.i] / m.dist_conv)),
+                        int(round(f.odo_th[fw.i] / m.angle_conv)))
+                out += sipgen.laser_packets(scans[fw.i], fw.laser_extended, pose)
+            if fw.simstat_mode:
+                out += fw.simstat_packet()
+            self.links[fw.i].send(out, now)
+
+    def _laser_scans(self, fws) -> dict:
+        """Simulated laser ranges (mm) from the walls and the other robots, per robot."""
+        if not fws:
+            return {}
+        f = self.fleet
+        ox, oy, ang, owner, spans = [], [], [], [], []
+        for fw in fws:
+            i = fw.i
+            deg = np.radians(np.asarray(fw.laser_angles(), float))
+            lx = fw.model.laser_x_mm / 1000.0
+            ox.append(np.full(len(deg), f.x[i] + lx * math.cos(f.th[i])))
+            oy.append(np.full(len(deg), f.y[i] + lx * math.sin(f.th[i])))
+            ang.append(f.th[i] + deg)
+            owner.append(np.full(len(deg), i))
+            spans.append((i, len(deg), fw.model.laser_max_mm / 1000.0))
+        maxr = np.concatenate([np.full(n, mx) for _, n, mx in spans])
+        r = self.world.ray_ranges(np.concatenate(ox), np.concatenate(oy), np.concatenate(ang),
+                                  np.concatenate(owner), f.x, f.y, f.radius, maxr)
+        out, pos = {}, 0
+        for i, n, _ in spans:
+            out[i] = [int(round(v * 1000.0)) for v in r[pos:pos + n]]
+            pos += n
+        return out
 
     def publish_ground_truth(self):
         import lcmtypes

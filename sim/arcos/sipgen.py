@@ -1,15 +1,20 @@
 """Firmware-side packet encoders: SYNC replies, standard SIP, CONFIGpac, ENCODERpac.
 
-Payload layouts follow the protocol notes (§3.1, §6.1, §6.2, §6.3); framing is
-done by :func:`onboard.drivers.arcos_packet.frame`. All data fields are
-little-endian; strings in SYNC2 and CONFIGpac are NUL-terminated.
+Payload layouts follow the protocol notes (§3.1, §6.1, §6.2, §6.3), ARIA's
+``ArRobot::processMotorPacket`` / ``ArRobotConfigPacketReader`` and AMRISim's
+``EmulatePioneer``; framing is the simulator's own (:mod:`sim.arcos.wire`). All
+data fields are little-endian; strings in SYNC2 and CONFIGpac are NUL-terminated.
+
+MobileSim packets (:func:`laser_packets`, :func:`simstat_payload`) follow AMRISim's
+``LaserPacketGenerator::getPacket`` / ``sendSIMSTAT`` and ARIA's
+``ArSimulatedLaser::simPacketHandler``.
 """
 from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
 
-from onboard.drivers.arcos_packet import frame
+from sim.arcos.wire import frame
 
 SIP_STOPPED = 0x32
 SIP_MOVING = 0x33
@@ -48,7 +53,7 @@ class SipFields:
     thpos: int = 0           # 2pi/4096 units, -2048..2047
     lvel: int = 0            # mm/s (/VelConvFactor)
     rvel: int = 0
-    battery: int = 130       # decivolts
+    battery: int = 130       # volts x 10 (one byte; ARIA: x 0.1 V)
     stall_bumpers: int = 0
     control: int = 0
     flags: int = 0
@@ -59,7 +64,7 @@ class SipFields:
     analog: int = 0
     digin: int = 0xFF
     digout: int = 0xFF
-    battery_x10: int = 1300
+    battery_x10: int = 130   # volts x 10 again, 16 bits (ARIA: x 0.1 V; 13.0 V = 130)
     charge_state: int = 0
     rotvel: int = 0          # 0.1 deg/s
     fault_flags: int = 0
@@ -140,3 +145,55 @@ def config_payload(values: dict) -> bytes:
 
 def config_packet(values: dict) -> bytes:
     return frame(config_payload(values))
+
+
+# --------------------------------------------------------------------------
+# MobileSim extensions
+# --------------------------------------------------------------------------
+
+LASER_PAC = 0x60            # x, y, th (int16), then the readings (range uint16)
+LASER_EXT_PAC = 0x61        # no pose; range uint16 + reflectance + 2 reserved bytes each
+SIMSTAT_PAC = 0x62
+LASER_PER_PACKET = 32       # AMRISim's MaxReadingsPerPacket
+
+
+def laser_packets(ranges_mm, extended: bool, pose_units=(0, 0, 0)) -> bytes:
+    """One scan as framed packets of at most 32 readings, first reading first.
+
+    Each packet: total readings (int16), index of its first reading (int16),
+    readings in it (uint8), then per reading the range in mm (uint16) and, in
+    the extended form, reflectance and two reserved bytes; the extended form
+    ends with the laser index and a flags byte (AMRISim). ARIA places reading
+    k at ``start + k * increment`` degrees.
+    """
+    total = len(ranges_mm)
+    out = []
+    for first in range(0, total, LASER_PER_PACKET):
+        chunk = ranges_mm[first:first + LASER_PER_PACKET]
+        if extended:
+            body = bytearray(struct.pack("<BhhB", LASER_EXT_PAC, total, first, len(chunk)))
+            for r in chunk:
+                body += struct.pack("<HBBB", max(0, min(0xFFFF, int(r))), 0, 0, 0)
+            body += bytes((0, 0))
+        else:
+            x, y, th = pose_units
+            body = bytearray(struct.pack("<BhhhhhB", LASER_PAC, _clip16(x), _clip16(y),
+                                         _clip16(th), total, first, len(chunk)))
+            for r in chunk:
+                body += struct.pack("<H", max(0, min(0xFFFF, int(r))))
+        out.append(frame(bytes(body)))
+    return b"".join(out)
+
+
+def simstat_payload(sim_ms: int, real_ms: int, last_ms: int, true_pose_mm_deg) -> bytes:
+    """SIMSTAT (0x62): two empty legacy strings, flags (uint32), simulated, real
+    and last cycle intervals (ms, uint16), true pose x, y, z (mm) and th (deg)
+    (int32 each), latitude/longitude/altitude/DOP (int32; no map origin: 0, 0, 0,
+    -1) and the odometry error x, y, th (int32, 0: not modelled)."""
+    x, y, th = true_pose_mm_deg
+    return (bytes((SIMSTAT_PAC,)) + b"\0\0"
+            + struct.pack("<IHHH", 0, *(max(0, min(0xFFFF, int(v))) for v in
+                                          (sim_ms, real_ms, last_ms)))
+            + struct.pack("<iiii", int(x), int(y), 0, int(th))
+            + struct.pack("<iiii", 0, 0, 0, -1)
+            + struct.pack("<iii", 0, 0, 0))

@@ -44,7 +44,8 @@ def test_sip_has_all_21_fields(rig):
     for name in ("grip_state", "anport", "analog", "digin", "digout", "battery_x10",
                  "charge_state", "rotvel", "fault_flags"):
         assert getattr(s, name) is not None, name
-    assert s.battery_dv == 130 and s.battery_x10 == 1300
+    # both battery fields are volts x 10 (ARIA: x 0.1 V): 13.0 V is 130 in each
+    assert s.battery_dv == 130 and s.battery_x10 == 130
     assert s.flags & 1                       # ENABLE 1 was sent
     assert s.flags & 0x1E                    # sonar on by default
     assert n_sonar == 8 and all(0 <= k < 16 for k, _ in s.sonars)
