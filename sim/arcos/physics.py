@@ -181,14 +181,18 @@ class Fleet:
     def step(self, dt: float):
         """Advance every robot by ``dt`` seconds."""
         self.t += dt
-        # 1. setpoints (velocity or position goal), clipped to working maxima
-        rem = self.move_goal - self.odo_dist
-        v_pos = np.sign(rem) * np.minimum(self.vmax, np.sqrt(2.0 * self.dec * np.abs(rem)))
-        v_pos[np.abs(rem) < 0.5] = 0.0
+        # 1. setpoints (velocity or position goal), clipped to working maxima.
+        # Position goals servo on the odometry *predicted* once the wheels have
+        # spun down (odometry + what the motors' lag still carries), so the
+        # robot stops at the goal instead of overshooting by the lag (the part a
+        # firmware PID's velocity term plays); see _servo.
+        carry = self._lag_carry(dt)
+        v_odo, w_odo = self.odo_rates()
+        rem = self.move_goal - (self.odo_dist + carry * v_odo)
+        v_pos = _servo(rem, self.v_prof, self.vmax, self.dec, dt, 0.05)
         v_des = np.where(self.tmode == MODE_POS, v_pos, np.clip(self.v_sp, -self.vmax, self.vmax))
-        herr = wrap_pi(self.head_goal - self.odo_th) / DEG
-        w_pos = np.sign(herr) * np.minimum(self.rvmax, np.sqrt(2.0 * self.rdec * np.abs(herr)))
-        w_pos[np.abs(herr) < 0.1] = 0.0
+        herr = wrap_pi(self.head_goal - (self.odo_th + carry * w_odo)) / DEG
+        w_pos = _servo(herr, self.w_prof, self.rvmax, self.rdec, dt, 0.01)
         w_des = np.where(self.rmode == MODE_POS, w_pos, np.clip(self.w_sp, -self.rvmax, self.rvmax))
         hold = (~self.enabled) | (self.t < self.hold_until)
         v_des[hold] = 0.0
@@ -246,8 +250,33 @@ class Fleet:
         self.odo_th = wrap_pi(self.odo_th + dth)
         self.odo_dist += d
 
+    def _lag_carry(self, dt):
+        """Seconds of the current wheel speed the first-order motor lag still adds
+        after the command drops to zero: sum_k (1-a)^k dt = dt / (exp(dt/tau) - 1)."""
+        tau = np.where(self.braking, np.minimum(self.tau, ESTOP_TAU_S), self.tau)
+        return dt / np.expm1(dt / tau)
+
+    def odo_rates(self):
+        """(mm/s, rad/s) the firmware's odometry integrates at the current wheel rates."""
+        dl = self.rate_l
+        dr = self.rate_r * self.right_scale()
+        return ((dl + dr) / (2.0 * self.ticks_mm),
+                math.pi * (dr - dl) / (REV_UNITS * self.rev_count))
+
     def moving(self):
         return (np.abs(self.rate_l) > 1.0) | (np.abs(self.rate_r) > 1.0)
+
+
+def _servo(err, prof, vmax, decel, dt, deadband):
+    """Velocity toward a position goal ``err`` away (per robot): the fastest speed
+    from which ``decel`` still stops at the goal, at most ``vmax``; on the last
+    step the exact speed that lands on it (never past it)."""
+    a = np.abs(err)
+    v = np.minimum(vmax, np.sqrt(2.0 * decel * a))
+    land = a <= np.abs(prof) * dt + 1e-12
+    v = np.where(land, a / dt, v)
+    v[a < deadband] = 0.0
+    return np.sign(err) * v
 
 
 def _ramp(cur, des, up, down):
