@@ -1,7 +1,9 @@
 """arcosd: the onboard motor-controller daemon for one Pioneer-family robot.
 
 Owns the ARCOS link (serial, pty or TCP, opened from a pyserial URL), keeps
-its own wheel-encoder odometry from the ENCODERpac stream, and bridges LCM:
+its own wheel-encoder odometry from the ENCODERpac stream (or, with a peer that
+sends none, such as MobileSim or AMRISim, publishes the firmware's SIP pose and
+says so in ``robot_state_t.pose_source``), and bridges LCM:
 
 * publishes ``R<id>_STATE`` (robot_state_t) on every SIP, ``R<id>_FW_CONFIG``
   (firmware_config_t) when the CONFIGpac changes, ``R<id>_LINK``
@@ -38,12 +40,15 @@ from onboard.drivers import arcos_commands as cmds
 from onboard.drivers.arcos_link import (CLOSING, OPENING, SYNCING, ArcosLink, LinkDown,
                                         check_url, open_serial)
 from onboard.drivers.arcos_params import UnknownRobotError, params_for
-from onboard.odometry import Calibration, EncoderOdometry, SipPoseUnwrapper
+from onboard.arcos_messages import config_key, config_message, state_message
+from onboard.arcos_sources import CalibrationSources, PoseSelector
+from onboard.odometry import EncoderOdometry, SipPoseUnwrapper
 
 log = logging.getLogger("arcosd")
 
 LS = lcmtypes.link_status_t
 MC = lcmtypes.motion_cmd_t
+RS = lcmtypes.robot_state_t
 
 
 @dataclass
@@ -55,7 +60,8 @@ class Settings:
     sync_timeout_s: float = 1.0
     max_sync_attempts: int = 10
     sip_timeout_s: float = 2.0
-    config_timeout_s: float = 1.0
+    config_timeout_s: float = 1.0    # first CONFIG re-request; then doubling, 5 requests
+    encoder_timeout_s: float = 1.5   # first ENCODER re-request; the pose source is chosen then
     pulse_s: float = 0.5
     reconnect_delay_s: float = 0.5
     max_connect_failures: int = 0    # consecutive failed connects before exit 1 (0 = never)
@@ -87,6 +93,9 @@ class ArcosDaemon:
         self.link: ArcosLink | None = None
         self.odo = EncoderOdometry()
         self.fw_pose = SipPoseUnwrapper()
+        self.calib_sources = CalibrationSources(log)
+        self.pose = PoseSelector(log, self.settings.encoder_timeout_s, self.settings.encoder_timeout_s)
+        self._said_motors = False
         self.fatal: Exception | None = None
         self.last_error = ""
         self.connects = 0
@@ -165,7 +174,8 @@ class ArcosDaemon:
             return
         self.link = ArcosLink(self._write, self.clock, sync_timeout=s.sync_timeout_s,
                               max_sync_attempts=s.max_sync_attempts, sip_timeout=s.sip_timeout_s,
-                              config_timeout=s.config_timeout_s, pulse_s=s.pulse_s, model=s.model)
+                              config_timeout=s.config_timeout_s,
+                              encoder_timeout=s.encoder_timeout_s, pulse_s=s.pulse_s, model=s.model)
         self.loop.add_reader(self.transport.fileno(), self._guard(self._on_serial))
         self._set_state(LS.STATE_CONNECTING)
         try:
@@ -228,6 +238,9 @@ class ArcosDaemon:
         except UnknownRobotError as e:
             self._fail(ConfigError(str(e)))
             return
+        self._handle_events(events)
+
+    def _handle_events(self, events):
         for kind, value in events:
             if kind == "sip":
                 self._on_sip(value)
@@ -237,6 +250,12 @@ class ArcosDaemon:
                 self._on_config(value)
             elif kind == "up":
                 self._on_up(value)
+            elif kind == "config_missing":
+                log.warning("no CONFIGpac after %d requests", value)
+                self._on_config(None)
+            elif kind == "encoder_missing":
+                log.warning("no ENCODERpac after %d ENCODER requests: not asking again "
+                            "this session", value)
 
     def _on_up(self, identity):
         self.connects += 1
@@ -245,10 +264,15 @@ class ArcosDaemon:
         p = self.link.params
         self.fw_pose.dist_conv = p.dist_conv
         self.fw_pose.angle_conv = p.angle_conv
-        if self.odo.calib is None and p.ticks_mm and p.rev_count:
-            self.odo.set_calibration(Calibration(p.ticks_mm, p.rev_count, p.drift_factor or 0))
+        if self.calib_sources.last is None:      # until a CONFIGpac: the model's values
+            self.odo.calib = self.calib_sources.resolve(None, p, provisional=True).calibration
+        self.pose.link_up(self.clock.monotonic())
         log.info("connected to %s (%s %s) on %s", identity.name, identity.robot_class,
                  identity.subclass, self.url)
+        if self.link.motors_enabled_at_open and not self._said_motors:
+            self._said_motors = True
+            log.info("motors were already enabled at OPEN, before ENABLE 1 (MobileSim and "
+                     "AMRISim do this; ARCOS starts with them disabled)")
         self._set_state(LS.STATE_UP)
 
     def _link_state(self) -> int:
@@ -293,32 +317,20 @@ class ArcosDaemon:
     # -- packets -------------------------------------------------------------
     def _on_encoder(self, lr):
         self._last_encoder = lr
-        self.odo.update(*lr)
+        now = self.clock.monotonic()
+        was_live = self.pose.encoder_live(now)
+        if self.odo.update(*lr) is not None:
+            if not was_live and self.pose.source == RS.POSE_FIRMWARE:
+                # encoder odometry takes over from the firmware pose: start it there
+                self.odo.reset(*self.fw_pose.pose)
+            self.pose.encoder_step(now)
 
     def _on_config(self, c):
-        try:
-            self.odo.set_calibration(Calibration(c.ticks_mm, c.rev_count, c.drift_factor or 0))
-        except ValueError as e:
-            log.warning("CONFIGpac calibration unusable: %s", e)
-        m = lcmtypes.firmware_config_t()
-        m.robot_id = self.robot_id
-        ident = self.link.identity if self.link else None
-        m.robot_name = (c.name or (ident.name if ident else "")) or ""
-        m.robot_class = c.robot_class or ""
-        m.robot_subclass = c.subclass or ""
-        m.serial_number = c.serial_number or ""
-        m.firmware_version = c.firmware_version or ""
-        m.sip_cycle_ms = c.sip_cycle_ms or 0
-        m.watchdog_ms = c.watchdog_ms or 0
-        m.ticks_mm, m.drift_factor, m.rev_count = c.ticks_mm, c.drift_factor, c.rev_count
-        m.trans_vel_max_mmps, m.trans_accel_mmps2, m.trans_decel_mmps2 = (
-            c.trans_vel_max, c.trans_accel, c.trans_decel)
-        m.rot_vel_max_degps, m.rot_accel_degps2, m.rot_decel_degps2 = (
-            c.rot_vel_max, c.rot_accel, c.rot_decel)
-        m.trans_vel_top_mmps, m.rot_vel_top_degps = c.trans_vel_top, c.rot_vel_top
-        m.low_battery_dv = c.low_battery
-        m.front_sonar, m.rear_sonar = c.front_sonar, c.rear_sonar
-        key = tuple(getattr(m, f) for f in m.__slots__ if f not in ("utime", "seq"))
+        """A CONFIGpac (None: none came after the bounded re-requests)."""
+        res = self.calib_sources.resolve(c, self.link.params)
+        self.odo.calib = res.calibration
+        m = config_message(self.robot_id, c, self.link.identity if self.link else None, res)
+        key = config_key(m)
         if key != self._last_fw_config:
             self._last_fw_config = key
             m.utime = self.clock.utime()
@@ -326,33 +338,14 @@ class ArcosDaemon:
 
     def _on_sip(self, sip):
         self._last_sip = sip
-        p = self.link.params
-        fx, fy, fth = self.fw_pose.update(sip.xpos, sip.ypos, sip.thpos)
-        m = lcmtypes.robot_state_t()
-        m.utime = self.clock.utime()
-        m.robot_id = self.robot_id
-        if self.odo.calib is not None:
-            m.x_m, m.y_m, m.theta_rad = self.odo.x_mm / 1000.0, self.odo.y_mm / 1000.0, self.odo.theta
-        else:
-            m.x_m = m.y_m = m.theta_rad = math.nan
-        m.fw_x_m, m.fw_y_m, m.fw_theta_rad = fx / 1000.0, fy / 1000.0, fth
-        lv, rv = sip.l_vel * p.vel_conv, sip.r_vel * p.vel_conv
-        m.left_wheel_mps, m.right_wheel_mps = lv / 1000.0, rv / 1000.0
-        m.v_mps = (lv + rv) / 2000.0
-        if sip.rotvel is not None:
-            m.omega_radps = math.radians(sip.rotvel / 10.0)
-        else:
-            m.omega_radps = (rv - lv) * p.diff_conv
-        m.left_ticks, m.right_ticks = self.odo.left_ticks, self.odo.right_ticks
-        m.battery_v = sip.battery_volts
-        m.motors_enabled = sip.motors_enabled
-        m.stall_left, m.stall_right = sip.stall_left, sip.stall_right
-        m.front_bumpers, m.rear_bumpers = sip.front_bumpers, sip.rear_bumpers
-        m.fw_flags = sip.flags
-        m.link_state = LS.STATE_UP
-        m.n_sonar = len(sip.sonars)
-        m.sonar_id = [n for n, _ in sip.sonars]
-        m.sonar_range_m = [r * p.range_conv / 1000.0 for _, r in sip.sonars]
+        now = self.clock.monotonic()
+        fw = self.fw_pose.update(sip.xpos, sip.ypos, sip.thpos)
+        src = self.pose.update(now, self.odo.calib is not None, self.link.encoder_given_up)
+        odo = None
+        if self.odo.calib is not None and self.pose.encoder_live(now):
+            odo = (self.odo.x_mm, self.odo.y_mm, self.odo.theta)
+        m = state_message(self.robot_id, self.clock.utime(), sip, self.link.params, fw, odo, src,
+                          (self.odo.left_ticks, self.odo.right_ticks))
         self.counters["states"] += 1
         self.bus.publish(self.ch_state, m)
 
@@ -437,7 +430,7 @@ class ArcosDaemon:
     def _on_cycle(self):
         if self.link is not None:
             try:
-                self.link.tick()
+                self._handle_events(self.link.tick())
             except LinkDown as e:
                 self._drop(str(e))
                 return

@@ -11,7 +11,11 @@ Session (protocol notes §3): SYNC0 -> SYNC1 -> SYNC2 (name/class/subclass) ->
 OPEN -> first SIP -> ENABLE 1, CONFIG, ENCODER 2. A SIP seen while syncing means
 the controller was left open by a dead client: send CLOSE, pause, restart.
 A CONFIGpac that is lost or carries zero calibration values is re-requested
-(pain point P-2). Loss of SIPs for ``sip_timeout`` raises :class:`LinkDown`.
+(pain point P-2), and an ENCODERpac stream that does not come is re-requested;
+every re-request is bounded and backed off (:class:`Retry`): a peer that never
+reports them (MobileSim and AMRISim: TicksMM = RevCount = 0, no ENCODERpac) ends
+with an event saying so, not with requests for ever. Loss of SIPs for
+``sip_timeout`` raises :class:`LinkDown`.
 """
 from __future__ import annotations
 
@@ -103,13 +107,57 @@ def open_serial(url: str, baud: int = 9600) -> SerialTransport:
 DOWN, SYNCING, CLOSING, OPENING, UP = "down", "syncing", "closing", "opening", "up"
 
 
+class Retry:
+    """Bounded, backed-off re-requests of one thing (CONFIGpac, ENCODERpac stream).
+
+    :meth:`sent` after each request arms the next deadline ``first * 2**k``
+    (k = requests so far - 1, capped at ``cap`` seconds); :meth:`due` says when to
+    send again; after ``limit`` requests :attr:`exhausted` is set instead.
+    :meth:`answered` disarms it and resets the count.
+    """
+
+    def __init__(self, first: float, limit: int, cap: float = 8.0):
+        self.first, self.limit, self.cap = float(first), int(limit), float(cap)
+        self.count = 0
+        self.total = 0
+        self.deadline = None
+        self.exhausted = False
+
+    def sent(self, now: float):
+        self.count += 1
+        self.total += 1
+        self.deadline = now + min(self.cap, self.first * 2 ** (self.count - 1))
+
+    def due(self, now: float) -> bool:
+        """True when a request is overdue; sets :attr:`exhausted` (once) when the
+        budget is spent instead of asking for another one."""
+        if self.deadline is None or now < self.deadline:
+            return False
+        if self.count >= self.limit:
+            self.deadline = None
+            self.exhausted = True
+            return False
+        return True
+
+    def answered(self):
+        self.deadline = None
+        self.count = 0
+        self.exhausted = False
+
+    @property
+    def armed(self) -> bool:
+        return self.deadline is not None
+
+
 class ArcosLink:
     """ARCOS session state machine over an injected ``write`` and clock."""
 
     def __init__(self, write, clock, *, sync_timeout: float = 1.0, max_sync_attempts: int = 10,
                  close_wait: float = 0.3, open_timeout: float = 2.0, sip_timeout: float = 2.0,
                  config_timeout: float = 1.0, encoder_timeout: float = 1.5,
-                 pulse_s: float = 0.5, model: str | None = None, enable_motors: bool = True):
+                 pulse_s: float = 0.5, model: str | None = None, enable_motors: bool = True,
+                 config_requests: int = 5, config_zero_retries: int = 2,
+                 encoder_requests: int = 4):
         self._write = write
         self.clock = clock
         self.sync_timeout = sync_timeout
@@ -131,18 +179,22 @@ class ArcosLink:
         self.sync_attempts = 0
         self.left_open_closes = 0
         self.config_requests = 0
-        self.config_invalid = 0
+        self.config_invalid = 0          # CONFIGpacs with TicksMM or RevCount 0
+        self.config_zero_retries = int(config_zero_retries)
         self.encoder_requests = 0
         self.undecodable = 0
         self.pulses = 0
         self.last_rx = None
         self.last_sip = None
         self.last_tx = None
+        self.motors_enabled_at_open = None   # FLAGS bit 0 of the first SIP (before ENABLE 1)
+        self.encoder_seen = False            # an ENCODERpac arrived in this session
         self._sync_step = 0
         self._deadline = None
-        self._config_deadline = None
+        self._config_retry = Retry(config_timeout, config_requests)
+        self._encoder_retry = Retry(encoder_timeout, encoder_requests)
         self._last_encoder = None
-        self._encoder_deadline = None
+        self._pending: list = []             # events raised by tick()
 
     # -- sending -----------------------------------------------------------
     def send(self, packet: bytes):
@@ -183,14 +235,29 @@ class ArcosLink:
         return self.phase == UP
 
     def request_config(self):
+        """Ask for a CONFIGpac (a fresh budget of re-requests: a calibration write
+        or a new session has a reason to expect a new one)."""
+        self._config_retry.answered()
+        self.config_invalid = 0
+        self._send_config_request()
+
+    def _send_config_request(self):
         self.config_requests += 1
         self.send(cmds.config())
-        self._config_deadline = self.clock.monotonic() + self.config_timeout
+        self._config_retry.sent(self.clock.monotonic())
 
     def request_encoder(self):
         self.encoder_requests += 1
         self.send(cmds.encoder(cmds.ENCODER_STREAM))
-        self._encoder_deadline = self.clock.monotonic() + self.encoder_timeout
+        self._encoder_retry.sent(self.clock.monotonic())
+
+    @property
+    def config_given_up(self) -> bool:
+        return self._config_retry.exhausted
+
+    @property
+    def encoder_given_up(self) -> bool:
+        return self._encoder_retry.exhausted
 
     # -- receiving ---------------------------------------------------------
     def feed(self, data: bytes) -> list:
@@ -243,67 +310,101 @@ class ArcosLink:
         if self.phase == OPENING:
             if t not in SIP_TYPES:
                 return
+            first = decode_sip(p)
             self.phase = UP
             self.last_sip = now
             self._last_encoder = None
+            self.encoder_seen = False
+            self.motors_enabled_at_open = first.motors_enabled
             if self.enable_motors:
                 self.send(cmds.enable(True))
             self.request_config()
+            self._encoder_retry.answered()
             self.request_encoder()
             events.append(("up", self.identity))
-            # fall through: the first SIP is a normal SIP too
+            events.append(("sip", first))
+            return
         if self.phase != UP:
             return
         if t in SIP_TYPES:
             self.last_sip = now
-            events.append(("sip", decode_sip(p, self.params.has_latvel)))
+            events.append(("sip", decode_sip(p)))
         elif t == ENCODER_PAC:
+            lr = decode_encoder(p)
             self._last_encoder = now
-            self._encoder_deadline = None
-            events.append(("encoder", decode_encoder(p)))
+            self.encoder_seen = True
+            self._encoder_retry.answered()
+            events.append(("encoder", lr))
         elif t == CONFIG_PAC:
             c = decode_config(p)
+            self._config_retry.answered()
             if not c.ticks_mm or not c.rev_count:
-                # a mangled or default-zero CONFIGpac: do not trust it (P-2)
+                # zero calibration: a CONFIGpac read back before it was complete
+                # (P-2) or a firmware that does not report it (MobileSim, AMRISim).
+                # Ask again a few times, sooner than for a lost one; then hand it
+                # on as it is and let the daemon fill the gaps from the model.
                 self.config_invalid += 1
-                log.warning("CONFIGpac with TicksMM=%s RevCount=%s ignored; re-requesting",
-                            c.ticks_mm, c.rev_count)
-                self._config_deadline = now + min(0.2, self.config_timeout)
-                return
+                if self.config_invalid <= self.config_zero_retries:
+                    log.info("CONFIGpac with TicksMM=%s RevCount=%s; asking again (%d of %d)",
+                             c.ticks_mm, c.rev_count, self.config_invalid,
+                             self.config_zero_retries)
+                    # ask again after 0.2 s, 0.4 s, ...: a zero answer is not a lost request
+                    self._config_retry.deadline = now + min(0.2, self.config_timeout) * (
+                        2 ** (self.config_invalid - 1))
+                    return
+                if self.config_invalid == self.config_zero_retries + 1:
+                    log.warning("CONFIGpac reports TicksMM=%s RevCount=%s in %d replies: "
+                                "the firmware does not report its calibration",
+                                c.ticks_mm, c.rev_count, self.config_invalid)
             self.config = c
-            self._config_deadline = None
             events.append(("config", c))
         else:
             events.append(("packet", p))
 
     # -- timers ------------------------------------------------------------
-    def tick(self):
-        """Run timeouts and keep-alives; raises :class:`LinkDown` when the link is lost."""
+    def tick(self) -> list:
+        """Run timeouts and keep-alives; raises :class:`LinkDown` when the link is lost.
+
+        Returns events: ``("config_missing", n)`` when ``n`` CONFIG requests went
+        unanswered, ``("encoder_missing", n)`` when ``n`` ENCODER requests brought
+        no ENCODERpac (each once per session)."""
         now = self.clock.monotonic()
         if self.phase in (SYNCING, OPENING):
             if now >= self._deadline:
                 if self.phase == SYNCING:
                     log.info("sync %d: no reply", self._sync_step)
                 self._restart_sync()
-            return
+            return []
         if self.phase == CLOSING:
             if now >= self._deadline:
                 self.reader.reset()
                 self._restart_sync()
-            return
+            return []
         if self.phase != UP:
-            return
+            return []
         if now - self.last_sip > self.sip_timeout:
             self.phase = DOWN
             raise LinkDown(f"no SIP for {now - self.last_sip:.1f} s")
-        if self._config_deadline is not None and now >= self._config_deadline:
-            self.request_config()
-        if self._encoder_deadline is not None and now >= self._encoder_deadline:
+        events = []
+        cr, er = self._config_retry, self._encoder_retry
+        if cr.due(now):
+            self._send_config_request()
+        elif cr.exhausted and cr.total:
+            events.append(("config_missing", cr.total))
+            cr.total = 0
+        if (not er.armed and not er.exhausted and self._last_encoder is not None
+                and now - self._last_encoder > self.encoder_timeout):
+            log.warning("ENCODERpac stream stopped %.1f s ago; asking again",
+                        now - self._last_encoder)
+            self._last_encoder = None
             self.request_encoder()
-        elif (self._encoder_deadline is None and self._last_encoder is not None
-              and now - self._last_encoder > self.encoder_timeout):
+        elif er.due(now):
             self.request_encoder()
+        elif er.exhausted and er.total:
+            events.append(("encoder_missing", er.total))
+            er.total = 0
         if self.last_tx is None or now - self.last_tx >= self.pulse_s:
             self.pulses += 1
             self.send(cmds.pulse())
+        return events
 

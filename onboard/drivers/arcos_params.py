@@ -50,7 +50,7 @@ class RobotParams:
     angle_conv: float = ANGLE_CONV  # rad per THPOS unit
     vel_conv: float = 1.0           # mm/s per wheel-velocity unit
     range_conv: float = 1.0         # mm per sonar range unit
-    diff_conv: float = 0.0056       # rad/s per mm/s of (right - left) wheel speed
+    diff_conv: float = 0.0056       # ARIA: rot vel (rad/s) = (R - L) / 2 * DiffConvFactor
     vel2_divisor: float = 20.0      # mm/s per VEL2 unit
     radius_mm: float = 250.0
     width_mm: float = 425.0
@@ -62,7 +62,6 @@ class RobotParams:
     ticks_mm: int | None = 128      # factory TicksMM if known
     rev_count: int | None = 16570   # factory RevCount if known
     drift_factor: int | None = 0
-    has_latvel: bool = False        # SIP carries LATVEL after FAULTFLAGS
     unconfirmed: tuple = field(default=())
 
 

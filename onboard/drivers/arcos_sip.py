@@ -91,8 +91,8 @@ class Sip:
 _SIP_TAIL = (("grip_state", "u8"), ("anport", "u8"), ("analog", "u8"), ("digin", "u8"),
              ("digout", "u8"), ("battery_x10", "u16"), ("charge_state", "u8"),
              ("rotvel", "i16"), ("fault_flags", "u16"))
-_SIP_EXTRA = (("temperature", "i8"), ("state_of_charge", "u8"), ("uc_time", "u32"),
-              ("flags3", "u32"))
+_SIP_EXTRA = (("latvel", "i16"), ("temperature", "i8"), ("state_of_charge", "u8"),
+              ("uc_time", "u32"), ("flags3", "u32"))
 _SIZES = {"u8": 1, "i8": 1, "u16": 2, "i16": 2, "u32": 4, "i32": 4}
 
 
@@ -101,7 +101,7 @@ _S_SONAR = struct.Struct("<BH")
 _S_SIP_TAIL = struct.Struct("<BBBBBHBhH")       # GRIP_STATE .. FAULTFLAGS: 12 bytes
 
 
-def decode_sip(payload: bytes, has_latvel: bool = False) -> Sip:
+def decode_sip(payload: bytes) -> Sip:
     n = len(payload)
     if n >= 20 and payload[0] in SIP_TYPES:
         # fast path: struct for the fixed head, the sonar list and a complete tail
@@ -116,10 +116,10 @@ def decode_sip(payload: bytes, has_latvel: bool = False) -> Sip:
                 return s
             if n == end:
                 return s
-    return _decode_sip_fields(payload, has_latvel)
+    return _decode_sip_fields(payload)
 
 
-def _decode_sip_fields(payload: bytes, has_latvel: bool) -> Sip:
+def _decode_sip_fields(payload: bytes) -> Sip:
     r = FieldReader(payload)
     t = r.u8("type")
     if t not in SIP_TYPES:
@@ -136,15 +136,17 @@ def _decode_sip_fields(payload: bytes, has_latvel: bool) -> Sip:
         if not r.has(_SIZES[kind]):
             return s
         setattr(s, name, getattr(r, kind)(name))
-    tail = (("latvel", "i16"),) + _SIP_EXTRA if has_latvel else _SIP_EXTRA
-    for name, kind in tail:
+    # after FAULTFLAGS ARIA reads LATVEL, TEMPERATURE, STATE OF CHARGE, uC time
+    # and FLAGS3 in this order whenever bytes remain, whatever the model
+    # (processMotorPacket), so a firmware without lateral motion sends LATVEL 0
+    for name, kind in _SIP_EXTRA:
         if not r.has(_SIZES[kind]):
             break
         setattr(s, name, getattr(r, kind)(name))
     return s
 
 
-def build_sip(s: Sip, has_latvel: bool = False) -> bytes:
+def build_sip(s: Sip) -> bytes:
     """Payload of a standard SIP; tail fields stop at the first ``None``."""
     w = FieldWriter(bytes((SIP_MOVING if s.moving else SIP_STOPPED,)))
     w.u16(s.xpos & 0x7FFF).u16(s.ypos & 0x7FFF).i16(s.thpos).i16(s.l_vel).i16(s.r_vel)
@@ -152,7 +154,7 @@ def build_sip(s: Sip, has_latvel: bool = False) -> bytes:
     w.u8(len(s.sonars))
     for num, rng in s.sonars:
         w.u8(num).u16(rng)
-    tail = _SIP_TAIL + ((("latvel", "i16"),) if has_latvel else ()) + _SIP_EXTRA
+    tail = _SIP_TAIL + _SIP_EXTRA
     for name, kind in tail:
         v = getattr(s, name)
         if v is None:

@@ -231,7 +231,7 @@ class FwPeer:
         s = Sip(moving=bool(left or right), xpos=0, ypos=0, thpos=0, l_vel=int(left),
                 r_vel=int(right), battery_dv=125, stall_bumpers=0x0201, control=0, flags=1,
                 compass=0, sonars=[(3, 1500)], grip_state=0, anport=0, analog=0, digin=0xFF,
-                digout=0xFF, battery_x10=1251, charge_state=0,
+                digout=0xFF, battery_x10=125, charge_state=0,
                 rotvel=int(round(math.degrees((right - left) / self.track_mm) * 10)),
                 fault_flags=0)
         pkt = frame(build_sip(s))

@@ -19,6 +19,7 @@ from onboard.drivers import arcos_commands as C
 from onboard.drivers.arcos_packet import ARGINT, ARGNINT
 
 MC = lcmtypes.motion_cmd_t
+RS = lcmtypes.robot_state_t
 LS = lcmtypes.link_status_t
 
 
@@ -101,8 +102,13 @@ def test_handshake_over_pty_and_state(peer_pty):
         assert h.run_until(lambda: h.configs, 3)
         assert h.configs[-1].ticks_mm == 128 and h.configs[-1].rev_count == 16570
         assert h.configs[-1].robot_subclass == "p3dx-sh"
+        c = h.configs[-1]
+        assert c.configpac_received and (c.used_ticks_mm, c.used_rev_count) == (128, 16570)
+        assert (c.ticks_mm_source, c.rev_count_source, c.drift_factor_source) == (
+            (lcmtypes.firmware_config_t.SOURCE_FIRMWARE,) * 3)
+        assert h.run_until(lambda: h.states[-1].pose_source == RS.POSE_ENCODER, 2)
         s = h.states[-1]
-        assert s.battery_v == pytest.approx(125.1)
+        assert s.battery_v == pytest.approx(12.5)      # BATTERYX10 125 = 12.5 V
         assert s.stall_left and not s.stall_right
         assert s.front_bumpers == 1 and s.rear_bumpers == 0
         assert list(s.sonar_id) == [3] and s.sonar_range_m[0] == pytest.approx(1.5)

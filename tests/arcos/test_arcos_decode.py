@@ -46,12 +46,13 @@ def test_decode_sip_without_tail_and_with_extras():
     p = hand_sip(tail=False) + bytes([7, 8, 9, 10, 11]) + b"\x01"
     s = decode_sip(p)
     assert s.digout == 11 and s.battery_x10 is None
-    # optional extras after FAULTFLAGS: temperature, state of charge, uC time
-    p = hand_sip() + struct.pack("<bBI", -127, 80, 123456)
+    # optional extras after FAULTFLAGS, in ARIA's order whatever the model:
+    # LATVEL, temperature, state of charge, uC time
+    p = hand_sip() + struct.pack("<hbBI", 0, -127, 80, 123456)
     s = decode_sip(p)
-    assert (s.temperature, s.state_of_charge, s.uc_time, s.flags3) == (-127, 80, 123456, None)
-    # Seekur-style LATVEL before the extras
-    s = decode_sip(hand_sip() + struct.pack("<hb", -30, 25), has_latvel=True)
+    assert (s.latvel, s.temperature, s.state_of_charge, s.uc_time, s.flags3) == (
+        0, -127, 80, 123456, None)
+    s = decode_sip(hand_sip() + struct.pack("<hb", -30, 25))
     assert (s.latvel, s.temperature) == (-30, 25)
 
 
@@ -67,8 +68,8 @@ def test_decode_sip_errors_name_the_field():
 def test_sip_builder_round_trip():
     s = Sip(moving=False, xpos=1, ypos=2, thpos=-3, l_vel=4, r_vel=5, battery_dv=130,
             stall_bumpers=0, control=0, flags=1, compass=0, sonars=[(0, 5000)],
-            grip_state=0, anport=0, analog=0, digin=255, digout=255, battery_x10=1300,
-            charge_state=0, rotvel=15, fault_flags=0, temperature=-127)
+            grip_state=0, anport=0, analog=0, digin=255, digout=255, battery_x10=130,
+            charge_state=0, rotvel=15, fault_flags=0, latvel=0, temperature=-127)
     assert decode_sip(build_sip(s)) == s
     assert build_sip(decode_sip(hand_sip())) == hand_sip()
 
@@ -159,7 +160,7 @@ def test_sip_fast_path_equals_field_by_field_decoder():
                      sonars=[(rnd.randrange(32), rnd.randrange(65536)) for _ in range(ns)])
         p += bytes(rnd.randrange(256) for _ in range(rnd.choice([0, 0, 1, 2, 6, 10])))
         try:
-            slow = _decode_sip_fields(p, False)
+            slow = _decode_sip_fields(p)
         except PacketError:
             with pytest.raises(PacketError):
                 decode_sip(p)
