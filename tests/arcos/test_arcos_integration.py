@@ -178,12 +178,12 @@ def test_watchdog_stops_simulated_robot(sim, gt_url):
         fired = rig.d.watchdog_at - t_silent
         print(f"watchdog fired {fired * 1000:.0f} ms and the robot was at rest (< 1 cm/s) "
               f"{at_rest * 1000:.0f} ms after the host went silent")
+        # logic only: how soon, in wall time, is a benchmark figure
+        # (python -m bench bench_arcos_watchdog); the 0.6 s goal is checked in
+        # simulated time in test_arcos_sim_lockstep.py
         assert rig.d.counters["watchdog_stops"] == 1
         assert 0.5 <= fired                       # never before the window ends
-        # ESTOP then the simulated motors' own lag (first-order, ~80 ms time constant)
-        # and the 50 Hz ground-truth period; generous bound for a loaded machine
-        assert at_rest < fired + 0.6
-        assert at_rest <= 0.6 + 0.02    # the goal (0.6 s) plus one 50 Hz ground-truth period
+        assert rig.d.mode == MC.MODE_ESTOP        # the watchdog's action went out
     finally:
         rig.close()
 
