@@ -6,7 +6,10 @@ Per robot R<id>:
   identify -> publish ``R<id>_LANDMARKS`` -> solve the pose (prior: the last camera pose
   or the fused pose through the rig) -> publish ``R<id>_CAMERA_POSE`` -> fusion update;
 * ``R<id>_STATE`` (robot_state_t) odometry -> fusion prediction -> publish
-  ``R<id>_FUSED_POSE`` once per state message.
+  ``R<id>_FUSED_POSE`` once per state message. The odometry is the pose the
+  state names in ``pose_source`` (``mrobot_common.robot_pose``); a state with no
+  pose is counted (``Track.states_without_pose``) and skipped, and a change of
+  source starts a new odometry reference (no prediction across two frames).
 
 The asymmetric checkerboard of ``board.py`` fixes the labelling from each image alone
 (``Track.ident_by["checker"]``), so no initial pose is needed.  When it does not (the
@@ -34,6 +37,7 @@ from mrobot_common import channels
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                            setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.robot_pose import robot_pose
 from host.localizer import intrinsics as intrinsics_mod
 from host.localizer.board import THESIS_BOARD, Board
 from host.localizer.detect import DetectParams, detect_markers
@@ -79,6 +83,8 @@ class Track:
     ident_by: dict = field(default_factory=lambda: {"checker": 0, "prior": 0, "ambiguous": 0})
     last_v: float = 0.0
     last_w: float = 0.0
+    pose_source: int | None = None      # robot_state_t.POSE_* of the last state used
+    states_without_pose: int = 0
 
 
 class LocalizerCore:
@@ -134,7 +140,14 @@ class LocalizerCore:
         if rid is None:
             return
         tr = self.track(rid)
-        tr.filt.odometry(int(msg.utime), (msg.x_m, msg.y_m, msg.theta_rad))
+        pose = robot_pose(msg)
+        if pose is None:
+            tr.states_without_pose += 1
+            return
+        if pose[3] != tr.pose_source:
+            tr.pose_source = pose[3]
+            tr.filt.last_odom = None            # another frame: no delta across it
+        tr.filt.odometry(int(msg.utime), pose[:3])
         tr.last_v, tr.last_w = msg.v_mps, msg.omega_radps
         self.publish_fused(tr, int(msg.utime))
 

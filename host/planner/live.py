@@ -22,8 +22,11 @@ sent ``MODE_STOP``; states with non-finite fields or a robot id that does not
 match the channel are dropped and counted; a duplicate id in the team file is
 a configuration error (exit 2). On shutdown every known robot gets MODE_STOP.
 
-Frames: robot_state_t poses are each robot's own odometry, which starts at
-zero where the robot was switched on. A team entry gives the pose of that
+Frames: robot_state_t poses are each robot's own odometry (the daemon's encoder
+odometry or the firmware's, as ``pose_source`` states; read through
+``mrobot_common.robot_pose``), which starts at zero where the robot was switched on;
+a state that states no pose is dropped and counted like a non-finite one. A team
+entry gives the pose of that
 origin in the common frame (``start = [x_m, y_m, theta_deg]`` as in the
 launcher's team file, or ``x_m``/``y_m``/``theta_rad``); without it the identity
 is assumed (the robots' poses already share one frame, e.g. fused poses).
@@ -42,6 +45,7 @@ import numpy as np
 from mrobot_common import channels
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.robot_pose import robot_pose
 
 from . import avoidance, neighbours
 from .controller import control, guard_range, step_accelerations
@@ -179,10 +183,11 @@ class PlannerCore:
         if msg.robot_id != cid:
             self.count.id_mismatch += 1
             return
-        vals = (msg.x_m, msg.y_m, msg.theta_rad, msg.v_mps, msg.omega_radps)
-        if not all(math.isfinite(v) for v in vals):
+        pose = robot_pose(msg)
+        if pose is None or not (math.isfinite(msg.v_mps) and math.isfinite(msg.omega_radps)):
             self.count.bad_states += 1
             return
+        px, py, pth, _ = pose
         tr = self.tracks.get(cid)
         if tr is None:
             if self.fixed_team:
@@ -194,9 +199,9 @@ class PlannerCore:
             return
         ox, oy, oth = tr.entry.origin
         c, s = math.cos(oth), math.sin(oth)
-        tr.x = ox + c * msg.x_m - s * msg.y_m
-        tr.y = oy + s * msg.x_m + c * msg.y_m
-        tr.th = math.atan2(math.sin(msg.theta_rad + oth), math.cos(msg.theta_rad + oth))
+        tr.x = ox + c * px - s * py
+        tr.y = oy + s * px + c * py
+        tr.th = math.atan2(math.sin(pth + oth), math.cos(pth + oth))
         tr.v, tr.om, tr.utime = msg.v_mps, msg.omega_radps, msg.utime
         tr.received_at = self.clock.monotonic()
 

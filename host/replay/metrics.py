@@ -3,7 +3,7 @@ metrics from a recorded LCM log.
 
 Ground truth comes from ``SIM_GROUND_TRUTH`` (sim_ground_truth_t, one snapshot
 of every robot per message) when the log has it; otherwise from the robots'
-own ``R<id>_STATE`` poses, sampled every ``--dt`` seconds of log time (latest
+own ``R<id>_STATE`` poses (the pose each names in ``pose_source``), sampled every ``--dt`` seconds of log time (latest
 pose of each robot at each sample; a robot not yet heard is NaN and takes part
 in no pair). Radii come from ground truth, else ``--radius`` (default 0.3 m).
 
@@ -23,13 +23,14 @@ import numpy as np
 
 from host.planner import metrics as pm
 from host.replay import logread
+from mrobot_common.robot_pose import robot_pose
 
 
 def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0, counts=None):
     """Returns (t_s, ids, x, y, theta, radius, source) with arrays (samples, robots).
 
     A robot repeated within one ground-truth message keeps its first entry; a
-    state with non-finite pose fields is skipped; a robot whose last state is
+    state that states no pose (``pose_source``, non-finite fields) is skipped; a robot whose last state is
     older than ``stale_s`` at a sample is NaN there (it vanished). ``counts``
     (a dict) receives ``duplicate_ids``, ``bad_states`` and ``stale_samples``."""
     counts = {} if counts is None else counts
@@ -85,9 +86,9 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
         limit = t0 + int(round(s * dt * 1e6))
         while j < len(states) and states[j][0] <= limit:
             ut, rid, m = states[j]
-            vals = (m.x_m, m.y_m, m.theta_rad)
-            if all(math.isfinite(v) for v in vals):
-                cur[:, col[rid]] = vals
+            pose = robot_pose(m)
+            if pose is not None:
+                cur[:, col[rid]] = pose[:3]
                 last[col[rid]] = ut
             else:
                 counts["bad_states"] += 1
