@@ -86,4 +86,4 @@ def test_replay_metrics_take_the_stated_pose(tmp_path):
     assert len(x) >= 4                                           # robot 1: the firmware pose
     assert x[:, 0].tolist() == pytest.approx([0.1 * k for k in range(len(x))])
     assert all(math.isnan(v) for v in x[:, 1])                   # robot 2: never a pose
-    assert counts["bad_states"] == 5
+    assert counts["bad_states"] == len(x)                         # each one counted
