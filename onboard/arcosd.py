@@ -32,7 +32,7 @@ import sys
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import channels
+from mrobot_common import channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop,
                            run_main, setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
@@ -506,29 +506,36 @@ def build_parser() -> argparse.ArgumentParser:
         description="ARCOS motor-controller daemon: link, encoder odometry, LCM bridge.",
         epilog=EXIT_CODES_HELP + ". Example: python -m onboard.arcosd --robot-id 1 "
                "--port socket://127.0.0.1:8101")
-    p.add_argument("--robot-id", type=int, required=True, help="robot id (channel prefix R<id>_)")
+    p.add_argument("--robot-id", type=cliargs.int_range(0, channels.MAX_ROBOT_ID), required=True,
+                   help="robot id (channel prefix R<id>_)")
     p.add_argument("--port", required=True,
                    help="device path or pyserial URL: /dev/ttyS0, /dev/pts/3, socket://127.0.0.1:8101")
-    p.add_argument("--baud", type=int, default=9600, help="serial baud (default %(default)s)")
+    p.add_argument("--baud", type=cliargs.int_range(300, 4_000_000), default=9600,
+                   help="serial baud (default %(default)s)")
     p.add_argument("--model", default=None,
                    help="force the parameter table (p3dx, p3dx-sh, amigo, amigo-sh, patrolbot, "
                         "patrolbot-sh) instead of the subclass the firmware reports")
     d = Settings()
-    p.add_argument("--cmd-watchdog", type=float, default=d.cmd_watchdog_s, metavar="S",
+    p.add_argument("--cmd-watchdog", type=cliargs.float_range(0.0, 60.0, lo_open=True),
+                   default=d.cmd_watchdog_s, metavar="S",
                    help="stop when no fresh motion command for S seconds (default %(default)s; "
                         "the firmware's own watchdog is 2 s)")
     p.add_argument("--watchdog-action", choices=("estop", "stop"), default=d.watchdog_action,
                    help="what the command watchdog sends: ESTOP (stop at once, default) or "
                         "STOP (decelerate at the working deceleration)")
-    p.add_argument("--cmd-freshness", type=float, default=d.cmd_freshness_s, metavar="S",
+    p.add_argument("--cmd-freshness", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
+                   default=d.cmd_freshness_s, metavar="S",
                    help="ignore motion commands whose utime is older than S (default %(default)s)")
-    p.add_argument("--sip-timeout", type=float, default=d.sip_timeout_s, metavar="S",
+    p.add_argument("--sip-timeout", type=cliargs.float_range(0.0, 600.0, lo_open=True),
+                   default=d.sip_timeout_s, metavar="S",
                    help="reconnect when no SIP arrives for S seconds (default %(default)s)")
-    p.add_argument("--sync-timeout", type=float, default=d.sync_timeout_s, metavar="S",
+    p.add_argument("--sync-timeout", type=cliargs.float_range(0.0, 600.0, lo_open=True),
+                   default=d.sync_timeout_s, metavar="S",
                    help="wait per SYNC step (default %(default)s)")
-    p.add_argument("--reconnect-delay", type=float, default=d.reconnect_delay_s, metavar="S",
+    p.add_argument("--reconnect-delay", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
+                   default=d.reconnect_delay_s, metavar="S",
                    help="pause before reconnecting (default %(default)s)")
-    p.add_argument("--max-connect-failures", type=int, default=0, metavar="N",
+    p.add_argument("--max-connect-failures", type=cliargs.nonneg_int, default=0, metavar="N",
                    help="exit 1 after N consecutive failed connects (default 0 = retry forever)")
     add_lcm_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)

@@ -11,6 +11,7 @@ import logging
 import os
 import sys
 
+from mrobot_common import cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, Loop, run_main, setup_logging
 from sim.arcos.config import build_config, load_world, parse_delay, parse_starts
 from sim.arcos.models import MODELS
@@ -21,7 +22,8 @@ EPILOG = f"""\
 Each robot i gets its own pty (path printed; with --pty-dir also a symlink
 DIR/robot<i>) and its own TCP port BASE+i on 127.0.0.1 (MobileSim style; a
 client connects with pyserial URL socket://127.0.0.1:PORT). --tcp-port 0 picks
-free ports; --tcp-port -1 disables TCP. Startup output on stdout, one JSON
+free ports; --no-tcp serves ptys only. Default start poses: robot i at
+(0, i) m facing +x, side by side, so each can drive forward. Startup output on stdout, one JSON
 object per robot:
   {{"robot": 0, "name": "robot0", "model": "p3dx-sh", "pty": "/dev/pts/5",
     "tcp_port": 8101, "url": "socket://127.0.0.1:8101", ...}}
@@ -45,13 +47,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m sim.arcos", description="Pioneer ARCOS firmware simulator for N robots "
         "in one shared 2-D world.", epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--robots", type=int, default=None, metavar="N",
+    p.add_argument("--robots", type=cliargs.int_range(1, 10000), default=None, metavar="N",
                    help="number of robots (default: robots in --world, else 1)")
     p.add_argument("--models", default="", metavar="M1,M2,...",
                    help=f"model per robot, last one repeats; known: {', '.join(MODELS)} "
                         "(default p3dx-sh)")
-    p.add_argument("--tcp-port", type=int, default=8101, metavar="BASE",
-                   help="robot i listens on BASE+i (default 8101); 0 = free ports; -1 = no TCP")
+    p.add_argument("--tcp-port", type=cliargs.int_range(0, 65535), default=8101, metavar="BASE",
+                   help="robot i listens on BASE+i (default 8101); 0 = free ports")
+    p.add_argument("--no-tcp", action="store_true", help="serve ptys only")
     p.add_argument("--no-pty", action="store_true", help="serve TCP only")
     p.add_argument("--pty-dir", default=None, metavar="DIR",
                    help="also symlink each pty as DIR/robot<i> (DIR is created)")
@@ -61,39 +64,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", default=None, metavar="FILE.toml",
                    help="world file: walls, per-robot models, poses, radii, truth errors, faults")
     p.add_argument("--start", default=None, metavar="x,y,th;...",
-                   help="start poses in metres/degrees, ';'-separated (default: x = i metres)")
-    p.add_argument("--seed", type=int, default=0,
+                   help="start poses in metres/degrees, ';'-separated (default: robot i at "
+                        "(0, i) facing +x, side by side)")
+    p.add_argument("--seed", type=cliargs.nonneg_int, default=0,
                    help="seed for per-robot true calibration errors and noise (default 0)")
     p.add_argument("--ideal", action="store_true",
                    help="no true wheel/tick/track errors unless the world file sets them")
     p.add_argument("--startup-delay", default=None, metavar="S|LO-HI",
                    help="start-up response delay after ENABLE, seconds or a range drawn "
                         "per enable (default 0.5; thesis Ch. 2.6 measured 0.48-2.1)")
-    p.add_argument("--slip-noise", type=float, default=None, metavar="SD",
+    p.add_argument("--slip-noise", type=cliargs.float_range(0.0, 1.0), default=None, metavar="SD",
                    help="relative wheel-speed noise std-dev (default 0)")
-    p.add_argument("--sip-cycle", type=float, default=0.1, metavar="S",
+    p.add_argument("--sip-cycle", type=cliargs.float_range(0.01, 10.0), default=0.1, metavar="S",
                    help="SIP period (default 0.1 s)")
-    p.add_argument("--gt-rate", type=float, default=10.0, metavar="HZ",
+    p.add_argument("--gt-rate", type=cliargs.float_range(0.0, 1000.0, lo_open=True), default=10.0,
+                   metavar="HZ",
                    help="SIM_GROUND_TRUTH publishing rate (default 10 Hz)")
-    p.add_argument("--watchdog", type=float, default=2.0, metavar="S",
+    p.add_argument("--watchdog", type=cliargs.float_range(0.0, 60.0), default=2.0, metavar="S",
                    help="firmware watchdog: stop after S s without a client packet "
                         "(default 2.0; 0 disables)")
     p.add_argument("--watchdog-resume", action="store_true",
                    help="after a watchdog stop, resume the previous setpoint when packets "
                         "return (AROS manuals; default: stay stopped)")
-    p.add_argument("--physics-hz", type=float, default=100.0, help="physics rate (default 100)")
+    p.add_argument("--physics-hz", type=cliargs.float_range(10.0, 10000.0), default=100.0,
+                   help="physics rate, 10..10000 (default 100)")
     g = p.add_argument_group("fault knobs")
-    g.add_argument("--byte-loss", type=float, default=None, metavar="P",
+    g.add_argument("--byte-loss", type=cliargs.fraction, default=None, metavar="P",
                    help="probability each byte is lost (both directions)")
-    g.add_argument("--corrupt", type=float, default=None, metavar="P",
+    g.add_argument("--corrupt", type=cliargs.fraction, default=None, metavar="P",
                    help="probability an outgoing packet gets a bad checksum")
-    g.add_argument("--latency", type=float, default=None, metavar="S",
+    g.add_argument("--latency", type=cliargs.float_range(0.0, 60.0), default=None, metavar="S",
                    help="added latency, each way (s)")
-    g.add_argument("--jitter", type=float, default=None, metavar="S",
+    g.add_argument("--jitter", type=cliargs.float_range(0.0, 60.0), default=None, metavar="S",
                    help="extra uniform 0..S delay, each way (order kept)")
-    g.add_argument("--drop-link-at", type=float, default=None, metavar="T",
+    g.add_argument("--drop-link-at", type=cliargs.nonneg_float, default=None, metavar="T",
                    help="link silent in both directions from simulated time T (s)")
-    g.add_argument("--restore-after", type=float, default=None, metavar="S",
+    g.add_argument("--restore-after", type=cliargs.nonneg_float, default=None, metavar="S",
                    help="restore the dropped link S seconds later (default never)")
     g.add_argument("--fault-robots", default=None, metavar="I,J,...",
                    help="robots the fault knobs apply to (default all)")
@@ -102,18 +108,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args):
-    if args.robots is not None and args.robots < 1:
-        raise ConfigError(f"--robots must be >= 1, got {args.robots}")
-    for name in ("byte_loss", "corrupt"):
-        v = getattr(args, name)
-        if v is not None and not 0.0 <= v <= 1.0:
-            raise ConfigError(f"--{name.replace('_', '-')} must be in [0, 1], got {v}")
-    for name in ("latency", "jitter", "restore_after", "drop_link_at"):
-        v = getattr(args, name)
-        if v is not None and v < 0:
-            raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
-    if args.sip_cycle <= 0 or args.physics_hz <= 0 or args.watchdog < 0 or args.gt_rate <= 0:
-        raise ConfigError("--sip-cycle, --physics-hz and --gt-rate must be > 0, --watchdog >= 0")
     world = load_world(args.world) if args.world else None
     models = [m.strip() for m in args.models.split(",")] if args.models else []
     starts = parse_starts(args.start) if args.start else []
@@ -134,12 +128,15 @@ def config_from_args(args):
     cfg = build_config(
         n_robots=args.robots, models=models, world=world, starts=starts, seed=args.seed,
         defaults=common, truth_errors=not args.ideal,
-        tcp_base=None if args.tcp_port < 0 else args.tcp_port, pty=not args.no_pty,
+        tcp_base=None if args.no_tcp else args.tcp_port, pty=not args.no_pty,
         pty_dir=args.pty_dir, sip_cycle_s=args.sip_cycle, watchdog_s=args.watchdog,
         watchdog_resume=args.watchdog_resume,
         physics_hz=args.physics_hz, gt_hz=args.gt_rate, lcm_url=lcm_url)
     if not cfg.pty and cfg.tcp_base is None:
-        raise ConfigError("--no-pty with --tcp-port -1 leaves nothing to serve")
+        raise ConfigError("--no-pty with --no-tcp leaves nothing to serve")
+    if cfg.tcp_base and cfg.tcp_base + len(cfg.robots) - 1 > 65535:
+        raise ConfigError(f"--tcp-port {cfg.tcp_base}: robot {len(cfg.robots) - 1} would listen "
+                          f"on {cfg.tcp_base + len(cfg.robots) - 1} > 65535")
     targets = range(len(cfg.robots))
     if args.fault_robots:
         try:

@@ -76,8 +76,9 @@ def parse_delay(v, where="startup_delay_s") -> tuple:
         raise ConfigError(f"{where}: expected seconds or a range 'lo-hi', got {v!r}") from None
     if len(parts) == 1:
         parts = parts * 2
-    if len(parts) != 2 or parts[0] < 0 or parts[1] < parts[0]:
-        raise ConfigError(f"{where}: expected 0 <= lo <= hi, got {v!r}")
+    if len(parts) != 2 or not all(math.isfinite(v) for v in parts) or parts[0] < 0 \
+            or parts[1] < parts[0] or parts[1] > 60:
+        raise ConfigError(f"{where}: expected finite seconds 0 <= lo <= hi <= 60, got {v!r}")
     return (parts[0], parts[1])
 
 
@@ -97,28 +98,93 @@ def parse_starts(text: str) -> list:
     return out
 
 
+STR_KEYS = {"model", "name", "serial"}
+BOOL_KEYS = {"mobilesim"}
+NUMBER_KEYS = ROBOT_KEYS - STR_KEYS - BOOL_KEYS - {"start", "startup_delay_s"}
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _line_of(text: str, section: str, index: int, key: str) -> int | None:
+    """Line (1-based) of ``key`` in the ``index``-th ``[section]``/``[[section]]`` table."""
+    lines = text.splitlines()
+    seen, inside = -1, False
+    for n, line in enumerate(lines, 1):
+        t = line.strip()
+        if t.startswith("["):
+            name = t.strip("[]").strip()
+            inside = name == section and (seen := seen + 1) == index
+            continue
+        if inside and (t.split("=", 1)[0].strip() == key):
+            return n
+    return None
+
+
+def _where(path, text, section, index, key):
+    line = _line_of(text, section, index, key)
+    table = f"{section}[{index}]" if section == "robot" else section
+    return f"{path}:{line}:{table}.{key}" if line else f"{path}: {table}.{key}"
+
+
+def _check_table(path, text, section, index, table):
+    bad = set(table) - ROBOT_KEYS
+    if bad:
+        raise ConfigError(f"{path}: {section}{f'[{index}]' if section == 'robot' else ''}: "
+                          f"unknown key(s) {sorted(bad)} (known: {sorted(ROBOT_KEYS)})")
+    for key, v in table.items():
+        ok = (isinstance(v, str) if key in STR_KEYS else
+              isinstance(v, bool) if key in BOOL_KEYS else
+              _number(v) if key in NUMBER_KEYS else
+              isinstance(v, list) and len(v) in (2, 3) and all(_number(c) for c in v)
+              if key == "start" else
+              _number(v) or (isinstance(v, list) and len(v) == 2 and all(_number(c) for c in v)))
+        if not ok:
+            want = ("a string" if key in STR_KEYS else "true or false" if key in BOOL_KEYS
+                    else "[x, y, th_deg]" if key == "start"
+                    else "seconds or [lo, hi]" if key == "startup_delay_s" else "a finite number")
+            raise ConfigError(f"{_where(path, text, section, index, key)}: expected {want}, "
+                              f"got {v!r}")
+    if "model" in table:
+        try:
+            get_model(table["model"])
+        except KeyError as e:
+            raise ConfigError(f"{_where(path, text, section, index, 'model')}: "
+                              f"{e.args[0]}") from None
+
+
 def load_world(path: str) -> dict:
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            raw = fh.read()
     except OSError as e:
         raise ConfigError(f"world file {path}: {e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        raise ConfigError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x} at "
+                          f"offset {e.start}); a TOML world file must be UTF-8") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"world file {path}: {e}") from None
     unknown = set(data) - {"world", "defaults", "robot"}
     if unknown:
         raise ConfigError(f"world file {path}: unknown section(s) {sorted(unknown)}")
+    if not isinstance(data.get("robot", []), list):
+        raise ConfigError(f"{path}: robot must be a list of [[robot]] tables")
     walls = data.get("world", {}).get("walls", [])
+    if not isinstance(walls, list):
+        walls = [walls]
     for k, w in enumerate(walls):
-        if (not isinstance(w, list) or len(w) != 4
-                or not all(isinstance(c, (int, float)) for c in w)):
-            raise ConfigError(f"world file {path}: world.walls[{k}] must be [x1, y1, x2, y2]")
-    for where, table in [("defaults", data.get("defaults", {}))] + [
-            (f"robot[{k}]", r) for k, r in enumerate(data.get("robot", []))]:
-        bad = set(table) - ROBOT_KEYS
-        if bad:
-            raise ConfigError(f"world file {path}: {where}: unknown key(s) {sorted(bad)} "
-                              f"(known: {sorted(ROBOT_KEYS)})")
+        if not isinstance(w, list) or len(w) != 4 or not all(_number(c) for c in w):
+            raise ConfigError(f"{_where(path, text, 'world', 0, 'walls')}: walls[{k}] must be "
+                              f"[x1, y1, x2, y2] in metres, got {w!r}")
+    _check_table(path, text, "defaults", 0, data.get("defaults", {}))
+    for k, r in enumerate(data.get("robot", [])):
+        _check_table(path, text, "robot", k, r)
     return data
 
 
@@ -158,7 +224,8 @@ def build_config(n_robots=None, models=None, world=None, starts=None, seed=0,
             raise ConfigError(f"{where}: {err.args[0]}") from None
         draws = {k: float(rng.normal(0.0, TRUTH_SIGMA[k])) for k in TRUTH_KEYS}
         try:
-            start = tuple(float(v) for v in e.get("start", (1.0 * i, 0.0, 0.0)))
+            # default: side by side along y, all facing +x, so each can drive forward
+            start = tuple(float(v) for v in e.get("start", (0.0, 1.0 * i, 0.0)))
             if len(start) == 2:
                 start = start + (0.0,)
             if len(start) != 3:

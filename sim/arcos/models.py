@@ -99,6 +99,8 @@ MODELS: dict[str, RobotModel] = {
 
 
 def get_model(key: str) -> RobotModel:
+    if not isinstance(key, str):
+        raise KeyError(f"robot model must be a name, got {key!r} (known: {', '.join(MODELS)})")
     try:
         return MODELS[key.strip().lower()]
     except KeyError:

@@ -32,7 +32,7 @@ def gt_url(udpm_url):
 
 class Sim:
     def __init__(self, udpm_url, py_env, log_path, extra=(), tcp_port=0, transport="tcp"):
-        link = ["--tcp-port", str(tcp_port), "--no-pty"] if transport == "tcp" else ["--tcp-port", "-1"]
+        link = ["--tcp-port", str(tcp_port), "--no-pty"] if transport == "tcp" else ["--no-tcp"]
         self.transport = transport
         self.args = [sys.executable, "-m", "sim.arcos", "--robots", "1", *link,
                      "--ideal", "--start", "0,0,0", "--startup-delay", "0",

@@ -15,7 +15,7 @@ def test_hardware_tier_deselected_without_port(py_env):
 
 
 def test_hardware_tier_against_simulator_pty(py_env, tmp_path):
-    sim = subprocess.Popen([sys.executable, "-m", "sim.arcos", "--robots", "1", "--tcp-port", "-1",
+    sim = subprocess.Popen([sys.executable, "-m", "sim.arcos", "--robots", "1", "--no-tcp",
                             "--startup-delay", "0"], stdout=subprocess.PIPE, text=True,
                            env={k: v for k, v in py_env.items() if k != "LCM_DEFAULT_URL"})
     try:
