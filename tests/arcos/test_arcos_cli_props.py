@@ -14,6 +14,19 @@ FLOAT_OPTS = ["--cmd-watchdog", "--cmd-freshness", "--sip-timeout", "--sync-time
 INT_OPTS = ["--robot-id", "--baud", "--max-connect-failures"]
 
 
+
+@pytest.fixture(autouse=True, scope="module")
+def never_serve():
+    """An accepted bad value would start serving for ever: fail fast instead (exit 99)."""
+    import importlib
+    mod = importlib.import_module("onboard.arcosd")
+
+    def refuse(*a, **k):
+        raise SystemExit(99)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(mod.ArcosDaemon, "run", refuse)
+        yield
+
 @settings(max_examples=60, deadline=None)
 @given(st.sampled_from(FLOAT_OPTS + INT_OPTS), BAD_NUMBERS)
 def test_non_numbers_and_nan_rejected(opt, text):

@@ -13,6 +13,19 @@ FLOAT_OPTS = ["--sip-cycle", "--physics-hz", "--gt-rate", "--watchdog", "--laten
               "--slip-noise", "--byte-loss", "--corrupt", "--drop-link-at", "--restore-after"]
 
 
+
+@pytest.fixture(autouse=True, scope="module")
+def never_serve():
+    """An accepted bad value would start serving for ever: fail fast instead (exit 99)."""
+    import importlib
+    mod = importlib.import_module("sim.arcos.simulator")
+
+    def refuse(*a, **k):
+        raise SystemExit(99)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(mod.Simulator, "run", refuse)
+        yield
+
 @settings(max_examples=60, deadline=None)
 @given(st.sampled_from(FLOAT_OPTS), BAD_NUMBERS)
 def test_non_numbers_and_nan_rejected(opt, text):
