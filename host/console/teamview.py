@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from mrobot_common import channels
+from mrobot_common.robot_pose import robot_pose
 
 _R = 3  # decimals in snapshots (mm, mrad)
 
@@ -97,8 +98,11 @@ class TeamView:
             return
         ox, oy, oth = s.origin
         c, si = math.cos(oth), math.sin(oth)
-        s.state = {"x": ox + c * m.x_m - si * m.y_m, "y": oy + si * m.x_m + c * m.y_m,
-                   "th": _wrap(m.theta_rad + oth), "v": m.v_mps, "w": m.omega_radps,
+        # the pose the state names in pose_source (encoder odometry or the firmware's);
+        # none: NaN, shown as no pose
+        px, py, pth = (robot_pose(m) or (math.nan,) * 3)[:3]
+        s.state = {"x": ox + c * px - si * py, "y": oy + si * px + c * py,
+                   "th": _wrap(pth + oth), "v": m.v_mps, "w": m.omega_radps,
                    "battery_v": m.battery_v, "stall": bool(m.stall_left or m.stall_right),
                    "bumpers": bool(m.front_bumpers or m.rear_bumpers),
                    "motors": bool(m.motors_enabled), "link": m.link_state, "utime": m.utime}

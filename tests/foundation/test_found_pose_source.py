@@ -87,3 +87,14 @@ def test_replay_metrics_take_the_stated_pose(tmp_path):
     assert x[:, 0].tolist() == pytest.approx([0.1 * k for k in range(len(x))])
     assert all(math.isnan(v) for v in x[:, 1])                   # robot 2: never a pose
     assert counts["bad_states"] == len(x)                         # each one counted
+
+
+def test_console_team_view_shows_the_stated_pose():
+    from host.console.teamview import TeamView
+    clock = FakeClock()
+    bus = Bus(lcm.LCM("memq://"), clock.monotonic, clock.utime)
+    view = TeamView(bus, clock)
+    view._on_state("R1_STATE", state(RS.POSE_FIRMWARE, enc=(math.nan,) * 3, rid=1))
+    view._on_state("R2_STATE", state(RS.POSE_NONE, rid=2))
+    assert (view.robots[1].state["x"], view.robots[1].state["y"]) == (-3.0, 4.0)
+    assert math.isnan(view.robots[2].state["x"])          # no pose, not the NaN-free x_m
