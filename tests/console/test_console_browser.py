@@ -267,7 +267,10 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
         b.wait_for_function("document.getElementById('stop-status').textContent.includes('dead-man')",
                             timeout=6000)
         dt = time.monotonic() - t0
-        assert 0.8 < dt < 4.0, dt                    # timeout 1.0 s + check period + snapshot
+        # timeout 1.0 s after the last heartbeat, which came up to one heartbeat period (0.25 s)
+        # before the pause (more under load); + check period + snapshot. The exact rule is tested on a fake clock
+        # in test_console_control.py.
+        assert 0.5 < dt < 4.0, dt
         assert "dead-man" in b.inner_text("#events")
         time.sleep(2.5)
         v = truth.max_speed(time.monotonic() - 1.5)
