@@ -65,6 +65,10 @@ _TABLE = [
             "motion command: velocity, acceleration, wheel-speed mode or stop"),
     Channel("R{id}_CALIB_WRITE", "calibration_write_t", 0.0, True, "host",
             "write working calibration values"),
+    Channel("R{id}_CALIB_STATUS", "calibration_status_t", 0.0, True, "onboard.arcosd",
+            "saved calibration re-applied on connect: values, file, read-back state"),
+    Channel("R{id}_MOTOR_ENABLE", "motor_enable_t", 0.0, True, "host",
+            "motor power on/off, optionally with the empty standing command (Ch. 2.6)"),
     # per robot, camera and localisation
     Channel("R{id}_CAMERA_FRAME", "camera_frame_t", 10.0, False, "onboard.camerad",
             "compressed camera frame (not logged by default: large)"),

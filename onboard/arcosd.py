@@ -14,7 +14,11 @@ says so in ``robot_state_t.pose_source``), and bridges LCM:
   latest command wins, stale ones are ignored and counted, and a command
   watchdog stops the robot when no fresh command arrives in time;
 * writes calibration from ``R<id>_CALIB_WRITE`` (TICKSMM/DRIFTFACTOR/REVCOUNT)
-  and re-reads the CONFIGpac.
+  and re-reads the CONFIGpac;
+* re-applies the saved calibration of ``onboard.calibrate`` on every connect and
+  reports it on ``R<id>_CALIB_STATUS`` (onboard/calibration_store.py);
+* sends the empty standing command (VEL 0, RVEL 0) right after enabling the
+  motors (thesis Ch. 2.6), and switches the motors on ``R<id>_MOTOR_ENABLE``.
 
 Usage::
 
@@ -42,6 +46,8 @@ from onboard.drivers.arcos_link import (CLOSING, OPENING, SYNCING, ArcosLink, Li
 from onboard.drivers.arcos_params import UnknownRobotError, params_for
 from onboard.arcos_messages import config_key, config_message, state_message
 from onboard.arcos_sources import CalibrationSources, PoseSelector
+from onboard.calibration_store import Reapplier
+from onboard.calibration_store import default_dir as default_calib_dir
 from onboard.odometry import EncoderOdometry, SipPoseUnwrapper
 
 log = logging.getLogger("arcosd")
@@ -70,6 +76,8 @@ class Settings:
     model: str | None = None         # force a parameter table instead of the SYNC2 subclass
     default_max_v_mps: float = 0.5   # ACCEL mode limit when the command gives none
     default_max_omega_radps: float = 1.0
+    calib_dir: str | None = None     # saved calibration re-applied on connect (None: off)
+    standing_command: bool = True    # VEL 0 + RVEL 0 right after ENABLE 1 (Ch. 2.6)
 
 
 class ArcosDaemon:
@@ -89,6 +97,10 @@ class ArcosDaemon:
         self.ch_link = channels.channel("LINK", robot_id)
         self.ch_cmd = channels.channel("MOTION_CMD", robot_id)
         self.ch_calib = channels.channel("CALIB_WRITE", robot_id)
+        self.ch_calib_status = channels.channel("CALIB_STATUS", robot_id)
+        self.ch_motors = channels.channel("MOTOR_ENABLE", robot_id)
+        self.reapplier = (Reapplier(self.settings.calib_dir, robot_id)
+                          if self.settings.calib_dir else None)
         self.transport = None
         self.link: ArcosLink | None = None
         self.odo = EncoderOdometry()
@@ -120,13 +132,16 @@ class ArcosDaemon:
         self._last_cmd = None            # (seq, utime)
         self.counters = dict(cmd_accepted=0, cmd_stale=0, cmd_seq_rejected=0,
                              cmd_wrong_robot=0, cmd_bad_mode=0, watchdog_stops=0,
-                             calib_writes=0, calib_rejected=0, states=0)
+                             calib_writes=0, calib_rejected=0, states=0,
+                             standing_commands=0, motor_requests=0, motor_rejected=0)
 
     # -- lifecycle ---------------------------------------------------------
     def start(self):
         self.bus.subscribe(self.ch_cmd, self._guard(self._on_motion_cmd), MC)
         self.bus.subscribe(self.ch_calib, self._guard(self._on_calib_write),
                            lcmtypes.calibration_write_t)
+        self.bus.subscribe(self.ch_motors, self._guard(self._on_motor_enable),
+                           lcmtypes.motor_enable_t)
         self.loop.add_reader(self.bus.fileno(), lambda: self.bus.drain(0))
         self.loop.call_every(self.settings.cycle_s, self._guard(self._on_cycle))
         self.loop.call_every(self.settings.link_publish_s, self._guard(self._publish_link))
@@ -273,7 +288,22 @@ class ArcosDaemon:
             self._said_motors = True
             log.info("motors were already enabled at OPEN, before ENABLE 1 (MobileSim and "
                      "AMRISim do this; ARCOS starts with them disabled)")
+        if self.settings.standing_command and self.link.enable_motors:
+            self._send_standing_command()
+        if self.reapplier is not None:
+            self._publish_calib_status(self.reapplier.on_connect(self.connects))
         self._set_state(LS.STATE_UP)
+
+    def _send_standing_command(self):
+        """Thesis Ch. 2.6: an empty motion command right after ENABLE lets the
+        controller's start-up response delay run out before the first real command."""
+        self.link.send(cmds.vel(0) + cmds.rvel(0))
+        self.counters["standing_commands"] += 1
+
+    def _publish_calib_status(self, status):
+        if status is not None:
+            status.utime = self.clock.utime()
+            self.bus.publish(self.ch_calib_status, status)
 
     def _link_state(self) -> int:
         if self.link is None:
@@ -331,6 +361,13 @@ class ArcosDaemon:
         self.odo.calib = res.calibration
         m = config_message(self.robot_id, c, self.link.identity if self.link else None, res)
         key = config_key(m)
+        if c is not None and self.reapplier is not None and self.link is not None:
+            out, status = self.reapplier.on_config(c)
+            if out:
+                self.link.send(out)
+            if out or self.reapplier.awaiting_readback:
+                self.link.request_config()
+            self._publish_calib_status(status)
         if key != self._last_fw_config:
             self._last_fw_config = key
             m.utime = self.clock.utime()
@@ -495,6 +532,22 @@ class ArcosDaemon:
         except LinkDown as e:
             self._drop(str(e))
 
+    def _on_motor_enable(self, ch, msg):
+        c = self.counters
+        age = self.clock.time() - msg.utime / 1e6
+        if (msg.robot_id != self.robot_id or msg.utime <= 0 or age > self.settings.cmd_freshness_s
+                or self.link is None or not self.link.up):
+            c["motor_rejected"] += 1
+            return
+        c["motor_requests"] += 1
+        self._stop_motion_state()
+        try:
+            self.link.send(cmds.enable(bool(msg.enable)))
+            if msg.enable and msg.standing_command:
+                self._send_standing_command()
+        except LinkDown as e:
+            self._drop(str(e))
+
 
 # ---------------------------------------------------------------------------
 # command line
@@ -537,6 +590,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pause before reconnecting (default %(default)s)")
     p.add_argument("--max-connect-failures", type=cliargs.nonneg_int, default=0, metavar="N",
                    help="exit 1 after N consecutive failed connects (default 0 = retry forever)")
+    p.add_argument("--calib-dir", default=None, metavar="DIR",
+                   help="saved calibrations (robot<ID>.toml of python -m onboard.calibrate), "
+                        "re-applied on every connect (default $MROBOT_CALIB_DIR, else "
+                        "~/.local/state/mrobot/calibration)")
+    p.add_argument("--no-saved-calibration", action="store_true",
+                   help="do not re-apply the saved calibration")
+    p.add_argument("--no-standing-command", action="store_true",
+                   help="do not send the empty standing command (VEL 0, RVEL 0) after enabling "
+                        "the motors (thesis Ch. 2.6; only to reproduce the start-up delay)")
     add_lcm_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -563,7 +625,10 @@ def settings_from_args(args) -> Settings:
                     reconnect_delay_s=args.reconnect_delay,
                     max_connect_failures=args.max_connect_failures, baud=args.baud,
                     watchdog_action=args.watchdog_action,
-                    model=args.model)
+                    model=args.model,
+                    calib_dir=None if args.no_saved_calibration else
+                    str(args.calib_dir or default_calib_dir()),
+                    standing_command=not args.no_standing_command)
 
 
 def main(argv=None) -> int:

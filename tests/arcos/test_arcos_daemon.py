@@ -27,8 +27,10 @@ class Harness:
     def __init__(self, url, **kw):
         self.lc = lcm.LCM("memq://")
         self.bus = Bus(self.lc)
+        # standing_command off: these tests check the first VEL on the wire (the
+        # standing command after ENABLE is tested in tests/calib)
         opts = dict(cycle_s=0.05, sync_timeout_s=0.4, reconnect_delay_s=0.1, sip_timeout_s=0.6,
-                    config_timeout_s=0.3, max_sync_attempts=50)
+                    config_timeout_s=0.3, max_sync_attempts=50, standing_command=False)
         opts.update(kw)
         self.d = ArcosDaemon(self.bus, 1, url, settings=Settings(**opts))
         self.states, self.links, self.configs = [], [], []

@@ -46,7 +46,7 @@ def test_message_conventions(path):
 
 
 def test_every_command_carries_auth():
-    for name in ("motion_cmd_t", "calibration_write_t", "operator_cmd_t"):
+    for name in ("motion_cmd_t", "calibration_write_t", "operator_cmd_t", "motor_enable_t"):
         msg = lcmtypes.by_name(name)()
         assert isinstance(msg.auth, lcmtypes.auth_t)
         assert len(msg.auth.mac) == 32

@@ -1,0 +1,242 @@
+"""The LCM side of ``onboard.arcosd`` for tools that drive one robot (calibration,
+motion tests): the latest state and firmware configuration, commands, and the
+motion primitives the Ch. 2 procedures need.
+
+Every command goes out through one small function per message type
+(:func:`publish_motion_cmd`, :func:`publish_calib_write`, :func:`publish_motor_enable`),
+the single place a message signer wraps.
+
+Waiting is done by :meth:`ArcosClient.pump`: by default a select on the LCM fd; a test
+injects its own (e.g. one that also steps a simulator on a fake clock). Motion is
+commanded as continuous velocity set-points, one per SIP (thesis Ch. 2.7), so a tool
+that stops hearing ``R<id>_STATE`` stops commanding and arcosd's command watchdog
+stops the robot.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import select
+from collections import deque
+
+import lcmtypes
+from mrobot_common import channels
+from mrobot_common.daemon import Clock, LinkError
+
+log = logging.getLogger(__name__)
+
+MC = lcmtypes.motion_cmd_t
+#: how long the robot keeps moving after a set-point change (SIP period + motor lag):
+#: the run primitives stop this much early so they end close to the goal
+LAG_S = 0.2
+
+
+def publish_motion_cmd(bus, channel: str, msg) -> None:
+    bus.publish(channel, msg)
+
+
+def publish_calib_write(bus, channel: str, msg) -> None:
+    bus.publish(channel, msg)
+
+
+def publish_motor_enable(bus, channel: str, msg) -> None:
+    bus.publish(channel, msg)
+
+
+class RunAborted(Exception):
+    """A motion run could not be completed (timeout); the robot has been told to stop."""
+
+
+class ArcosClient:
+    def __init__(self, bus, robot_id: int, clock: Clock | None = None, pump=None,
+                 state_timeout_s: float = 1.5):
+        self.bus = bus
+        self.robot_id = channels.check_robot_id(robot_id)
+        self.clock = clock or Clock()
+        self._pump = pump
+        self.state_timeout_s = state_timeout_s
+        self.ch = {k: channels.channel(k, robot_id) for k in
+                   ("STATE", "FW_CONFIG", "LINK", "CALIB_STATUS", "MOTION_CMD", "CALIB_WRITE",
+                    "MOTOR_ENABLE")}
+        self.state = None
+        self.config = None
+        self.link = None
+        self.calib_status = None
+        self._heading_prev = None
+        self.turned_rad = 0.0
+        self._queue: deque = deque(maxlen=200)
+        self.states_received = 0
+        bus.subscribe(self.ch["STATE"], self._on_state, lcmtypes.robot_state_t)
+        bus.subscribe(self.ch["FW_CONFIG"], lambda c, m: setattr(self, "config", m),
+                      lcmtypes.firmware_config_t)
+        bus.subscribe(self.ch["LINK"], lambda c, m: setattr(self, "link", m), lcmtypes.link_status_t)
+        bus.subscribe(self.ch["CALIB_STATUS"], lambda c, m: setattr(self, "calib_status", m),
+                      lcmtypes.calibration_status_t)
+
+    # -- receiving -----------------------------------------------------------
+    def _on_state(self, ch, m):
+        self.state = m
+        self.states_received += 1
+        self._queue.append(m)
+
+    def pump(self, timeout: float = 0.05):
+        if self._pump is not None:
+            self._pump(timeout)
+            return
+        ready, _, _ = select.select([self.bus.fileno()], [], [], max(0.0, timeout))
+        if ready:
+            self.bus.drain(0)
+
+    def wait_for(self, cond, timeout: float, what: str):
+        end = self.clock.monotonic() + timeout
+        while not cond():
+            if self.clock.monotonic() >= end:
+                raise LinkError(f"robot {self.robot_id}: no {what} within {timeout:g} s")
+            self.pump(0.05)
+
+    def wait_connected(self, timeout: float = 10.0):
+        """Until arcosd publishes states and the firmware configuration."""
+        self.wait_for(lambda: self.state is not None and self.config is not None, timeout,
+                      f"{self.ch['STATE']} and {self.ch['FW_CONFIG']} (is onboard.arcosd running "
+                      f"and connected to the robot?)")
+
+    def take_states(self) -> list:
+        """States received since the last call; waits for at least one."""
+        if not self._queue:
+            self.wait_for(lambda: bool(self._queue), self.state_timeout_s,
+                          f"{self.ch['STATE']} (link lost?)")
+        out = list(self._queue)
+        self._queue.clear()
+        return out
+
+    def discard_states(self):
+        self._queue.clear()
+
+    # -- commands --------------------------------------------------------------
+    def _stamp(self, msg):
+        msg.utime = self.clock.utime()
+        msg.robot_id = self.robot_id
+        return msg
+
+    def velocity(self, v_mps: float, omega_radps: float):
+        m = self._stamp(MC())
+        m.mode, m.v_mps, m.omega_radps = MC.MODE_VELOCITY, float(v_mps), float(omega_radps)
+        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m)
+
+    def stop(self):
+        m = self._stamp(MC())
+        m.mode = MC.MODE_STOP
+        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m)
+
+    def calibration_values(self) -> dict:
+        c = self.config
+        return {"ticks_mm": c.ticks_mm, "drift_factor": c.drift_factor, "rev_count": c.rev_count}
+
+    def write_calibration(self, values: dict, timeout: float = 6.0, tries: int = 3):
+        """Write working values (only those given) and wait for the CONFIGpac read-back."""
+        def confirmed():
+            return self.config is not None and all(
+                getattr(self.config, k) == v for k, v in values.items())
+        if confirmed():
+            return
+        for attempt in range(tries):
+            m = self._stamp(lcmtypes.calibration_write_t())
+            for k, v in values.items():
+                setattr(m, "set_" + k, True)
+                setattr(m, k, int(v))
+            publish_calib_write(self.bus, self.ch["CALIB_WRITE"], m)
+            try:
+                self.wait_for(confirmed, timeout / tries, "CONFIGpac read-back of the calibration")
+                return
+            except LinkError:
+                log.warning("calibration write %s not read back yet (try %d of %d)",
+                            values, attempt + 1, tries)
+        raise LinkError(f"robot {self.robot_id}: calibration {values} not confirmed by "
+                        f"{self.ch['FW_CONFIG']} within {timeout:g} s")
+
+    def set_motors(self, enable: bool, standing_command: bool, timeout: float = 4.0):
+        """Switch the motors (ENABLE) through arcosd; wait for the SIP to show it."""
+        m = self._stamp(lcmtypes.motor_enable_t())
+        m.enable, m.standing_command = bool(enable), bool(standing_command)
+        publish_motor_enable(self.bus, self.ch["MOTOR_ENABLE"], m)
+        self.discard_states()
+        self.wait_for(lambda: bool(self._queue) and self._queue[-1].motors_enabled == bool(enable),
+                      timeout, f"motors {'on' if enable else 'off'} in {self.ch['STATE']}")
+
+    # -- motion primitives -------------------------------------------------------
+    def wait_at_rest(self, timeout: float = 10.0, samples: int = 4, v_eps_mps: float = 0.0015,
+                     w_eps_radps: float = math.radians(0.3)):
+        """Until ``samples`` consecutive states show no motion; returns the last one."""
+        end = self.clock.monotonic() + timeout
+        quiet = 0
+        while True:
+            for st in self.take_states():
+                self.track_heading(st)
+                moving = abs(st.v_mps) > v_eps_mps or abs(st.omega_radps) > w_eps_radps
+                quiet = 0 if moving else quiet + 1
+                if quiet >= samples:
+                    return st
+            if self.clock.monotonic() > end:
+                raise RunAborted(f"robot {self.robot_id} not at rest after {timeout:g} s")
+
+    def servo(self, step, timeout: float):
+        """Call ``step(state)`` on every state; it returns (v m/s, omega rad/s) to send,
+        or None when done. Sends STOP at the end (or on a timeout / lost link)."""
+        end = self.clock.monotonic() + timeout
+        try:
+            while True:
+                for st in self.take_states():
+                    cmd = step(st)
+                    if cmd is None:
+                        return st
+                    self.velocity(*cmd)
+                if self.clock.monotonic() > end:
+                    raise RunAborted(f"robot {self.robot_id}: run not finished in {timeout:g} s")
+        finally:
+            self.stop()
+
+    def drive_straight(self, distance_mm: float, speed_mmps: float, accel_mmps2: float,
+                       min_speed_mmps: float = 10.0, timeout: float | None = None,
+                       lag_s: float = LAG_S):
+        """Drive forward ``distance_mm`` by the odometry (RVEL 0) and stop there;
+        returns the last state."""
+        start = None
+        timeout = timeout or 10.0 + 3.0 * distance_mm / speed_mmps
+
+        def step(st):
+            nonlocal start
+            if start is None:
+                start = st
+            c, s = math.cos(start.theta_rad), math.sin(start.theta_rad)
+            done = ((st.x_m - start.x_m) * c + (st.y_m - start.y_m) * s) * 1000.0
+            rem = distance_mm - done - abs(st.v_mps) * 1000.0 * lag_s   # travel still to come
+            if rem <= 1.0:
+                return None
+            v = max(min_speed_mmps, min(speed_mmps, math.sqrt(2.0 * accel_mmps2 * rem)))
+            return v / 1000.0, 0.0
+        return self.servo(step, timeout)
+
+    def turn(self, angle_rad: float, speed_radps: float, accel_radps2: float,
+             min_speed_radps: float = math.radians(3.0), timeout: float | None = None,
+             lag_s: float = LAG_S):
+        """Turn in place by ``angle_rad`` (+ CCW) by the odometry and stop there; returns
+        the last state. ``self.turned_rad`` is the odometry's turn so far (unwrapped), kept
+        up to date by :meth:`track_heading` afterwards."""
+        self._heading_prev, self.turned_rad = None, 0.0
+        sign = 1.0 if angle_rad >= 0 else -1.0
+        timeout = timeout or 10.0 + 3.0 * abs(angle_rad) / speed_radps
+
+        def step(st):
+            self.track_heading(st)
+            rem = abs(angle_rad) - sign * self.turned_rad - abs(st.omega_radps) * lag_s
+            if rem <= math.radians(0.05):
+                return None
+            w = max(min_speed_radps, min(speed_radps, math.sqrt(2.0 * accel_radps2 * rem)))
+            return 0.0, sign * w
+        return self.servo(step, timeout)
+
+    def track_heading(self, st):
+        """Accumulate the odometry heading change of ``st`` into ``turned_rad``."""
+        if self._heading_prev is not None:
+            self.turned_rad += math.remainder(st.theta_rad - self._heading_prev, 2 * math.pi)
+        self._heading_prev = st.theta_rad
