@@ -49,12 +49,13 @@ class RunAborted(Exception):
 
 class ArcosClient:
     def __init__(self, bus, robot_id: int, clock: Clock | None = None, pump=None,
-                 state_timeout_s: float = 1.5):
+                 state_timeout_s: float = 1.5, connect_timeout_s: float = 10.0):
         self.bus = bus
         self.robot_id = channels.check_robot_id(robot_id)
         self.clock = clock or Clock()
         self._pump = pump
         self.state_timeout_s = state_timeout_s
+        self.connect_timeout_s = connect_timeout_s
         self.ch = {k: channels.channel(k, robot_id) for k in
                    ("STATE", "FW_CONFIG", "LINK", "CALIB_STATUS", "MOTION_CMD", "CALIB_WRITE",
                     "MOTOR_ENABLE")}
@@ -87,18 +88,37 @@ class ArcosClient:
         if ready:
             self.bus.drain(0)
 
-    def wait_for(self, cond, timeout: float, what: str):
+    def wait(self, cond, timeout: float) -> bool:
+        """Pump until ``cond()``; False on the timeout."""
         end = self.clock.monotonic() + timeout
         while not cond():
             if self.clock.monotonic() >= end:
-                raise LinkError(f"robot {self.robot_id}: no {what} within {timeout:g} s")
+                return False
             self.pump(0.05)
+        return True
 
-    def wait_connected(self, timeout: float = 10.0):
-        """Until arcosd publishes states and the firmware configuration."""
-        self.wait_for(lambda: self.state is not None and self.config is not None, timeout,
-                      f"{self.ch['STATE']} and {self.ch['FW_CONFIG']} (is onboard.arcosd running "
-                      f"and connected to the robot?)")
+    def wait_for(self, cond, timeout: float, what: str):
+        if not self.wait(cond, timeout):
+            raise LinkError(f"robot {self.robot_id}: no {what} within {timeout:g} s")
+
+    def wait_connected(self, timeout: float | None = None, ask_every_s: float = 1.0):
+        """Until arcosd publishes states and the firmware configuration. arcosd publishes
+        ``R<id>_FW_CONFIG`` only when it changes, so a calibration read-back (a
+        ``R<id>_CALIB_WRITE`` that sets nothing) is requested while it is missing."""
+        timeout = self.connect_timeout_s if timeout is None else timeout
+        end = self.clock.monotonic() + timeout
+        ready = lambda: self.state is not None and self.config is not None  # noqa: E731
+        while not self.wait(ready, min(ask_every_s, max(0.0, end - self.clock.monotonic()))):
+            if self.clock.monotonic() >= end:
+                raise LinkError(f"robot {self.robot_id}: no {self.ch['STATE']} and "
+                                f"{self.ch['FW_CONFIG']} within {timeout:g} s (is onboard.arcosd "
+                                f"running and connected to the robot?)")
+            if self.state is not None:
+                self.request_config()
+
+    def request_config(self):
+        """Ask arcosd for a CONFIGpac read-back (published on R<id>_FW_CONFIG)."""
+        publish_calib_write(self.bus, self.ch["CALIB_WRITE"], self._stamp(lcmtypes.calibration_write_t()))
 
     def take_states(self) -> list:
         """States received since the last call; waits for at least one."""

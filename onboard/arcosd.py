@@ -132,7 +132,7 @@ class ArcosDaemon:
         self._last_cmd = None            # (seq, utime)
         self.counters = dict(cmd_accepted=0, cmd_stale=0, cmd_seq_rejected=0,
                              cmd_wrong_robot=0, cmd_bad_mode=0, watchdog_stops=0,
-                             calib_writes=0, calib_rejected=0, states=0,
+                             calib_writes=0, calib_rejected=0, calib_reads=0, states=0,
                              standing_commands=0, motor_requests=0, motor_rejected=0)
 
     # -- lifecycle ---------------------------------------------------------
@@ -523,7 +523,10 @@ class ArcosDaemon:
             out += cmds.driftfactor(msg.drift_factor)
         if msg.set_rev_count:
             out += cmds.revcount(msg.rev_count)
-        if not out:
+        if not out:                  # nothing to write: a read-back request; the next
+            c["calib_reads"] += 1    # CONFIGpac is published even if unchanged
+            self._last_fw_config = None
+            self.link.request_config()
             return
         c["calib_writes"] += 1
         try:

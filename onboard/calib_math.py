@@ -42,7 +42,8 @@ straight, under 0.9 deg per 180 deg): a straight run of length ``S`` is scaled t
 3 m: the along-track error grows with the distance, ``(S - s) * 3000 / S``; the drift
 grows with its square, the lateral offset of an arc of curvature ``(TH - th) / S`` at
 3 m, ``(TH - th) / S * 3000**2 / 2``; the linear error is their hypotenuse (the end
-point error after 3 m). A turn's error is ``(TH - th) * 180 / |th|`` degrees.
+point error after 3 m). A turn's error is ``(|TH| - |th|) * 180 / |th|`` degrees
+(negative: the robot turns short).
 
 The three values are integers in the firmware. TicksMM's step is ``1/TicksMM`` of the
 distance (0.78 % on a P3-DX, 128 ticks/mm): a robot whose true ticks per mm lie near a
@@ -149,10 +150,10 @@ def straight_errors(odo: Delta, true: Delta) -> StraightErrors:
 
 
 def rotation_error_deg_per_180(odo_th: float, true_th: float) -> float:
-    """+ = the robot turned farther than the odometry says."""
+    """+ = the robot turned farther than the odometry says, - = it turned short."""
     if odo_th == 0:
         raise ValueError("no turn in the odometry")
-    return math.degrees(true_th - odo_th) * 180.0 / abs(math.degrees(odo_th))
+    return math.degrees(abs(true_th) - abs(odo_th)) * 180.0 / abs(math.degrees(odo_th))
 
 
 def ticks_mm_floor(true_ticks_mm: float) -> float:

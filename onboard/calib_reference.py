@@ -145,7 +145,7 @@ class OperatorReference:
         what = ("the point between the drive wheels and the robot's heading (a line along "
                 "its side)" if kind == STRAIGHT else "the robot's heading (a line along its side)")
         while True:
-            a = self.ask(f"{label}: mark {what} on the floor, then press Enter (q = quit): ")
+            a = self.ask(f"  mark {what} on the floor, then press Enter (q = quit): ")
             if a.lower() in ("q", "quit"):
                 raise OperatorQuit("quit by the operator")
             if a == "":
@@ -171,7 +171,7 @@ class OperatorReference:
                 self.say(f"  {a!r} is not a finite number")
                 continue
             if not lo <= v <= hi:
-                self.say(f"  {v:g} is not plausible for this run (expected {lo:g} .. {hi:g}); "
+                self.say(f"  {v:g} is not plausible for this run (expected {lo:.0f} .. {hi:.0f}); "
                          f"measure again, or r to redo the run")
                 continue
             return v

@@ -86,6 +86,7 @@ class Calibrator:
         self.values: dict = {}
         self.start_values: dict = {}
         self.runs: list = []
+        self.limit = ""
 
     # -- one run ---------------------------------------------------------------
     def _limits(self):
@@ -181,10 +182,15 @@ class Calibrator:
                 side = "right" if e.drift_mm_per_3m < 0 else "left"
                 written = self._write("drift_factor", new, f"drifts {side}")
         elif purpose == "TicksMM" and abs(e.distance_mm_per_3m) > tol:
-            new = cm.to_int("ticks_mm", cm.ticks_mm_exact(v["ticks_mm"], odo, true))
+            exact = cm.ticks_mm_exact(v["ticks_mm"], odo, true)
+            new = cm.to_int("ticks_mm", exact)
             if new != v["ticks_mm"]:
                 how = "falls short" if e.distance_mm_per_3m < 0 else "goes too far"
                 written = self._write("ticks_mm", new, how)
+            elif abs(e.distance_mm_per_3m) >= self.o.linear_bound_mm:
+                self.limit = (f"TicksMM resolution: {new} is the nearest integer to {exact:.2f}, "
+                              f"which leaves {cm.ticks_mm_floor(exact):.1f} mm per 3 m")
+                self.say(f"    {self.limit}")
         self._record(values_before, it, n, STRAIGHT, purpose, odo, true, e.as_dict(), written)
         return e, written
 
@@ -221,8 +227,8 @@ class Calibrator:
             if max(abs(r2), abs(r4)) > o.margin * o.rotation_bound_deg:
                 new = cm.to_int("rev_count", (x2 + x4) / 2.0)
                 if new != self.values["rev_count"]:
-                    w4 = self._write("rev_count", new, "turns short" if (r2 + r4) < 0 else
-                                     "turns too far")
+                    w4 = self._write("rev_count", new, "turns short"
+                                     if new > self.values["rev_count"] else "turns too far")
                     self.runs[-1]["written"] = w4
             residual = {
                 "linear_mm_per_3m": max(e1.linear_mm_per_3m, e3.linear_mm_per_3m),
@@ -233,9 +239,9 @@ class Calibrator:
                   and abs(residual["rotation_deg_per_180"]) < o.rotation_bound_deg)
             if not (w1 or w3 or w4):
                 within = ok
-                reason = ("within the bounds" if ok else
+                reason = ("within the bounds" if ok else self.limit or
                           "no correction changes an integer value any more, but the errors exceed "
-                          "the bounds (TicksMM resolution or measurement noise)")
+                          "the bounds (measurement noise?)")
                 break
         else:
             reason = f"corrections still needed after {o.max_iterations} iterations"
@@ -315,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera: R<id>_CAMERA_POSE through the rig (default) or R<id>_FUSED_POSE")
     g.add_argument("--fixes", type=cliargs.int_range(1, 1000), default=10, metavar="N",
                    help="camera: fixes averaged at rest (default %(default)s)")
+    p.add_argument("--connect-timeout", type=cliargs.positive_float, default=10.0, metavar="S",
+                   help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
+                        "(default %(default)s)")
     add_lcm_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -351,7 +360,7 @@ def main(argv=None) -> int:
         calib_dir = args.calib_dir or store.default_dir()
         clock = Clock()
         bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-        client = ArcosClient(bus, args.robot_id, clock)
+        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout)
         ref = make_reference(args, client)
         cal = Calibrator(client, ref, opts)
         try:

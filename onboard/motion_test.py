@@ -390,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "%(default)s)")
     g.add_argument("--step-timeout", type=cliargs.float_range(1.0, 60.0), default=6.0,
                    metavar="S", help="give up waiting for motion after S (default %(default)s)")
+    p.add_argument("--connect-timeout", type=cliargs.positive_float, default=10.0, metavar="S",
+                   help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
+                        "(default %(default)s)")
     add_lcm_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -423,7 +426,7 @@ def main(argv=None) -> int:
             raise ConfigError(f"--out {args.out}: {e.strerror or e}") from None
         clock = Clock()
         bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-        client = ArcosClient(bus, args.robot_id, clock)
+        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout)
         truth = Truth(bus, args.robot_id if args.sim_index is None else args.sim_index)
         try:
             summary, files = run_test(client, args.test, args.out, truth=truth,
