@@ -14,7 +14,6 @@ the run and :meth:`finish` after it, which returns the true displacement as a
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 
@@ -196,7 +195,3 @@ class OperatorReference:
         if a == REDO:
             return REDO
         return Delta(0.0, 0.0, math.radians(a))
-
-
-def stdin_is_terminal() -> bool:
-    return sys.stdin is not None and sys.stdin.isatty()

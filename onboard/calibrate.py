@@ -96,9 +96,11 @@ class Calibrator:
         return a, alpha
 
     def _measure(self, kind: str, label: str, sign: float = 1.0):
-        """Drive one run and return (odometry Delta, true Delta); redoes on request."""
+        """Drive one run and return (odometry Delta, true Delta). Repeats the run when the
+        reference asks (``r``) or the measurement is unusable, and after a lost link."""
         o = self.o
-        for attempt in range(1, o.max_retries + 2):
+        failures = 0
+        while True:
             try:
                 self._ensure_values()
                 rest = self.client.wait_at_rest(o.rest_timeout_s)
@@ -112,27 +114,42 @@ class Calibrator:
                     self.client.turn(sign * math.radians(o.angle_deg),
                                      math.radians(o.turn_speed_degps), alpha)
                 end = self.client.wait_at_rest(o.rest_timeout_s)
-                odo = cm.relative((start.x_m * 1000, start.y_m * 1000, start.theta_rad),
-                                  (end.x_m * 1000, end.y_m * 1000, end.theta_rad))
-                if kind == TURN:      # a half turn is ambiguous modulo 2 pi: take the turn itself
-                    odo = cm.Delta(odo.x_mm, odo.y_mm, self.client.turned_rad)
-                true = self.ref.finish(kind, token, odo, end.utime)
-                if true == REDO:
-                    self.say(f"  {label}: redo")
-                    continue
-                if kind == TURN:      # the reference's heading change, taken nearest the odometry's
-                    true = cm.Delta(true.x_mm, true.y_mm, odo.th_rad + math.remainder(
-                        true.th_rad - odo.th_rad, 2 * math.pi))
-                if kind == STRAIGHT and true.path_mm() <= 0:
-                    self.say(f"  {label}: the reference shows no forward travel; redo")
-                    continue
-                return odo, true
+                true = self._reference_delta(kind, token, start, end)
             except (RunAborted, LinkError) as e:
-                if attempt > o.max_retries:
+                failures += 1
+                if failures > o.max_retries:
                     raise LinkError(f"{label}: {e}") from None
                 self.say(f"  {label}: {e}; waiting for the robot and repeating the run")
                 self._reconnect()
-        raise LinkError(f"{label}: no usable measurement after {o.max_retries + 1} attempts")
+                continue
+            if true is None:
+                self.say(f"  {label}: redo")
+                continue
+            odo, true = true
+            try:                      # the formulas must be able to use it
+                if kind == STRAIGHT:
+                    cm.drift_factor_exact(0, odo, true, 330.0)
+                    cm.straight_errors(odo, true)
+                else:
+                    cm.rev_count_exact(1, odo.th_rad, true.th_rad)
+            except ValueError as e:
+                self.say(f"  {label}: unusable measurement ({e}); repeating the run")
+                continue
+            return odo, true
+
+    def _reference_delta(self, kind, token, start, end):
+        """(odometry Delta, reference Delta) of a run, or None for a redo."""
+        odo = cm.relative((start.x_m * 1000, start.y_m * 1000, start.theta_rad),
+                          (end.x_m * 1000, end.y_m * 1000, end.theta_rad))
+        if kind == TURN:              # a half turn is ambiguous modulo 2 pi: take the turn itself
+            odo = cm.Delta(odo.x_mm, odo.y_mm, self.client.turned_rad)
+        true = self.ref.finish(kind, token, odo, end.utime)
+        if true == REDO:
+            return None
+        if kind == TURN:              # the reference's heading change, taken nearest the odometry's
+            true = cm.Delta(true.x_mm, true.y_mm, odo.th_rad + math.remainder(
+                true.th_rad - odo.th_rad, 2 * math.pi))
+        return odo, true
 
     def _reconnect(self):
         self.client.stop()
@@ -206,7 +223,7 @@ class Calibrator:
                  f"(bound {self.o.rotation_bound_deg:g})")
         exact = cm.rev_count_exact(values_before["rev_count"], odo.th_rad, true.th_rad)
         self._record(values_before, it, n, TURN, "RevCount", odo, true,
-                          {"rotation_deg_per_180": err}, "")
+                     {"rotation_deg_per_180": err}, "")
         return err, exact
 
     def run(self) -> Result:

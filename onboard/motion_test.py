@@ -296,7 +296,7 @@ def write_csv(path, rows):
 def summary_text(s: dict) -> str:
     if s["test"] == "delay":
         lat = s["latency_s"]
-        fmt = lambda x: "none" if x is None else f"{x:.3f} s"  # noqa: E731
+        fmt = lambda x: "none" if x is None else f"{round(x, 3) + 0.0:.3f} s"  # noqa: E731
         return "\n".join([
             f"start-up delay test: {s['step_mmps']:g} mm/s steps, latency to "
             f"{s['level_mmps']:g} mm/s (SIP cycle {s['sip_cycle_s']:g} s)",
@@ -308,7 +308,7 @@ def summary_text(s: dict) -> str:
             f"  start-up delay with the standing command:    "
             f"{fmt(s['startup_delay_with_standing_command_s'])}"])
     d = s["delay"]
-    fmt = lambda x: "none" if x is None else f"{x:.2f} s"  # noqa: E731
+    fmt = lambda x: "none" if x is None else f"{round(x, 2) + 0.0:.2f} s"  # noqa: E731
     lines = [f"{s['test']} test: {s['samples']} samples over {s['duration_s']:g} s",
              f"  start-up delay {fmt(d['startup_delay_s'])} (onset of motion: first stage "
              f"{fmt(d['onset_first_s'])}, stage {d['repeat_stage']} {fmt(d['onset_repeat_s'])})",
