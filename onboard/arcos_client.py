@@ -3,8 +3,9 @@ motion tests): the latest state and firmware configuration, commands, and the
 motion primitives the Ch. 2 procedures need.
 
 Every command goes out through one small function per message type
-(:func:`publish_motion_cmd`, :func:`publish_calib_write`, :func:`publish_motor_enable`),
-the single place a message signer wraps.
+(:func:`publish_motion_cmd`, :func:`publish_calib_write`, :func:`publish_motor_enable`,
+all through :func:`publish_command`): the one place a signer applies (``signer=`` of
+:class:`ArcosClient`). The auth block carries the sender and a strictly increasing counter.
 
 Waiting is done by :meth:`ArcosClient.pump`: by default a select on the LCM fd; a test
 injects its own (e.g. one that also steps a simulator on a fake clock). Motion is
@@ -31,16 +32,26 @@ MC = lcmtypes.motion_cmd_t
 LAG_S = 0.2
 
 
-def publish_motion_cmd(bus, channel: str, msg) -> None:
-    bus.publish(channel, msg)
+def publish_command(bus, channel: str, msg, signer=None) -> None:
+    """Sequence, authenticate and publish one command. ``signer`` (a callable setting
+    ``auth.key_id`` and ``auth.mac``) signs the message as it goes on the wire; without
+    one it goes out unsigned (``key_id`` 0), as every sender's do until signing exists."""
+    msg.seq = bus.next_seq(channel)
+    if signer is not None:
+        signer(msg)
+    bus.publish(channel, msg, stamp=False)
 
 
-def publish_calib_write(bus, channel: str, msg) -> None:
-    bus.publish(channel, msg)
+def publish_motion_cmd(bus, channel: str, msg, signer=None) -> None:
+    publish_command(bus, channel, msg, signer)
 
 
-def publish_motor_enable(bus, channel: str, msg) -> None:
-    bus.publish(channel, msg)
+def publish_calib_write(bus, channel: str, msg, signer=None) -> None:
+    publish_command(bus, channel, msg, signer)
+
+
+def publish_motor_enable(bus, channel: str, msg, signer=None) -> None:
+    publish_command(bus, channel, msg, signer)
 
 
 class RunAborted(Exception):
@@ -49,13 +60,16 @@ class RunAborted(Exception):
 
 class ArcosClient:
     def __init__(self, bus, robot_id: int, clock: Clock | None = None, pump=None,
-                 state_timeout_s: float = 1.5, connect_timeout_s: float = 10.0):
+                 state_timeout_s: float = 1.5, connect_timeout_s: float = 10.0,
+                 sender: str = "onboard.tool", signer=None):
         self.bus = bus
         self.robot_id = channels.check_robot_id(robot_id)
         self.clock = clock or Clock()
         self._pump = pump
         self.state_timeout_s = state_timeout_s
         self.connect_timeout_s = connect_timeout_s
+        self.sender, self.signer = sender, signer
+        self._auth_counter = 0
         self.ch = {k: channels.channel(k, robot_id) for k in
                    ("STATE", "FW_CONFIG", "LINK", "CALIB_STATUS", "MOTION_CMD", "CALIB_WRITE",
                     "MOTOR_ENABLE")}
@@ -118,7 +132,8 @@ class ArcosClient:
 
     def request_config(self):
         """Ask arcosd for a CONFIGpac read-back (published on R<id>_FW_CONFIG)."""
-        publish_calib_write(self.bus, self.ch["CALIB_WRITE"], self._stamp(lcmtypes.calibration_write_t()))
+        publish_calib_write(self.bus, self.ch["CALIB_WRITE"], self._stamp(lcmtypes.calibration_write_t()),
+                            self.signer)
 
     def take_states(self) -> list:
         """States received since the last call; waits for at least one."""
@@ -136,17 +151,20 @@ class ArcosClient:
     def _stamp(self, msg):
         msg.utime = self.clock.utime()
         msg.robot_id = self.robot_id
+        # per-sender counter, strictly increasing across restarts (the wall clock in us)
+        self._auth_counter = max(self._auth_counter + 1, msg.utime)
+        msg.auth.sender_id, msg.auth.counter = self.sender, self._auth_counter
         return msg
 
     def velocity(self, v_mps: float, omega_radps: float):
         m = self._stamp(MC())
         m.mode, m.v_mps, m.omega_radps = MC.MODE_VELOCITY, float(v_mps), float(omega_radps)
-        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m)
+        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m, self.signer)
 
     def stop(self):
         m = self._stamp(MC())
         m.mode = MC.MODE_STOP
-        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m)
+        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m, self.signer)
 
     def calibration_values(self) -> dict:
         c = self.config
@@ -164,7 +182,7 @@ class ArcosClient:
             for k, v in values.items():
                 setattr(m, "set_" + k, True)
                 setattr(m, k, int(v))
-            publish_calib_write(self.bus, self.ch["CALIB_WRITE"], m)
+            publish_calib_write(self.bus, self.ch["CALIB_WRITE"], m, self.signer)
             try:
                 self.wait_for(confirmed, timeout / tries, "CONFIGpac read-back of the calibration")
                 return
@@ -178,7 +196,7 @@ class ArcosClient:
         """Switch the motors (ENABLE) through arcosd; wait for the SIP to show it."""
         m = self._stamp(lcmtypes.motor_enable_t())
         m.enable, m.standing_command = bool(enable), bool(standing_command)
-        publish_motor_enable(self.bus, self.ch["MOTOR_ENABLE"], m)
+        publish_motor_enable(self.bus, self.ch["MOTOR_ENABLE"], m, self.signer)
         self.discard_states()
         self.wait_for(lambda: bool(self._queue) and self._queue[-1].motors_enabled == bool(enable),
                       timeout, f"motors {'on' if enable else 'off'} in {self.ch['STATE']}")

@@ -377,7 +377,8 @@ def main(argv=None) -> int:
         calib_dir = args.calib_dir or store.default_dir()
         clock = Clock()
         bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout)
+        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
+                              sender="onboard.calibrate")
         ref = make_reference(args, client)
         cal = Calibrator(client, ref, opts)
         try:

@@ -426,7 +426,8 @@ def main(argv=None) -> int:
             raise ConfigError(f"--out {args.out}: {e.strerror or e}") from None
         clock = Clock()
         bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout)
+        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
+                              sender="onboard.motion_test")
         truth = Truth(bus, args.robot_id if args.sim_index is None else args.sim_index)
         try:
             summary, files = run_test(client, args.test, args.out, truth=truth,
