@@ -23,6 +23,7 @@ from collections import deque
 import lcmtypes
 from mrobot_common import channels
 from mrobot_common.daemon import Clock, LinkError
+from mrobot_common.robot_pose import robot_pose
 
 log = logging.getLogger(__name__)
 
@@ -147,6 +148,21 @@ class ArcosClient:
     def discard_states(self):
         self._queue.clear()
 
+    @staticmethod
+    def pose_mm(st):
+        """The robot's pose of a state as ``robot_state_t.pose_source`` names it (the
+        encoder odometry, or the firmware's SIP pose when the peer sends no ENCODERpac),
+        in mm, mm, rad; None when the state carries none."""
+        p = robot_pose(st)
+        return None if p is None else (p[0] * 1000.0, p[1] * 1000.0, p[2])
+
+    def _pose_or_abort(self, st):
+        p = self.pose_mm(st)
+        if p is None:
+            raise RunAborted(f"robot {self.robot_id}: {self.ch['STATE']} carries no pose "
+                             f"(pose source none: no calibration or no encoder stream)")
+        return p
+
     # -- commands --------------------------------------------------------------
     def _stamp(self, msg):
         msg.utime = self.clock.utime()
@@ -243,10 +259,11 @@ class ArcosClient:
 
         def step(st):
             nonlocal start
+            p = self._pose_or_abort(st)
             if start is None:
-                start = st
-            c, s = math.cos(start.theta_rad), math.sin(start.theta_rad)
-            done = ((st.x_m - start.x_m) * c + (st.y_m - start.y_m) * s) * 1000.0
+                start = p
+            c, s = math.cos(start[2]), math.sin(start[2])
+            done = (p[0] - start[0]) * c + (p[1] - start[1]) * s
             rem = distance_mm - done - abs(st.v_mps) * 1000.0 * lag_s   # travel still to come
             if rem <= 1.0:
                 return None
@@ -275,6 +292,9 @@ class ArcosClient:
 
     def track_heading(self, st):
         """Accumulate the odometry heading change of ``st`` into ``turned_rad``."""
+        p = self.pose_mm(st)
+        if p is None:
+            return
         if self._heading_prev is not None:
-            self.turned_rad += math.remainder(st.theta_rad - self._heading_prev, 2 * math.pi)
-        self._heading_prev = st.theta_rad
+            self.turned_rad += math.remainder(p[2] - self._heading_prev, 2 * math.pi)
+        self._heading_prev = p[2]

@@ -139,8 +139,7 @@ class Calibrator:
 
     def _reference_delta(self, kind, token, start, end):
         """(odometry Delta, reference Delta) of a run, or None for a redo."""
-        odo = cm.relative((start.x_m * 1000, start.y_m * 1000, start.theta_rad),
-                          (end.x_m * 1000, end.y_m * 1000, end.theta_rad))
+        odo = cm.relative(self.client._pose_or_abort(start), self.client._pose_or_abort(end))
         if kind == TURN:              # a half turn is ambiguous modulo 2 pi: take the turn itself
             odo = cm.Delta(odo.x_mm, odo.y_mm, self.client.turned_rad)
         true = self.ref.finish(kind, token, odo, end.utime)
@@ -230,6 +229,11 @@ class Calibrator:
         o = self.o
         self.client.wait_connected()
         self.values = self.client.calibration_values()
+        if not (self.values["ticks_mm"] and self.values["rev_count"]):
+            raise ConfigError(f"robot {self.client.robot_id}: the controller reports no calibration "
+                              f"(TicksMM {self.values['ticks_mm']}, RevCount "
+                              f"{self.values['rev_count']}; MobileSim and AMRISim do so): nothing "
+                              f"to calibrate")
         self.start_values = dict(self.values)
         self.say(f"robot {self.client.robot_id}: TicksMM {self.values['ticks_mm']}, DriftFactor "
                  f"{self.values['drift_factor']}, RevCount {self.values['rev_count']} "

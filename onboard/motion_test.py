@@ -84,14 +84,17 @@ class Recorder:
         return c * dx + s * dy, -s * dx + c * dy
 
     def add(self, st, t, **fields) -> dict:
-        ox, oy = st.x_m * 1000.0, st.y_m * 1000.0
-        if self._odo0 is None:
-            self._odo0 = (ox, oy, st.theta_rad)
-        rx, ry = self._rel(self._odo0, ox, oy)
         row = dict(fields, t_s=t, utime=st.utime, v_mmps=st.v_mps * 1000.0,
                    w_degps=math.degrees(st.omega_radps), left_mmps=st.left_wheel_mps * 1000.0,
-                   right_mmps=st.right_wheel_mps * 1000.0, odo_x_mm=rx, odo_y_mm=ry,
-                   odo_th_deg=math.degrees(self._unwrap("odo", st.theta_rad)))
+                   right_mmps=st.right_wheel_mps * 1000.0, odo_x_mm=math.nan,
+                   odo_y_mm=math.nan, odo_th_deg=math.nan)
+        pose = ArcosClient.pose_mm(st)          # the pose robot_state_t.pose_source names
+        if pose is not None:
+            if self._odo0 is None:
+                self._odo0 = pose
+            rx, ry = self._rel(self._odo0, pose[0], pose[1])
+            row.update(odo_x_mm=rx, odo_y_mm=ry,
+                       odo_th_deg=math.degrees(self._unwrap("odo", pose[2])))
         tr = self.truth.latest if self.truth is not None else None
         if tr is not None:
             if self._true0 is None:

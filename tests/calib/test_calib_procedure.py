@@ -286,3 +286,28 @@ def test_trial_values_rewritten_after_a_reconnect(tmp_path):
         assert int(rig.fleet.ticks_mm[0]) == 131
     finally:
         rig.close()
+
+
+def test_peer_without_calibration_is_a_configuration_error():
+    """An AMRISim-like peer (tests/arcos/amrisim_peer.py, written from AMRISim's source,
+    sharing no code with the project) reports TicksMM = RevCount = 0: nothing to calibrate."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "arcos"))
+    from amrisim_peer import AmrisimPeer
+    from lockstep import Lockstep
+    from mrobot_common.daemon import ConfigError, FakeClock
+    from mrobot_common.lcmbus import Bus
+    from onboard.arcos_client import ArcosClient
+    clock = FakeClock()
+    peer = AmrisimPeer(clock)
+    ls = Lockstep(peer.url, peer.pump, clock, robot_id=0, cycle_s=0.05)
+    try:
+        client = ArcosClient(Bus(ls.lc, clock.monotonic, clock.utime), 0, clock,
+                             pump=lambda t: ls.step())
+        cal = Calibrator(client, TruthReference(client, 0), Options(), say=lambda t: None)
+        with pytest.raises(ConfigError, match="reports no calibration"):
+            cal.run()
+    finally:
+        ls.close()
+        peer.close()

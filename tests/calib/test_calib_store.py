@@ -202,9 +202,9 @@ def test_firmware_that_refuses_a_value_is_reported_as_mismatch(tmp_path):
     fwr = rig.sim.firmwares[0]
     orig = fwr._dispatch
 
-    def refuse_revcount(cmd, iv, argtype, value, now):   # a controller ignoring REVCOUNT
+    def refuse_revcount(cmd, *args):                     # a controller ignoring REVCOUNT
         if cmd != 88:
-            orig(cmd, iv, argtype, value, now)
+            orig(cmd, *args)
     fwr._dispatch = refuse_revcount
     try:
         assert rig.up()
