@@ -14,14 +14,12 @@
 #include <stdlib.h>
 #include <string.h>
 
-typedef struct {
-    double fx, fy, cx, cy, a, k1, k2, p1, p2, k3;
-} cam_t;
+#include "_loc_native.h"
 
 /* Residuals r[2k] (u of every point, then v) and, if J != NULL, the Jacobian J[6][2k]
  * (row-major, parameter-major).  Returns the cost sum (ru^2 + rv^2) over the points,
  * NaN when a point is not in front of the camera. */
-static double terms(const cam_t *c, int k, const double *W, const double *P,
+double loc_terms(const cam_t *c, int k, const double *W, const double *P,
                     const double *R, const double *C, double *r, double *J)
 {
     const int m = 2 * k;
@@ -89,7 +87,7 @@ static double terms(const cam_t *c, int k, const double *W, const double *P,
 }
 
 /* Hg[27]: lower triangle of J^T J (row-major pairs (i, j), j <= i), then J^T r. */
-static void normal_terms(int m, const double *J, const double *r, double *Hg)
+void loc_normal_terms(int m, const double *J, const double *r, double *Hg)
 {
     int p = 0;
     for (int i = 0; i < 6; i++)
@@ -139,6 +137,79 @@ static void exp_update(const double *R, const double *d, double *Rn)
             Rn[3 * i + j] = R[3 * i] * E[j] + R[3 * i + 1] * E[3 + j] + R[3 * i + 2] * E[6 + j];
 }
 
+/* Refine one pose in place (R [9], C [3]); H [36] (out) = J^T J at the returned pose
+ * (zero if the start is not finite).  buf: scratch of 28 k doubles.  Returns the cost
+ * (NaN if the start is not finite). */
+double loc_refine_one(const cam_t *c, int k, const double *Wp, const double *Pp, double *Rp,
+                      double *Cp, double *Hp, double *buf, int iterations,
+                      int max_iterations, double damping, double step_px2,
+                      double continue_px2)
+{
+    const int m = 2 * k;
+    double *r = buf, *J = buf + m, *rn = J + 6 * m, *Jn = rn + m;
+    double Hg[27];
+    double cst = loc_terms(c, k, Wp, Pp, Rp, Cp, r, J);
+    if (!isfinite(cst)) {
+        memset(Hp, 0, 36 * sizeof(double));
+        return NAN;
+    }
+    loc_normal_terms(m, J, r, Hg);
+    double lam = damping, moved = INFINITY;
+    for (int it = 0; it < max_iterations; it++) {
+        if (it == iterations && !(moved > continue_px2)) break;
+        /* damped system, Cholesky (reciprocal pivots), L y = g, L^T d = y */
+        const double f = 1.0 + lam;
+        double L[21], inv_d[6], dg[6], y[6], d[6];
+        for (int i = 0; i < 6; i++) dg[i] = Hg[tri(i, i)] * f + 1e-12;
+        for (int j = 0; j < 6; j++) {
+            double s = dg[j];
+            for (int q = 0; q < j; q++) s = s - L[tri(j, q)] * L[tri(j, q)];
+            s = sqrt(s > 0 ? s : NAN);
+            inv_d[j] = 1.0 / s;
+            L[tri(j, j)] = s;
+            for (int i = j + 1; i < 6; i++) {
+                double v = Hg[tri(i, j)];
+                for (int q = 0; q < j; q++) v = v - L[tri(i, q)] * L[tri(j, q)];
+                L[tri(i, j)] = v * inv_d[j];
+            }
+        }
+        for (int i = 0; i < 6; i++) {
+            double v = Hg[21 + i];
+            for (int q = 0; q < i; q++) v = v - L[tri(i, q)] * y[q];
+            y[i] = v * inv_d[i];
+        }
+        for (int i = 5; i >= 0; i--) {
+            double v = y[i];
+            for (int q = i + 1; q < 6; q++) v = v - L[tri(q, i)] * d[q];
+            d[i] = v * inv_d[i];
+        }
+        /* squared pixel motion d^T H d = |y|^2 - sum (A_ii - H_ii) d_i^2 */
+        moved = y[0] * y[0];
+        for (int i = 1; i < 6; i++) moved += y[i] * y[i];
+        for (int i = 0; i < 6; i++) moved -= (dg[i] - Hg[tri(i, i)]) * (d[i] * d[i]);
+        if (!isfinite(moved)) moved = 0.0;
+        if (!(moved > step_px2)) break;
+        double Cn[3] = {Cp[0] - d[0], Cp[1] - d[1], Cp[2] - d[2]}, Rn[9];
+        exp_update(Rp, d, Rn);
+        const double cn = loc_terms(c, k, Wp, Pp, Rn, Cn, rn, Jn);
+        if (isfinite(cn) && cn <= cst) {
+            lam = fmax(lam * 0.1, damping);
+            memcpy(Rp, Rn, sizeof Rn);
+            memcpy(Cp, Cn, sizeof Cn);
+            cst = cn;
+            loc_normal_terms(m, Jn, rn, Hg);
+        } else {
+            lam = lam * 10.0;
+        }
+    }
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j <= i; j++) {
+            Hp[6 * i + j] = Hg[tri(i, j)];
+            Hp[6 * j + i] = Hg[tri(i, j)];
+        }
+    return cst;
+}
+
 /* Refine n poses in place.  world [n, k, 3], pixels [n, k, 2], R [n, 3, 3], C [n, 3]
  * (updated), cost [n] and H [n, 6, 6] (out).  cam: fx, fy, cx, cy, alpha, k1, k2, p1,
  * p2, k3.  Returns 0, or -1 if the scratch memory could not be allocated. */
@@ -148,76 +219,13 @@ int gn_refine(int n, int k, const double *world, const double *pixels, double *R
 {
     const cam_t c = {cam[0], cam[1], cam[2], cam[3], cam[4],
                      cam[5], cam[6], cam[7], cam[8], cam[9]};
-    const int m = 2 * k;
-    double *buf = malloc(sizeof(double) * (size_t)(14 * m + 2));
+    double *buf = malloc(sizeof(double) * (size_t)(14 * 2 * k + 2));
     if (!buf) return -1;
-    double *r = buf, *J = buf + m, *rn = J + 6 * m, *Jn = rn + m;
-    for (int ip = 0; ip < n; ip++) {
-        const double *Wp = world + (size_t)ip * 3 * k, *Pp = pixels + (size_t)ip * 2 * k;
-        double *Rp = R + 9 * (size_t)ip, *Cp = C + 3 * (size_t)ip, *Hp = H + 36 * (size_t)ip;
-        double Hg[27];
-        double cst = terms(&c, k, Wp, Pp, Rp, Cp, r, J);
-        if (!isfinite(cst)) {
-            cost[ip] = NAN;
-            memset(Hp, 0, 36 * sizeof(double));
-            continue;
-        }
-        normal_terms(m, J, r, Hg);
-        double lam = damping, moved = INFINITY;
-        for (int it = 0; it < max_iterations; it++) {
-            if (it == iterations && !(moved > continue_px2)) break;
-            /* damped system, Cholesky (reciprocal pivots), L y = g, L^T d = y */
-            const double f = 1.0 + lam;
-            double L[21], inv_d[6], dg[6], y[6], d[6];
-            for (int i = 0; i < 6; i++) dg[i] = Hg[tri(i, i)] * f + 1e-12;
-            for (int j = 0; j < 6; j++) {
-                double s = dg[j];
-                for (int q = 0; q < j; q++) s = s - L[tri(j, q)] * L[tri(j, q)];
-                s = sqrt(s > 0 ? s : NAN);
-                inv_d[j] = 1.0 / s;
-                L[tri(j, j)] = s;
-                for (int i = j + 1; i < 6; i++) {
-                    double v = Hg[tri(i, j)];
-                    for (int q = 0; q < j; q++) v = v - L[tri(i, q)] * L[tri(j, q)];
-                    L[tri(i, j)] = v * inv_d[j];
-                }
-            }
-            for (int i = 0; i < 6; i++) {
-                double v = Hg[21 + i];
-                for (int q = 0; q < i; q++) v = v - L[tri(i, q)] * y[q];
-                y[i] = v * inv_d[i];
-            }
-            for (int i = 5; i >= 0; i--) {
-                double v = y[i];
-                for (int q = i + 1; q < 6; q++) v = v - L[tri(q, i)] * d[q];
-                d[i] = v * inv_d[i];
-            }
-            /* squared pixel motion d^T H d = |y|^2 - sum (A_ii - H_ii) d_i^2 */
-            moved = y[0] * y[0];
-            for (int i = 1; i < 6; i++) moved += y[i] * y[i];
-            for (int i = 0; i < 6; i++) moved -= (dg[i] - Hg[tri(i, i)]) * (d[i] * d[i]);
-            if (!isfinite(moved)) moved = 0.0;
-            if (!(moved > step_px2)) break;
-            double Cn[3] = {Cp[0] - d[0], Cp[1] - d[1], Cp[2] - d[2]}, Rn[9];
-            exp_update(Rp, d, Rn);
-            const double cn = terms(&c, k, Wp, Pp, Rn, Cn, rn, Jn);
-            if (isfinite(cn) && cn <= cst) {
-                lam = fmax(lam * 0.1, damping);
-                memcpy(Rp, Rn, sizeof Rn);
-                memcpy(Cp, Cn, sizeof Cn);
-                cst = cn;
-                normal_terms(m, Jn, rn, Hg);
-            } else {
-                lam = lam * 10.0;
-            }
-        }
-        cost[ip] = cst;
-        for (int i = 0; i < 6; i++)
-            for (int j = 0; j <= i; j++) {
-                Hp[6 * i + j] = Hg[tri(i, j)];
-                Hp[6 * j + i] = Hg[tri(i, j)];
-            }
-    }
+    for (int ip = 0; ip < n; ip++)
+        cost[ip] = loc_refine_one(&c, k, world + (size_t)ip * 3 * k,
+                                  pixels + (size_t)ip * 2 * k, R + 9 * (size_t)ip,
+                                  C + 3 * (size_t)ip, H + 36 * (size_t)ip, buf, iterations,
+                                  max_iterations, damping, step_px2, continue_px2);
     free(buf);
     return 0;
 }
@@ -232,7 +240,7 @@ int gn_cost(int n, int k, const double *world, const double *pixels, const doubl
     double *r = malloc(sizeof(double) * (size_t)(2 * k + 2));
     if (!r) return -1;
     for (int ip = 0; ip < n; ip++)
-        cost[ip] = terms(&c, k, world + (size_t)ip * 3 * k, pixels + (size_t)ip * 2 * k,
+        cost[ip] = loc_terms(&c, k, world + (size_t)ip * 3 * k, pixels + (size_t)ip * 2 * k,
                          R + 9 * (size_t)ip, C + 3 * (size_t)ip, r, NULL);
     free(r);
     return 0;

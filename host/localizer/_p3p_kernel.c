@@ -11,6 +11,8 @@
  */
 #include <math.h>
 
+#include "_loc_native.h"
+
 #define APPROX_ROOT_TOL 2e-3
 #define DEDUPE_REL 1e-7
 
@@ -61,14 +63,14 @@ static double det3(const double *m0, const double *m1, const double *m2)
 /* n poses: world [n,3,3], bear [n,3,3], abc [n,3], cs [n,3] (cos23, cos13, cos12),
  * v [n,4], nearf [n,4] (0/1).  Outputs: valid [n,4] (0/1), dist [n,4,3] (NaN where not
  * valid), pos [n,4,3], rot [n,4,3,3], axis [n,4,3] (NaN where not valid). */
-int p3p_solve(int n, const double *world, const double *bear, const double *abc,
-              const double *cs, const double *vv, const double *nearf, double *validf,
-              double *dist, double *pos, double *rot, double *axis)
+void loc_p3p_one(const double *W, const double *B, const double *abc, const double *cs,
+                 const double *vv, const double *nearf, double *validf, double *dist,
+                 double *pos, double *rot, double *axis)
 {
-    for (int k = 0; k < n; k++) {
-        const double *W = world + 9 * k, *B = bear + 9 * k;
-        const double a = abc[3 * k], b = abc[3 * k + 1], c = abc[3 * k + 2];
-        const double ca = cs[3 * k], cb = cs[3 * k + 1], cg = cs[3 * k + 2];
+    {
+        const int k = 0;
+        const double a = abc[0], b = abc[1], c = abc[2];
+        const double ca = cs[0], cb = cs[1], cg = cs[2];
         const double a2 = a * a, b2 = b * b, c2 = c * c;
         const double scale = nanmax2(nanmax2(a2, b2), c2);
         const double p = (a * a - c * c) / (b * b);
@@ -216,5 +218,15 @@ int p3p_solve(int n, const double *world, const double *bear, const double *abc,
             }
         }
     }
+}
+
+int p3p_solve(int n, const double *world, const double *bear, const double *abc,
+              const double *cs, const double *vv, const double *nearf, double *validf,
+              double *dist, double *pos, double *rot, double *axis)
+{
+    for (int k = 0; k < n; k++)
+        loc_p3p_one(world + 9 * k, bear + 9 * k, abc + 3 * k, cs + 3 * k, vv + 4 * k,
+                    nearf + 4 * k, validf + 4 * k, dist + 12 * k, pos + 12 * k,
+                    rot + 36 * k, axis + 12 * k);
     return 0;
 }

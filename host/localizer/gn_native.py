@@ -1,6 +1,7 @@
 """Native (C) kernels of the localiser, loaded through ctypes: the batched Gauss-Newton
-refinement (``_gn_kernel.c``) and the all-root P3P stage after the quartic
-(``_p3p_kernel.c``, used by :func:`host.localizer.p3p.p3p`).
+refinement (``_gn_kernel.c``), the all-root P3P stage after the quartic
+(``_p3p_kernel.c``, used by :func:`host.localizer.p3p.p3p`) and the whole per-pose
+solver (``_solve_kernel.c``, used through :mod:`host.localizer.solve_native`).
 
 The sources (next to this module) are compiled together on first use with the
 system C compiler (``$CC``, default ``cc``; ``-O2 -shared -fPIC -ffp-contract=off``) into
@@ -38,7 +39,9 @@ __all__ = ["kernel", "load", "refine", "cost", "p3p_solve", "library_path", "dis
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_gn_kernel.c")
-SOURCES = (SOURCE, Path(__file__).with_name("_p3p_kernel.c"))   # one library
+SOURCES = (SOURCE, Path(__file__).with_name("_p3p_kernel.c"),   # one library
+           Path(__file__).with_name("_solve_kernel.c"))
+HEADERS = (Path(__file__).with_name("_loc_native.h"),)
 BUILD_DIR = Path(__file__).resolve().parents[2] / "build" / "native"
 CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 
@@ -53,7 +56,7 @@ def disabled() -> bool:
 
 def library_path(build_dir: Optional[Path] = None) -> Path:
     """Where the compiled kernel for the current source lives."""
-    h = hashlib.sha256(b"".join(src.read_bytes() for src in SOURCES)
+    h = hashlib.sha256(b"".join(src.read_bytes() for src in SOURCES + HEADERS)
                        + " ".join(CFLAGS).encode()).hexdigest()[:16]
     return Path(build_dir or BUILD_DIR) / f"_gn_kernel-{h}.so"
 
@@ -98,6 +101,21 @@ def load(build_dir: Optional[Path] = None, cc: Optional[str] = None):
     p3p.argtypes = [ctypes.c_int] + [P] * 11
     p3p.restype = ctypes.c_int
     fn.p3p = p3p
+    solve = lib.loc_solve
+    solve.argtypes = [ctypes.c_int, ctypes.c_int, P, P, P, ctypes.c_int, P, ctypes.c_int,
+                      ctypes.c_double, ctypes.c_int, ctypes.c_double, P]
+    solve.restype = ctypes.c_int
+    fn.solve = solve
+    retry = lib.loc_retry
+    retry.argtypes = [ctypes.c_int, P, ctypes.c_int, P, P, P, ctypes.c_int, P, P,
+                      ctypes.c_double, P]
+    retry.restype = ctypes.c_int
+    fn.retry = retry
+    quartic = lib.loc_quartic
+    quartic.argtypes = [ctypes.c_int, P, P, P, P]
+    quartic.restype = ctypes.c_int
+    fn.quartic = quartic
+    fn.layout = lib.loc_layout()
     fn._keepalive = lib
     return fn
 

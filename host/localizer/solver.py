@@ -24,7 +24,9 @@ from typing import Any, Optional
 
 import numpy as np
 
+from . import gn_native
 from . import p3p as _p3p
+from . import solve_native as _native
 from .intrinsics import Intrinsics
 from .refine import covariance as _covariance
 from .gauss_newton import refine_gn, reprojection_cost
@@ -264,12 +266,12 @@ def _sqpnp_starts(intr, world, pixels):
 
 
 
-def _try_starts(intr, world, pixels, r, si, R2, C2, k):
+def _try_starts(intr, world, pixels, r, si, R2, C2, k, native=False):
     """Refine extra starts (pose indices si, possibly repeated) and keep, per pose, the
     best one where it ends with a lower RMS than the current solution."""
     if not len(si):
         return
-    Rr, Cr, cr, Hr = refine_gn(intr, world[si], pixels[si], R2, C2)
+    Rr, Cr, cr, Hr = refine_gn(intr, world[si], pixels[si], R2, C2, native=native)
     rr = np.where(np.isfinite(cr), np.sqrt(cr / k), np.inf)
     order = np.lexsort((rr, si))                    # by pose, then by RMS
     first = np.ones(len(order), dtype=bool)
@@ -298,7 +300,7 @@ def _alternative_triples(xn, tri):
 
 
 def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
-                 ambiguity_ratio, thorough=False, wt=None, bt=None):
+                 ambiguity_ratio, thorough=False, wt=None, bt=None, native=False):
     """Candidates of one landmark triple per pose, their selection and refinement.
     thorough: refine every candidate, not only the best and a close runner-up.
     wt, bt: the triple's landmarks and bearings if already gathered (as below)."""
@@ -309,7 +311,7 @@ def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
     if bt is None:
         bt = np.where(good[:, None, None], bear[ar, tri], np.eye(3))
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        c = _p3p.p3p(wt, bt)
+        c = _p3p.p3p(wt, bt, native=native)
     valid = c["valid"] & good[:, None]
     fill_R = np.where(valid[..., None, None], c["rotation"], np.eye(3))
     fill_C = np.where(valid[..., None], c["position"], 0.0)
@@ -317,7 +319,8 @@ def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
     vi, vj = np.nonzero(valid)                  # only the real roots (about 2 of 4)
     if len(vi):
         creproj[vi, vj] = np.sqrt(reprojection_cost(intr, world[vi], pixels[vi],
-                                                    fill_R[vi, vj], fill_C[vi, vj]) / k)
+                                                    fill_R[vi, vj], fill_C[vi, vj],
+                                                    native=native) / k)
     ncand = valid.sum(axis=1)
     if np.any(has_prior):
         pscore = np.where(valid, _prior_score(fill_C, fill_R, *prior), np.inf)
@@ -344,7 +347,8 @@ def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
             pi, ci = np.nonzero(need)
         rms = np.where(tvalid, np.take_along_axis(creproj, top, axis=1), np.inf)
         if refine and len(pi):
-            Rr, Cr, cr, Hr = refine_gn(intr, world[pi], pixels[pi], Rt[pi, ci], Ct[pi, ci])
+            Rr, Cr, cr, Hr = refine_gn(intr, world[pi], pixels[pi], Rt[pi, ci], Ct[pi, ci],
+                                       native=native)
             fin = np.isfinite(cr)
             Rt[pi[fin], ci[fin]] = Rr[fin]
             Ct[pi[fin], ci[fin]] = Cr[fin]
@@ -386,15 +390,7 @@ def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
 
 
 # ------------------------------------------------------------------------ API
-def solve_batch(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 1.0,
-                refine: bool = True, ambiguity_ratio: float = 1.5) -> BatchSolution:
-    """Solve N poses at once.
-
-    world [N, k, 3] mm (or [k, 3], shared by all poses), pixels [N, k, 2] distorted
-    pixels as detected.  priors: None, a dict {position, rotation, sigma_mm, sigma_deg}
-    of arrays over N, or a list of per-pose dicts/None.  sigma_px scales the covariance.
-    Never raises on bad values; shape errors raise ValueError.
-    """
+def _batch_arrays(world, pixels):
     pixels = np.asarray(pixels, dtype=float)
     world = np.asarray(world, dtype=float)
     if pixels.ndim == 2:
@@ -405,6 +401,40 @@ def solve_batch(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 
             or world.shape[:2] != pixels.shape[:2]:
         raise ValueError(f"shape mismatch: world {world.shape}, pixels {pixels.shape}; "
                          "expected [N, k, 3] and [N, k, 2]")
+    return np.ascontiguousarray(world), np.ascontiguousarray(pixels)
+
+
+def solve_batch(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 1.0,
+                refine: bool = True, ambiguity_ratio: float = 1.5,
+                native: bool = True) -> BatchSolution:
+    """Solve N poses at once.
+
+    world [N, k, 3] mm (or [k, 3], shared by all poses), pixels [N, k, 2] distorted
+    pixels as detected.  priors: None, a dict {position, rotation, sigma_mm, sigma_deg}
+    of arrays over N, or a list of per-pose dicts/None.  sigma_px scales the covariance.
+    Never raises on bad values; shape errors raise ValueError.
+
+    native: through the C kernel (:mod:`host.localizer.solve_native`) when it is
+    available; False forces the numpy reference below (same results).
+    """
+    world, pixels = _batch_arrays(world, pixels)
+    n, k = pixels.shape[:2]
+    fn = gn_native.kernel() if native and n > 0 and k >= 3 else None
+    if fn is not None:
+        pr = _native.prior_rows(priors, n)
+        out = _native.solve_rows(fn, _native.cam_row(intr), world, pixels, pr, sigma_px,
+                                 refine, ambiguity_ratio)
+        _native.finish_fallbacks(out, world, pixels, lambda i: intr, pr, sigma_px, refine,
+                                 ambiguity_ratio)
+        return _native.batch_from_rows(out, k)
+    return _solve_batch_numpy(intr, world, pixels, priors, sigma_px, refine, ambiguity_ratio)
+
+
+def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 1.0,
+                       refine: bool = True, ambiguity_ratio: float = 1.5,
+                       native: bool = False) -> BatchSolution:
+    """The numpy reference of :func:`solve_batch` (world, pixels: [N, k, 3], [N, k, 2]);
+    native: let its P3P back end and refinement use their C kernels."""
     world = np.ascontiguousarray(world)
     n, k = pixels.shape[:2]
     M = _p3p.MAX_ROOTS
@@ -442,7 +472,7 @@ def solve_batch(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 
         wt[deg_t] = np.eye(3) * 1000.0
         bt[deg_t] = np.eye(3)
     r = _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
-                     ambiguity_ratio, wt=wt, bt=bt)
+                     ambiguity_ratio, wt=wt, bt=bt, native=native)
     if k >= 4 and refine:
         # A refined RMS well above what the pixel noise explains means the triple's roots
         # may all have lain outside the right basin (a noise-sensitive triple).
@@ -458,7 +488,7 @@ def solve_batch(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 
         if len(si):
             R2, C2 = _sqpnp_starts(intr, world[si], pixels[si])
             okp = np.isfinite(C2).all(axis=1)
-            _try_starts(intr, world, pixels, r, si[okp], R2[okp], C2[okp], k)
+            _try_starts(intr, world, pixels, r, si[okp], R2[okp], C2[okp], k, native)
 
     valid, c, creproj = r["valid"], r["c"], r["creproj"]
     chosen, sel, runner = r["chosen"], r["sel"], r["runner"]
@@ -502,8 +532,9 @@ def solve_batch(intr: Intrinsics, world, pixels, priors=None, sigma_px: float = 
 
 
 def solve(intr: Intrinsics, world, pixels, prior: Optional[dict] = None,
-          sigma_px: float = 1.0, refine: bool = True) -> Solution:
-    """Pose of one frame.  Never raises: bad input gives Solution(ok=False, error=...)."""
+          sigma_px: float = 1.0, refine: bool = True, native: bool = True) -> Solution:
+    """Pose of one frame.  Never raises: bad input gives Solution(ok=False, error=...).
+    native: through the C kernel when it is available (False: the numpy reference)."""
     try:
         w = np.asarray(world, dtype=float)
         p = np.asarray(pixels, dtype=float)
@@ -519,8 +550,48 @@ def solve(intr: Intrinsics, world, pixels, prior: Optional[dict] = None,
         return Solution(ok=False, error=f"need at least 3 landmarks, got {w.shape[0]}",
                         n_landmarks=w.shape[0])
     try:
+        fn = gn_native.kernel() if native else None
+        if fn is not None:
+            return _solve_one_native(fn, intr, w, p, prior, sigma_px, refine)
         priors = None if prior is None else [prior]
-        b = solve_batch(intr, w[None], p[None], priors=priors, sigma_px=sigma_px, refine=refine)
+        b = _solve_batch_numpy(intr, w[None], p[None], priors=priors, sigma_px=sigma_px,
+                               refine=refine)
     except (ValueError, TypeError, np.linalg.LinAlgError) as e:
         return Solution(ok=False, error=f"solver failed: {e}", n_landmarks=w.shape[0])
     return b.item(0)
+
+
+def _solve_one_native(fn, intr, w, p, prior, sigma_px, refine):
+    """One pose through the kernel with as little Python around it as possible; the rare
+    poses needing SQPnP or a numpy step go through the batch path."""
+    k = len(w)
+    buf = np.empty(5 * k + 24)
+    buf[:3 * k] = w.reshape(-1)
+    buf[3 * k:5 * k] = p.reshape(-1)
+    buf[5 * k:5 * k + 10] = (intr.fc[0], intr.fc[1], intr.cc[0], intr.cc[1], intr.alpha_c,
+                             *intr.kc)
+    pr = None
+    if prior is not None:
+        pr = buf[5 * k + 10:]
+        pr[:] = np.nan
+        if prior.get("position") is not None:
+            pr[:3] = np.asarray(prior["position"], dtype=float).reshape(3)
+        if prior.get("rotation") is not None:
+            pr[3:12] = np.asarray(prior["rotation"], dtype=float).reshape(9)
+        pr[12] = (DEFAULT_PRIOR_SIGMA_MM if prior.get("sigma_mm") is None
+                  else float(prior["sigma_mm"]))
+        pr[13] = np.deg2rad(DEFAULT_PRIOR_SIGMA_DEG if prior.get("sigma_deg") is None
+                            else float(prior["sigma_deg"]))
+    out = np.empty(_native.O_SIZE)
+    base = buf.ctypes.data
+    fn.solve(1, k, base, base + 24 * k, base + 40 * k, 0,
+             None if pr is None else base + 8 * (5 * k + 10), 14, float(sigma_px),
+             1 if refine else 0, 1.5, out.ctypes.data)
+    if out[_native.O_RETRY] or out[_native.O_FALLBACK] or out[_native.O_COVSLOW]:
+        W1, P1 = w.reshape(1, k, 3).copy(), p.reshape(1, k, 2).copy()
+        prs = None if pr is None else pr.reshape(1, 14).copy()
+        rows = _native.solve_rows(fn, buf[5 * k:5 * k + 10].copy(), W1, P1, prs, sigma_px,
+                                  refine)
+        _native.finish_fallbacks(rows, W1, P1, lambda i: intr, prs, sigma_px, refine, 1.5)
+        out = rows[0]
+    return _native.solution_from_row(out, k)
