@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from host.localizer import intrinsics as intrinsics_mod
+from mrobot_common import cliargs
 
 __all__ = ["find_corners", "calibrate", "CalibrationResult", "object_points"]
 
@@ -97,7 +98,8 @@ def calibrate(images, pattern, square_mm, *, fix_k3=True, intr_id="", names=None
 def _add_args(p):
     p.add_argument("images", nargs="+", help="image files or glob patterns")
     p.add_argument("--squares", default="9x7", help="checker squares COLSxROWS (default %(default)s)")
-    p.add_argument("--square-mm", type=float, required=True, help="square size [mm]")
+    p.add_argument("--square-mm", type=cliargs.positive_float, required=True,
+                   help="square size [mm, > 0]")
     p.add_argument("--out", required=True, help="intrinsics JSON to write")
     p.add_argument("--id", default="", help="intrinsics id stored in the file")
     p.add_argument("--free-k3", action="store_true", help="estimate kc5 (k3) too")

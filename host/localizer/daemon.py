@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 import lcmtypes
-from mrobot_common import channels
+from mrobot_common import channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                            setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
@@ -309,13 +309,14 @@ def _floats(text, n, name):
         v = [float(x) for x in text.split(",")]
     except ValueError:
         raise ConfigError(f"{name}: expected {n} comma-separated numbers, got {text!r}") from None
-    if len(v) != n:
+    if len(v) != n or not all(math.isfinite(x) for x in v):
         raise ConfigError(f"{name}: expected {n} comma-separated numbers, got {text!r}")
     return v
 
 
 def add_arguments(p: argparse.ArgumentParser):
-    p.add_argument("--robot-id", type=int, action="append", default=None,
+    p.add_argument("--robot-id", type=cliargs.int_range(0, channels.MAX_ROBOT_ID),
+                   action="append", default=None,
                    help="robot to serve (repeatable; default: every R<id>_ channel seen)")
     p.add_argument("--intrinsics", default="thesis",
                    help="intrinsics JSON file, or 'thesis' for the dissertation's camera")
@@ -325,8 +326,9 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--initial-pose", default=None, metavar="X,Y,THETA",
                    help="initial fused pose [m, m, rad] (optional; default: the first camera "
                         "fix, whose labelling the asymmetric checkerboard fixes)")
-    p.add_argument("--sigma-px", type=float, default=0.5, help="detection noise for covariances")
-    p.add_argument("--gate", type=float, default=FilterParams.gate,
+    p.add_argument("--sigma-px", type=cliargs.positive_float, default=0.5,
+                   help="detection noise for covariances [px, > 0]")
+    p.add_argument("--gate", type=cliargs.positive_float, default=FilterParams.gate,
                    help="Mahalanobis gate (chi-square, 3 dof; default %(default)s)")
     p.add_argument("--threshold", choices=("adaptive", "otsu"), default="adaptive")
     add_lcm_args(p)
@@ -368,7 +370,7 @@ def _settings(a):
             channels.check_robot_id(rid)
         except ValueError as e:
             raise ConfigError(f"--robot-id: {e}") from None
-    init = _floats(a.initial_pose, 3, "--initial-pose") if a.initial_pose else None
+    init = _floats(a.initial_pose, 3, "--initial-pose") if a.initial_pose is not None else None
     if a.sigma_px <= 0:
         raise ConfigError("--sigma-px: must be positive")
     fp = FilterParams(gate=a.gate)

@@ -26,6 +26,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from mrobot_common import cliargs
+
 from . import thesis_data as T
 from .board import THESIS_BOARD, Board, group_frame_rotation
 from .intrinsics import THESIS_INTRINSICS, Intrinsics
@@ -322,10 +324,11 @@ def register(subparsers) -> None:
         epilog="examples:\n  python -m host.localizer tables --sigma-px 0.5 --out out/ch3\n"
                "  python -m host.localizer tables --quick\n\n"
                "exit codes: 0 success, 2 usage error")
-    p.add_argument("--sigma-px", type=float, default=0.5, help="pixel noise std (default 0.5)")
-    p.add_argument("--trials", type=int, default=100,
-                   help="noisy trials per landmark group (default 100)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--sigma-px", type=cliargs.positive_float, default=0.5,
+                   help="pixel noise std (> 0, default 0.5)")
+    p.add_argument("--trials", type=cliargs.int_range(2, 100000), default=100,
+                   help="noisy trials per landmark group (2..100000, default 100)")
+    p.add_argument("--seed", type=cliargs.nonneg_int, default=1)
     p.add_argument("--quick", action="store_true", help="10 trials")
     p.add_argument("--out", metavar="DIR", help="write tables.txt, summary.json and the PNG plots")
     p.set_defaults(func=run)

@@ -14,6 +14,7 @@ results; :mod:`host.localizer.p3p` likewise).  Env ``MROBOT_NO_NATIVE=1`` forces
 numpy path.
 
     python -m host.localizer.gn_native --build     # compile now (e.g. from make setup)
+    python -m host.localizer.gn_native             # report only: built and loadable?
 """
 from __future__ import annotations
 
@@ -231,16 +232,26 @@ def p3p_solve(fn, world, bearings, abc, cos, v, near):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m host.localizer.gn_native",
-        description="Build or check the native Gauss-Newton kernel of the localiser.",
-        epilog="exit codes: 0 built/loaded, 1 build failed (the numpy path will be used)")
-    p.add_argument("--build", action="store_true", help="compile now if not yet built")
+        description="Build or check the native kernels of the localiser.  Without --build "
+                    "only reports whether the library for the current sources is built "
+                    "and loads (nothing is compiled).",
+        epilog="exit codes: 0 built and loaded, 1 not built (without --build) or the build "
+               "or load failed (the numpy path will be used), 2 usage error")
+    p.add_argument("--build", action="store_true",
+                   help="compile now if the library for the current sources is not built")
     args = p.parse_args(argv)
+    path = library_path()
+    if not args.build and not path.exists():
+        print(f"native kernel not built (would be {path}); run with --build",
+              file=sys.stderr)
+        return 1
     try:
         load()
     except (OSError, ValueError, subprocess.SubprocessError, AttributeError) as e:
-        print(f"native kernel build failed: {e}", file=sys.stderr)
+        what = "build" if args.build else "load"
+        print(f"native kernel {what} failed: {e}", file=sys.stderr)
         return 1
-    print(f"native kernel ready: {library_path()}")
+    print(f"native kernel ready: {path}")
     return 0
 
 

@@ -34,7 +34,14 @@ class IntrinsicsError(ValueError):
     """Bad intrinsics data; the message names the offending field."""
 
 
+def _is_bool(v) -> bool:
+    return isinstance(v, (bool, np.bool_))
+
+
 def _vec(name: str, value: Any, n: int) -> tuple:
+    if _is_bool(value) or (isinstance(value, (list, tuple))
+                           and any(_is_bool(v) for v in value)):
+        raise IntrinsicsError(f"field '{name}': expected {n} numbers, got a boolean in {value!r}")
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -47,6 +54,8 @@ def _vec(name: str, value: Any, n: int) -> tuple:
 
 
 def _num(name: str, value: Any) -> float:
+    if _is_bool(value):
+        raise IntrinsicsError(f"field '{name}': expected a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -84,6 +93,8 @@ class Intrinsics:
         set_(self, "alpha_c_error", _num("alpha_c_error", self.alpha_c_error))
         for name in ("width", "height"):
             v = getattr(self, name)
+            if _is_bool(v):
+                raise IntrinsicsError(f"field '{name}': expected a positive integer, got {v!r}")
             try:
                 iv = int(v)
             except (TypeError, ValueError):

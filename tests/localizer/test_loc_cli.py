@@ -72,7 +72,7 @@ def test_cli_intrinsics_file_and_input_file(tmp_path, capsys):
         del obj[k]
     f = tmp_path / "obs.jsonl"
     f.write_text(json.dumps(obj) + "\n")
-    rc = loc_main.main(["solve", "--intrinsics", str(cam), "--compact", str(f)])
+    rc = loc_main.main(["solve", "--intrinsics", str(cam), str(f)])
     assert rc == 0
     o = json.loads(capsys.readouterr().out.splitlines()[0])
     assert o["ok"] and np.allclose(o["position"], C, atol=1e-6)
@@ -83,7 +83,7 @@ def test_cli_bad_intrinsics_file_exit_2(tmp_path, capsys):
     cam.write_text('{"fc": [1, 2, 3], "cc": [1, 2]}')
     assert loc_main.main(["solve", "--intrinsics", str(cam)]) == 2
     assert "'fc'" in capsys.readouterr().err
-    assert loc_main.main(["solve", str(tmp_path / "nope.jsonl")]) == 2
+    assert loc_main.main(["solve", str(tmp_path / "nope.jsonl")]) == 1     # I/O error
 
 
 def test_help_lists_subcommands(capsys):
