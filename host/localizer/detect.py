@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from . import gn_native
+
 __all__ = ["DetectParams", "Detections", "detect_markers", "to_gray"]
 
 
@@ -74,12 +76,17 @@ def _binarise(gray: np.ndarray, p: DetectParams) -> np.ndarray:
 _K5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 
 
-def detect_markers(img: np.ndarray, params: DetectParams | None = None) -> Detections:
-    """Dark elliptical blobs in ``img`` (grey or BGR) with subpixel centres."""
+def detect_markers(img: np.ndarray, params: DetectParams | None = None,
+                   native: bool = True) -> Detections:
+    """Dark elliptical blobs in ``img`` (grey or BGR) with subpixel centres.
+
+    native: refine the candidate blobs in the C kernel (``_detect_kernel.c``, the same
+    steps) when it is available; False forces the numpy / OpenCV reference below."""
     p = params or DetectParams()
     gray = to_gray(np.asarray(img))
     if gray.dtype != np.uint8:
         raise ValueError(f"image must be 8-bit, got {gray.dtype}")
+    gray = np.ascontiguousarray(gray)
     h, w = gray.shape
     binary = _binarise(gray, p)
     # BBDT explicitly: with one OpenCV thread the default algorithm takes ~1.4 ms on a
@@ -96,6 +103,9 @@ def detect_markers(img: np.ndarray, params: DetectParams | None = None) -> Detec
             & (area >= p.min_fill * bw * bh) & (bw >= 2) & (bh >= 2)
             & (st[:, 0] > 0) & (st[:, 1] > 0) & (st[:, 0] + bw < w) & (st[:, 1] + bh < h))
     cand = np.nonzero(keep)[0]
+    fn = gn_native.kernel() if native else None
+    if fn is not None:
+        return _refine_native(fn, gray, labels, stats, cand, p, out)
     res = []
     g = gray.astype(np.float32)
     for ci in cand:
@@ -118,6 +128,32 @@ def detect_markers(img: np.ndarray, params: DetectParams | None = None) -> Detec
         out.axes = a[:, 3:5]
         out.angles = a[:, 5]
         out.contrast = a[:, 6]
+    return out
+
+
+def _refine_native(fn, gray, labels, stats, cand, p, out):
+    h, w = gray.shape
+    st = np.ascontiguousarray(stats[1:], dtype=np.int32)
+    ci = np.ascontiguousarray(cand, dtype=np.int32)
+    labels = np.ascontiguousarray(labels, dtype=np.int32)
+    prm = np.array([p.min_area_px, p.shape_test_min_area, p.max_shape_spread, p.min_contrast],
+                   dtype=float)
+    r = np.empty((len(ci), fn.det_layout))
+    if len(ci):
+        rc = fn.detect(gray.ctypes.data, h, w, gray.strides[0], labels.ctypes.data,
+                       labels.strides[0] // 4, st.ctypes.data, ci.ctypes.data, len(ci),
+                       prm.ctypes.data, r.ctypes.data)
+        if rc != 0:
+            raise MemoryError("native detector: out of memory")
+    acc = r[:, 0] != 0
+    out.n_rejected_shape = int(np.sum(~acc))
+    a = r[acc]
+    if len(a):
+        out.centres = a[:, 1:3].copy()
+        out.areas = a[:, 3].copy()
+        out.axes = a[:, 4:6].copy()
+        out.angles = a[:, 6].copy()
+        out.contrast = a[:, 7].copy()
     return out
 
 

@@ -1,7 +1,9 @@
 """Native (C) kernels of the localiser, loaded through ctypes: the batched Gauss-Newton
 refinement (``_gn_kernel.c``), the all-root P3P stage after the quartic
-(``_p3p_kernel.c``, used by :func:`host.localizer.p3p.p3p`) and the whole per-pose
-solver (``_solve_kernel.c``, used through :mod:`host.localizer.solve_native`).
+(``_p3p_kernel.c``, used by :func:`host.localizer.p3p.p3p`), the whole per-pose
+solver (``_solve_kernel.c``, used through :mod:`host.localizer.solve_native`) and the
+per-blob refinement of the marker detector (``_detect_kernel.c``, used by
+:func:`host.localizer.detect.detect_markers`).
 
 The sources (next to this module) are compiled together on first use with the
 system C compiler (``$CC``, default ``cc``; ``-O2 -shared -fPIC -ffp-contract=off``) into
@@ -41,7 +43,8 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_gn_kernel.c")
 SOURCES = (SOURCE, Path(__file__).with_name("_p3p_kernel.c"),   # one library
-           Path(__file__).with_name("_solve_kernel.c"))
+           Path(__file__).with_name("_solve_kernel.c"),
+           Path(__file__).with_name("_detect_kernel.c"))
 HEADERS = (Path(__file__).with_name("_loc_native.h"),)
 BUILD_DIR = Path(__file__).resolve().parents[2] / "build" / "native"
 CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
@@ -117,6 +120,12 @@ def load(build_dir: Optional[Path] = None, cc: Optional[str] = None):
     quartic.restype = ctypes.c_int
     fn.quartic = quartic
     fn.layout = lib.loc_layout()
+    det = lib.det_refine
+    det.argtypes = [P, ctypes.c_int, ctypes.c_int, ctypes.c_int, P, ctypes.c_int, P, P,
+                    ctypes.c_int, P, P]
+    det.restype = ctypes.c_int
+    fn.detect = det
+    fn.det_layout = lib.det_layout()
     fn._keepalive = lib
     return fn
 
