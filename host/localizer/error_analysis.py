@@ -107,26 +107,32 @@ class AnalysisResult:
         """[12 groups, 12 columns] in the layout of Tables 3.6-3.10 / 3.12-3.16."""
         return np.concatenate([self.errors[(n, d, c)][:, 0, :] for c in CIRCLES], axis=1)
 
+    def distances(self, n) -> list:
+        """The distances analysed with n landmarks (all of T.DISTANCES by default)."""
+        return [d for d in T.DISTANCES if (n, d, 1) in self.errors]
+
     def std_table(self, n) -> np.ndarray:
         return np.array([np.concatenate([self.std(n, d, c) for c in CIRCLES])
-                         for d in T.DISTANCES])
+                         for d in self.distances(n)])
 
     def crb_table(self, n) -> np.ndarray:
         return np.array([np.concatenate([self.crb[(n, d, c)] for c in CIRCLES])
-                         for d in T.DISTANCES])
+                         for d in self.distances(n)])
 
     def implied_sigma(self, n) -> np.ndarray:
         """Pixel sigma at which our std would equal the thesis's, per distance x circle
         (from the E_x, E_y, E_z columns; errors scale linearly with sigma)."""
-        ours = self.std_table(n).reshape(5, 3, 4)[..., :3]
-        th = np.array([T.STD_3[d] if n == 3 else T.STD_4[d] for d in T.DISTANCES]).reshape(5, 3, 4)[..., :3]
+        dists = self.distances(n)
+        ours = self.std_table(n).reshape(len(dists), 3, 4)[..., :3]
+        th = np.array([T.STD_3[d] if n == 3 else T.STD_4[d]
+                       for d in dists]).reshape(len(dists), 3, 4)[..., :3]
         return self.sigma_px * np.sqrt(np.mean(th ** 2, axis=-1) / np.mean(ours ** 2, axis=-1))
 
     def to_json(self) -> dict:
         out = {"sigma_px": self.sigma_px, "trials": self.trials, "std": {}, "crb": {},
                "implied_sigma_px": {}, "failures": {}, "wrong_root": {}}
         for n in (3, 4):
-            if (n, T.DISTANCES[0], 1) not in self.errors:
+            if not self.distances(n):
                 continue
             out["std"][str(n)] = self.std_table(n).tolist()
             out["crb"][str(n)] = self.crb_table(n).tolist()
@@ -226,9 +232,11 @@ def format_tables(res: AnalysisResult) -> str:
     circ = " ".join(f"{'circle ' + str(c):^39}" for c in CIRCLES)
     for n, first, std_no, th_rows, th_std in ((3, 6, 11, T.ERRORS_3, T.STD_3),
                                               (4, 12, 17, T.ERRORS_4, T.STD_4)):
-        if (n, T.DISTANCES[0], 1) not in res.errors:
+        dists = res.distances(n)
+        if not dists:
             continue
-        for j, d in enumerate(T.DISTANCES):
+        for d in dists:
+            j = T.DISTANCES.index(d)
             out.append(f"Table 3.{first + j}: {d:g} meters away, {n} landmarks "
                        f"(sim: first noisy trial, sigma {res.sigma_px:g} px; thesis: as printed)")
             out.append(f"{'':16}{circ}")
@@ -246,7 +254,7 @@ def format_tables(res: AnalysisResult) -> str:
                    "CRB: Cramer-Rao prediction; thesis: Table 3.%d)" % std_no)
         out.append(f"{'':16}{circ}")
         out.append(f"{'distance':16}{hdr}")
-        for i, d in enumerate(T.DISTANCES):
+        for i, d in enumerate(dists):
             out.append(f"{d:<9g}{'sim':<7}{_row(std[i])}")
             out.append(f"{'':<9}{'CRB':<7}{_row(crb[i])}")
             out.append(f"{'':<9}{'thesis':<7}{_row(th_std[d])}")
@@ -254,7 +262,7 @@ def format_tables(res: AnalysisResult) -> str:
         out.append("pixel sigma implied by the thesis's position std (rows: distance, "
                    "cols: circle): " + "; ".join(
                        f"{d:g} m: " + ", ".join(f"{v:.2f}" for v in imp[i])
-                       for i, d in enumerate(T.DISTANCES)))
+                       for i, d in enumerate(dists)))
         fails = sum(v for (nn, _, _), v in res.failures.items() if nn == n)
         wrong = sum(v for (nn, _, _), v in res.wrong_root.items() if nn == n)
         out.append(f"failed solves: {fails}; wrong roots (error > 10% of range): {wrong}")
@@ -268,9 +276,10 @@ def plot_std(res: AnalysisResult, n: int, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    std = res.std_table(n).reshape(5, 3, 4)
-    th = np.array([(T.STD_3 if n == 3 else T.STD_4)[d] for d in T.DISTANCES]).reshape(5, 3, 4)
-    dist = np.array(T.DISTANCES)
+    dists = res.distances(n)
+    std = res.std_table(n).reshape(len(dists), 3, 4)
+    th = np.array([(T.STD_3 if n == 3 else T.STD_4)[d] for d in dists]).reshape(len(dists), 3, 4)
+    dist = np.array(dists)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     names = ("E_x", "E_y", "E_z")
     colors = ("tab:blue", "tab:orange", "tab:green")

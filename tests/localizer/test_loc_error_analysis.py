@@ -1,3 +1,7 @@
+import os
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -37,11 +41,62 @@ def test_groups_and_board():
         np.diff(np.sort(np.array(list(B.corners().values()))[:, 0])) > 0], 48.8)
 
 
+def _seed_path() -> Path:
+    """The dissertation's text: $MROBOT_SEED_TEXT, else shared/seed/dissertation.txt
+    beside the checkout (or beside one of its parent folders)."""
+    if os.environ.get("MROBOT_SEED_TEXT"):
+        return Path(os.environ["MROBOT_SEED_TEXT"])
+    for parent in Path(__file__).resolve().parents:
+        cand = parent / "shared" / "seed" / "dissertation.txt"
+        if cand.exists():
+            return cand
+    return Path("shared/seed/dissertation.txt")
+
+
+SEED = _seed_path()
+
+
+def _seed_table(number):
+    """Rows (lists of cells) of Table 3.<number> as printed in the seed text: the body
+    (not the list of tables), every tab-separated line whose first cell is a landmark
+    group ("1,5,9") or a distance ("2.5"), up to the next caption."""
+    lines = SEED.read_text(encoding="utf-8").splitlines()
+    starts = [i for i, line in enumerate(lines) if line.startswith(f"Table 3.{number}:")]
+    assert len(starts) == 2, f"Table 3.{number}: {len(starts)} captions"   # contents + body
+    rows = []
+    for line in lines[starts[1] + 1:]:
+        if line.startswith(("Table ", "Figure ", "(a)")):
+            break
+        cells = [c.strip() for c in line.split("\t")]
+        if re.fullmatch(r"\d+(,\d+)+|\d+(\.\d+)?", cells[0]) and len(cells) >= 5:
+            rows.append(cells)
+    return rows
+
+
+def _num(text):
+    return float(text.replace("\u2212", "-"))
+
+
 def test_thesis_data_transcription():
-    assert T.ERRORS_3[2.0][0] == ("1,5,9", (2.3589, 0.5639, 2.3523, 0.12095, 16.123, 1.8182,
-                                            -1.072, 0.50949, 10.916, -6.5477, -11.831, 0.48561))
-    assert T.STD_4[4.0][-1] == 0.6273
-    assert all(len(rows) == 12 for rows in T.ERRORS_4.values())
+    """Every number of thesis_data against the tables parsed from the dissertation text."""
+    assert SEED.exists(), f"dissertation text not found ({SEED}); set MROBOT_SEED_TEXT"
+    for j, d in enumerate(T.DISTANCES):
+        rows = _seed_table(1 + j)                                   # Tables 3.1-3.5
+        assert [r[0] for r in rows] == [p[0] for p in T.POSES[d]]
+        for r, (lab, pos, ax) in zip(rows, T.POSES[d]):
+            assert tuple(_num(x) for x in r[1:4]) == pos, (d, lab)
+            assert tuple(_num(x) for x in r[4].strip("[]").split(",")) == ax, (d, lab)
+        for first, table in ((6, T.ERRORS_3), (12, T.ERRORS_4)):  # 3.6-3.10, 3.12-3.16
+            rows = _seed_table(first + j)
+            assert len(rows) == 12 and len(table[d]) == 12
+            for r, (lab, vals) in zip(rows, table[d]):
+                assert r[0] == lab and len(r) == 13
+                assert tuple(_num(x) for x in r[1:]) == vals, (first + j, lab)
+    for number, table in ((11, T.STD_3), (17, T.STD_4)):          # Tables 3.11, 3.17
+        rows = _seed_table(number)
+        assert [float(r[0]) for r in rows] == list(T.DISTANCES)
+        for r in rows:
+            assert tuple(_num(x) for x in r[1:]) == table[float(r[0])], (number, r[0])
     # Table 3.6: E_z, E_theta identical for the same landmark set in another order
     for dist in T.DISTANCES:
         rows = dict(T.ERRORS_3[dist])
@@ -81,8 +136,15 @@ def test_pixels_provider_is_used(tmp_path):
     e = res.errors[(4, 2.0, 1)]
     assert np.isnan(e[2]).all() and np.isfinite(e[0]).all()
     assert e[0, 0, 3] > 0.02                 # the 1 px bias tilts the axis (1/1628 rad)
-    text = EA.format_tables(res) if (3, 2.0, 1) in res.errors else None
-    assert text is None
+    # only what was asked for is analysed, and the report shows just that
+    assert sorted(res.errors) == [(4, 2.0, 1), (4, 2.0, 2), (4, 2.0, 3)]
+    text = EA.format_tables(res)
+    assert "Table 3.12: 2 meters away, 4 landmarks" in text and "Table 3.17:" in text
+    assert "Table 3.6:" not in text and "Table 3.13:" not in text
+    assert "2 m: " in text and "2.5 m: " not in text
+    # group 3 was "not detected": its rows are NaN in the per-row table, the others not
+    tab = res.first_trial_table(4, 2.0)
+    assert np.isnan(tab[2]).all() and np.isfinite(np.delete(tab, 2, axis=0)).all()
 
 
 def test_tables_and_plots(tmp_path, capsys):
