@@ -4,8 +4,12 @@ Frames: the thesis poses (Tables 3.1-3.5, 5 distances x 4 groups) rendered by
 ``sim.camera`` with blur 0.7 px and noise 2 grey levels.  Figures, each against
 baselines measured in the same run on the same frames:
 
-* ``detect``: :func:`host.localizer.detect.detect_markers` (goal < 5 ms per frame);
+* ``detect``: :func:`host.localizer.detect.detect_markers` (goal < 3 ms per frame of
+  CPU time on one core, the median of the timing rounds, with the spread printed);
+* ``detect (numpy reference)``: the same with ``native=False`` (per-blob refinement in
+  numpy / OpenCV instead of the C kernel);
 * ``detect+identify``: plus :func:`host.localizer.identify.identify`;
+* where the time goes: each stage of ``detect_markers`` timed alone;
 * baseline ``SimpleBlobDetector``: ``cv2.SimpleBlobDetector`` with default parameters;
 * baseline ``contours+moments``: Otsu threshold, ``findContours``, centroid of each
   contour's moments;
@@ -24,9 +28,13 @@ import time
 import cv2
 import numpy as np
 
+from mrobot_common import cliargs
+
 from host.localizer import thesis_data
 from host.localizer.board import THESIS_BOARD as B
-from host.localizer.detect import detect_markers
+from host.localizer import gn_native
+from host.localizer.detect import (DetectParams, _binarise, _candidates, _components, _gray,
+                                   _refine_native, Detections, detect_markers)
 from host.localizer.identify import identify
 from host.localizer.intrinsics import THESIS_INTRINSICS as I
 from sim.camera.render import board_target, pose_from_axis, project_world, render
@@ -57,21 +65,45 @@ def accuracy(found, truth):
 
 
 def timed(fn, frames, repeats):
-    """(best wall ms, best CPU ms) per frame; CPU time is less disturbed by a shared machine."""
-    best, best_cpu = np.inf, np.inf
+    """(best wall ms, best CPU ms, median CPU ms, max CPU ms) per frame over ``repeats``
+    rounds; CPU time is less disturbed by a shared machine."""
+    wall, cpu = [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         for f in frames:
             fn(f)
-        best = min(best, (time.perf_counter() - t0) / len(frames))
-        best_cpu = min(best_cpu, (time.process_time() - c0) / len(frames))
-    return best * 1e3, best_cpu * 1e3
+        wall.append((time.perf_counter() - t0) / len(frames) * 1e3)
+        cpu.append((time.process_time() - c0) / len(frames) * 1e3)
+    return min(wall), min(cpu), float(np.median(cpu)), max(cpu)
+
+
+def stages(frames, repeats):
+    """CPU ms per frame of each stage of detect_markers, timed alone (median of rounds)."""
+    p = DetectParams()
+    fn = gn_native.kernel()
+    grays = [_gray(f) for f in frames]
+    bins = [_binarise(g, p) for g in grays]
+    comps = [_components(b) for b in bins]
+    cands = [_candidates(c[2], g.shape, p) for c, g in zip(comps, grays)]
+    it = {}
+
+    def run(name, f):
+        it[name] = timed(f, list(range(len(frames))), repeats)[2]
+    run("input checks", lambda i: _gray(frames[i]))
+    run("adaptive threshold", lambda i: _binarise(grays[i], p))
+    run("connected components (BBDT)", lambda i: _components(bins[i]))
+    run("pre-filter", lambda i: _candidates(comps[i][2], grays[i].shape, p))
+    if fn is not None:
+        run("blob refinement (C)", lambda i: _refine_native(fn, grays[i], comps[i][1],
+                                                             comps[i][2], cands[i], p,
+                                                             Detections()))
+    return it, float(np.mean([len(c) for c in cands]))
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.bench_detect", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--threads", type=int, default=1,
+    p.add_argument("--threads", type=cliargs.int_range(1, 64), default=1,
                    help="OpenCV worker threads (default 1: the time of one core per frame; "
                         "with more, CPU time also counts the workers' overhead)")
     a = p.parse_args(argv)
@@ -96,33 +128,51 @@ def main(argv=None) -> int:
         det = detect_markers(f)
         identify(det.centres, I, f)
 
-    rows = [("detect (ours)", ours), ("detect+identify (ours)", None),
+    rows = [("detect (ours)", ours),
+            ("detect (numpy reference)", lambda f: detect_markers(f, native=False).centres),
+            ("detect+identify (ours)", None),
             ("SimpleBlobDetector default", sbd), ("contours+moments", contours_moments)]
     print(f"bench_detect: {len(frames)} frames 640x480 (5 distances x {len(groups)} groups), "
-          f"best of {repeats}, OpenCV threads {cv2.getNumThreads()}")
+          f"{repeats} timing rounds, OpenCV threads {cv2.getNumThreads()}, native kernel "
+          f"{'on' if gn_native.kernel() is not None else 'OFF (numpy fallback)'}")
     print(f"  renderer: {render_ms:8.2f} ms/frame (first render includes the ray-map cache)")
-    t_render, _ = timed(lambda _: render(target, I, pose_from_axis(*thesis_data.POSES[2.0][0][1:]),
-                                      blur_sigma=0.7, noise_sigma=2.0, rng=0), frames[:3], 1)
+    t_render = timed(lambda _: render(target, I, pose_from_axis(*thesis_data.POSES[2.0][0][1:]),
+                                      blur_sigma=0.7, noise_sigma=2.0, rng=0), frames[:3], 1)[0]
     print(f"  renderer (cached rays): {t_render:8.2f} ms/frame")
-    print(f"  {'method':28s} {'ms/frame':>9s} {'cpu ms':>8s} {'rms px':>8s} {'found':>6s}")
+    print(f"  {'method':28s} {'wall ms':>8s} {'cpu best':>9s} {'median':>7s} {'max':>7s} "
+          f"{'rms px':>8s} {'found':>6s}")
     times = {}
     for name, fn in rows:
+        t, cpu, med, mx = timed(full if fn is None else fn, frames, repeats)
+        times[name] = med
         if fn is None:
-            t, cpu = timed(full, frames, repeats)
-            times[name] = cpu
-            print(f"  {name:28s} {t:9.3f} {cpu:8.3f} {'':>8s} {'':>6s}")
+            print(f"  {name:28s} {t:8.3f} {cpu:9.3f} {med:7.3f} {mx:7.3f}")
             continue
-        t, cpu = timed(fn, frames, repeats)
-        times[name] = cpu
         accs = [accuracy(fn(f), tr) for f, tr in zip(frames, truths)]
         rms = np.sqrt(np.nanmean([x[0] ** 2 for x in accs]))
         found = np.mean([x[1] for x in accs])
-        print(f"  {name:28s} {t:9.3f} {cpu:8.3f} {rms:8.4f} {found:6.1%}")
-    base = times["SimpleBlobDetector default"]
-    print(f"  ratio (CPU time) detect / SimpleBlobDetector: {times['detect (ours)'] / base:.2f}x; "
-          f"detect / contours+moments: {times['detect (ours)'] / times['contours+moments']:.2f}x")
-    print(f"  goal detect < 5 ms/frame (CPU): {'met' if times['detect (ours)'] < 5.0 else 'NOT met'} "
-          f"({times['detect (ours)']:.2f} ms)")
+        times[name + " rms"] = rms
+        print(f"  {name:28s} {t:8.3f} {cpu:9.3f} {med:7.3f} {mx:7.3f} {rms:8.4f} {found:6.1%}")
+    st, ncand = stages(frames, repeats)
+    print(f"  where the time goes (CPU ms per frame, each stage alone, median; "
+          f"{ncand:.1f} candidate blobs per frame):")
+    for name, v in st.items():
+        print(f"    {name:30s} {v:7.3f}")
+    print(f"    {'sum of the stages':30s} {sum(st.values()):7.3f}")
+    ours_t, base = times["detect (ours)"], times["contours+moments"]
+    rms = times["detect (ours) rms"]
+    print(f"  ratio (CPU) detect / contours+moments: {ours_t / base:.2f}x; detect / "
+          f"SimpleBlobDetector: {ours_t / times['SimpleBlobDetector default']:.2f}x; numpy "
+          f"reference / detect: {times['detect (numpy reference)'] / ours_t:.2f}x")
+    goals = [
+        (f"detect {ours_t:.2f} ms/frame (CPU, median of {repeats} rounds) < 3 ms; baseline "
+         f"contours+moments {base:.2f} ms", ours_t < 3.0),
+        (f"accuracy {rms:.4f} px RMS <= 0.025 (contours+moments "
+         f"{times['contours+moments rms']:.4f} px)", rms <= 0.025),
+    ]
+    print("  goals:")
+    for text, ok in goals:
+        print(f"    [{'PASS' if ok else 'FAIL'}] {text}")
     return 0
 
 

@@ -6,19 +6,33 @@ Gaussian pixel noise).
 Reports range error (along the line of sight to the landmarks), lateral error, rotation
 (axis-angle) error, wrong-root rate, time per pose, and the Cramer-Rao bound of each pose.
 
-Goals: with 4 landmarks, RMS over poses of (position error / CRB) <= 1.2 (over poses with
-the right root) and a wrong-root rate <= SQPnP + LM's; with 3 landmarks and a prior
-150 mm / 3 deg off, <= 5 % wrong roots; batch time per pose <= OpenCV AP3P per call.
+Goals, each printed with PASS / FAIL beside its baseline measured in the same run:
+with 4 landmarks, RMS over poses of (position error / CRB) <= 1.2 (over poses with the
+right root) and a wrong-root rate <= SQPnP + LM's; with 3 landmarks and a prior
+150 mm / 3 deg off, <= 5 % wrong roots; the per-frame ``solve()`` (covariance and
+candidates included) at most 100 us per pose and faster than OpenCV SQPnP +
+solvePnPRefineLM per call, with the batch's accuracy; the batch time per pose <= OpenCV
+AP3P per call; ``python -m host.localizer solve`` >= 20,000 poses/s on one core (CPU
+time of the process, start-up included), beside the per-line path (json, ``solve()``,
+``to_dict``) it replaced.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 
+from mrobot_common import cliargs
+from host.localizer import cli_solve, gn_native
 from host.localizer.board import THESIS_BOARD
 from host.localizer.error_analysis import look_rotation
 from host.localizer.intrinsics import THESIS_INTRINSICS
@@ -196,9 +210,11 @@ def build_parser():
                                 epilog="exit codes: 0 benchmark ran (goal verdicts are printed), "
                                        "2 usage error")
     p.add_argument("--quick", action="store_true", help="300 poses instead of 2000")
-    p.add_argument("--poses", type=int, default=2000)
-    p.add_argument("--sigma-px", type=float, default=0.5)
-    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--poses", type=cliargs.int_range(10, 10**6), default=2000)
+    p.add_argument("--sigma-px", type=cliargs.positive_float, default=0.5)
+    p.add_argument("--seed", type=cliargs.nonneg_int, default=7)
+    p.add_argument("--cli-lines", type=cliargs.int_range(100, 10**7), default=None,
+                   help="lines streamed through the CLI (default 50000, --quick 20000)")
     p.add_argument("--per-pose", action="store_true", help="print the CRB of every pose")
     return p
 
@@ -231,11 +247,22 @@ def main(argv=None) -> int:
     solve_batch(INTR, W[:10], P[:10], sigma_px=sigma)                 # warm-up
     b, t_ours = timed(lambda: solve_batch(INTR, W, P, sigma_px=sigma))
     t_ours /= n
+    singles, t_single = timed(lambda: [solve(INTR, W[i], P[i], sigma_px=sigma)
+                                       for i in range(n)])
+    t_single /= n
     m = min(n, 100)
-    _, t_single = timed(lambda: [solve(INTR, W[i], P[i], sigma_px=sigma) for i in range(m)], 1)
-    t_single /= m
+    _, t_single_np = timed(lambda: [solve(INTR, W[i], P[i], sigma_px=sigma, native=False)
+                                    for i in range(m)], 1)
+    t_single_np /= m
+    b_np, t_np = timed(lambda: solve_batch(INTR, W, P, sigma_px=sigma, native=False), 1)
+    t_np /= n
     ref4 = reference_estimate(W, P, views["R"], views["C"])
-    rows = [("ours (batch)", metrics(views, b.rotation, b.position, bound4, ref4), t_ours)]
+    sR = np.array([x.rotation if x.ok else np.full((3, 3), np.nan) for x in singles])
+    sC = np.array([x.position if x.ok else np.full(3, np.nan) for x in singles])
+    rows = [("ours (batch)", metrics(views, b.rotation, b.position, bound4, ref4), t_ours),
+            ("ours, per-frame solve()", metrics(views, sR, sC, bound4, ref4), t_single),
+            ("ours (batch, numpy ref.)", metrics(views, b_np.rotation, b_np.position, bound4,
+                                                 ref4), t_np)]
     b_nr, t_nr = timed(lambda: solve_batch(INTR, W, P, sigma_px=sigma, refine=False))
     t_nr /= n
     rows.append(("ours, no refine (batch)", metrics(views, b_nr.rotation, b_nr.position, bound4, ref4),
@@ -246,7 +273,9 @@ def main(argv=None) -> int:
         times[name] = t
         rows.append((f"OpenCV {name}", metrics(views, Rs, Cs, bound4, ref4), t))
     print_table("4 landmarks", rows)
-    print(f"ours per-frame solve(): {t_single * 1e6:.1f} us/pose")
+    print(f"ours per-frame solve(), numpy reference (native=False): {t_single_np * 1e6:.1f} "
+          f"us/pose over {m} poses; native kernel "
+          f"{'on' if gn_native.kernel() is not None else 'OFF (numpy fallback)'}")
     res4 = {name: mm for name, mm, _ in rows}
 
     # ------------------------------------------------- 3 landmarks + prior
@@ -270,25 +299,103 @@ def main(argv=None) -> int:
     print(f"without a prior: {100 * np.mean(b3n.selected_by == 3):.1f} % of 3-landmark poses "
           f"are reported ambiguous; mean real roots per pose {b3n.n_candidates.mean():.2f}")
 
+    # ----------------------------------------------------------------- CLI
+    n_cli = args.cli_lines or (20000 if args.quick else 50000)
+    cli = run_cli(views, n_cli, sigma)
+
     # ------------------------------------------------------------- verdicts
     ours, sq = res4["ours (batch)"], res4["OpenCV SQPnP+LM"]
+    single = res4["ours, per-frame solve()"]
+    t_sq, t_ap = times["SQPnP+LM"], times["AP3P"]
     goals = [
-        (f"4 landmarks: RMS(err/CRB) = {ours['ratio_good']:.3f} <= 1.2", ours["ratio_good"] <= 1.2),
+        (f"4 landmarks: RMS(err/CRB) = {ours['ratio_good']:.3f} <= 1.2 (SQPnP+LM "
+         f"{sq['ratio_good']:.3f})", ours["ratio_good"] <= 1.2),
         (f"4 landmarks: wrong roots {100 * ours['wrong']:.2f} % <= SQPnP+LM {100 * sq['wrong']:.2f} %",
          ours["wrong"] <= sq["wrong"]),
-        (f"3 landmarks + prior: wrong roots {100 * rows3[0][1]['wrong']:.2f} % <= 5 %",
+        (f"3 landmarks + prior: wrong roots {100 * rows3[0][1]['wrong']:.2f} % <= 5 % "
+         f"(AP3P + same prior rule {100 * rows3[1][1]['wrong']:.2f} %)",
          rows3[0][1]["wrong"] <= 0.05),
-        (f"batch time {t_ours * 1e6:.1f} us/pose <= AP3P {times['AP3P'] * 1e6:.1f} us/call",
-         t_ours <= times["AP3P"]),
+        (f"per-frame solve() {t_single * 1e6:.1f} us/pose <= 100 us and < SQPnP+LM "
+         f"{t_sq * 1e6:.1f} us/call (ratio {t_single / t_sq:.2f}; numpy reference "
+         f"{t_single_np * 1e6:.0f} us)", t_single <= 100e-6 and t_single < t_sq),
+        (f"per-frame solve() accuracy = batch: err/CRB {single['ratio_good']:.3f} vs "
+         f"{ours['ratio_good']:.3f}, wrong {100 * single['wrong']:.2f} vs "
+         f"{100 * ours['wrong']:.2f} %",
+         abs(single["ratio_good"] - ours["ratio_good"]) < 1e-3 and single["wrong"] == ours["wrong"]),
+        (f"batch {t_ours * 1e6:.1f} us/pose <= AP3P {t_ap * 1e6:.1f} us/call (ratio "
+         f"{t_ours / t_ap:.2f}; numpy reference {t_np * 1e6:.1f} us/pose)", t_ours <= t_ap),
         (f"(same work as AP3P, no refinement) batch {t_nr * 1e6:.1f} us/pose <= AP3P "
-         f"{times['AP3P'] * 1e6:.1f} us/call", t_nr <= times["AP3P"]),
+         f"{t_ap * 1e6:.1f} us/call", t_nr <= t_ap),
+        (f"CLI {cli['rate_cpu']:,.0f} poses/s >= 20,000 (one core, CPU time, start-up "
+         f"included; {cli['rate_wall']:,.0f}/s wall) beside the per-line path "
+         f"{cli['rate_ref']:,.0f} poses/s (x{cli['rate_cpu'] / cli['rate_ref']:.0f})",
+         cli["rate_cpu"] >= 20000),
     ]
-    print("\ngoals:")
+    print(f"\nCLI: {cli['lines']} lines in {cli['cpu']:.2f} s CPU ({cli['wall']:.2f} s wall) "
+          f"on CPU {cli['cpu_id']}; start-up alone {cli['startup_cpu']:.2f} s CPU, so "
+          f"{cli['rate_steady']:,.0f} poses/s after it; {cli['bad']} lines without a pose; "
+          f"answers equal to the per-line path on {cli['checked']} lines: {cli['same']}")
+    print("\ngoals (each beside its baseline from this run):")
     for text, ok in goals:
         print(f"  [{'PASS' if ok else 'FAIL'}] {text}")
-    print(f"ratio batch time / AP3P time: {t_ours / times['AP3P']:.2f}; "
+    print(f"ratio batch time / AP3P time: {t_ours / t_ap:.2f}; "
           f"3-landmark batch {t3 * 1e6:.1f} us/pose")
     return 0
+
+
+def _pinned():
+    """Run the child on one CPU (the last one this process may use)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[-1]})
+
+
+def _child_run(cmd, stdin_path, out_path, env):
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    with open(stdin_path, "rb") as fi, open(out_path, "wb") as fo:
+        res = subprocess.run(cmd, stdin=fi, stdout=fo, stderr=subprocess.PIPE, env=env,
+                             preexec_fn=_pinned, timeout=1800)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)}: exit {res.returncode}: {res.stderr[-500:]}")
+    return cpu, wall, res.stderr.decode()
+
+
+def run_cli(views, n_lines, sigma):
+    """Stream n_lines JSON lines (the bench views, repeated) through
+    ``python -m host.localizer solve`` on one CPU; and the per-line path in-process."""
+    cam = {"fc": list(INTR.fc), "cc": list(INTR.cc), "kc": list(INTR.kc)}
+    base = [json.dumps(dict(cam, world=w.tolist(), pixels=p.tolist(), id=i))
+            for i, (w, p) in enumerate(zip(views["W"], views["px"]))]
+    lines = [base[i % len(base)] for i in range(n_lines)]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    root = Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, "-m", "host.localizer", "solve", "--sigma-px", str(sigma)]
+    with tempfile.TemporaryDirectory() as tmp:
+        src, dst, empty = Path(tmp) / "in.jsonl", Path(tmp) / "out.jsonl", Path(tmp) / "e"
+        src.write_text("\n".join(lines) + "\n")
+        empty.write_text("")
+        startup = min(_child_run(cmd, empty, dst, env)[0] for _ in range(2))
+        cpu, wall, err = _child_run(cmd, src, dst, env)
+        out = dst.read_bytes().splitlines()
+    assert len(out) == n_lines, (len(out), n_lines)
+    # the per-line path (what the CLI did before batching), in this process
+    m = min(1000, n_lines)
+    t0 = time.process_time()
+    ref = [json.dumps(cli_solve.solve_line(x, sigma_px=sigma)) for x in lines[:m]]
+    rate_ref = m / (time.process_time() - t0)
+    same = all(json.loads(a)["position"] == json.loads(b)["position"]
+               and json.loads(a)["covariance"] == json.loads(b)["covariance"]
+               for a, b in zip(out[:m], ref))
+    bad = sum(1 for x in out if not json.loads(x)["ok"])
+    return {"lines": n_lines, "cpu": cpu, "wall": wall, "startup_cpu": startup,
+            "rate_cpu": n_lines / cpu, "rate_wall": n_lines / wall,
+            "rate_steady": n_lines / max(cpu - startup, 1e-9), "rate_ref": rate_ref,
+            "bad": bad, "same": same, "checked": m,
+            "cpu_id": sorted(os.sched_getaffinity(0))[-1]}
 
 
 if __name__ == "__main__":

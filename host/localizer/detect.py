@@ -76,6 +76,35 @@ def _binarise(gray: np.ndarray, p: DetectParams) -> np.ndarray:
 _K5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 
 
+def _gray(img) -> np.ndarray:
+    gray = to_gray(np.asarray(img))
+    if gray.dtype != np.uint8:
+        raise ValueError(f"image must be 8-bit, got {gray.dtype}")
+    return np.ascontiguousarray(gray)
+
+
+def _components(binary: np.ndarray):
+    """(n, labels, stats) of the 8-connected components.  BBDT explicitly: with one
+    OpenCV thread the default algorithm takes ~1.4 ms on a 640x480 frame, BBDT ~0.57 ms,
+    same labels (bench_detect)."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        binary, 8, cv2.CV_32S, cv2.CCL_BBDT)
+    return n, labels, stats
+
+
+def _candidates(stats: np.ndarray, shape, p: DetectParams) -> np.ndarray:
+    """Indices (into stats[1:]) of the components passing the vectorised pre-filter:
+    area, aspect, fill ratio, not touching the border."""
+    h, w = shape
+    st = stats[1:]
+    bw, bh, area = st[:, 2], st[:, 3], st[:, 4]
+    long_, short = np.maximum(bw, bh), np.maximum(np.minimum(bw, bh), 1)
+    keep = ((area >= p.min_area_px) & (area <= p.max_area_px) & (long_ / short <= p.max_aspect)
+            & (area >= p.min_fill * bw * bh) & (bw >= 2) & (bh >= 2)
+            & (st[:, 0] > 0) & (st[:, 1] > 0) & (st[:, 0] + bw < w) & (st[:, 1] + bh < h))
+    return np.nonzero(keep)[0]
+
+
 def detect_markers(img: np.ndarray, params: DetectParams | None = None,
                    native: bool = True) -> Detections:
     """Dark elliptical blobs in ``img`` (grey or BGR) with subpixel centres.
@@ -83,26 +112,14 @@ def detect_markers(img: np.ndarray, params: DetectParams | None = None,
     native: refine the candidate blobs in the C kernel (``_detect_kernel.c``, the same
     steps) when it is available; False forces the numpy / OpenCV reference below."""
     p = params or DetectParams()
-    gray = to_gray(np.asarray(img))
-    if gray.dtype != np.uint8:
-        raise ValueError(f"image must be 8-bit, got {gray.dtype}")
-    gray = np.ascontiguousarray(gray)
+    gray = _gray(img)
     h, w = gray.shape
-    binary = _binarise(gray, p)
-    # BBDT explicitly: with one OpenCV thread the default algorithm takes ~1.4 ms on a
-    # 640x480 frame, BBDT ~0.57 ms, same labels (bench_detect)
-    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
-        binary, 8, cv2.CV_32S, cv2.CCL_BBDT)
+    n, labels, stats = _components(_binarise(gray, p))
     out = Detections(n_components=max(0, n - 1))
     if n <= 1:
         return out
     st = stats[1:]
-    bw, bh, area = st[:, 2], st[:, 3], st[:, 4]
-    long_, short = np.maximum(bw, bh), np.maximum(np.minimum(bw, bh), 1)
-    keep = ((area >= p.min_area_px) & (area <= p.max_area_px) & (long_ / short <= p.max_aspect)
-            & (area >= p.min_fill * bw * bh) & (bw >= 2) & (bh >= 2)
-            & (st[:, 0] > 0) & (st[:, 1] > 0) & (st[:, 0] + bw < w) & (st[:, 1] + bh < h))
-    cand = np.nonzero(keep)[0]
+    cand = _candidates(stats, gray.shape, p)
     fn = gn_native.kernel() if native else None
     if fn is not None:
         return _refine_native(fn, gray, labels, stats, cand, p, out)
