@@ -99,29 +99,43 @@ def solve_rows(fn, cams, world, pixels, priors=None, sigma_px=1.0, refine=True,
                   out.ctypes.data)
     if rc != 0:
         raise MemoryError("native solver: out of memory")
+    global_starts(fn, out, world, pixels, cams, sigma_px)
+    slow_covariances(out, sigma_px)
+    return out
+
+
+def global_starts(fn, out, world, pixels, cams, sigma_px):
+    """SQPnP starts for the rows flagged O_RETRY, refined and kept by the kernel where
+    they end lower.  world, pixels, cams: C-contiguous (cams [10] or [N, 10])."""
     retry = np.nonzero(out[:, O_RETRY] != 0)[0]
-    if len(retry):
-        idx, R2, C2 = [], [], []
-        for i in retry:
-            st = _sqpnp(cams[i] if stride else cams, world[i], pixels[i])
-            if st is not None:
-                idx.append(i)
-                R2.append(st[0])
-                C2.append(st[1])
-        if idx:
-            ia = np.array(idx, dtype=np.int32)
-            R2a = np.ascontiguousarray(R2, dtype=float)
-            C2a = np.ascontiguousarray(C2, dtype=float)
-            fn.retry(len(ia), ia.ctypes.data, k, world.ctypes.data, pixels.ctypes.data,
-                     cams.ctypes.data, stride, R2a.ctypes.data, C2a.ctypes.data,
-                     float(sigma_px), out.ctypes.data)
+    if not len(retry):
+        return
+    stride = 10 if cams.ndim == 2 else 0
+    k = world.shape[1]
+    idx, R2, C2 = [], [], []
+    for i in retry:
+        st = _sqpnp(cams[i] if stride else cams, world[i], pixels[i])
+        if st is not None:
+            idx.append(i)
+            R2.append(st[0])
+            C2.append(st[1])
+    if idx:
+        ia = np.array(idx, dtype=np.int32)
+        R2a = np.ascontiguousarray(R2, dtype=float)
+        C2a = np.ascontiguousarray(C2, dtype=float)
+        fn.retry(len(ia), ia.ctypes.data, k, world.ctypes.data, pixels.ctypes.data,
+                 cams.ctypes.data, stride, R2a.ctypes.data, C2a.ctypes.data,
+                 float(sigma_px), out.ctypes.data)
+
+
+def slow_covariances(out, sigma_px):
+    """The numpy covariance (eigen-decomposition) for the rows flagged O_COVSLOW."""
     slow = np.nonzero(out[:, O_COVSLOW] != 0)[0]
     if len(slow):
         from .refine import covariance
         H = out[slow, O_H:O_H + 36].reshape(-1, 6, 6)
         out[slow, O_COV:O_COV + 36] = covariance(None, None, None, None, sigma_px,
                                                  H=H).reshape(-1, 36)
-    return out
 
 
 def rows_from_batch(b, out, idx):

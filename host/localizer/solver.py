@@ -20,7 +20,7 @@ all roots of a noise-sensitive triple can lie outside the right basin.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from . import solve_native as _native
 from .intrinsics import Intrinsics
 from .refine import covariance as _covariance
 from .gauss_newton import refine_gn, reprojection_cost
-from .refine import information, rotation_angle, project_world, so3_exp
+from .refine import information, rotation_angle
 
 __all__ = ["Solution", "Candidate", "BatchSolution", "solve", "solve_batch",
            "SELECT_UNIQUE", "SELECT_LANDMARKS", "SELECT_PRIOR", "SELECT_AMBIGUOUS",
@@ -582,16 +582,16 @@ def _solve_one_native(fn, intr, w, p, prior, sigma_px, refine):
                   else float(prior["sigma_mm"]))
         pr[13] = np.deg2rad(DEFAULT_PRIOR_SIGMA_DEG if prior.get("sigma_deg") is None
                             else float(prior["sigma_deg"]))
-    out = np.empty(_native.O_SIZE)
+    rows = np.empty((1, _native.O_SIZE))
+    out = rows[0]
     base = buf.ctypes.data
     fn.solve(1, k, base, base + 24 * k, base + 40 * k, 0,
              None if pr is None else base + 8 * (5 * k + 10), 14, float(sigma_px),
-             1 if refine else 0, 1.5, out.ctypes.data)
+             1 if refine else 0, 1.5, rows.ctypes.data)
     if out[_native.O_RETRY] or out[_native.O_FALLBACK] or out[_native.O_COVSLOW]:
-        W1, P1 = w.reshape(1, k, 3).copy(), p.reshape(1, k, 2).copy()
-        prs = None if pr is None else pr.reshape(1, 14).copy()
-        rows = _native.solve_rows(fn, buf[5 * k:5 * k + 10].copy(), W1, P1, prs, sigma_px,
-                                  refine)
+        W1, P1 = buf[:3 * k].reshape(1, k, 3), buf[3 * k:5 * k].reshape(1, k, 2)
+        _native.global_starts(fn, rows, W1, P1, buf[5 * k:5 * k + 10], sigma_px)
+        _native.slow_covariances(rows, sigma_px)
+        prs = None if pr is None else pr.reshape(1, 14)
         _native.finish_fallbacks(rows, W1, P1, lambda i: intr, prs, sigma_px, refine, 1.5)
-        out = rows[0]
     return _native.solution_from_row(out, k)

@@ -14,7 +14,6 @@ from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers
 from host.localizer import __main__ as loc_main
 from host.localizer import cli_solve, gn_native
 from host.localizer import intrinsics as I
-from host.localizer.board import THESIS_BOARD as B
 from host.localizer.solver import solve
 
 from loc_synth import noisy_views
