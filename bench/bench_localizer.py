@@ -90,12 +90,15 @@ REPEATS = 3   # timings are the minimum over repeats (the machine is shared and 
 
 
 def timed(fn, repeats=None):
-    """(result of the first call, minimum wall time over ``repeats`` calls)."""
+    """(result of the first call, minimum CPU time of this process over ``repeats``
+    calls).  CPU time, not wall time: on the shared machine other jobs stretch the wall
+    clock of every method, and OpenCV runs with one thread (main), so both sides of
+    every comparison are the time of one core."""
     best, out = np.inf, None
     for i in range(repeats or REPEATS):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         res = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
         if i == 0:
             out = res
     return out, best
@@ -221,13 +224,14 @@ def build_parser():
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    cv2.setNumThreads(1)
     global REPEATS
     REPEATS = 1 if args.quick else 3
     n = 300 if args.quick else args.poses
     sigma = args.sigma_px
     rng = np.random.default_rng(args.seed)
     print(f"poses: {n}, pixel noise sigma {sigma} px, thesis intrinsics (with distortion), "
-          f"OpenCV {cv2.__version__}; times: min of {REPEATS} runs")
+          f"OpenCV {cv2.__version__} (1 thread); times: CPU time of one core, min of {REPEATS} runs")
     views = make_views(n, rng, 4, sigma)
     W, P = views["W"], views["px"]
     _, bound4, _ = cramer_rao(INTR, W, views["R"], views["C"], sigma)

@@ -12,6 +12,8 @@ from the C source).  What stays here, as in the reference:
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .intrinsics import Intrinsics
@@ -216,34 +218,32 @@ def batch_from_rows(out, k):
 def solution_from_row(o, k):
     """Solution of one row (arrays are views of the row: give each call its own row)."""
     from .solver import SELECTED_BY_NAME, Candidate, Solution
-    vals = o[:O_TRI].tolist()
-    ok = vals[O_OK] != 0.0
-    ncand = int(vals[O_NCAND])
+    h = o[:O_R].tolist()
+    ok = h[O_OK] != 0.0
+    chosen_row, chosen = int(h[O_CHOSEN]), -1
     cands = []
-    chosen_row = int(vals[O_CHOSEN])
-    chosen = -1
-    for j in range(4):
-        if o[O_CVALID + j] != 0.0:
-            if j == chosen_row:
-                chosen = len(cands)
-            cands.append(Candidate(o[O_CPOS + 3 * j:O_CPOS + 3 * j + 3],
-                                   o[O_CROT + 9 * j:O_CROT + 9 * j + 9].reshape(3, 3),
-                                   o[O_CAXIS + 3 * j:O_CAXIS + 3 * j + 3],
-                                   o[O_CDIST + 3 * j:O_CDIST + 3 * j + 3],
-                                   float(o[O_CREPROJ + j])))
-    rms = vals[O_RMS]
-    tri = o[O_TRI:O_TRI + 3].tolist()
+    if h[O_NCAND]:
+        cp = o[O_CPOS:O_CPOS + 12].reshape(4, 3)
+        cr = o[O_CROT:O_CROT + 36].reshape(4, 3, 3)
+        ca = o[O_CAXIS:O_CAXIS + 12].reshape(4, 3)
+        cd = o[O_CDIST:O_CDIST + 12].reshape(4, 3)
+        ce = o[O_CREPROJ:O_CREPROJ + 4].tolist()
+        for j, v in enumerate(o[O_CVALID:O_CVALID + 4].tolist()):
+            if v:
+                if j == chosen_row:
+                    chosen = len(cands)
+                cands.append(Candidate(cp[j], cr[j], ca[j], cd[j], ce[j]))
+    tri = (int(h[O_TRI]), int(h[O_TRI + 1]), int(h[O_TRI + 2]))
+    sel = SELECTED_BY_NAME[int(h[O_SEL])]
     if ok:
         R = o[O_R:O_R + 9].reshape(3, 3)
+        rms = h[O_RMS]
         return Solution(ok=True, position=o[O_C:O_C + 3], rotation=R, axis=R[2],
-                        candidates=cands, chosen=chosen,
-                        selected_by=SELECTED_BY_NAME[int(vals[O_SEL])],
+                        candidates=cands, chosen=chosen, selected_by=sel,
                         covariance=o[O_COV:O_COV + 36].reshape(6, 6),
-                        reprojection_px=rms if np.isfinite(rms) else float("nan"),
-                        error="", n_landmarks=k, triple=(int(tri[0]), int(tri[1]), int(tri[2])),
-                        runner_up_px=vals[O_RUNNER], global_start=vals[O_GLOBAL] != 0.0)
-    return Solution(ok=False, candidates=cands, chosen=chosen,
-                    selected_by=SELECTED_BY_NAME[int(vals[O_SEL])],
-                    error=error_text(int(vals[O_ERR]), ncand), n_landmarks=k,
-                    triple=(int(tri[0]), int(tri[1]), int(tri[2])),
-                    runner_up_px=vals[O_RUNNER], global_start=vals[O_GLOBAL] != 0.0)
+                        reprojection_px=rms if math.isfinite(rms) else float("nan"),
+                        error="", n_landmarks=k, triple=tri, runner_up_px=h[O_RUNNER],
+                        global_start=h[O_GLOBAL] != 0.0)
+    return Solution(ok=False, candidates=cands, chosen=chosen, selected_by=sel,
+                    error=error_text(int(h[O_ERR]), int(h[O_NCAND])), n_landmarks=k,
+                    triple=tri, runner_up_px=h[O_RUNNER], global_start=h[O_GLOBAL] != 0.0)

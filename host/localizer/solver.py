@@ -561,19 +561,26 @@ def solve(intr: Intrinsics, world, pixels, prior: Optional[dict] = None,
     return b.item(0)
 
 
+_CAM_ROWS: dict = {}                 # id(Intrinsics) -> (the object, its camera row)
+
+
+def _cam_row(intr):
+    hit = _CAM_ROWS.get(id(intr))
+    if hit is None or hit[0] is not intr:
+        if len(_CAM_ROWS) > 64:
+            _CAM_ROWS.clear()
+        hit = _CAM_ROWS[id(intr)] = (intr, _native.cam_row(intr))
+    return hit[1]
+
+
 def _solve_one_native(fn, intr, w, p, prior, sigma_px, refine):
-    """One pose through the kernel with as little Python around it as possible; the rare
-    poses needing SQPnP or a numpy step go through the batch path."""
+    """One pose through the kernel with as little Python around it as possible; a pose
+    flagged for the global start or a numpy step gets it on its own row."""
     k = len(w)
-    buf = np.empty(5 * k + 24)
-    buf[:3 * k] = w.reshape(-1)
-    buf[3 * k:5 * k] = p.reshape(-1)
-    buf[5 * k:5 * k + 10] = (intr.fc[0], intr.fc[1], intr.cc[0], intr.cc[1], intr.alpha_c,
-                             *intr.kc)
+    buf = np.concatenate((w.reshape(-1), p.reshape(-1), _cam_row(intr)))
     pr = None
     if prior is not None:
-        pr = buf[5 * k + 10:]
-        pr[:] = np.nan
+        pr = np.full(14, np.nan)
         if prior.get("position") is not None:
             pr[:3] = np.asarray(prior["position"], dtype=float).reshape(3)
         if prior.get("rotation") is not None:
@@ -586,7 +593,7 @@ def _solve_one_native(fn, intr, w, p, prior, sigma_px, refine):
     out = rows[0]
     base = buf.ctypes.data
     fn.solve(1, k, base, base + 24 * k, base + 40 * k, 0,
-             None if pr is None else base + 8 * (5 * k + 10), 14, float(sigma_px),
+             None if pr is None else pr.ctypes.data, 14, float(sigma_px),
              1 if refine else 0, 1.5, rows.ctypes.data)
     if out[_native.O_RETRY] or out[_native.O_FALLBACK] or out[_native.O_COVSLOW]:
         W1, P1 = buf[:3 * k].reshape(1, k, 3), buf[3 * k:5 * k].reshape(1, k, 2)
