@@ -1,6 +1,9 @@
 """Native (C) kernels of the localiser, loaded through ctypes: the batched Gauss-Newton
-refinement (``_gn_kernel.c``) and the all-root P3P stage after the quartic
-(``_p3p_kernel.c``, used by :func:`host.localizer.p3p.p3p`).
+refinement (``_gn_kernel.c``), the all-root P3P stage after the quartic
+(``_p3p_kernel.c``, used by :func:`host.localizer.p3p.p3p`), the whole per-pose
+solver (``_solve_kernel.c``, used through :mod:`host.localizer.solve_native`) and the
+per-blob refinement of the marker detector (``_detect_kernel.c``, used by
+:func:`host.localizer.detect.detect_markers`).
 
 The sources (next to this module) are compiled together on first use with the
 system C compiler (``$CC``, default ``cc``; ``-O2 -shared -fPIC -ffp-contract=off``) into
@@ -13,6 +16,7 @@ results; :mod:`host.localizer.p3p` likewise).  Env ``MROBOT_NO_NATIVE=1`` forces
 numpy path.
 
     python -m host.localizer.gn_native --build     # compile now (e.g. from make setup)
+    python -m host.localizer.gn_native             # report only: built and loadable?
 """
 from __future__ import annotations
 
@@ -38,7 +42,10 @@ __all__ = ["kernel", "load", "refine", "cost", "p3p_solve", "library_path", "dis
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_gn_kernel.c")
-SOURCES = (SOURCE, Path(__file__).with_name("_p3p_kernel.c"))   # one library
+SOURCES = (SOURCE, Path(__file__).with_name("_p3p_kernel.c"),   # one library
+           Path(__file__).with_name("_solve_kernel.c"),
+           Path(__file__).with_name("_detect_kernel.c"))
+HEADERS = (Path(__file__).with_name("_loc_native.h"),)
 BUILD_DIR = Path(__file__).resolve().parents[2] / "build" / "native"
 CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 
@@ -53,7 +60,7 @@ def disabled() -> bool:
 
 def library_path(build_dir: Optional[Path] = None) -> Path:
     """Where the compiled kernel for the current source lives."""
-    h = hashlib.sha256(b"".join(src.read_bytes() for src in SOURCES)
+    h = hashlib.sha256(b"".join(src.read_bytes() for src in SOURCES + HEADERS)
                        + " ".join(CFLAGS).encode()).hexdigest()[:16]
     return Path(build_dir or BUILD_DIR) / f"_gn_kernel-{h}.so"
 
@@ -98,6 +105,27 @@ def load(build_dir: Optional[Path] = None, cc: Optional[str] = None):
     p3p.argtypes = [ctypes.c_int] + [P] * 11
     p3p.restype = ctypes.c_int
     fn.p3p = p3p
+    solve = lib.loc_solve
+    solve.argtypes = [ctypes.c_int, ctypes.c_int, P, P, P, ctypes.c_int, P, ctypes.c_int,
+                      ctypes.c_double, ctypes.c_int, ctypes.c_double, P]
+    solve.restype = ctypes.c_int
+    fn.solve = solve
+    retry = lib.loc_retry
+    retry.argtypes = [ctypes.c_int, P, ctypes.c_int, P, P, P, ctypes.c_int, P, P,
+                      ctypes.c_double, P]
+    retry.restype = ctypes.c_int
+    fn.retry = retry
+    quartic = lib.loc_quartic
+    quartic.argtypes = [ctypes.c_int, P, P, P, P]
+    quartic.restype = ctypes.c_int
+    fn.quartic = quartic
+    fn.layout = lib.loc_layout()
+    det = lib.det_refine
+    det.argtypes = [P, ctypes.c_int, ctypes.c_int, ctypes.c_int, P, ctypes.c_int, P, P,
+                    ctypes.c_int, P, P]
+    det.restype = ctypes.c_int
+    fn.detect = det
+    fn.det_layout = lib.det_layout()
     fn._keepalive = lib
     return fn
 
@@ -213,16 +241,26 @@ def p3p_solve(fn, world, bearings, abc, cos, v, near):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m host.localizer.gn_native",
-        description="Build or check the native Gauss-Newton kernel of the localiser.",
-        epilog="exit codes: 0 built/loaded, 1 build failed (the numpy path will be used)")
-    p.add_argument("--build", action="store_true", help="compile now if not yet built")
+        description="Build or check the native kernels of the localiser.  Without --build "
+                    "only reports whether the library for the current sources is built "
+                    "and loads (nothing is compiled).",
+        epilog="exit codes: 0 built and loaded, 1 not built (without --build) or the build "
+               "or load failed (the numpy path will be used), 2 usage error")
+    p.add_argument("--build", action="store_true",
+                   help="compile now if the library for the current sources is not built")
     args = p.parse_args(argv)
+    path = library_path()
+    if not args.build and not path.exists():
+        print(f"native kernel not built (would be {path}); run with --build",
+              file=sys.stderr)
+        return 1
     try:
         load()
     except (OSError, ValueError, subprocess.SubprocessError, AttributeError) as e:
-        print(f"native kernel build failed: {e}", file=sys.stderr)
+        what = "build" if args.build else "load"
+        print(f"native kernel {what} failed: {e}", file=sys.stderr)
         return 1
-    print(f"native kernel ready: {library_path()}")
+    print(f"native kernel ready: {path}")
     return 0
 
 
