@@ -115,11 +115,21 @@ def layer_round(border, depth_prev, src, dst, n):
     return np.where(border, 1, np.where(best >= UNSET, 0, best + 1))
 
 
-def release(released, depth, dist, src, dst, n, release_distance):
-    """Latch the release of robots whose outer neighbours are far enough."""
-    rel = released | (depth <= 1)
+def release(released, depth, dist, src, dst, n, release_distance, rule="distance",
+            latch=True):
+    """Release of held robots (CA II). A robot at depth 1 is released; a deeper one is
+    released when no neighbour with a smaller depth holds it: ``rule="distance"``
+    holds while such a neighbour is closer than ``release_distance``,
+    ``rule="released"`` while such a neighbour is not released itself (``released``
+    is the previous cycle's state). With ``latch`` a released robot stays released."""
+    prev = np.asarray(released, dtype=bool)
+    rel = (prev if latch else np.zeros(n, dtype=bool)) | (depth <= 1)
     if len(src):
-        blocking = (depth[dst] < depth[src]) & (dist < release_distance)
+        outer = depth[dst] < depth[src]
+        if rule == "distance":
+            blocking = outer & (dist < release_distance)
+        else:
+            blocking = outer & ~prev[dst]
         held = np.bincount(src[blocking], minlength=n) > 0
         rel = rel | ~held
     else:

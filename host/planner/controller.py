@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import avoidance, laws, neighbours
+from . import avoidance, laws, native, neighbours
 from .dynamics import State, accelerations
 from .params import Params
 
@@ -36,7 +36,7 @@ class Controls:
 
 
 def control(state: State, p: Params, radius, group=None, valid=None,
-            released=None, depth_needed: bool = True) -> Controls:
+            released=None, depth_needed: bool = True, path: str = "auto") -> Controls:
     """Forces of every robot for one cycle.
 
     ``radius`` (per robot) is used by the contact guard; ``valid`` masks robots
@@ -44,7 +44,23 @@ def control(state: State, p: Params, radius, group=None, valid=None,
     release state from the previous cycle (None = nobody released yet).
     ``depth_needed=False`` skips the layer depths once every robot is released
     (they no longer affect the control; depths are then returned as zeros).
+
+    ``path``: ``"auto"`` uses the native kernel (:mod:`native`) when it is available,
+    ``"numpy"`` this module's reference implementation, ``"dense"``/``"spatial"``
+    force the kernel's all-pairs or grid candidate search.
     """
+    if path != "numpy":
+        dense_max = {"dense": 1 << 62, "spatial": 0}.get(path)
+        out = native.control(state, p, radius, group, valid, released, depth_needed, dense_max)
+        if out is not None:
+            return Controls(out["fx"], out["fy"], out["ft"], out["alert"].view(bool),
+                            out["depth"], out["released"].view(bool), out["guard"].view(bool),
+                            out["src"], out["dst"], out["dist"],
+                            np.asarray(radius, dtype=float),
+                            (out["ssrc"], out["sdst"]) if p.avoidance != "none" and p.guard
+                            else None, out["dropped"])
+        if path != "auto":
+            raise RuntimeError("native planner kernel unavailable")
     n = len(state.x)
     x, y = state.x, state.y
     pts = np.column_stack([x, y])
@@ -76,7 +92,8 @@ def control(state: State, p: Params, radius, group=None, valid=None,
         prev = np.zeros(n, dtype=bool) if released is None else released
         if depth_needed or not prev.all():
             depth, _ = avoidance.layer_depths(x, y, src, dst, n, p.max_sector_rad)
-            rel = avoidance.release(prev, depth, dist, src, dst, n, p.release_distance)
+            rel = avoidance.release(prev, depth, dist, src, dst, n, p.release_distance,
+                                    p.release_rule, p.release_latch)
     # a dropped robot exerts and receives nothing, and is not driven
     bad = ~valid
     if bad.any():
@@ -141,9 +158,18 @@ def contact_guard(state: State, radius, gsrc, gdst, ax, ay, p: Params):
     return np.bincount(gsrc[danger], minlength=n) > 0
 
 
-def step_accelerations(state: State, c: Controls, mass, inertia, p: Params):
+def step_accelerations(state: State, c: Controls, mass, inertia, p: Params,
+                       path: str = "auto"):
     """Accelerations of one step: the law through (4.5) and the limits; robots
-    held by CA II and robots the guard stops brake instead."""
+    held by CA II and robots the guard stops brake instead (native kernel unless
+    ``path="numpy"``)."""
+    if path != "numpy":
+        released = c.released if p.avoidance == "layered" else np.ones(len(state.x), bool)
+        out = native.accelerations(state, c.fx, c.fy, c.ft, released, c.radius, mass, inertia,
+                                   c.sense_pairs, p)
+        if out is not None:
+            ax, ay, alpha, at, c.guard = out
+            return ax, ay, alpha, at
     hold = None
     if p.avoidance == "layered":
         hold = ~c.released

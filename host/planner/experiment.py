@@ -24,8 +24,11 @@ import time
 
 import numpy as np
 
-from . import metrics
-from .params import AVOIDANCE, LAWS, NEIGHBOURHOODS, ROBOT_KINDS, START_SIDE, Params, model, preset
+from mrobot_common import cliargs
+
+from . import cli_common, metrics
+from .params import (AVOIDANCE, LAWS, MODELS, NEIGHBOURHOODS, ROBOT_KINDS, START_SIDE, Params,
+                     model, preset)
 from .placement import hex_pack, place
 from .sim import run_batch
 
@@ -158,32 +161,44 @@ def run_experiment(p: Params, trials=12, robots=50, steps=2000, seed=1, model_na
     return report, arrays, m
 
 
+#: refuse runs whose recorded trajectories (x, y, theta) would exceed this
+MAX_RECORD_BYTES = 2 * 1024 ** 3
+
+
 def build_parser():
     ap = argparse.ArgumentParser(prog="python -m host.planner.experiment",
-                                 description="Batch deployment experiments of dissertation Ch. 4.")
+                                 description="Batch deployment experiments of dissertation Ch. 4.",
+                                 epilog="exit codes: 0 done, 1 I/O error writing an output, "
+                                        "2 usage or parameter error")
     ap.add_argument("--preset", default="ch4.3.1", choices=["ch4.2.5", "ch4.3.1", "ch4.3.3"],
                     help="thesis parameter family (default %(default)s)")
     ap.add_argument("--law", choices=LAWS, default="4.7")
     ap.add_argument("--neighbourhood", choices=NEIGHBOURHOODS, default="gabriel")
-    ap.add_argument("--order", type=float, default=2.0, help="exponent c = c_a = c_r")
+    ap.add_argument("--order", type=cliargs.positive_float, default=2.0,
+                    help="exponent c = c_a = c_r (default %(default)s)")
     ap.add_argument("--avoidance", choices=AVOIDANCE, default="none")
     ap.add_argument("--robot", choices=ROBOT_KINDS, default="holonomic")
     ap.add_argument("--no-guard", action="store_true",
                     help="thesis collision avoidance only (no braking guard)")
     ap.add_argument("--weights", choices=["unit", "uniform"], default=None)
-    ap.add_argument("--trials", type=int, default=12)
-    ap.add_argument("--robots", type=int, default=50)
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--model", default="p3dx", help="robot model (p3dx, amigo, patrolbot)")
-    ap.add_argument("--side", type=float, default=None,
+    ap.add_argument("--trials", type=cliargs.int_range(1, 10000), default=12)
+    ap.add_argument("--robots", type=cliargs.int_range(1, 10000), default=50)
+    ap.add_argument("--steps", type=cliargs.int_range(1, 10**6), default=2000)
+    ap.add_argument("--seed", type=cli_common.seed, default=1)
+    ap.add_argument("--model", type=cli_common.model_name, default="p3dx",
+                    help=f"robot model ({', '.join(MODELS)}; default %(default)s)")
+    ap.add_argument("--side", type=cliargs.positive_float, default=None,
                     help="start square side in m (default: the preset's; grown if infeasible)")
     ap.add_argument("--start", choices=["random", "hex"], default="random",
                     help="random = rejection sampling (Ch. 4.2.2); hex = densest packing")
-    ap.add_argument("--desired-distance", type=float, default=None)
-    ap.add_argument("--alert-distance", type=float, default=None)
-    ap.add_argument("--w-a", type=float, default=None, help="energy weight (default: calibrated)")
-    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    ap.add_argument("--desired-distance", type=cliargs.positive_float, default=None,
+                    help="a_ij in m (default: the preset's)")
+    ap.add_argument("--alert-distance", type=cliargs.nonneg_float, default=None,
+                    help="CA I alert distance in m (default: the preset's)")
+    ap.add_argument("--w-a", type=cliargs.nonneg_float, default=None,
+                    help="energy weight w_a of (4.20) (default: calibrated per strategy)")
+    ap.add_argument("--jobs", type=cli_common.jobs, default=None,
+                    help="worker processes (default: all cores)")
     ap.add_argument("--json", metavar="OUT.json", help="write the report here")
     ap.add_argument("--trajectories", metavar="OUT.npz")
     ap.add_argument("--csv", metavar="OUT.csv", help="per-trial metrics")
@@ -197,7 +212,7 @@ def params_from_args(a) -> Params:
               robot=a.robot, guard=not a.no_guard)
     if a.weights:
         kw["weights"] = a.weights
-    if a.desired_distance:
+    if a.desired_distance is not None:
         kw["desired_distance_m"] = a.desired_distance
     if a.alert_distance is not None:
         kw["alert_distance_m"] = a.alert_distance
@@ -205,24 +220,38 @@ def params_from_args(a) -> Params:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
+    ap = build_parser()
+    a = ap.parse_args(argv)
     try:
         p = params_from_args(a)
     except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if a.trials < 1 or a.robots < 1 or a.steps < 1:
-        print("error: --trials, --robots and --steps must be >= 1", file=sys.stderr)
-        return 2
-    side = a.side if a.side else START_SIDE[a.preset]
+        ap.error(str(e))
+    # every output is checked before the run, not after it
+    cli_common.check_outputs(ap, files=[("--json", a.json), ("--trajectories", a.trajectories),
+                                        ("--csv", a.csv)], dirs=[("--plots", a.plots)])
+    need = 3 * 8 * (a.trials + 1) * (a.steps + 1) * a.robots
+    if need > MAX_RECORD_BYTES:
+        ap.error(f"--trials {a.trials} x --steps {a.steps} x --robots {a.robots} would record "
+                 f"{need / 1024 ** 3:.1f} GiB of trajectories (limit "
+                 f"{MAX_RECORD_BYTES / 1024 ** 3:.0f} GiB)")
+    side = a.side if a.side is not None else START_SIDE[a.preset]
     report, arrays, m = run_experiment(p, a.trials, a.robots, a.steps, a.seed, a.model, side,
-                                       a.start, a.jobs, progress=not a.quiet)
+                                       a.start, a.jobs, progress=not a.quiet, w_a=a.w_a)
     s = report["summary"]
     print(f"law {p.law} {p.neighbourhood} c={p.order:g} avoidance {p.avoidance} {p.robot}: "
           f"max collisions {s['max_simultaneous_collisions']['max']:.0f}, "
           f"settling {s['settling_step'].get('mean')} steps, "
-          f"energy {s['energy']['mean']:.3f}, wall {report['wall_time_s']:.1f} s",
-          file=sys.stderr)
+          f"energy {s['energy']['mean']:.3f} (w_a {report['w_a']:.4g}), "
+          f"wall {report['wall_time_s']:.1f} s", file=sys.stderr)
+    try:
+        write_outputs(a, p, report, arrays, m)
+    except OSError as e:
+        print(f"error: writing the results: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def write_outputs(a, p, report, arrays, m):
     if a.json:
         with open(a.json, "w") as f:
             json.dump(clean(report), f, indent=1, default=_json_default, allow_nan=False)
@@ -248,7 +277,6 @@ def main(argv=None) -> int:
         plots.average_distance(os.path.join(a.plots, f"{tag}_avgdist.png"),
                                np.stack([arrays[t][3] for t in range(a.trials)]), p.dt,
                                p.a, title=tag)
-    return 0
 
 
 def write_csv(path, rows):

@@ -32,6 +32,10 @@ import numpy as np
 from .params import Params
 
 
+#: distance below which a robot counts as standing at its neighbourhood's centre
+CENTRE_EPS_M = 1e-9
+
+
 def wrap(a):
     """Angle(s) wrapped to (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
@@ -112,7 +116,10 @@ def forces(x, y, theta, src, dst, p: Params):
     wn = 1.0 / deg[src]
     cx = np.bincount(src, weights=wn * x[dst], minlength=n)
     cy = np.bincount(src, weights=wn * y[dst], minlength=n)
-    has = deg > 0
-    bearing = np.arctan2(cy - y, cx - x)
+    # a robot at the centre of its neighbourhood (to rounding, e.g. inside a symmetric
+    # lattice) has no direction to turn to: no torque
+    ex, ey = cx - x, cy - y
+    has = (deg > 0) & (np.hypot(ex, ey) > CENTRE_EPS_M)
+    bearing = np.arctan2(ey, ex)
     ft = np.where(has, p.chi * wrap(bearing - theta), 0.0)
     return fx, fy, ft

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mrobot_common import channels
+from mrobot_common import channels, cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
@@ -367,15 +367,23 @@ def build_parser():
     ap.add_argument("--law", choices=LAWS, default="4.7")
     ap.add_argument("--neighbourhood", choices=NEIGHBOURHOODS, default="gabriel")
     ap.add_argument("--avoidance", choices=AVOIDANCE, default="slowdown")
-    ap.add_argument("--order", type=float, default=2.0)
-    ap.add_argument("--desired-distance", type=float, default=1.3, help="a_ij in m (Ch. 4.3.3)")
-    ap.add_argument("--alert-distance", type=float, default=0.9, help="safety distance in m")
-    ap.add_argument("--comm-range", type=float, default=None, help="default 2 x desired distance")
-    ap.add_argument("--damping", type=float, default=None, help="k_x = k_y (default 1, Ch. 4.3.3)")
-    ap.add_argument("--k", type=float, default=None, help="force coefficient (default: preset)")
-    ap.add_argument("--period", type=float, default=0.2, help="control period in s")
-    ap.add_argument("--stale-after", type=float, default=1.0, help="drop states older than this (s)")
-    ap.add_argument("--valid-for", type=float, default=0.6, help="valid_for_s of each command")
+    ap.add_argument("--order", type=cliargs.positive_float, default=2.0)
+    ap.add_argument("--desired-distance", type=cliargs.positive_float, default=1.3,
+                    help="a_ij in m (Ch. 4.3.3)")
+    ap.add_argument("--alert-distance", type=cliargs.nonneg_float, default=0.9,
+                    help="safety distance in m")
+    ap.add_argument("--comm-range", type=cliargs.positive_float, default=None,
+                    help="default 2 x desired distance")
+    ap.add_argument("--damping", type=cliargs.nonneg_float, default=None,
+                    help="k_x = k_y (default 1, Ch. 4.3.3)")
+    ap.add_argument("--k", type=cliargs.nonneg_float, default=None,
+                    help="force coefficient (default: preset)")
+    ap.add_argument("--period", type=cliargs.float_range(0.0, 60.0, lo_open=True), default=0.2,
+                    help="control period in s")
+    ap.add_argument("--stale-after", type=cliargs.float_range(0.0, 3600.0, lo_open=True), default=1.0,
+                    help="drop states older than this (s)")
+    ap.add_argument("--valid-for", type=cliargs.float_range(0.0, 60.0, lo_open=True), default=0.6,
+                    help="valid_for_s of each command")
     ap.add_argument("--model", default="p3dx", help="model of discovered robots")
     ap.add_argument("--no-guard", action="store_true", help="thesis collision avoidance only")
     ap.add_argument("-v", "--verbose", action="count", default=0)

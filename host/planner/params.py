@@ -15,6 +15,7 @@ Every default below is the thesis's value, with the section it comes from.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, fields, replace
 
 DEG = math.pi / 180.0
@@ -24,6 +25,7 @@ NEIGHBOURHOODS = ("gabriel", "range")
 AVOIDANCE = ("none", "slowdown", "layered")
 ROBOT_KINDS = ("holonomic", "nonholonomic")
 WEIGHTS = ("uniform", "unit")
+RELEASE_RULES = ("distance", "released")
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,9 @@ class Params:
     k_c: float = 1.2                  # resistive coefficient of (4.19)
     max_sector_rad: float = 1.2 * math.pi  # border test sector (Ch. 4.4)
     release_distance_m: float | None = None  # layer release gap; None = 0.5 a_ij
+    release_rule: str = "distance"    # "distance": outer neighbours >= release distance away;
+                                      # "released": outer neighbours released (one layer a step)
+    release_latch: bool = True        # a released robot stays released
     guard: bool = True                # braking contact guard (docs/planner.md); False = thesis only
     guard_margin_m: float = 0.05      # gap the guard keeps in reserve
 
@@ -111,11 +116,11 @@ class Params:
 
     @property
     def b(self) -> float:
-        return self.prohibitive_distance_m if self.prohibitive_distance_m else 2.0 * self.a
+        return 2.0 * self.a if self.prohibitive_distance_m is None else self.prohibitive_distance_m
 
     @property
     def comm_range(self) -> float:
-        return self.comm_range_m if self.comm_range_m else 2.0 * self.a
+        return 2.0 * self.a if self.comm_range_m is None else self.comm_range_m
 
     @property
     def damping(self) -> float:
@@ -125,7 +130,7 @@ class Params:
 
     @property
     def release_distance(self) -> float:
-        return self.release_distance_m if self.release_distance_m else 0.5 * self.a
+        return 0.5 * self.a if self.release_distance_m is None else self.release_distance_m
 
     def with_(self, **kw) -> "Params":
         return replace(self, **kw)
@@ -135,6 +140,10 @@ class Params:
         d.update(b=self.b, comm_range=self.comm_range, damping=self.damping,
                  release_distance=self.release_distance)
         return d
+
+
+def _number(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
 
 
 def check(p: Params) -> None:
@@ -151,20 +160,31 @@ def check(p: Params) -> None:
         bad("robot", f"one of {ROBOT_KINDS}")
     if p.weights not in WEIGHTS:
         bad("weights", f"one of {WEIGHTS}")
+    if p.release_rule not in RELEASE_RULES:
+        bad("release_rule", f"one of {RELEASE_RULES}")
     for name in ("order", "desired_distance_m", "dt", "a_max", "alpha_max", "v_max",
                  "omega_max", "pair_force_max_n"):
         v = getattr(p, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        if not (_number(v) and math.isfinite(v) and v > 0):
             bad(name, "must be a positive finite number")
     for name in ("k", "k_r", "k_a", "chi", "k_theta", "k_c", "alert_distance_m"):
         v = getattr(p, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+        if not (_number(v) and math.isfinite(v) and v >= 0):
             bad(name, "must be a non-negative finite number")
-    if p.k_x is not None and not (math.isfinite(p.k_x) and p.k_x >= 0):
+    if p.k_x is not None and not (_number(p.k_x) and math.isfinite(p.k_x) and p.k_x >= 0):
         bad("k_x", "must be a non-negative finite number")
-    if not 0 < p.max_sector_rad < 2 * math.pi:
+    # optional distances: None means the default, anything else must be a real distance
+    for name in ("prohibitive_distance_m", "comm_range_m", "release_distance_m"):
+        v = getattr(p, name)
+        if v is not None and not (_number(v) and math.isfinite(v) and v > 0):
+            bad(name, "must be a positive finite number (or unset for the default)")
+    if not (_number(p.guard_margin_m) and math.isfinite(p.guard_margin_m)
+            and p.guard_margin_m >= 0):
+        bad("guard_margin_m", "must be a non-negative finite number")
+    if not (_number(p.max_sector_rad) and 0 < p.max_sector_rad < 2 * math.pi):
         bad("max_sector_rad", "must be in (0, 2 pi)")
-    if p.critical_neighbours < 0:
+    if isinstance(p.critical_neighbours, bool) or \
+            not isinstance(p.critical_neighbours, numbers.Integral) or p.critical_neighbours < 0:
         bad("critical_neighbours", "must be >= 0")
     if p.b <= p.a:
         bad("prohibitive_distance_m", "b must exceed the desired distance")

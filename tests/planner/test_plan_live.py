@@ -155,7 +155,9 @@ def test_daemon_help_and_bad_option():
     r = subprocess.run([sys.executable, "-m", "host.planner", "--help"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "exit codes" in r.stdout and "--team" in r.stdout
-    assert main(["--period", "0", "--lcm-url", "memq://"]) == 2
+    with pytest.raises(SystemExit) as e:
+        main(["--period", "0", "--lcm-url", "memq://"])
+    assert e.value.code == 2
 
 
 def test_select_loop_runs_and_stops_robots_on_exit():
