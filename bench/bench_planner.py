@@ -1,14 +1,19 @@
 """Planner benchmark: one full control step (law + Gabriel neighbourhood +
-collision avoidance I/II + integration) for N = 50, 500, 5000 robots, beside a
-straightforward dense O(N^2)-memory reference (distance matrix, brute-force
-Gabriel witness test, dense forces) measured in the same run; and the
-12-trial, 50-robot, 2000-step batch of one configuration.
+collision avoidance I/II + braking guard + integration) for N = 50, 500, 5000
+robots, beside the straightforward dense O(N^2) reference (distance matrices,
+dense forces and approach test; "dense range" uses the range neighbourhood,
+"dense Gabriel" the brute-force witness search, O(N^3)) measured in the same
+run; and the 12-trial, 50-robot, 2000-step batch of one configuration.
 
     python -m bench.bench_planner [--quick] [--json OUT.json]
 
-The reference Gabriel test is O(N^3); at N = 5000 it is timed on a subset of
-rows and scaled to all N rows (printed as "estimated").
-Goals: <= 0.5 ms per step at N = 50, <= 50 ms at N = 5000; batch <= 10 s.
+The planner step is the native kernel (host/planner/native.py); it picks the
+all-pairs candidate search up to native.DENSE_MAX robots and the grid above. Both
+kernel paths and the numpy reference path of the planner are timed at every N, and
+the two kernel paths are checked to give the same edges. Timings are the best of
+several alternating rounds (the machine is shared). The dense Gabriel reference is
+timed on a subset of rows at N = 5000 and scaled to all N rows ("estimated").
+Goals: <= 0.25 ms per step at N = 50, <= 2.5 ms at 500, <= 25 ms at 5000; batch <= 10 s.
 """
 from __future__ import annotations
 
@@ -21,11 +26,13 @@ import time
 
 import numpy as np
 
-from host.planner import laws
+from host.planner import laws, native
 from host.planner.controller import control, step_accelerations
 from host.planner.dynamics import State, integrate
 from host.planner.experiment import run_experiment
 from host.planner.params import P3DX, Params
+
+GOALS_S = {50: 0.25e-3, 500: 2.5e-3, 5000: 25e-3}
 
 
 def team(n, seed=0, spacing=2.0):
@@ -40,9 +47,9 @@ def team(n, seed=0, spacing=2.0):
     return st
 
 
-def fast_step(st, p, r, m, inertia, released):
-    c = control(st, p, r, released=released, depth_needed=False)
-    ax, ay, al, at = step_accelerations(st, c, m, inertia, p)
+def numpy_step(st, p, r, m, inertia, released):
+    c = control(st, p, r, released=released, depth_needed=False, path="numpy")
+    ax, ay, al, at = step_accelerations(st, c, m, inertia, p, path="numpy")
     integrate(st, ax, ay, al, at, p)
     return c.released
 
@@ -95,33 +102,77 @@ def reference_step(st, p, r, m, inertia, rows=None, kind="gabriel"):
     return ft
 
 
-def time_fast(n, steps, p):
-    st = team(n)
-    r = np.full(n, 0.3)
-    m = np.full(n, 12.0)
-    inertia = np.full(n, P3DX.inertia_kgm2)
-    rel = None
-    rel = fast_step(st, p, r, m, inertia, rel)          # warm-up
-    t = time.perf_counter()
-    for _ in range(steps):
-        rel = fast_step(st, p, r, m, inertia, rel)
-    return (time.perf_counter() - t) / steps
+def _models(n):
+    return np.full(n, 0.3), np.full(n, 12.0), np.full(n, P3DX.inertia_kgm2)
 
 
-def time_reference(n, steps, p, row_limit=None, kind="gabriel"):
+def make_native(n, p, dense_max):
     st = team(n)
-    r = np.full(n, 0.3)
-    m = np.full(n, 12.0)
-    inertia = np.full(n, P3DX.inertia_kgm2)
+    r, m, inertia = _models(n)
+    s = native.Stepper(st.x, st.y, st.th, st.vx, st.vy, st.om, r, m, inertia, p,
+                       dense_max=dense_max)
+    s.step()                                          # warm-up (and first layer depths)
+    return s
+
+
+def timer_native(n, p, dense_max):
+    s = make_native(n, p, dense_max)
+
+    def run(steps):
+        t = time.perf_counter()
+        for _ in range(steps):
+            s.step()
+        return (time.perf_counter() - t) / steps
+    return run
+
+
+def timer_numpy(n, p):
+    st = team(n)
+    r, m, inertia = _models(n)
+    box = [numpy_step(st, p, r, m, inertia, None)]
+
+    def run(steps):
+        t = time.perf_counter()
+        for _ in range(steps):
+            box[0] = numpy_step(st, p, r, m, inertia, box[0])
+        return (time.perf_counter() - t) / steps
+    return run
+
+
+def timer_reference(n, p, row_limit=None, kind="gabriel"):
+    st = team(n)
+    r, m, inertia = _models(n)
     rows = None if row_limit is None or row_limit >= n else range(row_limit)
-    t = time.perf_counter()
-    for _ in range(steps):
-        reference_step(st, p, r, m, inertia, rows, kind)
-    per = (time.perf_counter() - t) / steps
-    if rows is not None:
+
+    def run(steps):
+        t = time.perf_counter()
+        for _ in range(steps):
+            reference_step(st, p, r, m, inertia, rows, kind)
+        per = (time.perf_counter() - t) / steps
         # the Gabriel rows dominate; scale the measured time to all n rows
-        per *= n / row_limit
-    return per
+        return per * n / row_limit if rows is not None else per
+    return run
+
+
+def best_of(timers: dict, steps: dict, rounds: int) -> dict:
+    """Alternating rounds; the best round of each candidate."""
+    best = {k: math.inf for k in timers}
+    for _ in range(rounds):
+        for k, run in timers.items():
+            best[k] = min(best[k], run(steps[k]))
+    return best
+
+
+def same_edges(n, p):
+    a = make_native(n, p, 1 << 62)
+    b = make_native(n, p, 0)
+    ea, eb = a.edges, b.edges
+    return (set(zip(ea[0].tolist(), ea[1].tolist())) == set(zip(eb[0].tolist(), eb[1].tolist()))
+            and np.allclose(a.x, b.x, rtol=0, atol=1e-12))
+
+
+def verdict(value, goal):
+    return "PASS" if value <= goal else "FAIL"
 
 
 def main(argv=None) -> int:
@@ -129,31 +180,56 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer steps, smaller batch")
     ap.add_argument("--json", metavar="OUT.json")
     a = ap.parse_args(argv)
+    if not native.available():
+        print("native kernel unavailable (no C compiler?): the planner step is the numpy path")
     p = Params(law="4.7", avoidance="layered", robot="holonomic")
-    out = {"step": [], "batch": None}
-    print("full control step: law (4.7) + Gabriel + CA I + CA II layers + guard + integration")
-    print("reference: dense N x N matrices (distances, forces, approach test); its Gabriel test is\n"
-          "the brute-force witness search (O(N^3)); 'dense range' is the same dense step with the\n"
-          "range neighbourhood (O(N^2)).")
-    print(f"{'N':>6s} {'planner ms':>11s} {'dense range ms':>15s} {'ratio':>7s} "
-          f"{'dense Gabriel ms':>17s} {'ratio':>9s}  note")
-    plan = [(50, 200 if a.quick else 1000, 50 if a.quick else 200, None),
-            (500, 20 if a.quick else 100, 2 if a.quick else 3, None),
-            (5000, 3 if a.quick else 10, 1, 20 if a.quick else 50)]
-    for n, steps, ref_steps, rows in plan:
-        f = time_fast(n, steps, p)
-        rr = time_reference(n, ref_steps, p, None, "range")
-        r = time_reference(n, ref_steps, p, rows)
-        note = f"dense Gabriel estimated from {rows} of {n} rows" if rows else ""
-        goal = {50: 0.5e-3, 5000: 50e-3}.get(n)
-        if goal:
-            note = (note + "; " if note else "") + f"goal <= {goal * 1e3:g} ms: " + \
-                   ("met" if f <= goal else "NOT met")
-        print(f"{n:6d} {f * 1e3:11.3f} {rr * 1e3:15.1f} {rr / f:7.1f} {r * 1e3:17.1f} "
-              f"{r / f:9.0f}  {note}")
-        out["step"].append({"n": n, "planner_s": f, "reference_s": r, "ratio": r / f,
-                            "dense_range_s": rr, "ratio_dense_range": rr / f,
-                            "reference_estimated": bool(rows), "steps": steps})
+    out = {"step": [], "batch": None, "dense_max": native.DENSE_MAX}
+    print("full control step: law (4.7) + Gabriel + CA I + CA II layers + guard + integration,")
+    print("jittered lattice team (2 m spacing, a = 3 m); best of alternating rounds, ms per step")
+    print("baseline: dense O(N^2) numpy step (distance matrices) with the range neighbourhood;")
+    print("'dense Gabriel' is the same with the brute-force O(N^3) Gabriel witness search")
+    print(f"planner = native kernel, all-pairs search up to N = {native.DENSE_MAX}, grid above")
+    hdr = (f"{'N':>5s} {'planner':>8s} {'(path)':>9s} {'kernel dense':>12s} {'kernel grid':>11s} "
+           f"{'numpy path':>10s} {'dense range':>11s} {'x':>6s} {'dense Gabriel':>13s} {'x':>7s}"
+           f"  goal")
+    print(hdr)
+    rounds = 3 if a.quick else 5
+    failed = False
+    for n in (50, 500, 5000):
+        q = a.quick
+        timers = {"dense": timer_native(n, p, 1 << 62), "grid": timer_native(n, p, 0),
+                  "numpy": timer_numpy(n, p), "ref_range": timer_reference(n, p, None, "range"),
+                  "ref_gabriel": timer_reference(n, p, (10 if q else 25) if n == 5000 else None)}
+        steps = {50: dict(dense=400 if q else 2000, grid=400 if q else 2000, numpy=50 if q else 200,
+                          ref_range=100 if q else 400, ref_gabriel=10 if q else 40),
+                 500: dict(dense=20 if q else 100, grid=20 if q else 100, numpy=5 if q else 20,
+                           ref_range=2 if q else 5, ref_gabriel=1),
+                 5000: dict(dense=1, grid=3 if q else 10, numpy=1 if q else 3, ref_range=1,
+                            ref_gabriel=1)}[n]
+        if n == 5000:
+            rounds_n = 2 if q else 3
+        else:
+            rounds_n = rounds
+        best = best_of(timers, steps, rounds_n)
+        path = "dense" if n <= native.DENSE_MAX else "grid"
+        f = best[path]
+        goal = GOALS_S[n]
+        ok = verdict(f, goal)
+        failed |= ok == "FAIL"
+        same = same_edges(n, p)
+        est = " (est.)" if n == 5000 else ""
+        print(f"{n:5d} {f * 1e3:8.3f} {path:>9s} {best['dense'] * 1e3:12.3f} "
+              f"{best['grid'] * 1e3:11.3f} {best['numpy'] * 1e3:10.3f} "
+              f"{best['ref_range'] * 1e3:11.2f} {best['ref_range'] / f:6.1f} "
+              f"{best['ref_gabriel'] * 1e3:13.1f} {best['ref_gabriel'] / f:7.0f}{est}  "
+              f"<= {goal * 1e3:g} ms: {ok}; dense/grid same edges: {'yes' if same else 'NO'}")
+        failed |= not same
+        out["step"].append({"n": n, "planner_s": f, "path": path, "kernel_dense_s": best["dense"],
+                            "kernel_grid_s": best["grid"], "numpy_path_s": best["numpy"],
+                            "dense_range_s": best["ref_range"],
+                            "dense_gabriel_s": best["ref_gabriel"],
+                            "dense_gabriel_estimated": n == 5000, "goal_s": goal, "verdict": ok,
+                            "same_edges": bool(same)})
     trials, steps = (4, 500) if a.quick else (12, 2000)
     jobs = os.cpu_count() or 1
     pb = Params(law="4.7", avoidance="slowdown", robot="holonomic")
@@ -163,12 +239,12 @@ def main(argv=None) -> int:
     wall = time.perf_counter() - t
     print(f"batch: {trials} trials x 50 robots x {steps} steps, law 4.7 + slowdown, "
           f"{jobs} processes: {wall:.2f} s (goal <= 10 s for 12 x 2000: "
-          f"{'quick run' if a.quick else ('met' if wall <= 10 else 'NOT met')})")
+          f"{'quick run' if a.quick else verdict(wall, 10.0)})")
     out["batch"] = {"trials": trials, "steps": steps, "jobs": jobs, "wall_s": wall}
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=1)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

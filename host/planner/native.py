@@ -44,7 +44,7 @@ SOURCE = Path(__file__).with_name("_step_kernel.c")
 BUILD_DIR = Path(__file__).resolve().parents[2] / "build" / "native"
 CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 #: teams up to this size use the all-pairs scan (measured crossover, see docs/planner.md)
-DENSE_MAX = 160
+DENSE_MAX = 128
 
 STAGE_CONTROL, STAGE_ACCEL, STAGE_INTEGRATE = 1, 2, 4
 
@@ -267,6 +267,10 @@ class Stepper:
         P = self.P_depth if (depth_needed or self.first) else self.P_nodepth
         self._run(P, STAGE_CONTROL | STAGE_ACCEL | (STAGE_INTEGRATE if integrate else 0))
         self._latch()
+
+    def advance(self):
+        """Stages 2 and 4 on the last :meth:`control` (accelerations, guard, integration)."""
+        self._run(self.P_nodepth, STAGE_ACCEL | STAGE_INTEGRATE)
 
     def _latch(self):
         self.first = False

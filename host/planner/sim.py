@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import neighbours
+from . import native, neighbours
 from .controller import control, step_accelerations
 from .dynamics import State, integrate
 from .params import Params
@@ -57,8 +57,12 @@ def _contacts(x, y, radius_flat, group, rmax, pairs=None):
 
 
 def run_batch(p: Params, x0, y0, th0, radius, mass, inertia, steps: int,
-              record: bool = True, progress=None, label: str = "") -> BatchResult:
-    """Simulate ``T = x0.shape[0]`` trials of ``N = x0.shape[1]`` robots."""
+              record: bool = True, progress=None, label: str = "",
+              path: str = "auto") -> BatchResult:
+    """Simulate ``T = x0.shape[0]`` trials of ``N = x0.shape[1]`` robots.
+
+    ``path="auto"`` steps with the native kernel when it is available
+    (:class:`native.Stepper`), ``"numpy"`` with the reference modules."""
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     T, N = x0.shape
     radius = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
@@ -68,6 +72,11 @@ def run_batch(p: Params, x0, y0, th0, radius, mass, inertia, steps: int,
     group = np.repeat(np.arange(T), N)
     st = State.at_rest(np.ravel(x0), np.ravel(np.asarray(y0, dtype=float)),
                        np.ravel(np.asarray(th0, dtype=float)))
+    stepper = None
+    if path != "numpy" and native.available():
+        stepper = native.Stepper(st.x, st.y, st.th, st.vx, st.vy, st.om, rflat, mflat, iflat,
+                                 p, group=group)
+        st = State(stepper.x, stepper.y, stepper.th, stepper.vx, stepper.vy, stepper.om)
     S = int(steps)
     rmax = float(radius.max())
     shape = (T, S + 1, N)
@@ -84,26 +93,36 @@ def run_batch(p: Params, x0, y0, th0, radius, mass, inertia, steps: int,
     released = None
     depth0 = np.zeros((T, N), dtype=np.int64)
     depth = np.zeros(T * N, dtype=np.int64)
+    guarded = p.avoidance != "none" and p.guard
     t_start = time.perf_counter()
     for k in range(S + 1):
         if record:
             X[:, k] = st.x.reshape(T, N)
             Y[:, k] = st.y.reshape(T, N)
             TH[:, k] = st.th.reshape(T, N)
-        c = control(st, p, rflat, group=group, released=released,
-                    depth_needed=(k == 0 or k == S))
-        released = c.released
-        if k == S or c.depth.any():
-            depth = c.depth
+        if stepper is not None:
+            stepper.control(depth_needed=(k == 0 or k == S))
+            src, _, dist = stepper.edges
+            pairs = stepper.sense_pairs if guarded else None
+            alert = stepper.alert.view(bool)
+            released = stepper.released.view(bool)
+            cdepth = stepper.depth
+        else:
+            c = control(st, p, rflat, group=group, released=released,
+                        depth_needed=(k == 0 or k == S), path="numpy")
+            src, dist, pairs = c.src, c.dist, c.sense_pairs
+            alert, released, cdepth = c.alert, c.released, c.depth
+        if k == S or cdepth.any():
+            depth = cdepth.copy()
         if k == 0:
-            depth0 = c.depth.reshape(T, N).copy()
+            depth0 = cdepth.reshape(T, N).copy()
         # per-step statistics
-        g_src = group[c.src]
+        g_src = group[src]
         cnt = np.bincount(g_src, minlength=T)
-        sm = np.bincount(g_src, weights=c.dist, minlength=T)
+        sm = np.bincount(g_src, weights=dist, minlength=T)
         avg[:, k] = np.where(cnt > 0, sm / np.maximum(cnt, 1), np.nan)
         # the guard's sensing pairs (>= 2 r_max + NEAR_M) serve the contact count too
-        a, b, gap = _contacts(st.x, st.y, rflat, group, rmax, c.sense_pairs)
+        a, b, gap = _contacts(st.x, st.y, rflat, group, rmax, pairs)
         if len(a):
             ga = group[a]
             inc = gap < 0
@@ -116,12 +135,15 @@ def run_batch(p: Params, x0, y0, th0, radius, mass, inertia, steps: int,
             prev_keys = keys
         else:
             prev_keys = np.zeros(0, dtype=np.int64)
-        nalert[:, k] = np.bincount(group[c.alert], minlength=T)
-        nrel[:, k] = np.bincount(group[c.released], minlength=T)
+        nalert[:, k] = np.bincount(group[alert], minlength=T)
+        nrel[:, k] = np.bincount(group[released], minlength=T)
         if k == S:
             break
-        ax, ay, alpha, at = step_accelerations(st, c, mflat, iflat, p)
-        integrate(st, ax, ay, alpha, at, p)
+        if stepper is not None:
+            stepper.advance()
+        else:
+            ax, ay, alpha, at = step_accelerations(st, c, mflat, iflat, p, path="numpy")
+            integrate(st, ax, ay, alpha, at, p)
         if progress is not None and (k + 1) % max(1, S // 10) == 0:
             progress(f"{label}step {k + 1}/{S}")
     elapsed = time.perf_counter() - t_start
