@@ -57,6 +57,7 @@ typedef struct {
 } pl_io;
 
 #define DISC_TOL 1e-9
+#define APPROACH_EPS 1e-9       /* avoidance.APPROACH_EPS */
 #define UNSET 1073741823LL
 #define PI 3.14159265358979323846
 
@@ -361,7 +362,7 @@ static int stage_control(const pl_params *P, pl_io *io) {
             double dd = hypot(px, py);
             if (!(dd < P->alert)) continue;
             double vxr = io->vx[j] - io->vx[i], vyr = io->vy[j] - io->vy[i];
-            if (px * vxr + py * vyr < 0.0) io->alert[i] = 1;
+            if (px * vxr + py * vyr < -APPROACH_EPS) io->alert[i] = 1;
         }
         for (int64_t i = 0; i < n; i++)
             if (io->alert[i]) { io->fx[i] += -P->k_c * io->vx[i]; io->fy[i] += -P->k_c * io->vy[i]; }
@@ -501,7 +502,7 @@ static int stage_accel(const pl_params *P, pl_io *io) {
             double px = io->x[j] - io->x[i], py = io->y[j] - io->y[i];
             double d = hypot(px, py);
             double sep = (px * (pvx[j] - pvx[i]) + py * (pvy[j] - pvy[i])) / (d > 1e-9 ? d : 1e-9);
-            if (!(sep < kap[i] + kap[j])) continue;
+            if (!(sep < kap[i] + kap[j] - APPROACH_EPS)) continue;
             double gap = d - io->radius[i] - io->radius[j] - P->guard_margin;
             if (gap <= stop[i] + stop[j]) { g[i] = 1; changed = 1; }
         }

@@ -43,9 +43,15 @@ def approach_angle(px_ij, py_ij, vx_ij, vy_ij):
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
+#: closing rates this close to zero (m^2/s for p_ij . v_ij, m/s for the guard) are
+#: rounding residues of robots at rest, not an approach
+APPROACH_EPS = 1e-9
+
+
 def approaching(px_ij, py_ij, vx_ij, vy_ij):
-    """True where alpha > 90 deg, i.e. the pair is getting closer (dot < 0)."""
-    return (px_ij * vx_ij + py_ij * vy_ij) < 0.0
+    """True where alpha > 90 deg, i.e. the pair is getting closer (dot < 0); robots at
+    rest to rounding (|dot| <= APPROACH_EPS) are not approaching."""
+    return (px_ij * vx_ij + py_ij * vy_ij) < -APPROACH_EPS
 
 
 def alert_flags(x, y, vx, vy, src, dst, n):

@@ -151,7 +151,7 @@ def contact_guard(state: State, radius, gsrc, gdst, ax, ay, p: Params):
     sep = (px * (vx[gdst] - vx[gsrc]) + py * (vy[gdst] - vy[gsrc])) / np.maximum(d, 1e-9)
     speed = np.hypot(state.vx, state.vy)
     kappa = turn_margin(speed, p)
-    app = sep < kappa[gsrc] + kappa[gdst]
+    app = sep < kappa[gsrc] + kappa[gdst] - avoidance.APPROACH_EPS
     stop = stopping_path(speed, p)
     gap = d - radius[gsrc] - radius[gdst] - p.guard_margin_m
     danger = app & (gap <= stop[gsrc] + stop[gdst])

@@ -83,6 +83,7 @@ def trial_metrics(res, t, p: Params, w_a: float):
         "coverage_area_m2": metrics.coverage_area(res.final_x[t], res.final_y[t]),
         "components_final": metrics.connectivity(res.final_x[t], res.final_y[t], p.comm_range),
         "max_alerted": int(res.alerted[t].max()),
+        "held_final": int(res.x.shape[2] - res.released[t, -1]),
     }
 
 

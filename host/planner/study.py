@@ -160,8 +160,9 @@ def run_study(spec, out: Path, client, progress: bool = True, on_result=None) ->
     done = store.load()
     for w in store.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    todo = [t for t in tasks(spec) if task_key(t) not in done]
-    total = len(tasks(spec))
+    unique = {task_key(t): t for t in tasks(spec)}      # a trial shared by both parts runs once
+    todo = [t for k, t in unique.items() if k not in done]
+    total = len(unique)
     bar = Progress(total, total - len(todo), progress)
     if progress:
         print(f"study {spec.name!r}: {total} trials, {total - len(todo)} already on disk, "

@@ -23,7 +23,13 @@ VARIANTS = [
     ("no guard, release when the outer neighbours are released", {"guard": False},
      {"release_rule": "released"}, None),
     ("no guard, release at a/2, not latched", {"guard": False}, {"release_latch": False}, None),
+    ("no guard, release at 3a/4, not latched", {"guard": False},
+     {"release_distance_m": 0.75 * A, "release_latch": False}, None),
+    ("no guard, release at 0.9a, not latched", {"guard": False},
+     {"release_distance_m": 0.9 * A, "release_latch": False}, None),
     ("no guard, release at a, not latched", {"guard": False},
+     {"release_distance_m": 1.0 * A, "release_latch": False}, None),
+    ("guard, release at a, not latched", {},
      {"release_distance_m": 1.0 * A, "release_latch": False}, None),
     ("no guard, uniform weights 1/|N_i|", {"guard": False, "weights": "uniform"}, {}, None),
     ("no guard, 7 m start square", {"guard": False}, {}, 7.0),
@@ -48,10 +54,17 @@ def energy_variants(r, robots=("holonomic", "nonholonomic")):
                    "side_m": side,
                    "slowdown": {"energy": es["energy"]["mean"], "E_l": es["E_l"]["mean"],
                                 "E_a": es["E_a"]["mean"], "w_a": s["w_a"],
-                                "max_collisions": es["max_simultaneous_collisions"]["max"]},
+                                "max_collisions": es["max_simultaneous_collisions"]["max"],
+                                "final_distance_m": es["final_mean_distance_m"]["mean"],
+                                "settling_mean": es["settling_step"].get("mean"),
+                                "unsettled": es["settling_step"].get("missing", 0)},
                    "layered": {"energy": ec["energy"]["mean"], "E_l": ec["E_l"]["mean"],
                                "E_a": ec["E_a"]["mean"], "w_a": c["w_a"],
-                               "max_collisions": ec["max_simultaneous_collisions"]["max"]}}
+                               "max_collisions": ec["max_simultaneous_collisions"]["max"],
+                               "final_distance_m": ec["final_mean_distance_m"]["mean"],
+                               "settling_mean": ec["settling_step"].get("mean"),
+                               "unsettled": ec["settling_step"].get("missing", 0),
+                               "held_final": c["summary"].get("held_final", {}).get("mean")}}
             row["saving"] = _saving(row["slowdown"]["energy"], row["layered"]["energy"])
             row["saving_common_w_a"] = _saving(
                 row["slowdown"]["E_l"] + w * row["slowdown"]["E_a"],
@@ -75,10 +88,16 @@ def render_variants(rows) -> str:
              "(law 4.7), %",
              f"thesis: {THESIS_ENERGY['saving'] * 100:.1f} % (own w_a per strategy); its "
              f"calibration trials: E_l {el * 100:.1f} %, E_a {ea * 100:.1f} %",
-             "robot         own w_a  common w_a   E_l    E_a   max coll. slow/comb  variant"]
+             "final distance = mean inter-neighbour distance at the last step (a = 3 m); "
+             "held = robots still held at the end (combined)",
+             "robot         own w_a  common w_a   E_l    E_a  max coll. slow/comb  final dist. "
+             "slow/comb  held  variant"]
     for w in rows:
+        s, c = w["slowdown"], w["layered"]
+        held = c.get("held_final")
         lines.append(f"{w['robot']:13s} {_pct(w['saving'])}   {_pct(w['saving_common_w_a'])}  "
                      f"{_pct(w['saving_E_l'])} {_pct(w['saving_E_a'])}   "
-                     f"{w['slowdown']['max_collisions']:4.0f} / {w['layered']['max_collisions']:<4.0f}"
-                     f"        {w['variant']}")
+                     f"{s['max_collisions']:4.0f} / {c['max_collisions']:<4.0f}"
+                     f"       {s['final_distance_m']:5.2f} / {c['final_distance_m']:<5.2f}"
+                     f"     {'n/a' if held is None else f'{held:4.1f}'}  {w['variant']}")
     return "\n".join(lines)

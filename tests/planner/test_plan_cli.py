@@ -55,6 +55,21 @@ def test_experiment_cli_rejects_bad_values():
     assert r.returncode == 2 and "order" in r.stderr
 
 
+def test_tables_cli_no_guard_areas_and_energy_variants():
+    r = run("host.planner.tables", "--trials", "1", "--steps", "30", "--robots", "8",
+            "--only", "4.4,4.8", "--no-guard", "--energy-variants", "--areas", "--quiet",
+            "--jobs", "1", timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "CA I alone" in out and "up to 4 collisions at some moments, within the first 300" \
+        in out and "1 to 2 collisions consistently" in out
+    assert "collisions completely avoided" in out
+    assert "Table 4.8 variants" in out and "release when the outer neighbours are released" in out
+    assert "Start areas of Ch. 4.2.2" in out
+    for side in ("5.0", "6.0", "7.0", "8.0"):
+        assert f"  {side}  " in out
+
+
 def test_tables_cli_quick():
     r = run("host.planner.tables", "--trials", "1", "--steps", "30", "--robots", "8",
             "--only", "4.4,4.8", "--quiet", "--jobs", "1")

@@ -54,7 +54,7 @@ def test_experiment_zero_is_not_the_default(opt):
     lambda s: s.strip().lower() not in ("p3dx", "amigo", "patrolbot", "pioneer", "p3-dx",
                                         "pioneer3dx", "amigobot", "patrol")))
 def test_experiment_unknown_model(name):
-    err = check_usage_error(experiment.main, ["--model", name, "--quiet"], names=["--model"])
+    err = check_usage_error(experiment.main, [f"--model={name}", "--quiet"], names=["--model"])
     assert "known: p3dx, amigo, patrolbot" in err
 
 

@@ -161,3 +161,21 @@ def test_random_placement_teams_of_several_sizes():
         ref = control(st, p, r, path="numpy")
         for path in ("dense", "spatial"):
             compare_controls(ref, control(st, p, r, path=path))
+
+
+@pytest.mark.parametrize("av", ["none", "slowdown", "layered"])
+def test_batch_simulation_native_matches_numpy_path(av):
+    from host.planner.sim import run_batch
+    p = Params(law="4.8", avoidance=av, robot="nonholonomic", desired_distance_m=1.3)
+    rng = np.random.default_rng(2)
+    pls = [place(12, 0.3, 2.6, rng) for _ in range(3)]
+    args = ([q.x for q in pls], [q.y for q in pls], [q.theta for q in pls], 0.3, 12.0,
+            P3DX.inertia_kgm2, 40)
+    a = run_batch(p, *args, path="numpy")
+    b = run_batch(p, *args, path="auto")
+    for k in ("x", "y", "theta"):
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=1e-8, atol=1e-9)
+    for k in ("contacts", "contact_events", "alerted", "released", "depth0", "depth_final"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    np.testing.assert_allclose(a.avg_dist, b.avg_dist, rtol=1e-9)
+    np.testing.assert_allclose(a.min_gap, b.min_gap, rtol=1e-9, atol=1e-12)

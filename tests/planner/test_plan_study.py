@@ -223,3 +223,15 @@ def test_cli_scheduler_property(tmp_path_factory, text):
     p = write_spec(d)
     check_usage_error(study.main, [str(p), "--out", str(d / "o"), f"--scheduler={text}"],
                       names=["--scheduler"])
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "host" / "planner" / "studies").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_shipped_specs_validate(path):
+    spec = study_spec.load(path)
+    assert spec.axes and spec.area_sets and len(tasks(spec)) > 50
+    keys = [task_key(t) for t in tasks(spec)]
+    # the area sets that are also sweep cells share those trials (run once)
+    shared = sum(1 for s in spec.area_sets for side in spec.area_sides
+                 if side == spec.sweep_side and all(s.get(k) in v for k, v in spec.axes.items()))
+    assert len(set(keys)) == len(keys) - shared * spec.trials
