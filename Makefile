@@ -29,8 +29,9 @@ $(STAMP): requirements.txt pyproject.toml
 
 $(GEN): $(LCMS) $(STAMP)
 	$(PY) -c "import lcmtypes; lcmtypes.generate()"
-	@# the localiser's native Gauss-Newton kernel (optional: numpy takes over if it fails)
+	@# the native kernels of the localiser and the planner (optional: numpy takes over if they fail)
 	-$(PY) -m host.localizer.gn_native --build
+	-$(PY) -m host.planner.native --build
 
 lcmgen: $(GEN)
 
