@@ -1,0 +1,269 @@
+"""Process replay: feed a recorded log through a daemon's core in lockstep and compare
+what it publishes with a reference log.
+
+The core runs on an in-process bus (``memq://``) with an injected
+:class:`mrobot_common.daemon.FakeClock`. For each input record, in log order, the driver
+first runs the core's periodic work that falls due before the record's time (advancing
+the clock to each deadline), then sets the clock to the record's time, publishes the
+record's bytes unchanged, handles everything pending and calls the core's ``after_input``
+hook. Every message the core publishes on an output channel is captured with the clock's
+time. Same input, same code: same outputs, bit for bit.
+
+Comparison (:func:`compare`) decodes reference and replay messages with the registry
+types, flattens them to columns (:mod:`host.replay.schema`) and compares column by column
+per channel, in order: named ignored fields are skipped, numbers within a tolerance
+(absolute + relative) are equal, and every difference is listed readably
+(``R1_MOTION_CMD #17 at +3.400 s: accel_mps2 0.0123 != reference 0.0124``). The
+reference is an LCM log; :func:`write_log` re-records it (the tests' ``--update-refs``).
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from mrobot_common import channels
+from mrobot_common.daemon import FakeClock
+from mrobot_common.lcmbus import Bus
+from host.replay import logread, schema
+
+
+@dataclass
+class Output:
+    utime: int          # replay clock when published [us]
+    channel: str
+    data: bytes
+
+
+@dataclass
+class Spec:
+    """One daemon core under replay.
+
+    ``build(bus, clock)`` returns the core; it may have ``tick()`` (run every
+    ``period_s`` of log time) and ``after_input()`` (after every input record).
+    ``ignore`` names flattened columns never compared (``"*"`` for every channel or a
+    registry key such as ``"MOTION_CMD"``); ``tolerance`` gives per-column absolute
+    tolerances (``"*"`` default for all float columns) and ``rel_tol`` a relative one."""
+    name: str
+    inputs: str                           # regex of the log channels fed in
+    outputs: str                          # regex of the channels compared
+    build: Callable
+    period_s: float | None = None
+    ignore: dict = field(default_factory=dict)
+    tolerance: dict = field(default_factory=lambda: {"*": 1e-9})
+    rel_tol: float = 1e-9
+    compare_time: bool = True             # compare publish times too (column "publish_utime_us")
+
+
+class _Capture:
+    """Outputs of the core, minus the input records the driver itself injected."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.injected: dict[str, list[bytes]] = {}
+        self.out: list[Output] = []
+
+    def inject(self, channel: str, data: bytes):
+        self.injected.setdefault(channel, []).append(data)
+
+    def __call__(self, channel, data):
+        mine = self.injected.get(channel)
+        if mine and mine[0] == data:
+            mine.pop(0)
+            return
+        self.out.append(Output(self.clock.utime(), channel, bytes(data)))
+
+
+def run(spec: Spec, log_path, start_us: int | None = None, end_us: int | None = None,
+        lc=None) -> list[Output]:
+    """Replay ``log_path`` through ``spec``'s core; returns the captured outputs."""
+    import lcm
+    lc = lc or lcm.LCM("memq://")
+    rx_in = re.compile(spec.inputs)      # full channel names, as LCM subscriptions match
+    t0 = start_us if start_us is not None else logread.first_timestamp(log_path)
+    if t0 is None:
+        return []
+    clock = FakeClock(t0 / 1e6)
+    bus = Bus(lc, clock.monotonic, clock.utime)
+    cap = _Capture(clock)
+    lc.subscribe(spec.outputs, cap)
+    core = spec.build(bus, clock)
+    tick = getattr(core, "tick", None) if spec.period_s else None
+    after = getattr(core, "after_input", None)
+    next_tick = t0 / 1e6 + spec.period_s if tick else math.inf
+
+    def advance_to(t_s: float):
+        if t_s > clock.time():
+            clock.advance(t_s - clock.time())
+
+    def run_ticks(until_s: float):
+        nonlocal next_tick
+        while next_tick <= until_s:
+            advance_to(next_tick)
+            tick()
+            bus.drain(0.0)
+            next_tick += spec.period_s
+
+    last_s = t0 / 1e6
+    for ev in logread.raw_events(log_path, start_offset=logread.offset_at(log_path, t0)
+                                 if start_us is not None else 0):
+        if ev.timestamp < t0 or not rx_in.fullmatch(ev.channel):
+            continue
+        if end_us is not None and ev.timestamp >= end_us:
+            break
+        t_s = ev.timestamp / 1e6
+        run_ticks(t_s)
+        advance_to(t_s)
+        last_s = t_s
+        cap.inject(ev.channel, ev.data)
+        lc.publish(ev.channel, ev.data)
+        bus.drain(0.0)
+        if after:
+            after()
+            bus.drain(0.0)
+    run_ticks(last_s)
+    return cap.out
+
+
+# ---------------------------------------------------------------------- logs
+def write_log(path, outputs: list[Output]) -> Path:
+    """Write outputs as an LCM log (``lcm.EventLog``, readable by every LCM tool)."""
+    import lcm
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    try:
+        for o in outputs:
+            log.write_event(o.utime, o.channel, o.data)
+    finally:
+        log.close()
+    return path
+
+
+def read_log(path) -> list[Output]:
+    return [Output(e.timestamp, e.channel, e.data) for e in logread.raw_events(path)]
+
+
+# ---------------------------------------------------------------------- comparing
+@dataclass
+class Difference:
+    channel: str
+    index: int          # message number on the channel
+    t_s: float          # seconds after the first reference message
+    column: str
+    replay: object
+    reference: object
+
+    def __str__(self):
+        return (f"{self.channel} #{self.index} at +{self.t_s:.3f} s: {self.column} "
+                f"{_fmt(self.replay)} != reference {_fmt(self.reference)}")
+
+
+@dataclass
+class Report:
+    spec: str
+    channels: dict = field(default_factory=dict)    # channel -> (replay n, reference n)
+    differences: list[Difference] = field(default_factory=list)
+    count_mismatch: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.differences and not self.count_mismatch
+
+    def summary(self, max_lines: int = 25) -> str:
+        lines = [f"process replay '{self.spec}': "
+                 + ("outputs match the reference" if self.ok else "outputs DIFFER from the reference")]
+        for ch, (n, m) in sorted(self.count_mismatch.items()):
+            lines.append(f"  {ch}: {n} messages in the replay, {m} in the reference")
+        per: dict[tuple, int] = {}
+        for d in self.differences:
+            per[(d.channel, d.column)] = per.get((d.channel, d.column), 0) + 1
+        for (ch, col), n in sorted(per.items()):
+            lines.append(f"  {ch}.{col}: {n} message(s) differ")
+        for d in self.differences[:max_lines]:
+            lines.append("    " + str(d))
+        if len(self.differences) > max_lines:
+            lines.append(f"    ... {len(self.differences) - max_lines} more")
+        return "\n".join(lines)
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.10g}"
+    if isinstance(v, (bytes, bytearray)):
+        return v[:8].hex() + ("..." if len(v) > 8 else "")
+    return repr(v)
+
+
+def _ignored(spec: Spec, channel: str) -> set:
+    out = set(spec.ignore.get("*", ()))
+    hit = channels.lookup(channel)
+    if hit is not None:
+        key = hit[0].pattern.replace("R{id}_", "")
+        out |= set(spec.ignore.get(key, ())) | set(spec.ignore.get(hit[0].pattern, ()))
+    out |= set(spec.ignore.get(channel, ()))
+    return out
+
+
+def _rows(channel: str, msgs: list[Output]):
+    hit = channels.lookup(channel)
+    if hit is None:
+        return ["data"], [(m.utime, (m.data,)) for m in msgs]
+    cls = hit[0].type
+    flat = schema.flattener(cls)
+    cols = [c.name for c in schema.columns(cls)]
+    return cols, [(m.utime, flat(cls.decode(m.data))) for m in msgs]
+
+
+def _equal(a, b, tol: float, rel: float) -> bool:
+    if isinstance(a, float) or isinstance(b, float):
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+            if math.isnan(a) and math.isnan(b):
+                return True
+            return abs(a - b) <= tol + rel * max(abs(a), abs(b))
+        return False
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_equal(x, y, tol, rel) for x, y in zip(a, b))
+    return a == b
+
+
+def compare(spec: Spec, replay: list[Output], reference: list[Output]) -> Report:
+    rep = Report(spec.name)
+    by_r: dict[str, list] = {}
+    by_f: dict[str, list] = {}
+    for o in replay:
+        by_r.setdefault(o.channel, []).append(o)
+    for o in reference:
+        by_f.setdefault(o.channel, []).append(o)
+    t_ref0 = reference[0].utime if reference else (replay[0].utime if replay else 0)
+    for ch in sorted(set(by_r) | set(by_f)):
+        a, b = by_r.get(ch, []), by_f.get(ch, [])
+        rep.channels[ch] = (len(a), len(b))
+        if len(a) != len(b):
+            rep.count_mismatch[ch] = (len(a), len(b))
+        ign = _ignored(spec, ch)
+        cols, ra = _rows(ch, a)
+        _, rb = _rows(ch, b)
+        for k, ((ta, va), (tb, vb)) in enumerate(zip(ra, rb)):
+            t_s = (tb - t_ref0) / 1e6
+            if spec.compare_time and "publish_utime_us" not in ign and ta != tb:
+                rep.differences.append(Difference(ch, k, t_s, "publish_utime_us", ta, tb))
+            for col, x, y in zip(cols, va, vb):
+                if col in ign:
+                    continue
+                tol = spec.tolerance.get(col, spec.tolerance.get("*", 0.0))
+                if not _equal(x, y, tol, spec.rel_tol):
+                    rep.differences.append(Difference(ch, k, t_s, col, x, y))
+    return rep
+
+
+def check(spec: Spec, input_log, reference_log, update: bool = False) -> Report:
+    """Replay and compare; with ``update`` write the reference instead (returns a clean
+    report of the new reference)."""
+    outputs = run(spec, input_log)
+    if update:
+        write_log(reference_log, outputs)
+    ref = read_log(reference_log)
+    return compare(spec, outputs, ref)
