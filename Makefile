@@ -11,13 +11,15 @@ LCMS   := $(wildcard lcmtypes/*.lcm)
 GEN    := build/lcmgen/mrobot/__init__.py
 PYTEST_ARGS ?=
 
-.PHONY: setup lcmgen test test-fast bench demo clean help browser-deps
+.PHONY: setup lcmgen test test-fast bench demo replay-refs clean help browser-deps
 
 help:
 	@echo "make setup   - create .venv, install pinned deps, generate LCM bindings"
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
+	@echo "make replay-refs - re-record the process-replay logs in tests/data/replay"
+	@echo "               (REPLAY_ARGS=--references: only the reference outputs)"
 	@echo "make clean   - remove build output (keeps .venv)"
 	@echo "make browser-deps - install the Debian packages the browser tests need (root or sudo)"
 
@@ -53,6 +55,9 @@ browser-deps:
 	@if command -v chromium >/dev/null; then echo "chromium present: $$(chromium --version)"; else \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(BROWSER_DEBS); fi
+
+replay-refs: setup
+	$(PY) -m sim.isolate -- $(PY) tests/replay/rerecord.py $(REPLAY_ARGS)
 
 clean:
 	rm -rf build .pytest_cache .hypothesis

@@ -57,6 +57,26 @@ class Spec:
     compare_time: bool = True             # compare publish times too (column "publish_utime_us")
 
 
+class ReplayClock(FakeClock):
+    """FakeClock kept in whole microseconds of log time (no drift from float sums)."""
+
+    def __init__(self, t0_us: int):
+        super().__init__(t0_us / 1e6)
+        self.t0_us = self.now_us = int(t0_us)
+
+    def set_us(self, t_us: int):
+        if t_us > self.now_us:
+            self.now_us = int(t_us)
+            self._wall = self.now_us / 1e6
+            self._mono = (self.now_us - self.t0_us) / 1e6
+
+    def advance(self, dt: float):
+        self.set_us(self.now_us + round(dt * 1e6))
+
+    def utime(self) -> int:
+        return self.now_us
+
+
 class _Capture:
     """Outputs of the core, minus the input records the driver itself injected."""
 
@@ -85,45 +105,41 @@ def run(spec: Spec, log_path, start_us: int | None = None, end_us: int | None = 
     t0 = start_us if start_us is not None else logread.first_timestamp(log_path)
     if t0 is None:
         return []
-    clock = FakeClock(t0 / 1e6)
+    clock = ReplayClock(t0)
     bus = Bus(lc, clock.monotonic, clock.utime)
     cap = _Capture(clock)
     lc.subscribe(spec.outputs, cap)
     core = spec.build(bus, clock)
     tick = getattr(core, "tick", None) if spec.period_s else None
     after = getattr(core, "after_input", None)
-    next_tick = t0 / 1e6 + spec.period_s if tick else math.inf
+    period_us = round(spec.period_s * 1e6) if tick else 0
+    next_tick = t0 + period_us if tick else math.inf
 
-    def advance_to(t_s: float):
-        if t_s > clock.time():
-            clock.advance(t_s - clock.time())
-
-    def run_ticks(until_s: float):
+    def run_ticks(until_us: int):
         nonlocal next_tick
-        while next_tick <= until_s:
-            advance_to(next_tick)
+        while next_tick <= until_us:
+            clock.set_us(next_tick)
             tick()
             bus.drain(0.0)
-            next_tick += spec.period_s
+            next_tick += period_us
 
-    last_s = t0 / 1e6
+    last = t0
     for ev in logread.raw_events(log_path, start_offset=logread.offset_at(log_path, t0)
                                  if start_us is not None else 0):
         if ev.timestamp < t0 or not rx_in.fullmatch(ev.channel):
             continue
         if end_us is not None and ev.timestamp >= end_us:
             break
-        t_s = ev.timestamp / 1e6
-        run_ticks(t_s)
-        advance_to(t_s)
-        last_s = t_s
+        run_ticks(ev.timestamp)
+        clock.set_us(ev.timestamp)
+        last = ev.timestamp
         cap.inject(ev.channel, ev.data)
         lc.publish(ev.channel, ev.data)
         bus.drain(0.0)
         if after:
             after()
             bus.drain(0.0)
-    run_ticks(last_s)
+    run_ticks(last)
     return cap.out
 
 
@@ -191,7 +207,8 @@ class Report:
 
 def _fmt(v):
     if isinstance(v, float):
-        return f"{v:.10g}"
+        r = repr(v)
+        return r if len(r) <= 12 else f"{v:.10g}"
     if isinstance(v, (bytes, bytearray)):
         return v[:8].hex() + ("..." if len(v) > 8 else "")
     return repr(v)

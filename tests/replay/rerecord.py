@@ -1,0 +1,69 @@
+"""Re-record the process-replay data under tests/data/replay/.
+
+    python tests/replay/rerecord.py [--inputs] [--references]     (make replay-refs)
+
+``--inputs`` runs the project's demo on ``tests/data/replay/team.toml`` (three robots, the
+planner, the localiser, a simulated camera) for ``--duration`` seconds inside the isolated
+network and keeps its log as ``demo3.lcmlog``; ``--references`` replays that log through
+every spec of ``host/replay/specs.py`` and writes ``<name>_ref.lcmlog``. Without either
+flag both are done. Re-record the references (only) when a daemon's behaviour changes on
+purpose, and say why in the commit.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from host.replay import procreplay, specs  # noqa: E402
+
+
+def record_inputs(duration: float) -> int:
+    from sim import isolate
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "mrobot_launch.demo", "--team", str(specs.TEAM),
+               "--duration", str(duration), "--out", tmp]
+        argv, env, mode = isolate.isolated_command(cmd, require=True)
+        print(f"recording ({mode}): {' '.join(cmd[1:])}", flush=True)
+        rc = subprocess.run(argv, env=env, cwd=REPO).returncode
+        if rc != 0:
+            print(f"demo failed ({rc})", file=sys.stderr)
+            return rc
+        shutil.copyfile(Path(tmp) / "run.lcmlog", specs.INPUT_LOG)
+    print(f"wrote {specs.INPUT_LOG} ({specs.INPUT_LOG.stat().st_size} bytes)")
+    return 0
+
+
+def record_references() -> int:
+    for name, make in specs.SPECS.items():
+        out = procreplay.run(make(), specs.INPUT_LOG)
+        path = procreplay.write_log(specs.reference_log(name), out)
+        print(f"wrote {path}: {len(out)} messages")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python tests/replay/rerecord.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--inputs", action="store_true", help="re-run the demo for the input log")
+    ap.add_argument("--references", action="store_true", help="re-write the reference logs")
+    ap.add_argument("--duration", type=float, default=12.0, help="demo seconds (default 12)")
+    a = ap.parse_args(argv)
+    both = not (a.inputs or a.references)
+    if a.inputs or both:
+        rc = record_inputs(a.duration)
+        if rc:
+            return rc
+    if a.references or both:
+        return record_references()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
