@@ -42,7 +42,7 @@ PROBE_BYTES = 4 << 20
 _CHANNEL_RE = re.compile(rb"^[\x21-\x7e]+$")
 
 
-class LogError(Exception):
+class LogError(ValueError):
     """The file cannot be read as an LCM log (not one, or unreadable). Exit code 1."""
 
 
@@ -73,6 +73,7 @@ class ReadStats:
     truncated: bool = False     # the last record is incomplete
     truncated_bytes: int = 0
     file_bytes: int = 0
+    position: int = 0           # byte offset of the last record read (progress)
     decode_errors_by_channel: dict = field(default_factory=dict)
 
     @property
@@ -383,7 +384,8 @@ def events(path, stats: ReadStats | None = None, only: set[str] | None = None,
     lo = -(1 << 63) if start_us is None else start_us
     hi = (1 << 63) - 1 if end_us is None else end_us
     bad = stats.decode_errors_by_channel
-    for _, ts, name, data, _ in _records(path, stats, start_off):
+    for _, ts, name, data, off in _records(path, stats, start_off):
+        stats.position = off
         if ts < lo:
             continue
         if ts >= hi:

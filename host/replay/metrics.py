@@ -1,5 +1,5 @@
 """``python -m host.replay metrics LOG [--json] [--plots DIR]``: deployment
-metrics from a recorded LCM log.
+metrics from a recorded LCM log, and the scan metrics of thermal-scanner runs.
 
 Ground truth comes from ``SIM_GROUND_TRUTH`` (sim_ground_truth_t, one snapshot
 of every robot per message) when the log has it; otherwise from the robots'
@@ -9,9 +9,14 @@ in no pair). Radii come from ground truth, else ``--radius`` (default 0.3 m).
 
 Metrics (see :mod:`host.planner.metrics` for the definitions): collisions
 (max simultaneous pairs in contact, contact events, closest gap), the average
-inter-neighbour (Gabriel) distance per sample, its settling step/time (5 %
-band around the equilibrium), the final mean distance and the energy (4.20-4.22,
-with w_a = E_l / E_a of this log unless ``--w-a`` is given).
+inter-neighbour distance per sample (``--neighbourhood``, Gabriel by default), its
+settling step/time (5 % band around the equilibrium), the final mean distance and the
+energy (4.20-4.22, with w_a = E_l / E_a of this log unless ``--w-a`` is given). The same
+functions and conventions as ``host.planner.experiment``: on a log of the same
+trajectories, with its ``--comm-range`` and ``--w-a``, the numbers are the batch's.
+
+With tile samples in the log (``R<id>_TILE_SAMPLE``), the scan metrics of
+:mod:`host.replay.scan` are added under ``scan`` (a scan log without poses gets only those).
 """
 from __future__ import annotations
 
@@ -21,8 +26,11 @@ import os
 
 import numpy as np
 
+from mrobot_common import cliargs
 from host.planner import metrics as pm
-from host.replay import logread
+from host.planner.params import NEIGHBOURHOODS
+from host.replay import logread, scan
+from host.replay.errors import LogError
 from mrobot_common.robot_pose import robot_pose
 
 
@@ -37,12 +45,12 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
     counts.update(duplicate_ids=0, bad_states=0, stale_samples=0)
     gt = []
     states = []
-    for ev in logread.events(path):
+    for ev in logread.events(path, only={"SIM_GROUND_TRUTH", "STATE"}):
         if ev.msg is None:
             continue
         if ev.channel == "SIM_GROUND_TRUTH":
             gt.append(ev.msg)
-        elif ev.channel.endswith("_STATE") and ev.robot_id is not None:
+        elif not gt:
             states.append((ev.utime, ev.robot_id, ev.msg))
     if gt:
         ids = sorted({int(i) for m in gt for i in m.robot_id})
@@ -68,7 +76,8 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
                     rad[c] = m.radius_m[k]
         return t - t[0], ids, x, y, th, rad, "SIM_GROUND_TRUTH"
     if not states:
-        raise ValueError(f"{path}: no SIM_GROUND_TRUTH and no R*_STATE messages")
+        raise LogError(f"{path}: no SIM_GROUND_TRUTH and no R*_STATE messages: "
+                       f"no poses to compute deployment metrics from")
     states.sort(key=lambda e: e[0])
     ids = sorted({rid for _, rid, _ in states})
     col = {rid: k for k, rid in enumerate(ids)}
@@ -100,12 +109,13 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
 
 
 def compute(path, dt: float = 0.2, radius: float = 0.3, comm_range: float = 1e9,
-            w_a: float | None = None, tol: float = 0.05, desired: float | None = None) -> dict:
+            w_a: float | None = None, tol: float = 0.05, desired: float | None = None,
+            neighbourhood: str = "gabriel") -> dict:
     """Deployment metrics of a log (see module doc)."""
     counts = {}
     t, ids, x, y, th, rad, source = load_poses(path, dt, radius, counts=counts)
     col = pm.collisions(x, y, rad)
-    avg = pm.average_neighbour_distance(x, y, "gabriel", comm_range)
+    avg = pm.average_neighbour_distance(x, y, neighbourhood, comm_range)
     step, eq = pm.settling_step(avg, tol)
     El, Ea = pm.energy(x, y, th)
     wa = w_a if w_a is not None else pm.weight_from_calibration(El, Ea)
@@ -118,7 +128,8 @@ def compute(path, dt: float = 0.2, radius: float = 0.3, comm_range: float = 1e9,
         "contact_events": col["contact_events"],
         "closest_gap_m": col["closest_gap_m"],
         "t0_counted": col["t0_counted"],
-        "collisions_disappear_step": col["collisions_disappear_step"],
+        # as the batch experiments report it: 0 when no pair is ever in contact
+        "collisions_disappear_step": col["collisions_disappear_step"] or 0,
         "settling_step": step,
         "settling_time_s": None if step is None else float(t[min(step, len(t) - 1)]),
         "equilibrium_mean_distance_m": eq,
@@ -141,18 +152,31 @@ def public(res: dict) -> dict:
 
 
 def cmd_metrics(args) -> int:
-    res = compute(args.log, args.dt, args.radius, args.comm_range, args.w_a,
-                  desired=args.desired_distance)
+    scans = scan.compute(args.log, args.turn_deg)
+    try:
+        res = compute(args.log, args.dt, args.radius, args.comm_range, args.w_a,
+                      desired=args.desired_distance, neighbourhood=args.neighbourhood)
+    except LogError:
+        if not scans:
+            raise
+        res = {"log": str(args.log), "source": None}
     out = public(res)
+    if scans:
+        out["scan"] = scans
     if args.json:
         print(json.dumps(out, indent=1))
     else:
         for k, v in out.items():
-            print(f"{k:32s} {v}")
+            if k != "scan":
+                print(f"{k:32s} {v}")
+        for sc in out.get("scan", []):
+            print(f"scan R{sc['robot_id']}: " + ", ".join(
+                f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}"
+                for k, v in sc.items() if k != "robot_id"))
     if args.json_out:
         with open(args.json_out, "w") as f:
             json.dump(out, f, indent=1)
-    if args.plots:
+    if args.plots and "_x" in res:
         from host.planner import plots
         os.makedirs(args.plots, exist_ok=True)
         name = os.path.basename(str(args.log))
@@ -171,18 +195,28 @@ def cmd_metrics(args) -> int:
 
 
 def register(subparsers):
-    p = subparsers.add_parser("metrics", help="deployment metrics (collisions, settling, energy)",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser("metrics", help="deployment metrics (collisions, settling, energy); "
+                                              "scan metrics of RMMT runs",
+                              description=__doc__.split("\n\n")[0],
+                              epilog="exit codes: 0 ok, 1 log unreadable or without poses "
+                                     "or tile samples, 2 usage error")
     p.add_argument("log", help="LCM log file")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--json-out", metavar="FILE", help="also write the metrics as JSON to FILE")
     p.add_argument("--plots", metavar="DIR", help="write PNG figures here")
-    p.add_argument("--dt", type=float, default=0.2, help="sampling of R*_STATE logs (s)")
-    p.add_argument("--radius", type=float, default=0.3, help="robot radius without ground truth")
-    p.add_argument("--comm-range", type=float, default=1e9,
-                   help="neighbourhood range for the Gabriel distance (default unlimited)")
-    p.add_argument("--w-a", type=float, default=None, help="energy weight (default E_l/E_a)")
-    p.add_argument("--desired-distance", type=float, default=None, metavar="M",
+    p.add_argument("--dt", type=cliargs.positive_float, default=0.2,
+                   help="sampling of R*_STATE logs (s)")
+    p.add_argument("--radius", type=cliargs.positive_float, default=0.3,
+                   help="robot radius without ground truth (m)")
+    p.add_argument("--comm-range", type=cliargs.positive_float, default=1e9,
+                   help="neighbourhood range for the inter-neighbour distance (default unlimited)")
+    p.add_argument("--neighbourhood", choices=NEIGHBOURHOODS, default="gabriel",
+                   help="neighbour graph of the average distance (default %(default)s)")
+    p.add_argument("--w-a", type=cliargs.nonneg_float, default=None,
+                   help="energy weight (default E_l/E_a)")
+    p.add_argument("--desired-distance", type=cliargs.positive_float, default=None, metavar="M",
                    help="desired distance: drawn in the figure, final error reported")
+    p.add_argument("--turn-deg", type=cliargs.float_range(0.0, 180.0, lo_open=True), default=45.0,
+                   help="scan metrics: a heading change above this is a turn (default 45)")
     p.set_defaults(func=cmd_metrics)
     return p
