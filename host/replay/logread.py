@@ -60,6 +60,7 @@ class Decoded(NamedTuple):
     robot_id: int | None
     msg: object         # decoded message, or None if undecodable/unknown
     size: int
+    data: bytes = b""   # the record's bytes as logged
 
 
 @dataclass
@@ -395,7 +396,7 @@ def events(path, stats: ReadStats | None = None, only: set[str] | None = None,
         if dec is None:
             stats.unknown_channel += 1
             if e[2]:
-                yield Decoded(ts, name, None, None, len(data))
+                yield Decoded(ts, name, None, None, len(data), data)
             continue
         if not e[2]:
             continue
@@ -406,4 +407,4 @@ def events(path, stats: ReadStats | None = None, only: set[str] | None = None,
             except Exception:
                 stats.decode_errors += 1
                 bad[name] = bad.get(name, 0) + 1
-        yield Decoded(ts, name, e[1], msg, len(data))
+        yield Decoded(ts, name, e[1], msg, len(data), data)
