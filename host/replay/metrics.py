@@ -61,8 +61,10 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
         th = np.full((S, N), np.nan)
         rad = np.full(N, radius)
         t = np.zeros(S)
+        # simulated time when the simulator gives it (it starts at 0), else message time
+        sim = any(m.sim_time_s for m in gt)
         for s, m in enumerate(gt):
-            t[s] = m.sim_time_s if m.sim_time_s else m.utime * 1e-6
+            t[s] = m.sim_time_s if sim else m.utime * 1e-6
             seen = set()
             for k in range(m.n):
                 rid = int(m.robot_id[k])

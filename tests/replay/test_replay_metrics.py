@@ -1,0 +1,139 @@
+"""``host.replay metrics``: the batch experiments' numbers for the same trajectories, and
+the scan metrics of thermal-scanner runs."""
+import json
+import math
+import subprocess
+import sys
+
+import lcm
+import numpy as np
+import pytest
+
+import lcmtypes
+from host.planner.experiment import run_experiment
+from host.planner.params import preset
+from host.replay import metrics, scan
+
+T0 = 1_700_000_000_000_000
+
+
+def truth_log(path, x, y, th, radius, dt):
+    """The trajectories as the simulator publishes them: one SIM_GROUND_TRUTH per step."""
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    S, N = x.shape
+    for k in range(S):
+        m = lcmtypes.sim_ground_truth_t()
+        m.utime, m.seq, m.sim_time_s, m.n = T0 + round(k * dt * 1e6), k, k * dt, N
+        m.robot_id = list(range(N))
+        m.x_m, m.y_m, m.theta_rad = x[k].tolist(), y[k].tolist(), th[k].tolist()
+        m.v_mps, m.omega_radps = [0.0] * N, [0.0] * N
+        m.radius_m = [float(radius)] * N
+        log.write_event(m.utime + 50, "SIM_GROUND_TRUTH", m.encode())
+    log.close()
+
+
+BATCH_KEYS = ["max_simultaneous_collisions", "contact_events", "closest_gap_m",
+              "collisions_disappear_step", "settling_step", "settling_time_s",
+              "equilibrium_mean_distance_m", "final_mean_distance_m", "E_l", "E_a", "energy",
+              "coverage_area_m2", "components_final"]
+
+
+@pytest.mark.parametrize("cfg", [
+    dict(preset="ch4.3.1", law="4.7", neighbourhood="gabriel", avoidance="none", robots=9,
+         side=1.6, steps=80),
+    dict(preset="ch4.3.3", law="4.8", neighbourhood="range", avoidance="layered", robots=7,
+         side=1.2, steps=60),
+])
+def test_metrics_equal_the_batch_experiments(tmp_path, cfg):
+    p = preset(cfg["preset"], law=cfg["law"], neighbourhood=cfg["neighbourhood"],
+               avoidance=cfg["avoidance"])
+    rep, arrays, m = run_experiment(p, trials=1, robots=cfg["robots"], steps=cfg["steps"],
+                                    seed=5, side=cfg["side"], jobs=1, progress=False)
+    x, y, th = arrays[0][0], arrays[0][1], arrays[0][2]
+    path = tmp_path / "run.lcmlog"
+    truth_log(path, x, y, th, m.radius_m, p.dt)
+    res = metrics.compute(path, comm_range=p.comm_range, w_a=rep["w_a"],
+                          neighbourhood=p.neighbourhood)
+    batch = rep["per_trial"][0]
+    assert res["samples"] == cfg["steps"] + 1 and res["source"] == "SIM_GROUND_TRUTH"
+    for k in BATCH_KEYS:
+        a, b = res[k], batch[k]
+        if isinstance(b, float):
+            assert a == pytest.approx(b, rel=1e-12, abs=1e-12), k
+        else:
+            assert a == b, k
+    assert batch["max_simultaneous_collisions"] > 0 or batch["closest_gap_m"] > 0
+
+
+def test_metrics_of_the_demo_run(demo_log):
+    res = metrics.compute(demo_log, desired=1.3)
+    assert res["robots"] == [0, 1, 2] and res["max_simultaneous_collisions"] == 0
+    assert 0 < res["closest_gap_m"] < 1.5 and res["energy"] > 0
+
+
+# ---------------------------------------------------------------------- scan metrics
+def scan_log(path, tiles, bad=(), statuses=()):
+    """tiles: [(row, col, heading_deg)] in order; bad: sample indices with a dead sensor."""
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    for k, (r, c, h) in enumerate(tiles):
+        m = lcmtypes.tile_sample_t()
+        m.utime, m.seq, m.robot_id = T0 + k * 3_000_000, k, 4
+        m.tile_id, m.tile_row, m.tile_col = f"{chr(65 + r)}{c}", r, c
+        m.heading_rad, m.x_m, m.y_m = math.radians(h), 0.6 * c, 0.6 * r
+        m.temperature_c = [20.0 + 0.1 * i for i in range(72)]
+        m.valid_mask_lo, m.valid_mask_mid, m.valid_mask_hi = -1, -1, 0xFF
+        if k in bad:
+            m.valid_mask_mid = -1 ^ (1 << 5)
+        log.write_event(m.utime, "R4_TILE_SAMPLE", m.encode())
+    for t_s, state, done, total, nbad in statuses:
+        d = lcmtypes.daq_status_t()
+        d.utime, d.robot_id, d.state = T0 + int(t_s * 1e6), 4, state
+        d.dataset_path, d.last_error = "/data/scan1", ""
+        d.tiles_done, d.tiles_total, d.samples_bad = done, total, nbad
+        d.samples_recorded = done
+        log.write_event(d.utime, "R4_DAQ_STATUS", d.encode())
+    log.close()
+
+
+D = lcmtypes.daq_status_t
+SCAN = [(0, 0, 0), (0, 1, 0), (0, 2, 0), (0, 2, 90), (1, 2, 90), (1, 1, 180), (1, 0, 180),
+        (0, 0, 270), (0, 1, 0)]
+STATUS = [(-2.0, D.STATE_IDLE, 0, 6, 0), (-1.0, D.STATE_MOVING, 0, 6, 0),
+          (10.0, D.STATE_ACQUIRING, 4, 6, 1), (30.0, D.STATE_DONE, 6, 6, 2)]
+
+
+def test_scan_metrics(tmp_path):
+    path = tmp_path / "scan.lcmlog"
+    scan_log(path, SCAN, bad={3, 7}, statuses=STATUS)
+    (s,) = scan.compute(path)
+    assert s["robot_id"] == 4 and s["samples"] == 9 and s["tiles"] == 6
+    assert s["tiles_total"] == 6 and s["coverage"] == 1.0
+    assert s["repeats"] == 1                    # (0,2) sampled at two headings
+    assert s["revisits"] == 2                   # back to (0,0) and (0,1)
+    assert s["turns"] == 4                      # 0->90, 90->180, 180->270, 270->0
+    assert s["turned_deg"] == pytest.approx(360.0)
+    assert s["scan_time_s"] == pytest.approx(24.0) and s["daq_time_s"] == pytest.approx(31.0)
+    assert s["samples_flagged"] == 2 and s["daq_samples_bad"] == 2
+    assert s["path_m"] == pytest.approx(0.6 * 7)          # seven moves of one tile
+
+
+def test_scan_log_without_poses_gets_scan_metrics_only(tmp_path, py_env):
+    path = tmp_path / "scan.lcmlog"
+    scan_log(path, SCAN[:4], statuses=STATUS[:2])
+    res = subprocess.run([sys.executable, "-m", "host.replay", "metrics", str(path), "--json"],
+                         capture_output=True, text=True, env=py_env)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["source"] is None and out["scan"][0]["tiles"] == 3
+    assert out["scan"][0]["daq_time_s"] is None                 # never reached done
+    res = subprocess.run([sys.executable, "-m", "host.replay", "metrics", str(path)],
+                         capture_output=True, text=True, env=py_env)
+    assert "scan R4: samples 4, tiles 3" in res.stdout
+
+
+def test_turn_threshold(tmp_path):
+    path = tmp_path / "scan.lcmlog"
+    scan_log(path, [(0, 0, 0), (0, 1, 30), (0, 2, 60), (0, 3, 150)])
+    assert scan.compute(path)[0]["turns"] == 1
+    assert scan.compute(path, turn_deg=20)[0]["turns"] == 3
+    assert np.isclose(scan.compute(path)[0]["turned_deg"], 150.0)
