@@ -32,8 +32,9 @@ from host.replay.errors import UsageError
 
 LEAD = (schema.Column("log_time_s", "float", "double"),
         schema.Column("log_utime_us", "int", "int64_t"))
-ROW_GROUP = 8192                 # rows per Parquet row group and channel
-BUFFER_VALUES = 1_000_000        # values held across channels before everything is flushed
+ROW_GROUP = 8192                 # rows per Parquet row group and channel (at most)
+GROUP_BYTES = 16 << 20           # ... and at most about this many bytes (camera frames)
+BUFFER_BYTES = 48 << 20          # held across channels before everything is flushed
 
 
 class Progress:
@@ -102,6 +103,10 @@ def arrow_type(col: schema.Column):
     return item
 
 
+def _row_bytes(row) -> int:
+    return sum(len(v) if isinstance(v, (bytes, str)) else 8 for v in row)
+
+
 class ParquetTables:
     def __init__(self, out: Path):
         self.out, self.tables, self.buffered = out, {}, 0
@@ -112,14 +117,16 @@ class ParquetTables:
             import pyarrow as pa
             sch = pa.schema([pa.field(c.name, arrow_type(c)) for c in cols])
             t = self.tables[channel] = {"schema": sch, "rows": [[] for _ in cols],
-                                        "n": 0, "writer": None}
+                                        "n": 0, "bytes": 0, "writer": None}
         for buf, v in zip(t["rows"], row):
             buf.append(v)
         t["n"] += 1
-        self.buffered += len(row)
-        if t["n"] >= ROW_GROUP:
+        size = _row_bytes(row)
+        t["bytes"] += size
+        self.buffered += size
+        if t["n"] >= ROW_GROUP or t["bytes"] >= GROUP_BYTES:
             self._flush(channel, t)
-        elif self.buffered >= BUFFER_VALUES:
+        elif self.buffered >= BUFFER_BYTES:
             for ch, tt in self.tables.items():
                 self._flush(ch, tt)
 
@@ -134,9 +141,9 @@ class ParquetTables:
             t["writer"] = pq.ParquetWriter(self.out / f"{channel}.parquet", t["schema"],
                                            compression="zstd")
         t["writer"].write_table(batch)
-        self.buffered -= t["n"] * len(t["rows"])
+        self.buffered -= t["bytes"]
         t["rows"] = [[] for _ in t["rows"]]
-        t["n"] = 0
+        t["n"] = t["bytes"] = 0
 
     def close(self) -> list[Path]:
         for ch, t in self.tables.items():

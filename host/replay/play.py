@@ -27,6 +27,9 @@ from host.replay import export, logread
 from host.replay.errors import UsageError
 
 
+MIN_SPEED, MAX_SPEED = 1e-3, 1e6
+
+
 def is_command_type(cls) -> bool:
     """Commands carry an auth_t block (docs/foundation.md): any new command type too."""
     return any(t.split(".")[-1] == "auth_t" for t in getattr(cls, "__typenames__", ()))
@@ -113,8 +116,9 @@ def register(sub):
                        epilog="exit codes: 0 played (or interrupted), 1 log unreadable or LCM "
                               "cannot be opened, 2 usage error or refused")
     p.add_argument("log", help="LCM log file")
-    p.add_argument("--speed", type=cliargs.nonneg_float, default=1.0,
-                   help="time scale (default 1; 0 = as fast as possible)")
+    p.add_argument("--speed", type=cliargs.float_range(0.0, MAX_SPEED), default=1.0,
+                   help=f"time scale, 0 (as fast as possible) or {MIN_SPEED:g}..{MAX_SPEED:g} "
+                        f"(default 1)")
     export.add_window_args(p)
     p.add_argument("--exclude", metavar="REGEX", default=None, help="leave out these channels")
     p.add_argument("--include-unknown", action="store_true",
@@ -129,6 +133,9 @@ def register(sub):
 def run(args) -> int:
     import sys
     export.time_window(args)
+    if 0 < args.speed < MIN_SPEED:
+        raise UsageError(f"--speed {args.speed:g}: use 0 (as fast as possible) or at least "
+                         f"{MIN_SPEED:g}")
     if args.exclude:
         try:
             re.compile(args.exclude)

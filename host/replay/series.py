@@ -8,6 +8,7 @@ Times are seconds after the log's first record.
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,8 +48,8 @@ class Series:
 
     def _add(self, kind, rid, t, values: dict):
         d = self.per.get((kind, rid))
-        if d is None:
-            d = self.per[(kind, rid)] = {"t": [], **{k: [] for k in values}}
+        if d is None:       # compact arrays: a long log's series fit in memory
+            d = self.per[(kind, rid)] = {"t": array("d"), **{k: array("d") for k in values}}
         d["t"].append(t)
         for k, v in values.items():
             d[k].append(v)
