@@ -33,8 +33,8 @@ from host.replay.errors import UsageError
 LEAD = (schema.Column("log_time_s", "float", "double"),
         schema.Column("log_utime_us", "int", "int64_t"))
 ROW_GROUP = 8192                 # rows per Parquet row group and channel (at most)
-GROUP_BYTES = 16 << 20           # ... and at most about this many bytes (camera frames)
-BUFFER_BYTES = 48 << 20          # held across channels before everything is flushed
+GROUP_BYTES = 4 << 20            # ... and at most about this many bytes (camera frames)
+BUFFER_BYTES = 16 << 20          # held across channels before everything is flushed
 
 
 class Progress:

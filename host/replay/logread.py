@@ -16,19 +16,20 @@ A log is a sequence of records: sync word ``0xEDA1DA01``, event number (int64), 
   the size), so ``--start`` on a long log does not read what comes before.
 
 :func:`events` decodes each record with the registry type of its channel
-(``mrobot_common.channels``), so new channels and types need no code here.
+(``mrobot_common.channels``; :mod:`host.replay.fastdecode` gives instances of the generated
+classes, faster), so new channels and types need no code here.
 """
 from __future__ import annotations
 
 import os
 import re
 import struct
-from io import BytesIO
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, NamedTuple
 
 from mrobot_common import channels
+from host.replay import fastdecode
 
 SYNC = 0xEDA1DA01
 _SYNC_BYTES = struct.pack(">I", SYNC)
@@ -335,19 +336,6 @@ def first_timestamp(path) -> int | None:
 
 
 # ---------------------------------------------------------------------- decoding
-def _fast_decoder(cls):
-    """The generated class's decoder without its per-call overhead (same result)."""
-    fp, one = cls._get_packed_fingerprint(), cls._decode_one
-
-    def decode(data):
-        if data[:8] != fp:
-            raise ValueError(f"not a {cls.__name__} (fingerprint mismatch)")
-        buf = BytesIO(data)
-        buf.seek(8)
-        return one(buf)
-    return decode
-
-
 def _channel_table(only_patterns, regex):
     cache: dict[str, tuple] = {}
 
@@ -359,7 +347,7 @@ def _channel_table(only_patterns, regex):
         else:
             ch, rid = hit
             keep = keep and (only_patterns is None or ch.pattern in only_patterns)
-            e = (_fast_decoder(ch.type), rid, keep)
+            e = (fastdecode.decoder(ch.type), rid, keep)
         cache[name] = e
         return e
     return cache, entry

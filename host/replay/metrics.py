@@ -24,10 +24,7 @@ import json
 import math
 import os
 
-import numpy as np
-
 from mrobot_common import cliargs
-from host.planner import metrics as pm
 from host.planner.params import NEIGHBOURHOODS
 from host.replay import logread, scan
 from host.replay.errors import LogError
@@ -41,6 +38,7 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
     state that states no pose (``pose_source``, non-finite fields) is skipped; a robot whose last state is
     older than ``stale_s`` at a sample is NaN there (it vanished). ``counts``
     (a dict) receives ``duplicate_ids``, ``bad_states`` and ``stale_samples``."""
+    import numpy as np              # numpy and scipy only when computing (light CLI start)
     counts = {} if counts is None else counts
     counts.update(duplicate_ids=0, bad_states=0, stale_samples=0)
     gt = []
@@ -114,6 +112,8 @@ def compute(path, dt: float = 0.2, radius: float = 0.3, comm_range: float = 1e9,
             w_a: float | None = None, tol: float = 0.05, desired: float | None = None,
             neighbourhood: str = "gabriel") -> dict:
     """Deployment metrics of a log (see module doc)."""
+    import numpy as np
+    from host.planner import metrics as pm
     counts = {}
     t, ids, x, y, th, rad, source = load_poses(path, dt, radius, counts=counts)
     col = pm.collisions(x, y, rad)

@@ -6,7 +6,7 @@ import sys
 import cv2
 import numpy as np
 
-from host.replay import plot, series
+from host.replay import figures, series
 
 from test_replay_metrics import SCAN, STATUS, scan_log
 
@@ -22,7 +22,7 @@ def _ink(path) -> float:
 
 
 def test_demo_run_figures(tmp_path, demo_log):
-    res = plot.make_plots(demo_log, tmp_path, channel="R1_LINK")
+    res = figures.make_plots(demo_log, tmp_path, channel="R1_LINK")
     names = {p.rsplit("/", 1)[-1] for p in res["written"]}
     assert names == DEMO_FIGURES | {"channel_R1_LINK.png"}
     assert set(res["skipped"]) == {"daq_progress", "scan_path"}
@@ -53,7 +53,7 @@ def test_commanded_velocity_follows_the_measured(demo_log):
 def test_scan_figures(tmp_path):
     path = tmp_path / "scan.lcmlog"
     scan_log(path, SCAN, bad={3}, statuses=STATUS)
-    res = plot.make_plots(path, tmp_path / "f")
+    res = figures.make_plots(path, tmp_path / "f")
     names = {p.rsplit("/", 1)[-1] for p in res["written"]}
     assert names == {"daq_progress.png", "scan_path.png"}
     for n in names:
