@@ -41,15 +41,9 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
     import numpy as np              # numpy and scipy only when computing (light CLI start)
     counts = {} if counts is None else counts
     counts.update(duplicate_ids=0, bad_states=0, stale_samples=0)
-    gt = []
-    states = []
-    for ev in logread.events(path, only={"SIM_GROUND_TRUTH", "STATE"}):
-        if ev.msg is None:
-            continue
-        if ev.channel == "SIM_GROUND_TRUTH":
-            gt.append(ev.msg)
-        elif not gt:
-            states.append((ev.utime, ev.robot_id, ev.msg))
+    gt = [ev.msg for ev in logread.events(path, only={"SIM_GROUND_TRUTH"}) if ev.msg is not None]
+    states = [] if gt else [(ev.utime, ev.robot_id, ev.msg)
+                            for ev in logread.events(path, only={"STATE"}) if ev.msg is not None]
     if gt:
         ids = sorted({int(i) for m in gt for i in m.robot_id})
         col = {rid: k for k, rid in enumerate(ids)}
@@ -108,6 +102,35 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
     return np.arange(S) * dt, ids, x, y, th, np.full(N, radius), "R*_STATE"
 
 
+def average_distance(x, y, kind: str = "gabriel", comm_range: float = 1e9, chunk: int = 500):
+    """:func:`host.planner.metrics.average_neighbour_distance`, many samples per call.
+
+    Each sample is a group of the batched neighbourhood (as the batch experiments step
+    their trials together), so one triangulation serves ``chunk`` samples; the range is
+    capped at the extent of the points, which changes no edge. Per sample the mean over
+    the (directed) edges, as the batch simulation sums it."""
+    import numpy as np
+    from host.planner import neighbours
+    S, N = x.shape
+    out = np.full(S, np.nan)
+    for a in range(0, S, chunk):
+        b = min(S, a + chunk)
+        px, py = x[a:b].ravel(), y[a:b].ravel()
+        pts = np.column_stack([px, py])
+        ok = np.isfinite(pts).all(axis=1)
+        if not ok.any():
+            continue
+        ext = float(np.hypot(*(pts[ok].max(axis=0) - pts[ok].min(axis=0)))) + 1.0
+        group = np.repeat(np.arange(b - a), N)
+        src, dst = neighbours.neighbour_edges(kind, pts, min(comm_range, ext), group, ok)
+        g = group[src]
+        d = np.hypot(px[src] - px[dst], py[src] - py[dst])
+        cnt = np.bincount(g, minlength=b - a)
+        out[a:b] = np.where(cnt > 0, np.bincount(g, weights=d, minlength=b - a)
+                            / np.maximum(cnt, 1), np.nan)
+    return out
+
+
 def compute(path, dt: float = 0.2, radius: float = 0.3, comm_range: float = 1e9,
             w_a: float | None = None, tol: float = 0.05, desired: float | None = None,
             neighbourhood: str = "gabriel") -> dict:
@@ -117,7 +140,7 @@ def compute(path, dt: float = 0.2, radius: float = 0.3, comm_range: float = 1e9,
     counts = {}
     t, ids, x, y, th, rad, source = load_poses(path, dt, radius, counts=counts)
     col = pm.collisions(x, y, rad)
-    avg = pm.average_neighbour_distance(x, y, neighbourhood, comm_range)
+    avg = average_distance(x, y, neighbourhood, comm_range)
     step, eq = pm.settling_step(avg, tol)
     El, Ea = pm.energy(x, y, th)
     wa = w_a if w_a is not None else pm.weight_from_calibration(El, Ea)

@@ -137,3 +137,18 @@ def test_turn_threshold(tmp_path):
     assert scan.compute(path)[0]["turns"] == 1
     assert scan.compute(path, turn_deg=20)[0]["turns"] == 3
     assert np.isclose(scan.compute(path)[0]["turned_deg"], 150.0)
+
+
+@pytest.mark.parametrize("kind,comm", [("gabriel", 1e9), ("gabriel", 1.5), ("range", 2.0),
+                                       ("range", 1e9)])
+def test_batched_average_distance_equals_the_per_sample_one(kind, comm):
+    from host.planner import metrics as pm
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 5, (700, 12)).cumsum(axis=0) * 0.01 + rng.uniform(0, 5, 12)
+    y = rng.uniform(0, 5, (700, 12))
+    x[rng.random(x.shape) < 0.05] = np.nan                  # robots not seen at a sample
+    x[10] = np.nan                                          # nobody seen
+    a = metrics.average_distance(x, y, kind, comm, chunk=128)
+    b = pm.average_neighbour_distance(x, y, kind, comm)
+    assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isnan(a[10])
+    assert np.nanmax(np.abs(a - b)) < 1e-12
