@@ -33,8 +33,8 @@ from host.replay.errors import UsageError
 LEAD = (schema.Column("log_time_s", "float", "double"),
         schema.Column("log_utime_us", "int", "int64_t"))
 ROW_GROUP = 8192                 # rows per Parquet row group and channel (at most)
-GROUP_BYTES = 4 << 20            # ... and at most about this many bytes (camera frames)
-BUFFER_BYTES = 16 << 20          # held across channels before everything is flushed
+GROUP_BYTES = 4 << 20            # ... and at most about this much memory (camera frames)
+BUFFER_BYTES = 32 << 20          # held across channels before everything is flushed
 
 
 class Progress:
@@ -104,7 +104,16 @@ def arrow_type(col: schema.Column):
 
 
 def _row_bytes(row) -> int:
-    return sum(len(v) if isinstance(v, (bytes, str)) else 8 for v in row)
+    """What a buffered row costs as Python objects (a number ~32 bytes with its slot)."""
+    n = 0
+    for v in row:
+        if isinstance(v, (bytes, str)):
+            n += 50 + len(v)
+        elif isinstance(v, (tuple, list)):
+            n += 64 + 32 * len(v)
+        else:
+            n += 32
+    return n
 
 
 class ParquetTables:

@@ -75,7 +75,7 @@ class ReadStats:
     truncated: bool = False     # the last record is incomplete
     truncated_bytes: int = 0
     file_bytes: int = 0
-    position: int = 0           # byte offset of the last record read (progress)
+    position: int = 0           # byte offset reached, updated once per chunk (progress)
     decode_errors_by_channel: dict = field(default_factory=dict)
 
     @property
@@ -231,6 +231,7 @@ def _records(path, stats: ReadStats, start_offset: int = 0, chunk: int = CHUNK):
                 yield num, ts, name, buf[body + clen:end], sc.base + pos
                 pos = end
             sc.pos = pos
+            stats.position = sc.offset          # progress, once per chunk
             # slow path: chunk boundary, the last record, damage
             if not sc.fill(1):
                 return
@@ -373,8 +374,8 @@ def events(path, stats: ReadStats | None = None, only: set[str] | None = None,
     lo = -(1 << 63) if start_us is None else start_us
     hi = (1 << 63) - 1 if end_us is None else end_us
     bad = stats.decode_errors_by_channel
+    make = tuple.__new__            # Decoded without namedtuple's Python-level __new__
     for _, ts, name, data, off in _records(path, stats, start_off):
-        stats.position = off
         if ts < lo:
             continue
         if ts >= hi:
@@ -384,7 +385,7 @@ def events(path, stats: ReadStats | None = None, only: set[str] | None = None,
         if dec is None:
             stats.unknown_channel += 1
             if e[2]:
-                yield Decoded(ts, name, None, None, len(data), data)
+                yield make(Decoded, (ts, name, None, None, len(data), data))
             continue
         if not e[2]:
             continue
@@ -395,4 +396,4 @@ def events(path, stats: ReadStats | None = None, only: set[str] | None = None,
             except Exception:
                 stats.decode_errors += 1
                 bad[name] = bad.get(name, 0) + 1
-        yield Decoded(ts, name, e[1], msg, len(data), data)
+        yield make(Decoded, (ts, name, e[1], msg, len(data), data))
