@@ -185,9 +185,11 @@ def localiser_errors(s: series.Series, out: Path):
             else:
                 x, y, th = src["x_m"], src["y_m"], src["theta_rad"]
             gx, gy, gth = series.interp_pose(truth, src["t"])
-            a1.plot(src["t"], np.hypot(x - gx, y - gy), color=color(rid), **style)
+            a1.plot(src["t"], np.hypot(x - gx, y - gy), color=color(rid), **style,
+                    label=f"R{rid} {kind}")
             dth = np.degrees(np.arctan2(np.sin(th - gth), np.cos(th - gth)))
             a2.plot(src["t"], dth, color=color(rid), **style)
+    a1.legend(loc="best", ncol=3)
     a1.set_ylabel("position error (m)")
     a1.set_title("localiser errors against ground truth (solid fused, dashed odometry)")
     a2.set_ylabel("heading error (deg)")
