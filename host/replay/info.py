@@ -5,7 +5,8 @@ messages. For the log: records, damage (resyncs, bytes skipped, records lost, a
 truncated last record), the recorder's clock range, the messages' own clock range and
 how far the two differ (receive delay, or clock offset between machines), simulated time
 when the log has ground truth. Per robot: its channels and messages, state rate,
-distance driven by its odometry, commands received, the last link state.
+distance driven by its own pose (the one ``pose_source`` names), commands received, the
+last link state.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import math
 import statistics
 
 from mrobot_common import channels
+from mrobot_common.robot_pose import robot_pose
 from host.replay.logread import ReadStats, events
 
 LINK_STATES = {0: "down", 1: "connecting", 2: "up", 3: "error"}
@@ -44,8 +46,9 @@ class _Robot:
         self.states += 1
         self.first = ts if self.first is None else self.first
         self.last = ts
-        p = (m.x_m, m.y_m, m.theta_rad)
-        if all(math.isfinite(v) for v in p):
+        p = robot_pose(m)                   # the pose the state names (pose_source)
+        if p is not None:
+            p = p[:3]
             if self.pose is not None:
                 self.dist += math.hypot(p[0] - self.pose[0], p[1] - self.pose[1])
             self.pose = p

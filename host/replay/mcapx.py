@@ -5,8 +5,8 @@ Topics:
 - every LCM channel under its own name: JSON messages (:func:`host.replay.schema.to_json`)
   with the type's JSON Schema (``mrobot.<type>``, encoding ``jsonschema``);
 - ``/R<id>/odometry``, ``/R<id>/fused``, ``/R<id>/truth``: ``foxglove.PoseInFrame`` from
-  ``R<id>_STATE`` (frame ``R<id>/odom``), ``R<id>_FUSED_POSE`` and ``SIM_GROUND_TRUTH``
-  (frame ``world``);
+  ``R<id>_STATE`` (the pose its ``pose_source`` names, frame ``R<id>/odom``),
+  ``R<id>_FUSED_POSE`` and ``SIM_GROUND_TRUTH`` (frame ``world``);
 - ``/tf``: ``foxglove.FrameTransform`` world -> ``R<id>/odom``, placing each robot's
   odometry origin where the ground truth had the robot at its first state (identity
   without ground truth);
@@ -27,6 +27,7 @@ import os
 from pathlib import Path
 
 from mrobot_common import channels
+from mrobot_common.robot_pose import robot_pose
 from host.replay import foxglove as fx
 from host.replay import logread, schema
 from host.replay.export import Progress
@@ -186,13 +187,13 @@ class _Converter:
                         sc.radius[i] = m.radius_m[k]
             if sc.source == "truth":
                 self._scene(ts, force=True)
-        elif kind == "robot_state_t" and rid is not None and _pose_ok(m.x_m, m.y_m, m.theta_rad):
-            self._odometry_tf(rid, ts, m)
+        elif kind == "robot_state_t" and rid is not None and robot_pose(m) is not None:
+            p = robot_pose(m)[:3]               # the pose the state names (pose_source)
+            self._odometry_tf(rid, ts, p)
             self._write(f"/R{rid}/odometry", "foxglove.PoseInFrame",
-                        fx.pose_in_frame(m.utime or ts, f"R{rid}/odom", m.x_m, m.y_m, m.theta_rad),
-                        ts, m.utime)
+                        fx.pose_in_frame(m.utime or ts, f"R{rid}/odom", *p), ts, m.utime)
             if sc.source == "odometry":
-                sc.pose[rid] = (m.x_m, m.y_m, m.theta_rad)
+                sc.pose[rid] = p
                 self._scene(ts)
         elif kind == "fused_pose_t" and rid is not None and _pose_ok(m.x_m, m.y_m, m.theta_rad):
             self._write(f"/R{rid}/fused", "foxglove.PoseInFrame",
@@ -217,14 +218,15 @@ class _Converter:
             if msg is not None:
                 self._write("/scene", "foxglove.SceneUpdate", msg, ts, ts)
 
-    def _odometry_tf(self, rid, ts, m):
+    def _odometry_tf(self, rid, ts, pose):
         if rid in self.tf_done:
             return
         if rid in self.truth:
             gx, gy, gth = self.truth[rid]
-            th = gth - m.theta_rad
+            ox, oy, oth = pose
+            th = gth - oth
             c, s = math.cos(th), math.sin(th)
-            x, y = gx - (c * m.x_m - s * m.y_m), gy - (s * m.x_m + c * m.y_m)
+            x, y = gx - (c * ox - s * oy), gy - (s * ox + c * oy)
         elif self.scene.source == "truth":
             return                      # wait for this robot's first ground truth
         else:

@@ -1,7 +1,7 @@
 """Time series of a log for the figures, collected in one pass (numpy arrays per robot).
 
-Sources, by message type so any channel of that type counts: ``robot_state_t`` (odometry
-pose, measured velocities), ``fused_pose_t``, ``sim_ground_truth_t`` (per robot, with
+Sources, by message type so any channel of that type counts: ``robot_state_t`` (the
+robot's own pose, the one its ``pose_source`` names; measured velocities), ``fused_pose_t``, ``sim_ground_truth_t`` (per robot, with
 radii), ``motion_cmd_t``, ``layer_depth_t``, ``daq_status_t``, ``tile_sample_t``.
 Times are seconds after the log's first record.
 """
@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mrobot_common.robot_pose import robot_pose
 from host.replay import logread
 
 FIELDS = {
@@ -74,6 +75,10 @@ def collect(path, start_us=None, end_us=None) -> Series:
                     s.radius[rid] = m.radius_m[k]
         elif kind == "tile_sample_t":
             s.samples.setdefault(ev.robot_id, []).append(m)
+        elif kind == "robot_state_t" and ev.robot_id is not None:
+            p = robot_pose(m) or (math.nan, math.nan, math.nan)     # per pose_source
+            s._add("odometry", ev.robot_id, t, {"x_m": p[0], "y_m": p[1], "theta_rad": p[2],
+                                                "v_mps": m.v_mps, "omega_radps": m.omega_radps})
         elif ev.robot_id is not None:
             name, cols = FIELDS[kind]
             s._add(name, ev.robot_id, t, {c: float(getattr(m, c)) for c in cols})

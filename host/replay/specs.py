@@ -8,9 +8,10 @@ narrowest interface that still runs its real code:
   defaults (thesis intrinsics, default rig and filter), fed ``R*_CAMERA_FRAME`` and
   ``R*_STATE``; outputs ``R*_LANDMARKS``, ``R*_CAMERA_POSE``, ``R*_FUSED_POSE``.
 - ``odometry``: arcosd's encoder odometry (:class:`onboard.odometry.EncoderOdometry`),
-  fed the calibration of ``R*_FW_CONFIG`` and the encoder accumulators
+  fed the calibration ``R*_FW_CONFIG`` says it uses and the encoder accumulators
   (``left_ticks``/``right_ticks``) of ``R*_STATE``, i.e. what the daemon integrated; the
-  output is ``R*_STATE`` with only the odometry fields set (pose and accumulators). This
+  output is ``R*_STATE`` with only the odometry fields set (pose and accumulators), for
+  the states whose ``pose_source`` is the encoder odometry. This
   leaves out arcosd's link and configuration code, which replays cannot drive.
 
 To add a daemon: a function returning a :class:`Spec`, listed in :data:`SPECS`.
@@ -108,10 +109,15 @@ class OdometryHarness:
         return self.odo[rid]
 
     def on_config(self, ch, m):
+        """The calibration the daemon's odometry uses: the ``used_*`` values it states
+        (the CONFIGpac's or the model's), else the CONFIGpac's own fields."""
         rid = channels.lookup(ch)[1]
+        used = (getattr(m, "used_ticks_mm", 0), getattr(m, "used_rev_count", 0),
+                getattr(m, "used_drift_factor", 0))
+        ticks, rev, drift = used if used[0] and used[1] else (m.ticks_mm, m.rev_count,
+                                                             m.drift_factor or 0)
         try:
-            self._odo(rid).set_calibration(
-                self.odo_mod.Calibration(m.ticks_mm, m.rev_count, m.drift_factor or 0))
+            self._odo(rid).set_calibration(self.odo_mod.Calibration(ticks, rev, drift))
         except ValueError:
             pass                                # arcosd keeps the previous calibration too
 
@@ -119,7 +125,8 @@ class OdometryHarness:
         rid = channels.lookup(ch)[1]
         odo = self._odo(rid)
         odo.update(m.left_ticks, m.right_ticks)
-        if odo.calib is None:
+        # the pose is compared where the daemon stated its encoder odometry as the pose
+        if odo.calib is None or getattr(m, "pose_source", 0) != self.lt.robot_state_t.POSE_ENCODER:
             return
         out = self.lt.robot_state_t()
         out.utime, out.robot_id = m.utime, rid

@@ -113,7 +113,7 @@ def test_parquet_values_match_the_decoded_messages(tables, demo_log_path):
     msgs = [e for e in logread.events(demo_log_path) if e.channel == "R2_STATE"]
     assert len(t) == len(msgs)
     for row, ev in zip(t, msgs):
-        assert row["utime_us"] == ev.msg.utime and row["x_m"] == ev.msg.x_m
+        assert row["utime_us"] == ev.msg.utime and _key(row["x_m"]) == _key(ev.msg.x_m)
         assert row["log_utime_us"] == ev.utime
         assert row["sonar_id"] == list(ev.msg.sonar_id)
 
@@ -158,11 +158,12 @@ def test_mcap_has_every_message_and_valid_schemas(mcap_file, counts, demo_log_pa
     assert {"foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.CompressedImage",
             "foxglove.FrameTransform", "mrobot.robot_state_t", "mrobot.camera_frame_t"} <= names
     assert topics["/scene"] == counts["SIM_GROUND_TRUTH"] and res["scene_source"] == "truth"
+    from mrobot_common.robot_pose import robot_pose
     posed = Counter(e.channel for e in logread.events(demo_log_path, only={"STATE"})
-                    if np.isfinite(e.msg.x_m))          # NaN until the calibration is known
+                    if robot_pose(e.msg) is not None)   # none until the link is up
     for r in (0, 1, 2):
         assert topics[f"/R{r}/truth"] == counts["SIM_GROUND_TRUTH"]
-        assert topics[f"/R{r}/odometry"] == posed[f"R{r}_STATE"] >= counts[f"R{r}_STATE"] - 1
+        assert topics[f"/R{r}/odometry"] == posed[f"R{r}_STATE"] > 0.9 * counts[f"R{r}_STATE"]
     assert topics["/R0/fused"] == counts["R0_FUSED_POSE"]
     assert topics["/R0/camera"] == counts["R0_CAMERA_FRAME"] and topics["/tf"] == 3
     assert summary.statistics.message_count == sum(topics.values())
@@ -220,15 +221,16 @@ def test_json_schema_of_every_registry_type_validates_its_messages():
         assert len(schema.columns(cls)) == len(schema.flattener(cls)(cls.decode(m.encode())))
 
 
-def test_cli_export_formats(tmp_path, demo_log_path, py_env):
+def test_cli_export_formats(tmp_path, demo_log_path, py_env, counts):
     import subprocess
     import sys
+    n_gt = counts["SIM_GROUND_TRUTH"]
     for fmt in ("csv", "parquet", "mcap"):
         res = subprocess.run([sys.executable, "-m", "host.replay", "export", str(demo_log_path),
                               "--out", str(tmp_path / fmt), "--format", fmt, "--channels",
                               "GROUND", "--quiet"], capture_output=True, text=True, env=py_env)
         assert res.returncode == 0, res.stderr
-        assert "exported 108 messages of 1 channel(s)" in res.stdout or fmt == "mcap"
+        assert f"exported {n_gt} messages of 1 channel(s)" in res.stdout or fmt == "mcap"
     assert (tmp_path / "csv" / "SIM_GROUND_TRUTH.csv").exists()
     res = subprocess.run([sys.executable, "-m", "host.replay", "export", str(demo_log_path),
                           "--out", str(tmp_path / "x"), "--start", "5", "--end", "2"],

@@ -30,10 +30,15 @@ def test_refuses_commands_on_a_network_robots_may_hear(demo_log, py_env):
 def test_commands_left_out_or_allowed(demo_log, py_env):
     env = dict(py_env, MROBOT_ISOLATION="ttl0")
     url = "udpm://239.255.76.68:7668?ttl=0"
+    from mrobot_common import channels
+    names = [e.channel for e in logread.events(demo_log, decode=False)]
+    known = [n for n in names if channels.lookup(n) is not None]
+    n_keep = sum(1 for n in known if not n.endswith("MOTION_CMD"))
     res = _run(demo_log, "--speed", "0", "--lcm-url", url, "--exclude", "MOTION_CMD", env=env)
-    assert res.returncode == 0 and "played 912 messages" in res.stdout, res.stderr
+    assert res.returncode == 0 and f"played {n_keep} messages" in res.stdout, res.stderr
+    n_gt = names.count("SIM_GROUND_TRUTH")
     res = _run(demo_log, "--speed", "0", "--lcm-url", url, "--channels", "GROUND", env=env)
-    assert res.returncode == 0 and "played 108 messages on 1 channel" in res.stdout
+    assert res.returncode == 0 and f"played {n_gt} messages on 1 channel" in res.stdout
 
 
 def test_isolation_rules(monkeypatch):

@@ -66,6 +66,9 @@ def test_odometry_harness_reproduces_the_daemons_recorded_poses():
     n = 0
     for ev in logread.events(specs.INPUT_LOG, only={"STATE"}):
         r = replayed.get((ev.channel, ev.msg.seq))
+        if ev.msg.pose_source != lcmtypes.robot_state_t.POSE_ENCODER:
+            assert r is None
+            continue
         if r is None:
             continue                                    # the first state only seeds
         assert (r.x_m, r.y_m, r.theta_rad) == (ev.msg.x_m, ev.msg.y_m, ev.msg.theta_rad)
