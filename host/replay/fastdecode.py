@@ -8,7 +8,7 @@ consecutive fixed-size fields from one precompiled ``struct`` call on the bytes.
 result is an instance of the generated class, equal field for field to what its
 ``decode`` returns (arrays as the tuples or lists it gives; ``tests/replay`` checks this,
 and that ``encode()`` gives the original bytes back). Bad data raises ``ValueError``.
-About twice as fast (``bench/bench_replay.py``); new types need nothing here.
+1.2 to 1.9 times as fast as ``decode`` depending on the type; new types need nothing here.
 """
 from __future__ import annotations
 
