@@ -8,7 +8,7 @@ counted, so a damaged log never puts garbage on the bus. ``--speed`` scales time
 the log's first record.
 
 Safety: a log holds commands (every type with an ``auth`` block: motion commands,
-calibration writes, operator commands). Re-published on a network a robot listens to,
+calibration writes, motor enable, operator commands). Re-published on a network a robot listens to,
 they would move it. Unless the URL is in-process (``memq://``) or the process runs in the
 isolated network namespace of ``sim.isolate`` (``MROBOT_ISOLATION=netns``, checked), play
 refuses such a log (exit 2) and says which channels; leave them out with

@@ -49,6 +49,7 @@ def test_isolation_rules(monkeypatch):
     assert play.is_command_type(lcmtypes.motion_cmd_t)
     assert play.is_command_type(lcmtypes.calibration_write_t)
     assert play.is_command_type(lcmtypes.operator_cmd_t)
+    assert play.is_command_type(lcmtypes.motor_enable_t)       # a type added later: no code
     assert not play.is_command_type(lcmtypes.robot_state_t)
 
 
