@@ -29,8 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import resource
 import shutil
 import struct
 import subprocess

@@ -204,7 +204,8 @@ def time_window(args):
         try:
             re.compile(args.channels)
         except re.error as e:
-            raise UsageError(f"--channels {args.channels!r}: not a regular expression ({e})") from None
+            raise UsageError(f"--channels {args.channels!r}: not a regular expression "
+                             f"({e})") from None
     return args.start, args.end
 
 

@@ -184,7 +184,8 @@ def run(args) -> int:
         if c["message_first"]:
             sk = c["receive_minus_message_s"]
             print(f"message clock: {c['message_first']} .. {c['message_last']}; receive - "
-                  f"message time: median {sk['median'] * 1e3:.1f} ms, min {sk['min'] * 1e3:.1f} ms, "
+                  f"message time: median {sk['median'] * 1e3:.1f} ms, "
+                  f"min {sk['min'] * 1e3:.1f} ms, "
                   f"max {sk['max'] * 1e3:.1f} ms")
         if c["sim_time_s"]:
             print(f"simulated time: {c['sim_time_s'][0]:.2f} .. {c['sim_time_s'][1]:.2f} s")

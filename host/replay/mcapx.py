@@ -105,8 +105,8 @@ class Scene:
                     continue
                 done.add(key)
                 pts += [self.pose[rid][:2], self.pose[j][:2]]
-        ents.append(fx.entity(ts, "world", "neighbourhood",
-                              lines=[fx.line_list(pts, fx.color(0.3, 0.3, 0.3, 0.8))] if pts else []))
+        edges = [fx.line_list(pts, fx.color(0.3, 0.3, 0.3, 0.8))] if pts else []
+        ents.append(fx.entity(ts, "world", "neighbourhood", lines=edges))
         self.last_us = ts
         return {"deletions": [], "entities": ents}
 

@@ -3,7 +3,8 @@ metrics from a recorded LCM log, and the scan metrics of thermal-scanner runs.
 
 Ground truth comes from ``SIM_GROUND_TRUTH`` (sim_ground_truth_t, one snapshot
 of every robot per message) when the log has it; otherwise from the robots'
-own ``R<id>_STATE`` poses (the pose each names in ``pose_source``), sampled every ``--dt`` seconds of log time (latest
+own ``R<id>_STATE`` poses (the pose each names in ``pose_source``), sampled every
+``--dt`` seconds of log time (latest
 pose of each robot at each sample; a robot not yet heard is NaN and takes part
 in no pair). Radii come from ground truth, else ``--radius`` (default 0.3 m).
 
@@ -35,7 +36,8 @@ def load_poses(path, dt: float = 0.2, radius: float = 0.3, stale_s: float = 1.0,
     """Returns (t_s, ids, x, y, theta, radius, source) with arrays (samples, robots).
 
     A robot repeated within one ground-truth message keeps its first entry; a
-    state that states no pose (``pose_source``, non-finite fields) is skipped; a robot whose last state is
+    state that states no pose (``pose_source``, non-finite fields) is skipped; a robot
+    whose last state is
     older than ``stale_s`` at a sample is NaN there (it vanished). ``counts``
     (a dict) receives ``duplicate_ids``, ``bad_states`` and ``stale_samples``."""
     import numpy as np              # numpy and scipy only when computing (light CLI start)

@@ -140,7 +140,8 @@ def run(args) -> int:
         try:
             re.compile(args.exclude)
         except re.error as e:
-            raise UsageError(f"--exclude {args.exclude!r}: not a regular expression ({e})") from None
+            raise UsageError(f"--exclude {args.exclude!r}: not a regular expression "
+                             f"({e})") from None
     url = resolve_url(args.lcm_url)
     t0 = logread.first_timestamp(args.log) or 0
     keep, start_us, end_us = _selection(args, t0)

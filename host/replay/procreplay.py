@@ -189,8 +189,8 @@ class Report:
         return not self.differences and not self.count_mismatch
 
     def summary(self, max_lines: int = 25) -> str:
-        lines = [f"process replay '{self.spec}': "
-                 + ("outputs match the reference" if self.ok else "outputs DIFFER from the reference")]
+        verdict = "outputs match the reference" if self.ok else "outputs DIFFER from the reference"
+        lines = [f"process replay '{self.spec}': {verdict}"]
         for ch, (n, m) in sorted(self.count_mismatch.items()):
             lines.append(f"  {ch}: {n} messages in the replay, {m} in the reference")
         per: dict[tuple, int] = {}

@@ -1,7 +1,8 @@
 """Time series of a log for the figures, collected in one pass (numpy arrays per robot).
 
 Sources, by message type so any channel of that type counts: ``robot_state_t`` (the
-robot's own pose, the one its ``pose_source`` names; measured velocities), ``fused_pose_t``, ``sim_ground_truth_t`` (per robot, with
+robot's own pose, the one its ``pose_source`` names; measured velocities),
+``fused_pose_t``, ``sim_ground_truth_t`` (per robot, with
 radii), ``motion_cmd_t``, ``layer_depth_t``, ``daq_status_t``, ``tile_sample_t``.
 Times are seconds after the log's first record.
 """

@@ -1,6 +1,5 @@
 """The streaming log reader against what lcm.EventLog and lcm-logger write, and against
 damage: truncation at every byte, broken sync words and lengths, garbage, non-logs."""
-import os
 import random
 import signal
 import struct
@@ -51,7 +50,8 @@ def test_reads_what_eventlog_writes_at_any_chunk_size(tmp_path, chunk):
     written = write_log(path)
     got, st = read(path, chunk)
     assert got == written
-    assert [(e.eventnum, e.timestamp, e.channel, e.data) for e in lcm.EventLog(str(path))] == written
+    by_lcm = [(e.eventnum, e.timestamp, e.channel, e.data) for e in lcm.EventLog(str(path))]
+    assert by_lcm == written
     assert st.events == 50 and not st.damaged and st.file_bytes == path.stat().st_size
 
 
