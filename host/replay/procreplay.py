@@ -44,7 +44,8 @@ class Spec:
     ``build(bus, clock)`` returns the core; it may have ``tick()`` (run every
     ``period_s`` of log time) and ``after_input()`` (after every input record).
     ``ignore`` names flattened columns never compared (``"*"`` for every channel or a
-    registry key such as ``"MOTION_CMD"``); ``tolerance`` gives per-column absolute
+    registry key such as ``"MOTION_CMD"``); ``unordered`` names list columns whose order
+    carries no meaning (compared sorted); ``tolerance`` gives per-column absolute
     tolerances (``"*"`` default for all float columns) and ``rel_tol`` a relative one."""
     name: str
     inputs: str                           # regex of the log channels fed in
@@ -52,6 +53,7 @@ class Spec:
     build: Callable
     period_s: float | None = None
     ignore: dict = field(default_factory=dict)
+    unordered: dict = field(default_factory=dict)   # list columns compared as sets, same keys
     tolerance: dict = field(default_factory=lambda: {"*": 1e-9})
     rel_tol: float = 1e-9
     compare_time: bool = True             # compare publish times too (column "publish_utime_us")
@@ -214,13 +216,14 @@ def _fmt(v):
     return repr(v)
 
 
-def _ignored(spec: Spec, channel: str) -> set:
-    out = set(spec.ignore.get("*", ()))
+def _named(table: dict, channel: str) -> set:
+    """Columns ``table`` names for a channel ("*", its registry key or pattern, its name)."""
+    out = set(table.get("*", ()))
     hit = channels.lookup(channel)
     if hit is not None:
         key = hit[0].pattern.replace("R{id}_", "")
-        out |= set(spec.ignore.get(key, ())) | set(spec.ignore.get(hit[0].pattern, ()))
-    out |= set(spec.ignore.get(channel, ()))
+        out |= set(table.get(key, ())) | set(table.get(hit[0].pattern, ()))
+    out |= set(table.get(channel, ()))
     return out
 
 
@@ -260,7 +263,8 @@ def compare(spec: Spec, replay: list[Output], reference: list[Output]) -> Report
         rep.channels[ch] = (len(a), len(b))
         if len(a) != len(b):
             rep.count_mismatch[ch] = (len(a), len(b))
-        ign = _ignored(spec, ch)
+        ign = _named(spec.ignore, ch)
+        unordered = _named(spec.unordered, ch)
         cols, ra = _rows(ch, a)
         _, rb = _rows(ch, b)
         for k, ((ta, va), (tb, vb)) in enumerate(zip(ra, rb)):
@@ -270,6 +274,8 @@ def compare(spec: Spec, replay: list[Output], reference: list[Output]) -> Report
             for col, x, y in zip(cols, va, vb):
                 if col in ign:
                     continue
+                if col in unordered:
+                    x, y = tuple(sorted(x)), tuple(sorted(y))
                 tol = spec.tolerance.get(col, spec.tolerance.get("*", 0.0))
                 if not _equal(x, y, tol, spec.rel_tol):
                     rep.differences.append(Difference(ch, k, t_s, col, x, y))

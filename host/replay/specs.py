@@ -59,7 +59,10 @@ def planner(team_path=TEAM, param_overrides: dict | None = None) -> Spec:
     return Spec("planner", inputs=channels.get("STATE").regex().strip("^$"),
                 outputs="|".join(outs), build=build, period_s=a.period,
                 # the command signature depends on keys and counters, not on behaviour
-                ignore={"MOTION_CMD": ("auth_mac", "auth_counter", "auth_key_id")})
+                ignore={"MOTION_CMD": ("auth_mac", "auth_counter", "auth_key_id")},
+                # a set of neighbours; its order follows the edge search (numpy or the
+                # native kernel, whichever this machine built)
+                unordered={"LAYER_DEPTH": ("neighbour_id",)})
 
 
 # ---------------------------------------------------------------------- localiser

@@ -110,6 +110,18 @@ def test_compare_tolerance_ignored_fields_and_counts():
     assert "1 messages in the replay, 2 in the reference" in short.summary()
 
 
+def test_unordered_columns_compare_as_sets():
+    def depth(nbs):
+        m = lcmtypes.layer_depth_t()
+        m.robot_id, m.n_neighbours, m.neighbour_id = 1, len(nbs), list(nbs)
+        return [procreplay.Output(5, "R1_LAYER_DEPTH", m.encode())]
+    spec = procreplay.Spec("t", inputs="X", outputs="R1_LAYER_DEPTH", build=None)
+    assert not procreplay.compare(spec, depth([2, 1]), depth([1, 2])).ok
+    spec.unordered = {"LAYER_DEPTH": ("neighbour_id",)}
+    assert procreplay.compare(spec, depth([2, 1]), depth([1, 2])).ok
+    assert not procreplay.compare(spec, depth([2, 3]), depth([1, 2])).ok
+
+
 def test_publish_times_are_compared():
     ref = [procreplay.Output(10, "R3_FUSED_POSE", _msg(10, 1.0))]
     late = [dataclasses.replace(ref[0], utime=11)]
