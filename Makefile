@@ -11,13 +11,14 @@ LCMS   := $(wildcard lcmtypes/*.lcm)
 GEN    := build/lcmgen/mrobot/__init__.py
 PYTEST_ARGS ?=
 
-.PHONY: setup lcmgen test test-fast bench demo replay-refs clean help browser-deps
+.PHONY: setup lcmgen test test-fast bench demo demo-rmmt replay-refs clean help browser-deps
 
 help:
 	@echo "make setup   - create .venv, install pinned deps, generate LCM bindings"
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
+	@echo "make demo-rmmt - scripted thermal scan (>= 100 tiles) through the real daemons; dataset + CSV"
 	@echo "make replay-refs - re-record the process-replay logs in tests/data/replay"
 	@echo "               (REPLAY_ARGS=--references: only the reference outputs)"
 	@echo "make clean   - remove build output (keeps .venv)"
@@ -47,6 +48,9 @@ bench: setup
 
 demo: setup
 	$(PY) -m sim.isolate -- $(PY) -m mrobot_launch.demo $(DEMO_ARGS)
+
+demo-rmmt: setup
+	$(PY) -m sim.isolate -- $(PY) -m sim.rmmt.demo $(DEMO_ARGS)
 
 # Debian packages of the browser tests (tests/console): headless Chromium, driven by
 # Playwright from the tests (never `playwright install`); .ci/run installs the same.

@@ -41,7 +41,14 @@ class LinkError(Exception):
 
 
 class Clock:
-    """Injectable clock: ``monotonic()`` for deadlines, ``time()`` for stamps."""
+    """Injectable clock: ``monotonic()`` for deadlines, ``time()`` for stamps.
+
+    ``rate`` is how many clock seconds pass per wall second (1 here; a
+    :class:`mrobot_common.simtime.ScaledClock` runs faster): :class:`Loop` divides
+    its select wait by it.
+    """
+
+    rate = 1.0
 
     def monotonic(self) -> float:
         return time.monotonic()
@@ -168,7 +175,7 @@ class Loop:
             wait = max(0.0, min(wait, self._timers[0][0] - self.clock.monotonic()))
         fds = list(self._readers) + [self._wake_r]
         try:
-            ready, _, _ = select.select(fds, [], [], wait)
+            ready, _, _ = select.select(fds, [], [], wait / self.clock.rate)
         except InterruptedError:
             ready = []
         for fd in ready:

@@ -40,6 +40,7 @@ from mrobot_common import channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop,
                            run_main, setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.simtime import add_time_args, clock_from_args
 from onboard.drivers import arcos_commands as cmds
 from onboard.drivers.arcos_link import (CLOSING, OPENING, SYNCING, ArcosLink, LinkDown,
                                         check_url, open_serial)
@@ -603,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not send the empty standing command (VEL 0, RVEL 0) after enabling "
                         "the motors (thesis Ch. 2.6; only to reproduce the start-up delay)")
     add_lcm_args(p)
+    add_time_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -641,7 +643,7 @@ def main(argv=None) -> int:
         setup_logging(args.verbose, "arcosd")
         settings = settings_from_args(args)
         lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
-        clock = Clock()
+        clock = clock_from_args(args)
         bus = Bus(lc, clock.monotonic, clock.utime)
         daemon = ArcosDaemon(bus, args.robot_id, args.port, clock=clock, settings=settings)
         daemon.loop.install_signal_handlers()

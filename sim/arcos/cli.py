@@ -13,6 +13,7 @@ import sys
 
 from mrobot_common import cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, Loop, run_main, setup_logging
+from mrobot_common.simtime import add_time_args, clock_from_args
 from sim.arcos.config import build_config, load_world, parse_delay, parse_starts
 from sim.arcos.models import MODELS
 
@@ -103,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="restore the dropped link S seconds later (default never)")
     g.add_argument("--fault-robots", default=None, metavar="I,J,...",
                    help="robots the fault knobs apply to (default all)")
+    add_time_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -158,7 +160,7 @@ def main(argv=None) -> int:
     def body():
         from sim.arcos.simulator import Simulator
         cfg = config_from_args(args)
-        sim = Simulator(cfg)
+        sim = Simulator(cfg, clock=clock_from_args(args))
         try:
             endpoints = sim.start()
         except ValueError as e:

@@ -1,0 +1,571 @@
+"""Data-centre floor layouts: a TOML header, a ``---`` line, then a character grid.
+
+A layout file (``layouts/*.layout``) is written and read by people::
+
+    name = "lab"                      # TOML header
+    description = "small lab room"
+    tile_ft = 2.0                     # edge of one raised-floor tile (default 2 ft)
+
+    [start]                           # optional: where a scan starts (or '@' in the grid)
+    tile = "B2"                       # a tile name, or [x, y]
+    heading_deg = 0                   # 0 = +x (right on the page), 90 = +y (up)
+
+    [thermal]                         # optional hints for the simulated thermal field
+    supply_c = 16.0
+
+    [[hotspot]]                       # optional: extra heat the simulator adds
+    tile = [3, 4]
+    height_ft = 4.5
+    delta_c = 6.0
+    ---
+    ##########
+    #..:::...#
+    #.vvvvv..C
+    #........#
+    ##########
+
+One character per tile, the first grid line is the far side of the room (largest y):
+
+=====  ==========================================================================
+``.``  floor tile (free, scannable)
+``:``  perforated tile (free, scannable; cold supply air comes up through it)
+``@``  floor tile where the scan starts (free; at most one)
+``^``  rack whose front (air inlet) faces +y; ``v`` -y, ``>`` +x, ``<`` -x
+``C``  CRAC unit (computer-room air conditioner)
+``X``  building column
+``#``  wall, or outside the room
+=====  ==========================================================================
+
+Tile ``(x, y)``: ``x`` counts columns from the left, ``y`` rows from the bottom; its
+centre is at ``((x + 0.5) * tile_m, (y + 0.5) * tile_m)`` in the floor frame (metres).
+Tile names are column letters and row numbers: ``(0, 0)`` is ``A1``, ``(27, 11)`` is
+``AB12``.
+
+Every error names the file, the line and the column (``lab.layout:14:7: unknown tile
+character 'Q'``); :class:`LayoutError` is a :class:`~mrobot_common.daemon.ConfigError`,
+so a daemon given a bad layout exits 2.
+
+CLI: ``python -m mrobot_common.layout FILE... [--json]`` checks files and prints a
+summary. See docs/rmmt.md ("Layouts").
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mrobot_common.daemon import ConfigError
+
+FT_M = 0.3048
+DEFAULT_TILE_FT = 2.0
+SEPARATOR = "---"
+
+FLOOR, PERFORATED, RACK, CRAC, COLUMN, WALL = "floor", "perforated", "rack", "crac", "column", "wall"
+FACES = {"^": 90, "v": 270, ">": 0, "<": 180}
+CHARS = {".": FLOOR, ":": PERFORATED, "@": FLOOR, "C": CRAC, "X": COLUMN, "#": WALL,
+         **{c: RACK for c in FACES}}
+FREE_KINDS = (FLOOR, PERFORATED)
+_DIRS = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}
+
+HEADER_KEYS = {"name": str, "description": str, "tile_ft": (int, float)}
+THERMAL_KEYS = {
+    "supply_c": "temperature of the air the CRAC units supply under the floor",
+    "plenum_gradient_cpm": "under-floor warming per metre away from the nearest CRAC",
+    "left_right_c": "how much warmer the left edge (x = 0) is than the right edge",
+    "rack_rise_c": "inlet-to-exhaust temperature rise across a rack",
+    "recirculation_c": "extra warming at the top of a cold aisle from hot-air recirculation",
+    "room_c": "well-mixed room air temperature at 4 ft away from racks",
+    "stratification_cpft": "vertical gradient of the room air per foot of height",
+    "ceiling_ft": "height of the ceiling (return air)",
+    "rack_height_ft": "height of the racks",
+}
+HOTSPOT_KEYS = {"tile", "height_ft", "delta_c", "radius_tiles"}
+
+
+class LayoutError(ConfigError):
+    """A layout file that cannot be used; the message names file:line:column."""
+
+
+@dataclass(frozen=True)
+class Rack:
+    x: int
+    y: int
+    face_deg: int                  # direction the front (inlet) faces
+    front: tuple[int, int]         # tile in front of the inlet (cold-aisle side)
+    back: tuple[int, int]          # tile behind the exhaust (hot-aisle side)
+
+
+@dataclass(frozen=True)
+class RackRow:
+    racks: tuple[Rack, ...]
+    face_deg: int
+    axis: str                      # "x": the row runs along x (faces +-y); "y" likewise
+
+    @property
+    def tiles(self) -> list[tuple[int, int]]:
+        return [(r.x, r.y) for r in self.racks]
+
+    @property
+    def inlet_tiles(self) -> list[tuple[int, int]]:
+        return [r.front for r in self.racks]
+
+    @property
+    def exhaust_tiles(self) -> list[tuple[int, int]]:
+        return [r.back for r in self.racks]
+
+
+@dataclass(frozen=True)
+class Hotspot:
+    x: int
+    y: int
+    height_ft: float = 4.5
+    delta_c: float = 5.0
+    radius_tiles: float = 1.0
+
+
+@dataclass
+class Layout:
+    name: str
+    rows: tuple[str, ...]          # grid lines as written (rows[0] is the far side, y = ny-1)
+    tile_m: float = DEFAULT_TILE_FT * FT_M
+    description: str = ""
+    path: str = "<string>"
+    start: tuple[int, int, int] | None = None      # x, y, heading_deg
+    thermal: dict = field(default_factory=dict)
+    hotspots: tuple[Hotspot, ...] = ()
+    warnings: list[str] = field(default_factory=list)
+
+    # -- grid ----------------------------------------------------------------
+    @property
+    def nx(self) -> int:
+        return len(self.rows[0])
+
+    @property
+    def ny(self) -> int:
+        return len(self.rows)
+
+    def in_bounds(self, x: int, y: int) -> bool:
+        return 0 <= x < self.nx and 0 <= y < self.ny
+
+    def char(self, x: int, y: int) -> str:
+        if not self.in_bounds(x, y):
+            return "#"
+        return self.rows[self.ny - 1 - y][x]
+
+    def kind(self, x: int, y: int) -> str:
+        """floor, perforated, rack, crac, column or wall (outside the grid: wall)."""
+        return CHARS[self.char(x, y)]
+
+    def is_free(self, x: int, y: int) -> bool:
+        """A tile the cart may stand on and scan (floor or perforated)."""
+        return self.kind(x, y) in FREE_KINDS
+
+    def tiles(self, kind: str | None = None) -> list[tuple[int, int]]:
+        """Every tile (of one kind), row by row from the bottom-left."""
+        return [(x, y) for y in range(self.ny) for x in range(self.nx)
+                if kind is None or self.kind(x, y) == kind]
+
+    def free_tiles(self) -> list[tuple[int, int]]:
+        return [(x, y) for y in range(self.ny) for x in range(self.nx) if self.is_free(x, y)]
+
+    def neighbours(self, x: int, y: int) -> list[tuple[int, int]]:
+        """Free 4-neighbours (the moves a cart can make from a tile)."""
+        out = []
+        for dx, dy in _DIRS.values():
+            if self.is_free(x + dx, y + dy):
+                out.append((x + dx, y + dy))
+        return out
+
+    # -- racks -------------------------------------------------------------
+    def racks(self) -> list[Rack]:
+        out = []
+        for x, y in self.tiles(RACK):
+            face = FACES[self.char(x, y)]
+            dx, dy = _DIRS[face]
+            out.append(Rack(x, y, face, (x + dx, y + dy), (x - dx, y - dy)))
+        return out
+
+    def rack_rows(self) -> list[RackRow]:
+        """Runs of side-by-side racks facing the same way."""
+        by_pos = {(r.x, r.y): r for r in self.racks()}
+        seen, rows = set(), []
+        for r in self.racks():
+            if (r.x, r.y) in seen:
+                continue
+            axis = "x" if r.face_deg in (90, 270) else "y"
+            step = (1, 0) if axis == "x" else (0, 1)
+            x, y = r.x, r.y
+            while (x - step[0], y - step[1]) in by_pos and by_pos[(x - step[0], y - step[1])].face_deg == r.face_deg:
+                x, y = x - step[0], y - step[1]
+            run = []
+            while (x, y) in by_pos and by_pos[(x, y)].face_deg == r.face_deg:
+                run.append(by_pos[(x, y)])
+                seen.add((x, y))
+                x, y = x + step[0], y + step[1]
+            rows.append(RackRow(tuple(run), r.face_deg, axis))
+        return rows
+
+    def cold_aisle_tiles(self) -> set[tuple[int, int]]:
+        """Free tiles directly in front of a rack's inlet."""
+        return {r.front for r in self.racks() if self.is_free(*r.front)}
+
+    def hot_aisle_tiles(self) -> set[tuple[int, int]]:
+        """Free tiles directly behind a rack's exhaust."""
+        return {r.back for r in self.racks() if self.is_free(*r.back)}
+
+    # -- geometry and names ---------------------------------------------------
+    def tile_center(self, x: int, y: int) -> tuple[float, float]:
+        return ((x + 0.5) * self.tile_m, (y + 0.5) * self.tile_m)
+
+    def tile_at(self, x_m: float, y_m: float) -> tuple[int, int]:
+        return (math.floor(x_m / self.tile_m), math.floor(y_m / self.tile_m))
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        return (self.nx * self.tile_m, self.ny * self.tile_m)
+
+    @property
+    def room_area_sqft(self) -> float:
+        """Area of every tile that is not wall (floor, racks, CRACs, columns)."""
+        n = sum(1 for x, y in self.tiles() if self.kind(x, y) != WALL)
+        return n * (self.tile_m / FT_M) ** 2
+
+    def summary(self) -> dict:
+        rows = self.rack_rows()
+        return {"name": self.name, "path": self.path, "nx": self.nx, "ny": self.ny,
+                "tile_m": self.tile_m, "room_area_sqft": round(self.room_area_sqft, 1),
+                "free_tiles": len(self.free_tiles()),
+                "perforated_tiles": len(self.tiles(PERFORATED)), "racks": len(self.racks()),
+                "rack_rows": len(rows), "cracs": len(self.tiles(CRAC)),
+                "columns": len(self.tiles(COLUMN)), "start": self.start,
+                "hotspots": len(self.hotspots), "warnings": list(self.warnings)}
+
+    def to_dict(self) -> dict:
+        """Everything a console or planner needs, JSON-ready."""
+        d = self.summary()
+        d.update(description=self.description, rows=list(self.rows), thermal=dict(self.thermal),
+                 racks=[{"x": r.x, "y": r.y, "face_deg": r.face_deg, "front": list(r.front),
+                         "back": list(r.back)} for r in self.racks()],
+                 rack_row_tiles=[[list(t) for t in row.tiles] for row in self.rack_rows()],
+                 hotspot_list=[h.__dict__ for h in self.hotspots])
+        return d
+
+
+# ---------------------------------------------------------------------------
+# tile names
+# ---------------------------------------------------------------------------
+
+def column_letters(x: int) -> str:
+    if x < 0:
+        raise ValueError(f"tile column must be >= 0, got {x}")
+    s = ""
+    x += 1
+    while x:
+        x, r = divmod(x - 1, 26)
+        s = chr(ord("A") + r) + s
+    return s
+
+
+def tile_name(x: int, y: int) -> str:
+    """``(0, 0)`` -> ``"A1"``; ``(27, 11)`` -> ``"AB12"``."""
+    if y < 0:
+        raise ValueError(f"tile row must be >= 0, got {y}")
+    return f"{column_letters(x)}{y + 1}"
+
+
+_NAME_RE = re.compile(r"^([A-Z]+)([0-9]+)$")
+
+
+def parse_tile_name(name: str) -> tuple[int, int]:
+    m = _NAME_RE.match(name.strip().upper())
+    if not m or int(m.group(2)) < 1:
+        raise ValueError(f"{name!r} is not a tile name (letters then a row number >= 1, e.g. B7)")
+    x = 0
+    for ch in m.group(1):
+        x = x * 26 + (ord(ch) - ord("A") + 1)
+    return x - 1, int(m.group(2)) - 1
+
+
+# ---------------------------------------------------------------------------
+# parsing
+# ---------------------------------------------------------------------------
+
+def _key_line(lines: list[str], section: str | None, key: str, nth: int = 0) -> int:
+    """1-based line of ``key = ...`` in a header section (in the ``nth`` table of an
+    array of tables); the section's own line, else 1, when the key is absent."""
+    current, index, section_line = None, -1, 1
+    for i, raw in enumerate(lines):
+        s = raw.strip()
+        m = re.match(r"^(\[\[?)\s*([A-Za-z0-9_.]+)\s*\]", s)
+        if m:
+            current = m.group(2)
+            if current == section:
+                if m.group(1) == "[[":
+                    index += 1
+                if m.group(1) == "[" or index == nth:
+                    section_line = i + 1
+            continue
+        wanted = index in (-1, nth)          # -1: a plain table (or the top level)
+        if current == section and wanted and re.match(rf"^{re.escape(key)}\s*=", s):
+            return i + 1
+    return section_line
+
+
+class _Parser:
+    def __init__(self, text: str, path: str):
+        self.path = path
+        self.lines = text.splitlines()
+
+    def err(self, line: int, col: int | None, msg: str) -> LayoutError:
+        where = f"{self.path}:{line}" + (f":{col}" if col else "")
+        return LayoutError(f"{where}: {msg}")
+
+    def parse(self) -> Layout:
+        sep = next((i for i, ln in enumerate(self.lines) if ln.strip() == SEPARATOR), None)
+        if sep is None:
+            raise self.err(len(self.lines) or 1, None, f"no '{SEPARATOR}' line between the TOML "
+                           "header and the tile grid")
+        header_lines = self.lines[:sep]
+        header = self._toml("\n".join(header_lines))
+        lay = self._header(header, header_lines)
+        rows, first = self._grid(sep)
+        lay.rows = tuple(rows)
+        self._start(lay, header, header_lines, first)
+        lay.hotspots = tuple(self._hotspots(lay, header, header_lines))
+        self._check(lay)
+        return lay
+
+    def _toml(self, text: str) -> dict:
+        try:
+            return tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
+            msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(e))
+            if m:
+                raise self.err(int(m.group(1)), int(m.group(2)), f"header: {msg}") from None
+            raise self.err(1, None, f"header: {msg}") from None
+
+    def _header(self, h: dict, lines: list[str]) -> Layout:
+        known = set(HEADER_KEYS) | {"start", "thermal", "hotspot"}
+        for key, value in h.items():
+            line = _key_line(lines, None, key)
+            if key not in known:
+                raise self.err(line, None, f"unknown header key '{key}' (known: {', '.join(sorted(known))})")
+            want = HEADER_KEYS.get(key)
+            if want and (not isinstance(value, want) or isinstance(value, bool)):
+                raise self.err(line, None, f"'{key}' must be a {'number' if want != str else 'string'}, "
+                               f"got {value!r}")
+        name = h.get("name")
+        if not name:
+            raise self.err(1, None, "header: 'name' is required")
+        tile_ft = float(h.get("tile_ft", DEFAULT_TILE_FT))
+        if not (math.isfinite(tile_ft) and 0.5 <= tile_ft <= 10.0):
+            raise self.err(_key_line(lines, None, "tile_ft"), None,
+                           f"'tile_ft' must be between 0.5 and 10 ft, got {tile_ft!r}")
+        thermal = h.get("thermal", {})
+        if not isinstance(thermal, dict):
+            raise self.err(_key_line(lines, None, "thermal"), None, "'thermal' must be a table")
+        for key, value in thermal.items():
+            line = _key_line(lines, "thermal", key)
+            if key not in THERMAL_KEYS:
+                raise self.err(line, None, f"[thermal]: unknown key '{key}' "
+                               f"(known: {', '.join(sorted(THERMAL_KEYS))})")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise self.err(line, None, f"[thermal] {key} must be a finite number, got {value!r}")
+        return Layout(name=str(name), rows=(), tile_m=tile_ft * FT_M,
+                      description=str(h.get("description", "")), path=self.path,
+                      thermal={k: float(v) for k, v in thermal.items()})
+
+    def _grid(self, sep: int) -> tuple[list[str], int]:
+        body = self.lines[sep + 1:]
+        while body and not body[-1].strip():
+            body.pop()
+        first = sep + 2                    # 1-based file line of body[0]
+        if not body:
+            raise self.err(sep + 1, None, "the tile grid after '---' is empty")
+        rows = []
+        width = None
+        for i, raw in enumerate(body):
+            line_no = first + i
+            row = raw.rstrip()
+            if not row:
+                raise self.err(line_no, None, "empty line inside the tile grid")
+            for j, ch in enumerate(row):
+                if ch not in CHARS:
+                    hint = " (tabs and spaces are not tiles: use '#' outside the room)" if ch in " \t" else ""
+                    raise self.err(line_no, j + 1, f"unknown tile character {ch!r}{hint}; known: "
+                                   + " ".join(f"{c!r}={k}" for c, k in CHARS.items()))
+            if width is None:
+                width = len(row)
+            elif len(row) != width:
+                raise self.err(line_no, min(len(row), width) + 1,
+                               f"grid row has {len(row)} tiles, the first row has {width}")
+            rows.append(row)
+        return rows, first
+
+    def _start(self, lay: Layout, h: dict, lines: list[str], first: int):
+        ats = [(i, j) for i, row in enumerate(lay.rows) for j, ch in enumerate(row) if ch == "@"]
+        if len(ats) > 1:
+            i, j = ats[1]
+            raise self.err(first + i, j + 1, "a second '@' start tile (at most one)")
+        start = h.get("start")
+        heading = 0
+        tile = None
+        if ats:
+            i, j = ats[0]
+            tile = (j, lay.ny - 1 - i)
+        if start is not None:
+            if not isinstance(start, dict):
+                raise self.err(_key_line(lines, None, "start"), None, "'start' must be a table")
+            for key in start:
+                if key not in ("tile", "heading_deg"):
+                    raise self.err(_key_line(lines, "start", key), None,
+                                   f"[start]: unknown key '{key}' (known: heading_deg, tile)")
+            if "tile" in start:
+                if tile is not None:
+                    raise self.err(_key_line(lines, "start", "tile"), None,
+                                   "[start] tile given and '@' in the grid: use one")
+                tile = self._tile_value(start["tile"], _key_line(lines, "start", "tile"), "[start] tile")
+            heading = start.get("heading_deg", 0)
+            line = _key_line(lines, "start", "heading_deg")
+            if isinstance(heading, bool) or not isinstance(heading, int) or heading % 90:
+                raise self.err(line, None, f"[start] heading_deg must be 0, 90, 180 or 270, got {heading!r}")
+            heading %= 360
+        if tile is not None:
+            if not lay.is_free(*tile):
+                line = _key_line(lines, "start", "tile")
+                raise self.err(line, None, f"start tile {tile_name(*tile)} is a {lay.kind(*tile)}, "
+                               "not a free tile")
+            lay.start = (tile[0], tile[1], heading)
+
+    def _tile_value(self, v, line: int, what: str) -> tuple[int, int]:
+        if isinstance(v, str):
+            try:
+                return parse_tile_name(v)
+            except ValueError as e:
+                raise self.err(line, None, f"{what}: {e}") from None
+        if (isinstance(v, list) and len(v) == 2
+                and all(isinstance(a, int) and not isinstance(a, bool) for a in v)):
+            return (v[0], v[1])
+        raise self.err(line, None, f"{what} must be a tile name like \"B7\" or [x, y], got {v!r}")
+
+    def _hotspots(self, lay: Layout, h: dict, lines: list[str]) -> list[Hotspot]:
+        spots = h.get("hotspot", [])
+        if not isinstance(spots, list):
+            raise self.err(_key_line(lines, None, "hotspot"), None, "use [[hotspot]] tables")
+        out = []
+        for n, s in enumerate(spots):
+            for key in s:
+                if key not in HOTSPOT_KEYS:
+                    raise self.err(_key_line(lines, "hotspot", key, n), None,
+                                   f"[[hotspot]] #{n + 1}: unknown key '{key}' "
+                                   f"(known: {', '.join(sorted(HOTSPOT_KEYS))})")
+            if "tile" not in s:
+                raise self.err(_key_line(lines, "hotspot", "delta_c", n), None,
+                               f"[[hotspot]] #{n + 1}: 'tile' is required")
+            x, y = self._tile_value(s["tile"], _key_line(lines, "hotspot", "tile", n),
+                                    f"[[hotspot]] #{n + 1} tile")
+            if not lay.in_bounds(x, y):
+                raise self.err(_key_line(lines, "hotspot", "tile", n), None,
+                               f"[[hotspot]] #{n + 1}: tile {tile_name(x, y)} is outside the grid")
+            vals = {}
+            for key in ("height_ft", "delta_c", "radius_tiles"):
+                if key in s:
+                    v = s[key]
+                    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                        raise self.err(_key_line(lines, "hotspot", key, n), None,
+                                       f"[[hotspot]] #{n + 1}: {key} must be a number, got {v!r}")
+                    vals[key] = float(v)
+            if vals.get("radius_tiles", 1.0) <= 0:
+                raise self.err(_key_line(lines, "hotspot", "radius_tiles", n), None,
+                               f"[[hotspot]] #{n + 1}: radius_tiles must be > 0")
+            out.append(Hotspot(x, y, **vals))
+        return out
+
+    def _check(self, lay: Layout):
+        if not lay.free_tiles():
+            raise self.err(1, None, "the layout has no free tile to scan")
+        for r in lay.racks():
+            if lay.kind(*r.front) in (RACK, WALL, COLUMN):
+                lay.warnings.append(f"rack {tile_name(r.x, r.y)} faces a {lay.kind(*r.front)} "
+                                    "(its inlet is blocked)")
+
+
+def parse(text: str, path: str = "<string>") -> Layout:
+    """Parse layout text; raises :class:`LayoutError` naming path:line:column."""
+    return _Parser(text, str(path)).parse()
+
+
+def load(path) -> Layout:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise LayoutError(f"{p}: cannot read layout: {e}") from None
+    return parse(text, str(p))
+
+
+def to_text(lay: Layout) -> str:
+    """Write a layout back (header fields, thermal hints, hotspots, grid)."""
+    out = [f"name = {json.dumps(lay.name)}"]
+    if lay.description:
+        out.append(f"description = {json.dumps(lay.description)}")
+    out.append(f"tile_ft = {lay.tile_m / FT_M!r}")
+    rows = list(lay.rows)
+    if lay.start:
+        x, y, h = lay.start
+        rows = [r.replace("@", ".") for r in rows]
+        out += ["", "[start]", f'tile = "{tile_name(x, y)}"', f"heading_deg = {h}"]
+    if lay.thermal:
+        out += ["", "[thermal]"] + [f"{k} = {v!r}" for k, v in lay.thermal.items()]
+    for s in lay.hotspots:
+        out += ["", "[[hotspot]]", f"tile = [{s.x}, {s.y}]", f"height_ft = {s.height_ft!r}",
+                f"delta_c = {s.delta_c!r}", f"radius_tiles = {s.radius_tiles!r}"]
+    return "\n".join(out + [SEPARATOR] + rows) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m mrobot_common.layout",
+                                description="Check data-centre layout files and print a summary "
+                                            "(tiles, free tiles, racks, rack rows, area).",
+                                epilog="exit codes: 0 all files good, 2 a file has an error "
+                                       "(printed as FILE:LINE:COLUMN: message)")
+    p.add_argument("files", nargs="+", metavar="FILE.layout")
+    p.add_argument("--json", action="store_true", help="print the full layout as JSON")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    rc = 0
+    for f in args.files:
+        try:
+            lay = load(f)
+        except LayoutError as e:
+            print(f"error: {e}", file=sys.stderr)
+            rc = 2
+            continue
+        if args.json:
+            print(json.dumps(lay.to_dict()))
+            continue
+        s = lay.summary()
+        print(f"{f}: {s['name']}: {s['nx']} x {s['ny']} tiles of {lay.tile_m * 1000:.1f} mm, "
+              f"{s['room_area_sqft']:.0f} sq ft; {s['free_tiles']} free ({s['perforated_tiles']} "
+              f"perforated), {s['racks']} racks in {s['rack_rows']} rows, {s['cracs']} CRAC tiles, "
+              f"{s['columns']} columns; start {s['start']}")
+        for w in lay.warnings:
+            print(f"{f}: warning: {w}")
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

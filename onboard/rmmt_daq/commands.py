@@ -1,0 +1,139 @@
+"""Operator commands of the scanner (``rmmt_cmd_t``): names, keys and acceptance.
+
+Every command the daemon receives goes through :meth:`Acceptance.check` (called from
+the daemon's single acceptance function): authentication hook, robot id, freshness,
+duplicate (re-sent seq), known command. Rejections are counted by reason and shown
+in the status (with the refused seq); duplicates are counted apart (re-sending is how
+an operator makes an at-most-once bus reliable). A seq is spent only when the daemon
+takes the command (:meth:`Acceptance.consume`): a refused command may be sent again.
+
+Authentication: ``verifier(msg) -> (ok, reason)`` is called first; the default accepts
+unsigned commands (``auth.key_id == 0``). An HMAC verifier plugs in there.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import lcmtypes
+
+C = lcmtypes.rmmt_cmd_t
+
+ACQUISITION = frozenset({C.CMD_FORWARD, C.CMD_BACKWARD, C.CMD_ACQUIRE})
+TURNS = frozenset({C.CMD_TURN_LEFT, C.CMD_TURN_RIGHT})
+NUDGES = frozenset({C.CMD_NUDGE_LEFT, C.CMD_NUDGE_RIGHT, C.CMD_NUDGE_FORWARD, C.CMD_NUDGE_BACKWARD})
+ADJUSTMENT = TURNS | NUDGES
+MOTION = ACQUISITION | ADJUSTMENT
+SESSION = frozenset({C.CMD_START, C.CMD_PAUSE, C.CMD_RESUME, C.CMD_STOP, C.CMD_SET_TILE})
+KNOWN = MOTION | SESSION | {C.CMD_NOP}
+
+#: command word -> code; the first word of each is its name, the thesis key follows
+WORDS = {
+    "forward": C.CMD_FORWARD, "f": C.CMD_FORWARD,
+    "backward": C.CMD_BACKWARD, "b": C.CMD_BACKWARD,
+    "acquire": C.CMD_ACQUIRE, "a": C.CMD_ACQUIRE,
+    "turn-left": C.CMD_TURN_LEFT, "l": C.CMD_TURN_LEFT,
+    "turn-right": C.CMD_TURN_RIGHT, "r": C.CMD_TURN_RIGHT,
+    "nudge-left": C.CMD_NUDGE_LEFT, "left": C.CMD_NUDGE_LEFT,
+    "nudge-right": C.CMD_NUDGE_RIGHT, "right": C.CMD_NUDGE_RIGHT,
+    "nudge-forward": C.CMD_NUDGE_FORWARD, "up": C.CMD_NUDGE_FORWARD,
+    "nudge-backward": C.CMD_NUDGE_BACKWARD, "down": C.CMD_NUDGE_BACKWARD,
+    "start": C.CMD_START, "pause": C.CMD_PAUSE, "resume": C.CMD_RESUME, "stop": C.CMD_STOP,
+    "set-tile": C.CMD_SET_TILE, "nop": C.CMD_NOP,
+}
+NAMES = {}
+for _w, _c in WORDS.items():
+    NAMES.setdefault(_c, _w)
+#: the thesis console's keys (Ch. 5.2.3) -> command
+KEYS = {"f": C.CMD_FORWARD, "b": C.CMD_BACKWARD, "l": C.CMD_TURN_LEFT, "r": C.CMD_TURN_RIGHT,
+        "ArrowLeft": C.CMD_NUDGE_LEFT, "ArrowRight": C.CMD_NUDGE_RIGHT,
+        "ArrowUp": C.CMD_NUDGE_FORWARD, "ArrowDown": C.CMD_NUDGE_BACKWARD}
+
+
+def name(code: int) -> str:
+    return NAMES.get(code, f"command {code}")
+
+
+def code_of(word: str) -> int:
+    try:
+        return WORDS[word.strip().lower()]
+    except KeyError:
+        raise ValueError(f"unknown command {word!r} (known: {', '.join(sorted(WORDS))})") from None
+
+
+def accept_unsigned(msg) -> tuple[bool, str]:
+    """Default verifier: commands are not signed yet (auth.key_id 0)."""
+    return True, ""
+
+
+@dataclass
+class Verdict:
+    ok: bool
+    duplicate: bool = False
+    reason: str = ""
+
+
+class Acceptance:
+    def __init__(self, robot_id: int, clock, freshness_s: float = 10.0, verifier=None):
+        self.robot_id = robot_id
+        self.clock = clock
+        self.freshness_s = freshness_s
+        self.verifier = verifier or accept_unsigned
+        self.highest: dict[str, int] = {}         # per sender: highest seq accepted
+        self.accepted = 0
+        self.rejected = 0
+        self.duplicates = 0
+        self.by_reason: dict[str, int] = {}
+        self.last_reason = ""
+        self.last_seq = -1
+
+    def seed(self, sender_seqs: dict):
+        """Seqs already acted on (from the dataset, after a restart)."""
+        for s, q in sender_seqs.items():
+            self.highest[s] = max(self.highest.get(s, -1), int(q))
+
+    def _reject(self, reason: str, seq: int = -1) -> Verdict:
+        self.rejected += 1
+        self.last_seq = seq
+        key = reason.split(":")[0]
+        self.by_reason[key] = self.by_reason.get(key, 0) + 1
+        self.last_reason = reason
+        return Verdict(False, reason=reason)
+
+    def check(self, msg) -> Verdict:
+        ok, why = self.verifier(msg)
+        if not ok:
+            return self._reject(f"authentication: {why}", msg.seq)
+        if msg.robot_id != self.robot_id:
+            return self._reject(f"wrong robot: {msg.robot_id}, this is {self.robot_id}", msg.seq)
+        if msg.command not in KNOWN:
+            return self._reject(f"unknown command: {msg.command}", msg.seq)
+        age = self.clock.time() - msg.utime / 1e6
+        if msg.utime <= 0 or age > self.freshness_s:
+            return self._reject(f"stale: {age:.1f} s old (limit {self.freshness_s:g} s)", msg.seq)
+        if msg.seq <= self.highest.get(msg.auth.sender_id or "", -1):
+            self.duplicates += 1
+            return Verdict(False, duplicate=True, reason="duplicate")
+        return Verdict(True)
+
+    def consume(self, msg):
+        """The command was taken: its seq (and every lower one of that sender) is spent."""
+        sender = msg.auth.sender_id or ""
+        self.highest[sender] = max(self.highest.get(sender, -1), msg.seq)
+        self.accepted += 1
+
+    def reject_state(self, reason: str, seq: int = -1) -> Verdict:
+        """A command the daemon cannot run in its present state."""
+        return self._reject(reason, seq)
+
+
+def make(command: int, robot_id: int, seq: int, sender: str = "", utime: int = 0, **fields):
+    """An ``rmmt_cmd_t`` (unsigned) ready to publish."""
+    m = C()
+    m.utime = utime
+    m.seq = seq
+    m.robot_id = robot_id
+    m.command = command
+    m.auth.sender_id = sender
+    for k, v in fields.items():
+        setattr(m, k, v)
+    return m

@@ -1,0 +1,502 @@
+"""``python -m onboard.rmmt_daq``: the RMMT acquisition daemon (thesis Ch. 5.2.2).
+
+Owns the interface-box link (pyserial URL), the data board (CAN I/O node or NI board)
+and the dataset (SQLite). Subscribes ``R<id>_STATE`` (pose from onboard.arcosd) and
+``R<id>_RMMT_CMD`` (operator commands); publishes ``R<id>_MOTION_CMD`` (to arcosd),
+``R<id>_TILE_SAMPLE`` (after each registered tile), ``R<id>_RMMT_STATUS`` and
+``R<id>_DAQ_STATUS`` (2 Hz), ``R<id>_RMMT_LINK`` (box and board, 1 Hz) and
+``R<id>_QUAD_CYCLES`` (pulse mimicker). See docs/rmmt.md.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+from dataclasses import dataclass
+
+import lcmtypes
+from mrobot_common import channels, cliargs
+from mrobot_common import layout as layout_mod
+from mrobot_common.daemon import (EXIT_CODES_HELP, ConfigError, LinkError, Loop, run_main,
+                                  setup_logging)
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.simtime import add_time_args, clock_from_args
+from onboard.drivers import dio_board
+from onboard.drivers.dio_board import DioError
+from onboard.drivers.mmt_box import BoxError, ScpiBox, open_box_link
+from onboard.rmmt_daq import commands as cm
+from onboard.rmmt_daq.dataset import Dataset, DatasetError
+from onboard.rmmt_daq.floor import Geometry
+from onboard.rmmt_daq.motion import MotionController, MotionLimits
+from onboard.rmmt_daq.pulses import PulseOutput, odometry_increment
+from onboard.rmmt_daq.scanner import Scanner, ScanSettings, sample_summary
+from onboard.rmmt_daq.status import StatusPublisher
+from onboard.rmmt_daq.tasks import Runner
+
+log = logging.getLogger("rmmt_daq")
+LS = lcmtypes.link_status_t
+MC = lcmtypes.motion_cmd_t
+
+
+@dataclass
+class Robot:
+    x: float
+    y: float
+    th: float
+    v: float
+    w: float
+    seq: int
+    t: float
+
+
+@dataclass
+class Settings:
+    robot_id: int
+    box_url: str
+    dio_url: str
+    dataset: str
+    layout: object = None
+    start_tile: tuple | None = None
+    offset_m: float = -0.75
+    box_baud: int = 115200
+    box_timeout_s: float = 1.0
+    box_retries: int = 3
+    cmd_freshness_s: float = 10.0
+    reconnect_s: float = 2.0
+    robot_timeout_s: float = 1.0
+    pulse_lead_s: float = 1.5          # waveform queued ahead on the board (its FIFO holds 2 s)
+
+
+class RmmtDaemon:
+    """Injectable core: a Bus, link openers, a Clock, a Loop."""
+
+    def __init__(self, bus: Bus, settings: Settings, scan: ScanSettings, limits: MotionLimits,
+                 clock, loop: Loop | None = None, box_opener=None, dio_opener=None, verifier=None):
+        self.bus = bus
+        self.cfg = settings
+        self.robot_id = channels.check_robot_id(settings.robot_id)
+        self.clock = clock
+        self.loop = loop or Loop(clock)
+        self.box_opener = box_opener or (lambda url: open_box_link(url, settings.box_baud))
+        self.dio_opener = dio_opener or (lambda url: dio_board.open_dio(url, clock))
+        lay = settings.layout
+        self.geo = Geometry(tile_m=lay.tile_m if lay else 0.6096, offset_m=settings.offset_m)
+        self.dataset = Dataset(settings.dataset, robot_id=self.robot_id,
+                               layout=lay.name if lay else "", tile_m=self.geo.tile_m)
+        self.box = ScpiBox(settings.box_timeout_s, settings.box_retries)
+        self.box_link = None
+        self.box_up = False
+        self.box_state = LS.STATE_DOWN
+        self.box_connects = 0
+        self.board = None
+        self.dio_state = LS.STATE_DOWN
+        self.dio_connects = 0
+        self.dio_error = ""
+        self.box_error = ""
+        self.pulses: PulseOutput | None = None
+        self.runner = Runner(self.loop, lambda: self.box_link)
+        self.acceptance = cm.Acceptance(self.robot_id, clock, settings.cmd_freshness_s, verifier)
+        self.motion = MotionController(self._send_motion, self._send_stop, limits)
+        self.scanner = Scanner(self, self.geo, scan, lay)
+        self.status = StatusPublisher(self)
+        self.robot: Robot | None = None
+        self._prev_odo = None
+        self.ready = False
+        self._startup = None
+        self._journal_state = self.dataset.state()
+        self.acceptance.seed(self._journal_state.sender_seqs)
+        ch = lambda key: channels.channel(key, self.robot_id)  # noqa: E731
+        self.ch = {k: ch(k) for k in ("STATE", "RMMT_CMD", "MOTION_CMD", "TILE_SAMPLE", "RMMT_STATUS",
+                                       "DAQ_STATUS", "RMMT_LINK", "QUAD_CYCLES")}
+        self.fatal = None
+
+    # -- lifecycle ------------------------------------------------------------
+    def start(self):
+        self.bus.subscribe(self.ch["STATE"], self._guard(self._on_state), lcmtypes.robot_state_t)
+        self.bus.subscribe(self.ch["RMMT_CMD"], self._guard(self.accept_command), lcmtypes.rmmt_cmd_t)
+        self.loop.add_reader(self.bus.fileno(), self._guard(self._on_lcm))
+        self.loop.call_every(0.05, self._guard(self._tick))
+        self.loop.call_every(0.5, self._guard(self.status.publish_status))
+        self.loop.call_every(1.0, self._guard(self._links))
+        self.loop.call_every(0.1, self._guard(self.status.publish_cycles))
+        self._links()
+
+    def shutdown(self):
+        self.runner.cancel_all()
+        self.motion.abort("shutdown")
+        if self.board is not None:
+            try:
+                self.board.set_trigger(False)
+            except DioError:
+                pass
+            self.board.close()
+        if self.box_link is not None:
+            self.box_link.close()
+        self.dataset.close()
+
+    def _guard(self, fn):
+        def wrapped(*a):
+            try:
+                fn(*a)
+            except Exception as e:  # a callback must never take the loop down
+                log.exception("internal error in %s: %s", getattr(fn, "__name__", fn), e)
+        return wrapped
+
+    # -- inputs -------------------------------------------------------------------
+    def _on_lcm(self):
+        self.bus.drain(0)
+        self.runner.kick()
+
+    def _on_state(self, ch, m):
+        if not all(math.isfinite(v) for v in (m.x_m, m.y_m, m.theta_rad)):
+            return
+        now = self.clock.monotonic()
+        cur = (m.x_m, m.y_m, m.theta_rad)
+        if self._prev_odo is not None and self.pulses is not None:
+            self.pulses.feed(*odometry_increment(self._prev_odo, cur), now)
+        self._prev_odo = cur
+        self.robot = Robot(m.x_m, m.y_m, m.theta_rad, m.v_mps, m.omega_radps, m.seq, now)
+        if self.ready:
+            p = self.scanner.robot_floor()
+            if p is not None:
+                self.motion.on_state(*p, m.v_mps, m.omega_radps, now)
+        elif self._startup is None and self.box_up and self.pulses is not None:
+            self._startup = self.runner.start(self._start_session(), "startup",
+                                              lambda r, e: self._started(e))
+        self.runner.kick()
+
+    def robot_fresh(self) -> bool:
+        return self.robot is not None and self.clock.monotonic() - self.robot.t < self.cfg.robot_timeout_s
+
+    def accept_command(self, ch, msg):
+        """The one acceptance function: every operator command passes here."""
+        v = self.acceptance.check(msg)
+        if not v.ok:
+            if not v.duplicate:
+                log.warning("command %s (seq %d from %r) rejected: %s", cm.name(msg.command), msg.seq,
+                            msg.auth.sender_id, v.reason)
+            return
+        if not self.ready and msg.command != lcmtypes.rmmt_cmd_t.CMD_NOP:
+            self.acceptance.reject_state("starting up: links or robot state not ready", msg.seq)
+            return
+        why = self.scanner.submit(msg)
+        if why:
+            self.acceptance.reject_state(why, msg.seq)
+            log.warning("command %s (seq %d) refused: %s", cm.name(msg.command), msg.seq, why)
+        else:
+            self.acceptance.consume(msg)
+            if msg.command in cm.SESSION:
+                self.scanner.last_done_seq = max(self.scanner.last_done_seq, msg.seq)
+        self.status.publish_status()
+
+    # -- start-up and resume --------------------------------------------------------
+    def _start_session(self):
+        counts = yield from self.box.live_counts()
+        st = self._journal_state
+        self.pulses.start(counts, st.base, self.clock.monotonic())
+        self.scanner.restore(st, self.robot.seq)
+        sc = self.scanner
+        if sc.anchor is None and sc.state != lcmtypes.rmmt_status_t.STATE_ERROR:
+            start = self.cfg.start_tile or (self.cfg.layout.start if self.cfg.layout else None)
+            if start is not None:
+                sc.set_anchor((self.robot.x, self.robot.y, self.robot.th), *start, self.robot.seq)
+        return True
+
+    def _started(self, exc):
+        self._startup = None
+        if exc is not None:
+            log.warning("start-up failed: %s (retrying)", exc)
+            self.box_up = False
+            return
+        self.ready = True
+        log.info("ready: tile %s, scan %s, %s", self.scanner.pose,
+                 (self.scanner.scan or {}).get("name"),
+                 "interrupted command pending" if self.scanner.pending else "nothing pending")
+        self.scanner._next()
+
+    # -- links -----------------------------------------------------------------
+    def _links(self):
+        if self.board is None:
+            self._open_board()
+        if self.box_link is None or (not self.box_up and not self.runner.tasks):
+            self._open_box()
+        self.status.publish_links()
+
+    def _open_board(self):
+        try:
+            self.board = self.dio_opener(self.cfg.dio_url)
+        except DioError as e:
+            self.dio_error = str(e)
+            self.dio_state = LS.STATE_ERROR
+            log.warning("data board %s: %s", self.cfg.dio_url, e)
+            return
+        self.dio_connects += 1
+        self.dio_state = LS.STATE_UP
+        self.dio_error = ""
+        self.pulses = PulseOutput(self.board, self.cfg.pulse_lead_s)
+        fd = self.board.fileno()
+        if fd is not None:
+            self.loop.add_reader(fd, self._guard(self._poll_board))
+        else:
+            self.loop.call_every(0.02, self._guard(self._poll_board))
+
+    def _poll_board(self):
+        if self.board is None:
+            return
+        try:
+            self.board.poll()
+        except DioError as e:
+            self._board_failed(str(e))
+        self.runner.kick()
+
+    def _board_failed(self, why: str):
+        log.warning("data board: %s", why)
+        self.dio_error = why
+        self.dio_state = LS.STATE_ERROR
+        self.scanner.stop(f"data board failed: {why}")
+        fd = self.board.fileno() if self.board else None
+        if fd is not None:
+            self.loop.remove_reader(fd)
+        try:
+            self.board.close()
+        except Exception:
+            pass
+        self.board = None
+        self.pulses = None
+        self.ready = False
+
+    def _open_box(self):
+        if self.box_link is not None:
+            self.loop.remove_reader(self.box_link.fileno())
+            self.box_link.close()
+            self.box_link = None
+        try:
+            self.box_link = self.box_opener(self.cfg.box_url)
+        except BoxError as e:
+            self.box_error = str(e)
+            self.box_state = LS.STATE_ERROR
+            log.warning("%s", e)
+            return
+        self.loop.add_reader(self.box_link.fileno(), self._guard(self._on_box))
+        self.box_state = LS.STATE_CONNECTING
+        self.runner.start(self._box_hello(), "box hello", lambda r, e: self._box_result(e))
+
+    def _box_hello(self):
+        yield from self.box.identify()
+        yield from self.box.configure()
+
+    def _box_result(self, exc):
+        if exc is None:
+            self.box_up = True
+            self.box_connects += 1
+            self.box_state = LS.STATE_UP
+            self.box_error = ""
+            log.info("interface box: %s", self.box.ident)
+        else:
+            self.box_up = False
+            self.box_state = LS.STATE_ERROR
+            self.box_error = str(exc)
+            log.warning("interface box: %s", exc)
+
+    def _on_box(self):
+        try:
+            self.box_link.feed()
+        except OSError as e:
+            self.box_up = False
+            self.box_state = LS.STATE_ERROR
+            self.box_error = f"read failed: {e}"
+            self.loop.remove_reader(self.box_link.fileno())
+            return
+        self.runner.kick()
+
+    # -- periodic ------------------------------------------------------------------
+    def _tick(self):
+        now = self.clock.monotonic()
+        if self.pulses is not None:
+            try:
+                self.pulses.tick(now)
+            except DioError as e:
+                self._board_failed(str(e))
+        if self.motion.active and not self.robot_fresh():
+            self.motion.abort("no robot state from onboard.arcosd")
+        self.runner.kick()
+
+    # -- outputs --------------------------------------------------------------------
+    def _send_motion(self, v, w):
+        m = MC()
+        m.utime = self.clock.utime()
+        m.robot_id = self.robot_id
+        m.auth.sender_id = f"rmmt_daq@robot{self.robot_id}"
+        m.mode = MC.MODE_VELOCITY
+        m.v_mps, m.omega_radps = float(v), float(w)
+        m.valid_for_s = self.motion.lim.valid_for_s
+        self.bus.publish(self.ch["MOTION_CMD"], m)
+
+    def _send_stop(self):
+        m = MC()
+        m.utime = self.clock.utime()
+        m.robot_id = self.robot_id
+        m.auth.sender_id = f"rmmt_daq@robot{self.robot_id}"
+        m.mode = MC.MODE_STOP
+        self.bus.publish(self.ch["MOTION_CMD"], m)
+
+    def publish_sample(self, s):
+        m = lcmtypes.tile_sample_t()
+        m.utime = s.utime
+        m.robot_id = self.robot_id
+        m.tile_id = s.tile_id
+        m.tile_col, m.tile_row = s.tile
+        m.heading_rad = math.radians(s.heading_deg)
+        m.x_m, m.y_m = float(s.cart_pose[0]), float(s.cart_pose[1])
+        m.temperature_c = [float(v) if v is not None else math.nan for v in s.values]
+        mask = 0
+        for i, st in enumerate(s.status):
+            if st == "ok":
+                mask |= 1 << i
+        m.valid_mask_lo = _i32(mask & 0xFFFFFFFF)
+        m.valid_mask_mid = _i32((mask >> 32) & 0xFFFFFFFF)
+        m.valid_mask_hi = _i32((mask >> 64) & 0xFF)
+        self.bus.publish(self.ch["TILE_SAMPLE"], m)
+        n, mean, lo, hi = sample_summary(s)
+        log.info("tile %s (%d, %d) heading %d: %d/72 valid, mean %.2f C, settle %.2f s",
+                 s.tile_id, s.tile[0], s.tile[1], s.heading_deg, n, mean, s.settle_s)
+
+
+def _i32(v: int) -> int:
+    return v - (1 << 32) if v >= 1 << 31 else v
+
+
+# ---------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------
+
+def _tile_arg(text: str):
+    """``X,Y,HEADING`` (1,1,90) or ``NAME,HEADING`` (B2,90)."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        if len(parts) == 3:
+            x, y, h = (int(p) for p in parts)
+        elif len(parts) == 2:
+            (x, y), h = layout_mod.parse_tile_name(parts[0]), int(parts[1])
+        else:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y,HEADING (e.g. 1,1,90) or "
+                                         "NAME,HEADING (e.g. B2,90)") from None
+    if h % 90 or not 0 <= h < 360 or x < 0 or y < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: tile >= 0 and heading 0, 90, 180 or 270")
+    return (x, y, h)
+
+
+EPILOG = f"""\
+subcommands (instead of the daemon):
+  python -m onboard.rmmt_daq export DATASET --csv OUT.csv   one row per tile and sensor
+  python -m onboard.rmmt_daq send --robot-id ID CMD ...     send operator commands
+  python -m onboard.rmmt_daq info DATASET                   what a dataset holds
+
+data board URLs: slcan:/dev/ttyACM0[?fd=1&node=16], virtual:NAME, socketcan:can0,
+  nidaq:Dev1/port0.  Example:
+  python -m onboard.rmmt_daq --robot-id 0 --box /dev/ttyUSB1 --dio slcan:/dev/ttyACM0 \\
+      --dataset scans/southbury.sqlite --layout layouts/southbury.layout
+
+{EXIT_CODES_HELP}. See docs/rmmt.md."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m onboard.rmmt_daq", epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="RMMT acquisition daemon: interface box, data board, pulse mimicker, "
+                    "tile-by-tile acquisition into a durable dataset (thesis Ch. 5).")
+    p.add_argument("--robot-id", type=cliargs.int_range(0, channels.MAX_ROBOT_ID), required=True)
+    p.add_argument("--box", required=True, metavar="URL",
+                   help="interface box: device path or pyserial URL (/dev/ttyUSB1, socket://...)")
+    p.add_argument("--box-baud", type=cliargs.positive_int, default=115200)
+    p.add_argument("--dio", required=True, metavar="URL", help="data board (see below)")
+    p.add_argument("--dataset", required=True, metavar="FILE.sqlite",
+                   help="dataset file (created if missing; an existing one is resumed)")
+    p.add_argument("--layout", default=None, metavar="FILE.layout",
+                   help="data-centre layout: refuses moves onto racks, counts free tiles")
+    p.add_argument("--start-tile", type=_tile_arg, default=None, metavar="X,Y,HEADING",
+                   help="the cart's tile and heading when the daemon starts (default: the "
+                        "layout's start; else send CMD_SET_TILE)")
+    p.add_argument("--cart-offset", type=cliargs.float_range(-3.0, 3.0), default=-0.75, metavar="M",
+                   help="cart centre along the robot's heading from the robot centre, m "
+                        "(negative: behind; default %(default)s)")
+    s, m = ScanSettings(), MotionLimits()
+    p.add_argument("--settle", type=cliargs.nonneg_float, default=s.settle_s, metavar="S",
+                   help="wait after the robot stops before triggering (default %(default)s s)")
+    p.add_argument("--trigger", type=cliargs.float_range(0.05, 60.0), default=s.trigger_s, metavar="S",
+                   help="trigger line high time (default %(default)s s)")
+    p.add_argument("--speed", type=cliargs.float_range(0.01, 2.0), default=m.max_speed_mps,
+                   metavar="MPS", help="top speed of a tile move (default %(default)s)")
+    p.add_argument("--accel", type=cliargs.float_range(0.01, 2.0), default=m.accel_mps2,
+                   metavar="MPS2", help="braking profile (default %(default)s)")
+    p.add_argument("--turn-rate", type=cliargs.float_range(1.0, 300.0), default=m.max_turn_degps,
+                   metavar="DEGPS", help="top turn rate (default %(default)s)")
+    p.add_argument("--turn-accel", type=cliargs.float_range(1.0, 1000.0), default=m.turn_accel_degps2,
+                   metavar="DEGPS2", help="turn braking profile (default %(default)s)")
+    p.add_argument("--nudge-distance", type=cliargs.float_range(0.001, 0.3), default=s.nudge_m,
+                   metavar="M", help="forward/back nudge (default %(default)s)")
+    p.add_argument("--nudge-angle", type=cliargs.float_range(0.1, 30.0), default=s.nudge_deg,
+                   metavar="DEG", help="left/right nudge (default %(default)s)")
+    p.add_argument("--queue", type=cliargs.int_range(1, 1000), default=s.queue_len, metavar="N",
+                   help="commands waiting at most (default %(default)s)")
+    p.add_argument("--cmd-freshness", type=cliargs.positive_float, default=10.0, metavar="S",
+                   help="ignore commands older than S (default %(default)s)")
+    p.add_argument("--box-timeout", type=cliargs.positive_float, default=1.0, metavar="S")
+    p.add_argument("--box-retries", type=cliargs.int_range(0, 20), default=3, metavar="N",
+                   help="re-asks of a malformed or missing reply (default %(default)s)")
+    p.add_argument("--auto-resume", action="store_true",
+                   help="finish an interrupted command at start-up without waiting for CMD_RESUME")
+    add_time_args(p)
+    add_lcm_args(p)
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def settings_from_args(args):
+    try:
+        dio_board.check_url(args.dio)
+    except ValueError as e:
+        raise ConfigError(f"--dio: {e}") from None
+    lay = layout_mod.load(args.layout) if args.layout else None
+    if args.start_tile and lay is not None and not lay.is_free(*args.start_tile[:2]):
+        raise ConfigError(f"--start-tile {args.start_tile[:2]} is not free floor in {args.layout}")
+    cfg = Settings(robot_id=args.robot_id, box_url=args.box, dio_url=args.dio, dataset=args.dataset,
+                   layout=lay, start_tile=args.start_tile, offset_m=args.cart_offset,
+                   box_baud=args.box_baud, box_timeout_s=args.box_timeout,
+                   box_retries=args.box_retries, cmd_freshness_s=args.cmd_freshness)
+    scan = ScanSettings(settle_s=args.settle, trigger_s=args.trigger, nudge_m=args.nudge_distance,
+                        nudge_deg=args.nudge_angle, queue_len=args.queue, auto_resume=args.auto_resume)
+    lim = MotionLimits(max_speed_mps=args.speed, accel_mps2=args.accel, max_turn_degps=args.turn_rate,
+                       turn_accel_degps2=args.turn_accel)
+    return cfg, scan, lim
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+
+    def body():
+        setup_logging(args.verbose, "rmmt_daq")
+        cfg, scan, lim = settings_from_args(args)
+        clock = clock_from_args(args)
+        lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
+        bus = Bus(lc, clock.monotonic, clock.utime)
+        try:
+            d = RmmtDaemon(bus, cfg, scan, lim, clock)
+        except DatasetError as e:
+            raise LinkError(str(e)) from None
+        d.loop.install_signal_handlers()
+        try:
+            d.start()
+            d.loop.run()
+        finally:
+            d.shutdown()
+            d.loop.close()
+        if d.fatal is not None:
+            raise d.fatal
+        return 0
+
+    return run_main(body)

@@ -1,0 +1,160 @@
+"""Motion through onboard.arcosd: straight runs and spins closed on the robot's odometry.
+
+arcosd takes velocity set-points (``motion_cmd_t`` MODE_VELOCITY, re-sent on every
+robot state, each valid for ``valid_for_s`` so the robot stops by itself when this
+daemon stops sending). :class:`MotionController` turns one goal at a time into those
+set-points from the robot's pose in the floor frame:
+
+* **straight**: reach a robot position on a line through it at a fixed heading:
+  speed from a braking profile ``v = sqrt(2 a (|s| - |v| t_lat))`` on the distance
+  left ``s`` (capped at ``max_speed``, a creep speed for the last centimetres), yaw
+  rate from the heading error and the cross-track error (line following);
+* **spin**: turn in place to a heading with the same profile on the angle left.
+
+A goal is done when the remaining error is within tolerance and the robot has come
+to rest; it fails on a timeout or when robot states stop arriving.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from onboard.rmmt_daq.floor import wrap
+
+
+@dataclass
+class MotionLimits:
+    max_speed_mps: float = 0.5
+    accel_mps2: float = 0.25            # braking profile (below the firmware's 0.3 m/s^2)
+    creep_mps: float = 0.03
+    creep_zone_m: float = 0.02
+    tol_m: float = 0.004
+    max_turn_degps: float = 60.0
+    turn_accel_degps2: float = 80.0     # below the firmware's 100 deg/s^2
+    creep_degps: float = 3.0
+    creep_zone_deg: float = 2.0
+    tol_deg: float = 0.3
+    latency_s: float = 0.12             # command to effect (SIP cycle and servo)
+    heading_gain: float = 2.0           # 1/s
+    track_gain: float = 3.0             # rad/s per m of cross-track error (times v)
+    max_track_degps: float = 15.0
+    rest_mps: float = 0.002
+    rest_degps: float = 0.5
+    valid_for_s: float = 0.4            # each set-point's validity at arcosd
+
+    def straight_time(self, d: float) -> float:
+        """Time of a run of ``d`` metres with this profile (for timeouts)."""
+        a, v = self.accel_mps2, self.max_speed_mps
+        d = abs(d)
+        t = 2 * math.sqrt(d / a) if d < v * v / a else d / v + v / a
+        return t + self.creep_zone_m / self.creep_mps
+
+    def spin_time(self, ang_rad: float) -> float:
+        a, w = math.radians(self.turn_accel_degps2), math.radians(self.max_turn_degps)
+        d = abs(ang_rad)
+        t = 2 * math.sqrt(d / a) if d < w * w / a else d / w + w / a
+        return t + math.radians(self.creep_zone_deg) / math.radians(self.creep_degps)
+
+
+@dataclass
+class Goal:
+    kind: str                    # "straight" or "spin"
+    heading: float               # rad, floor frame
+    x: float = 0.0               # straight: robot target (floor frame)
+    y: float = 0.0
+    timeout_s: float = 30.0
+    started: float = 0.0
+    reached: bool = False        # within tolerance, stop sent
+    done: bool = False
+    failed: str = ""
+    rest_since: float | None = None
+
+
+class MotionController:
+    """``send(v_mps, omega_radps)`` publishes a set-point; ``stop()`` a stop."""
+
+    def __init__(self, send, stop, limits: MotionLimits | None = None):
+        self.send = send
+        self.stop = stop
+        self.lim = limits or MotionLimits()
+        self.goal: Goal | None = None
+        self.last = None                 # (x, y, th, v, w) floor frame
+        self.sent = 0
+
+    @property
+    def active(self) -> bool:
+        return self.goal is not None and not self.goal.done
+
+    def straight(self, x: float, y: float, heading: float, now: float) -> Goal:
+        d = math.hypot(x - self.last[0], y - self.last[1]) if self.last else 1.0
+        self.goal = Goal("straight", heading, x, y, started=now,
+                         timeout_s=3.0 * self.lim.straight_time(d) + 5.0)
+        return self.goal
+
+    def spin(self, heading: float, now: float) -> Goal:
+        ang = wrap(heading - self.last[2]) if self.last else math.pi
+        self.goal = Goal("spin", heading, started=now, timeout_s=3.0 * self.lim.spin_time(ang) + 5.0)
+        return self.goal
+
+    def abort(self, reason: str = "aborted"):
+        if self.goal is not None and not self.goal.done:
+            self.goal.failed = reason
+            self.goal.done = True
+        self.stop()
+
+    def on_state(self, x, y, th, v, w, now):
+        """One robot state (floor frame): update the running goal."""
+        self.last = (x, y, th, v, w)
+        g = self.goal
+        if g is None or g.done:
+            return
+        lim = self.lim
+        if now - g.started > g.timeout_s:
+            self.abort(f"{g.kind} not done after {g.timeout_s:.0f} s")
+            return
+        if g.reached:
+            if abs(v) < lim.rest_mps and abs(w) < math.radians(lim.rest_degps):
+                if g.rest_since is None:
+                    g.rest_since = now
+                g.done = True
+            else:
+                self.stop()
+            return
+        if g.kind == "straight":
+            self._straight(g, x, y, th, v)
+        else:
+            self._spin(g, th, w)
+
+    def _profile(self, rem, vel, vmax, acc, creep, zone):
+        """Signed set-point for ``rem`` left: braking profile, creep speed near the end."""
+        brake = math.sqrt(2.0 * acc * max(0.0, abs(rem) - abs(vel) * self.lim.latency_s))
+        mag = creep if abs(rem) < zone else max(creep, min(vmax, brake))
+        return math.copysign(mag, rem)
+
+    def _straight(self, g: Goal, x, y, th, v):
+        lim = self.lim
+        hx, hy = math.cos(g.heading), math.sin(g.heading)
+        s = (g.x - x) * hx + (g.y - y) * hy
+        e = -(x - g.x) * hy + (y - g.y) * hx
+        psi = wrap(g.heading - th)
+        if abs(s) <= lim.tol_m:
+            g.reached = True
+            self.stop()
+            return
+        vc = self._profile(s, v, lim.max_speed_mps, lim.accel_mps2, lim.creep_mps, lim.creep_zone_m)
+        wc = lim.heading_gain * psi - lim.track_gain * e * math.copysign(1.0, vc)
+        wmax = math.radians(lim.max_track_degps)
+        self.send(vc, max(-wmax, min(wmax, wc)))
+        self.sent += 1
+
+    def _spin(self, g: Goal, th, w):
+        lim = self.lim
+        psi = wrap(g.heading - th)
+        if abs(psi) <= math.radians(lim.tol_deg):
+            g.reached = True
+            self.stop()
+            return
+        wc = self._profile(psi, w, math.radians(lim.max_turn_degps), math.radians(lim.turn_accel_degps2),
+                           math.radians(lim.creep_degps), math.radians(lim.creep_zone_deg))
+        self.send(0.0, wc)
+        self.sent += 1

@@ -1,0 +1,5 @@
+import sys
+
+from sim.rmmt.cli import main
+
+sys.exit(main())

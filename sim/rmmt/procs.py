@@ -1,0 +1,144 @@
+"""Child processes of the multi-process RMMT runs (the demo, the crash tests).
+
+:class:`Stack` starts ``sim.arcos`` (one PatrolBot), ``sim.rmmt``, ``onboard.arcosd``
+and ``onboard.rmmt_daq`` as separate processes on one scaled clock (the
+``MROBOT_TIME_*`` variables), in whatever LCM network the caller is in (the demo and
+the tests run inside ``sim.isolate``). Output of each goes to ``OUT/<name>.log``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mrobot_common.simtime import scaled_env
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class Child:
+    def __init__(self, name: str, argv: list[str], env: dict, out: Path, ready: bool = False,
+                 timeout_s: float = 60.0):
+        self.name = name
+        self.argv = argv
+        self.log_path = out / f"{name}.log"
+        self.log = open(self.log_path, "a")
+        self.proc = subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE if ready else self.log,
+                                     stderr=self.log, text=True, start_new_session=True)
+        self.info: list[dict] = []
+        if ready:
+            self._wait_ready(timeout_s)
+
+    def _wait_ready(self, timeout_s):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"{self.name} exited ({self.proc.poll()}) before 'ready'; "
+                                   f"see {self.log_path}")
+            if line.strip() == "ready":
+                return
+            try:
+                self.info.append(json.loads(line))
+            except ValueError:
+                self.log.write(line)
+        raise RuntimeError(f"{self.name}: no 'ready' within {timeout_s} s")
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill9(self):
+        if self.alive():
+            os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(10)
+
+    def stop(self, grace_s: float = 10.0) -> int | None:
+        if self.alive():
+            try:
+                os.kill(self.proc.pid, signal.SIGINT)
+                self.proc.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+            except ProcessLookupError:
+                pass
+        if self.proc.stdout:
+            self.proc.stdout.close()
+        self.log.close()
+        return self.proc.returncode
+
+
+def robot_start(layout, tile, heading_deg: int, offset_m: float):
+    """Robot pose (x m, y m, heading deg) that puts its cart on ``tile`` facing ``heading_deg``."""
+    cx, cy = layout.tile_center(*tile)
+    th = math.radians(heading_deg)
+    return (cx - offset_m * math.cos(th), cy - offset_m * math.sin(th), heading_deg)
+
+
+class Stack:
+    def __init__(self, out: Path, layout, layout_path: str, start, *, scale: float = 10.0,
+                 robot_id: int = 0, offset_m: float = -0.75, dataset: Path | None = None,
+                 sim_args=(), daq_args=(), ideal: bool = True, seed: int = 0, env=None):
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.layout, self.layout_path, self.start = layout, str(layout_path), start
+        self.robot_id, self.offset_m = robot_id, offset_m
+        self.env = scaled_env(scale, env=env)
+        self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.scale = scale
+        self.dataset = Path(dataset or self.out / "scan.sqlite")
+        self.children: dict[str, Child] = {}
+        self.sim_args, self.daq_args = list(sim_args), list(daq_args)
+        self.ideal, self.seed = ideal, seed
+        self.daq_starts = 0
+
+    def _py(self, module, *args):
+        return [sys.executable, "-m", module, *map(str, args)]
+
+    def start_all(self):
+        x, y, h = robot_start(self.layout, self.start[:2], self.start[2], self.offset_m)
+        argv = self._py("sim.arcos", "--robots", 1, "--models", "patrolbot", "--tcp-port", 0,
+                        "--no-pty", "--start", f"{x},{y},{h}", "--startup-delay", 0,
+                        "--physics-hz", 50, "--seed", self.seed)
+        if self.ideal:
+            argv.append("--ideal")
+        self.children["sim_arcos"] = Child("sim_arcos", argv, self.env, self.out, ready=True)
+        self.arcos_url = self.children["sim_arcos"].info[0]["url"]
+        pty = self.out / "pty"
+        sx, sy, sh = self.start
+        argv = self._py("sim.rmmt", "--layout", self.layout_path, "--pty-dir", pty,
+                        "--cart-offset", self.offset_m, "--start-tile", f"{sx},{sy},{sh}",
+                        "--seed", self.seed, "--report", self.out / "sim_report.jsonl",
+                        "--summary", self.out / "sim_summary.json", *self.sim_args)
+        self.children["sim_rmmt"] = Child("sim_rmmt", argv, self.env, self.out, ready=True)
+        self.endpoints = self.children["sim_rmmt"].info[0]
+        self.children["arcosd"] = Child("arcosd", self._py("onboard.arcosd", "--robot-id", self.robot_id,
+                                                           "--port", self.arcos_url), self.env, self.out)
+        self.start_daq()
+
+    def start_daq(self, *extra):
+        sx, sy, sh = self.start
+        argv = self._py("onboard.rmmt_daq", "--robot-id", self.robot_id, "--box", self.endpoints["box"],
+                        "--dio", f"{self.endpoints['dio_url']}?fd=1", "--dataset", self.dataset,
+                        "--layout", self.layout_path, "--start-tile", f"{sx},{sy},{sh}",
+                        "--cart-offset", self.offset_m, "-v", *self.daq_args, *extra)
+        self.daq_starts += 1
+        self.children["rmmt_daq"] = Child("rmmt_daq", argv, self.env, self.out)
+        return self.children["rmmt_daq"]
+
+    def stop_all(self) -> dict:
+        codes = {}
+        for name in ("rmmt_daq", "arcosd", "sim_rmmt", "sim_arcos"):
+            c = self.children.get(name)
+            if c is not None:
+                codes[name] = c.stop()
+        return codes
+
+    def operator_env(self) -> dict:
+        return self.env

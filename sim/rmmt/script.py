@@ -1,0 +1,51 @@
+"""Scripted scans: a serpentine over a rectangle of free tiles, as operator commands.
+
+From the start tile and heading, ``lanes`` lanes of ``length`` tiles side by side:
+acquire the start tile, ``f`` along the lane, at its end turn towards the next lane
+(``r`` or ``l``), ``f`` onto it, turn the same way again, and back along it. Every tile
+is registered once. (The coverage planner over a whole layout is the console's job,
+see docs/rmmt.md.)
+"""
+from __future__ import annotations
+
+import lcmtypes
+
+from mrobot_common import layout as L
+
+C = lcmtypes.rmmt_cmd_t
+_DIRS = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}
+
+
+def serpentine(layout: L.Layout, start, length: int, lanes: int, first_turn: str = "right"):
+    """-> (commands [(code, fields)], tiles in visiting order). Raises ValueError when a
+    tile of the rectangle is not free."""
+    x, y, h = start
+    if length < 1 or lanes < 1:
+        raise ValueError("length and lanes must be >= 1")
+    cmds = [(C.CMD_ACQUIRE, {})]
+    tiles = [(x, y)]
+    turn = first_turn
+    for lane in range(lanes):
+        for _ in range(length - 1):
+            dx, dy = _DIRS[h]
+            x, y = x + dx, y + dy
+            cmds.append((C.CMD_FORWARD, {}))
+            tiles.append((x, y))
+        if lane == lanes - 1:
+            break
+        code = C.CMD_TURN_RIGHT if turn == "right" else C.CMD_TURN_LEFT
+        step = -90 if turn == "right" else 90
+        h = (h + step) % 360
+        cmds.append((code, {}))
+        dx, dy = _DIRS[h]
+        x, y = x + dx, y + dy
+        cmds.append((C.CMD_FORWARD, {}))
+        tiles.append((x, y))
+        h = (h + step) % 360
+        cmds.append((code, {}))
+        turn = "left" if turn == "right" else "right"
+    bad = [t for t in tiles if not layout.is_free(*t)]
+    if bad:
+        raise ValueError(f"the serpentine crosses tiles that are not free: "
+                         f"{', '.join(L.tile_name(*t) if min(t) >= 0 else str(t) for t in bad[:5])}")
+    return cmds, tiles
