@@ -176,9 +176,11 @@ class RmmtDaemon:
             if not v.duplicate:
                 log.warning("command %s (seq %d from %r) rejected: %s", cm.name(msg.command), msg.seq,
                             msg.auth.sender_id, v.reason)
+                self.status.publish_status()
             return
         if not self.ready and msg.command != lcmtypes.rmmt_cmd_t.CMD_NOP:
             self.acceptance.reject_state("starting up: links or robot state not ready", msg.seq)
+            self.status.publish_status()
             return
         why = self.scanner.submit(msg)
         if why:
@@ -187,7 +189,7 @@ class RmmtDaemon:
         else:
             self.acceptance.consume(msg)
             if msg.command in cm.SESSION:
-                self.scanner.last_done_seq = max(self.scanner.last_done_seq, msg.seq)
+                self.scanner.complete(msg.seq)
         self.status.publish_status()
 
     # -- start-up and resume --------------------------------------------------------

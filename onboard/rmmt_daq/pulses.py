@@ -57,10 +57,12 @@ class TargetTrack:
         return (va[0] + f * (vb[0] - va[0]), va[1] + f * (vb[1] - va[1]))
 
     def departs(self, value) -> float | None:
-        """Host time at which the target starts to leave ``value`` (None: it never does)."""
-        for i, v in enumerate(self.v):
-            if v != tuple(value):
-                return self.t[i - 1] if i else self.t[i]
+        """Host time at which the target last started to leave ``value`` (None: it is
+        there now, or it never was)."""
+        value = tuple(value)
+        for j in range(len(self.v) - 1, -1, -1):
+            if self.v[j] == value:
+                return None if j == len(self.v) - 1 else self.t[j]
         return None
 
     def prune(self, before: float):
@@ -141,7 +143,7 @@ class PulseOutput:
                 return
             here = tuple(w.p for w in self.gen.wheels)
             leave = self.track.departs(here)
-            begin = now if leave is None else leave + self.delay_s
+            begin = now if leave is None or not math.isfinite(leave) else leave + self.delay_s
             if begin > now + self.lead_s:
                 return                             # not yet: the board would hold too long
             # the board plays from the moment the first frame arrives (or after the stream

@@ -73,7 +73,8 @@ class Scanner:
         self.paused = False
         self.state = S.STATE_IDLE
         self.mode = S.MODE_NONE
-        self.last_done_seq = -1
+        self.completed: list[int] = []  # seqs done lately (motion finished, session taken)
+        self.last_aborted_seq = -1
         self.motion_end_t = None
         self.last_sample = None
         self.last_settle_s = 0.0
@@ -85,7 +86,7 @@ class Scanner:
     # -- restore -------------------------------------------------------------
     def restore(self, st, state_seq_now: int | None):
         """Take the journal's word for where things stand (after a restart)."""
-        self.last_done_seq = st.last_done_seq
+        self.completed = [st.last_done_seq]
         self.scan = st.scan
         self.pose = st.pose
         if st.anchor is not None:
@@ -111,6 +112,22 @@ class Scanner:
         self.d.dataset.journal("anchor", dict(self.anchor.as_json(), pose=[tx, ty, heading],
                                               base=list(base) if base else None,
                                               state_seq=state_seq), self.d.clock.utime())
+
+    # -- completion ---------------------------------------------------------
+    def complete(self, seq: int):
+        self.completed = sorted(self.completed + [seq])[-200:]
+
+    @property
+    def last_done_seq(self) -> int:
+        """The highest seq done with every command taken before it done too."""
+        inflight = [m.seq for m in self.queue]
+        if self.current is not None:
+            inflight.append(self.current.seq)
+        if self.pending is not None:
+            inflight.append(self.pending["seq"])
+        lo = min(inflight) if inflight else None
+        done = [s for s in self.completed if lo is None or s < lo]
+        return max(done) if done else -1
 
     # -- floor pose -------------------------------------------------------------
     def robot_floor(self):
@@ -222,6 +239,11 @@ class Scanner:
         return ""
 
     def stop(self, reason: str):
+        dropped = [m.seq for m in self.queue] + ([self.current.seq] if self.current is not None else [])
+        if self.pending is not None:
+            dropped.append(self.pending["seq"])
+        if dropped:
+            self.last_aborted_seq = max(self.last_aborted_seq, *dropped)
         self.queue.clear()
         if self.task is not None:
             self.task.cancel()
@@ -275,7 +297,7 @@ class Scanner:
         self.mode = S.MODE_NONE
         if exc is None:
             self.pending = None
-            self.last_done_seq = msg.seq
+            self.complete(msg.seq)
             self.state = S.STATE_PAUSED if self.paused else S.STATE_READY
             self._next()
             return

@@ -136,6 +136,8 @@ class Operator:
             if st is None or not st.ready:           # (re)starting: wait, send nothing
                 self._wait(0.1 * self.resend_s)
                 continue
+            if st.last_aborted_seq >= seq and code != C.CMD_STOP:
+                raise CommandFailed(f"{cm.name(code)} (seq {seq}) aborted by a stop: {st.last_error}")
             if st.last_done_seq >= seq and st.current_cmd_seq != seq:
                 if self.progress:
                     self.progress(code, st, now - start)

@@ -57,6 +57,7 @@ class StatusPublisher:
         m.current_cmd = cur.command if cur is not None else 0
         m.current_cmd_seq = cur.seq if cur is not None else -1
         m.last_done_seq = sc.last_done_seq
+        m.last_aborted_seq = sc.last_aborted_seq
         a = d.acceptance
         m.cmds_accepted, m.cmds_rejected, m.cmds_duplicate = a.accepted, a.rejected, a.duplicates
         m.last_reject_reason = a.last_reason

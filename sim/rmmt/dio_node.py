@@ -130,10 +130,11 @@ class DioNode:
 
     def _play_until(self, now: float):
         words, times = [], []
-        while self.play_t is not None and self.fifo and self.play_t <= now:
+        # words due strictly before ``now``: a frame arriving at ``now`` is queued first
+        while self.play_t is not None and self.fifo and self.play_t < now - 1e-12:
             chunk, ends = self.fifo[0]
             size = chunk if isinstance(chunk, int) else len(chunk)
-            due = int(math.floor((now - self.play_t) / self.step_s + 1e-9)) + 1
+            due = max(1, int(math.ceil((now - self.play_t) / self.step_s - 1e-9)))
             k = min(due, size)
             if k and not isinstance(chunk, int):
                 words.append(chunk[:k])
@@ -145,13 +146,14 @@ class DioNode:
             if k == size:
                 self.fifo.popleft()
                 self.last_end = ends
-                if ends:
-                    self._status()            # a stream has played out
+                if ends and not self.fifo:    # the stream has played out: report it
+                    self.play_t = None
+                    self._status()
             else:
                 self.fifo[0][0] = (chunk - k) if isinstance(chunk, int) else chunk[k:]
         if words:
             self.on_words(np.concatenate(words), np.concatenate(times))
-        if self.play_t is not None and not self.fifo and self.play_t <= now:
+        if self.play_t is not None and not self.fifo and self.play_t < now - 1e-12:
             if not self.last_end:
                 self.underruns += 1
                 self._status()

@@ -43,7 +43,7 @@ def robot_start(layout, tile, heading_deg, offset_m):
 class Rig:
     def __init__(self, workdir, layout="lab.layout", start=None, offset_m=-0.75, via="virtual",
                  scan: ScanSettings | None = None, seed=0, sim_kw=None, truth_errors=False,
-                 dataset=None, verifier=None, robot_id=0):
+                 dataset=None, verifier=None, robot_id=0, settings_kw=None):
         self.clock = FakeClock()
         self.loop = Loop(self.clock)
         self.lc = lcm.LCM("memq://")
@@ -70,7 +70,7 @@ class Rig:
         self.dataset_path = str(dataset or (Path(workdir) / "scan.sqlite"))
         self.settings = Settings(robot_id=robot_id, box_url=self.world.box_port.path, dio_url=dio,
                                  dataset=self.dataset_path, layout=self.layout, start_tile=start,
-                                 offset_m=offset_m)
+                                 offset_m=offset_m, **(settings_kw or {}))
         self.scan_settings = scan or ScanSettings()
         self.verifier = verifier
         self.daq = None
@@ -87,18 +87,16 @@ class Rig:
         return Bus(self.lc, self.clock.monotonic, self.clock.utime)
 
     def boot(self):
-        """Start (or restart) the acquisition daemon."""
+        """Start (or restart) the acquisition daemon, on a loop of its own."""
+        self.daq_loop = Loop(self.clock)
         self.daq = RmmtDaemon(self._bus(), self.settings, self.scan_settings, MotionLimits(),
-                              self.clock, loop=self.loop, verifier=self.verifier)
+                              self.clock, loop=self.daq_loop, verifier=self.verifier)
         self.daq.start()
 
     def crash(self):
-        """The daemon disappears at once (no shutdown): its timers and readers go."""
+        """The daemon disappears at once, as under kill -9: its loop never runs again, its
+        descriptors close, nothing is flushed or stopped."""
         d = self.daq
-        self.loop._timers = [t for t in self.loop._timers if not _owned_by(t[2], d)]
-        for fd in list(self.loop._readers):
-            if _owned_by(self.loop._readers[fd], d):
-                del self.loop._readers[fd]
         for s in list(d.bus._subs):
             try:
                 self.lc.unsubscribe(s)
@@ -109,7 +107,8 @@ class Rig:
         if d.board is not None:
             d.board.bus.shutdown()
         d.dataset.db.close()
-        self.loop.add_reader(self.lc.fileno(), lambda: self.lc.handle_timeout(0))
+        self.daq_loop = None
+        self.daq = None
 
     def _on_status(self, ch, m):
         self.status = m
@@ -119,9 +118,11 @@ class Rig:
 
     # -- running ------------------------------------------------------------
     def step(self, dt_max=0.005):
-        self.loop.run_once(0.0)
+        loops = [self.loop] + ([self.daq_loop] if self.daq_loop is not None else [])
+        for lp in loops:
+            lp.run_once(0.0)
         now = self.clock.monotonic()
-        nxt = self.loop._timers[0][0] if self.loop._timers else now + dt_max
+        nxt = min((lp._timers[0][0] for lp in loops if lp._timers), default=now + dt_max)
         self.clock.advance(max(0.0, min(nxt - now, dt_max)) or 1e-4)
 
     def run(self, seconds):
@@ -156,38 +157,11 @@ class Rig:
         return seq
 
     def close(self):
-        try:
+        if self.daq is not None:
             self.daq.shutdown()
-        except Exception:
-            pass
+            self.daq_loop.close()
         self.world.close()
         self.sim.close()
-
-
-def _owned_by(cb, daemon) -> bool:
-    """Whether a loop callback belongs to ``daemon`` (closure or bound method)."""
-    seen = set()
-    stack = [cb]
-    while stack:
-        f = stack.pop()
-        if id(f) in seen:
-            continue
-        seen.add(id(f))
-        if getattr(f, "__self__", None) in (daemon, daemon.status, daemon.runner, daemon.scanner):
-            return True
-        for cell in getattr(f, "__closure__", None) or ():
-            try:
-                v = cell.cell_contents
-            except ValueError:
-                continue
-            if v is daemon or v in (daemon.status, daemon.runner, daemon.scanner):
-                return True
-            if callable(v):
-                stack.append(v)
-        inner = getattr(f, "__func__", None)
-        if inner is not None:
-            stack.append(inner)
-    return False
 
 
 def status_text(m) -> str:
