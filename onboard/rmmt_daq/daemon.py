@@ -64,7 +64,8 @@ class Settings:
     box_retries: int = 3
     cmd_freshness_s: float = 10.0
     reconnect_s: float = 2.0
-    robot_timeout_s: float = 1.0
+    robot_timeout_s: float = 1.0      # no R<id>_STATE for this long: stop and wait
+    robot_lost_s: float = 15.0        # ... for this long: the running command fails
     pulse_lead_s: float = 1.5          # waveform queued ahead on the board (its FIFO holds 2 s)
 
 
@@ -321,7 +322,9 @@ class RmmtDaemon:
             except DioError as e:
                 self._board_failed(str(e))
         if self.motion.active and not self.robot_fresh():
-            self.motion.abort("no robot state from onboard.arcosd")
+            self.motion.hold()
+            if self.robot is None or now - self.robot.t > self.cfg.robot_lost_s:
+                self.motion.abort(f"no robot state from onboard.arcosd for {self.cfg.robot_lost_s:g} s")
         self.runner.kick()
 
     # -- outputs --------------------------------------------------------------------

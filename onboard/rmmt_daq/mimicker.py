@@ -21,7 +21,8 @@ left CW / right CCW, so one tile forward is ``(+582, -582)``, a left turn
 
 **Movements and snapping.** Each command opens a *movement* (``MOVE`` for f/b and
 the forward/back nudges, ``TURN_LEFT`` / ``TURN_RIGHT`` for l/r and the turning
-nudges). While it runs, odometry increments are converted as they come: a ``MOVE``
+nudges); between movements (after a snap, while the sensors settle and the box is
+triggered) odometry increments are not emitted. While it runs, odometry increments are converted as they come: a ``MOVE``
 emits the along-track travel on both wheels and heading wobble on the right wheel
 (either sign, so it cancels); a turn emits only the rotation, on its wheel (the
 turn manoeuvre's back-and-forth and the cart's sideways swing cannot be expressed
@@ -89,7 +90,7 @@ class CycleAccount:
         self.win_trans = 0.0
         self.win_rot = [0.0, 0.0]          # rotation cycles on the left / right wheel
         self.sent = [int(round(base_left)), int(round(base_right))]
-        self.kind = MOVE
+        self.kind = None                     # None: no movement running, increments ignored
 
     @staticmethod
     def to_cw(left_fwd, right_fwd):
@@ -147,6 +148,7 @@ class CycleAccount:
         self.base = [t[0], t[1]]
         self.win_trans = 0.0
         self.win_rot = [0.0, 0.0]
+        self.kind = None                     # the cart stands on its snapped tile
 
     def resync(self, sent_left: int, sent_right: int):
         """After a restart: what the box has counted is what was sent; keep the base."""
@@ -212,7 +214,8 @@ class _Follower:
         else:
             r = math.copysign(qmin, e)                  # reverse at the running minimum
         ps = self.p + r * dt * np.arange(1, n + 1)
-        if (r > 0 and ps[-1] >= self.target) or (r < 0 and ps[-1] <= self.target):
+        reaches = (r > 0 and self.p <= self.target <= ps[-1]) or (r < 0 and self.p >= self.target >= ps[-1])
+        if reaches:                                     # arrives in this block: stop on the target
             ps = np.minimum(ps, self.target) if r > 0 else np.maximum(ps, self.target)
             self.p, self.r = float(self.target), 0.0
             self.rest_s = 0.0
@@ -248,6 +251,8 @@ class WaveGenerator:
 
     def set_target_quarters(self, left_q: float, right_q: float):
         """Targets in quarter cycles (x4 counts); may be fractional while moving."""
+        if not (math.isfinite(left_q) and math.isfinite(right_q)):
+            raise ValueError(f"waveform target is not finite: {left_q!r}, {right_q!r}")
         self.wheels[0].target = left_q
         self.wheels[1].target = right_q
 

@@ -12,7 +12,9 @@ set-points from the robot's pose in the floor frame:
 * **spin**: turn in place to a heading with the same profile on the angle left.
 
 A goal is done when the remaining error is within tolerance and the robot has come
-to rest; it fails on a timeout or when robot states stop arriving.
+to rest; it fails on a timeout. When robot states stop arriving the robot is stopped
+and the goal waits (:meth:`MotionController.hold`); the daemon gives it up after
+``robot_lost_s``.
 """
 from __future__ import annotations
 
@@ -68,6 +70,7 @@ class Goal:
     done: bool = False
     failed: str = ""
     rest_since: float | None = None
+    held: bool = False           # robot states stopped coming: stopped, waiting for them
 
 
 class MotionController:
@@ -88,13 +91,21 @@ class MotionController:
     def straight(self, x: float, y: float, heading: float, now: float) -> Goal:
         d = math.hypot(x - self.last[0], y - self.last[1]) if self.last else 1.0
         self.goal = Goal("straight", heading, x, y, started=now,
-                         timeout_s=3.0 * self.lim.straight_time(d) + 5.0)
+                         timeout_s=3.0 * self.lim.straight_time(d) + 20.0)
         return self.goal
 
     def spin(self, heading: float, now: float) -> Goal:
         ang = wrap(heading - self.last[2]) if self.last else math.pi
-        self.goal = Goal("spin", heading, started=now, timeout_s=3.0 * self.lim.spin_time(ang) + 5.0)
+        self.goal = Goal("spin", heading, started=now, timeout_s=3.0 * self.lim.spin_time(ang) + 20.0)
         return self.goal
+
+    def hold(self):
+        """Robot states stopped arriving: stop the robot and wait (the goal goes on
+        from wherever the robot is when they come back)."""
+        g = self.goal
+        if g is not None and not g.done and not g.held:
+            g.held = True
+            self.stop()
 
     def abort(self, reason: str = "aborted"):
         if self.goal is not None and not self.goal.done:
@@ -108,6 +119,7 @@ class MotionController:
         g = self.goal
         if g is None or g.done:
             return
+        g.held = False
         lim = self.lim
         if now - g.started > g.timeout_s:
             self.abort(f"{g.kind} not done after {g.timeout_s:.0f} s")

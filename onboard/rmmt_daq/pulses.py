@@ -28,7 +28,7 @@ class TargetTrack:
     repeat), so a change ramps over the interval between two odometry updates, never
     over a long idle time."""
 
-    def __init__(self, value=(0.0, 0.0), t: float = -math.inf):
+    def __init__(self, value=(0.0, 0.0), t: float = 0.0):
         self.t = collections.deque([t])
         self.v = collections.deque([tuple(value)])
 
@@ -52,7 +52,7 @@ class TargetTrack:
             return self.v[0]
         i = bisect.bisect_right(t, q)          # t[i-1] <= q < t[i]
         a, b = t[i - 1], t[i]
-        f = (q - a) / (b - a)
+        f = (q - a) / (b - a) if b > a else 1.0
         va, vb = self.v[i - 1], self.v[i]
         return (va[0] + f * (vb[0] - va[0]), va[1] + f * (vb[1] - va[1]))
 
@@ -86,13 +86,14 @@ class PulseOutput:
         self.limits = lim
         self.account = CycleAccount()
         self.gen = WaveGenerator(lim)
-        self.track = TargetTrack()
+        self.track = TargetTrack((0.0, 0.0), 0.0)
         self.block_s = WaveGenerator.BLOCK_STEPS * lim.step_s
         self.t_next = None              # board time of the next block (None: no stream)
         self.stream_end_t = None        # board time the last stream finishes playing
         self._played = collections.deque()
         self.played = (0.0, 0.0)        # cycles (CW) played out by now
         self.late = 0                   # the board had run dry when the next block was made
+        self.started = False            # nothing is generated before start() knows the lines
 
     def start(self, counts_cw, base_fwd=None, now: float = 0.0):
         """Begin from the box's live x4 counts (what the lines have produced so far);
@@ -110,14 +111,17 @@ class PulseOutput:
             self.account = CycleAccount(*base_fwd)
             self.account.kind = kind
             self.account.resync(int(round(sent_fwd[0])), int(round(sent_fwd[1])))
-        self.track = TargetTrack((float(lq), float(rq)))
+        self.track = TargetTrack((float(lq), float(rq)), now)
         self.played = (lq / 4.0, rq / 4.0)
+        self.started = True
         self._push(now)
 
     def begin(self, kind: str):
         self.account.begin(kind)
 
     def feed(self, ds_mm: float, dtheta: float, now: float):
+        if not self.started:
+            return
         self.account.feed(ds_mm, dtheta)
         self._push(now)
 
@@ -138,12 +142,14 @@ class PulseOutput:
         """Generate and send what the board should hold by ``now + lead_s``."""
         while self._played and self._played[0][0] <= now:
             self.played = self._played.popleft()[1]
+        if not self.started:
+            return
         if self.t_next is None:
             if not self._busy():
                 return
             here = tuple(w.p for w in self.gen.wheels)
             leave = self.track.departs(here)
-            begin = now if leave is None or not math.isfinite(leave) else leave + self.delay_s
+            begin = now if leave is None else leave + self.delay_s
             if begin > now + self.lead_s:
                 return                             # not yet: the board would hold too long
             # the board plays from the moment the first frame arrives (or after the stream

@@ -43,6 +43,7 @@ class WheelDecoder:
     max_phase_error_deg: float = 0.0
     phase_errors: list = field(default_factory=list)   # per running cycle (kept if keep_phases)
     keep_phases: bool = False
+    illegal_at: list = field(default_factory=list)      # times of the first illegal transitions
     _hist: tuple = field(default_factory=lambda: (np.zeros(0), np.zeros(0, np.int64),
                                                   np.zeros(0, bool)))   # edges from the last A rise
 
@@ -57,7 +58,10 @@ class WheelDecoder:
             return
         steps = _STEP[(prev[changed] << 2) | ab[changed]]
         bad = steps == ILLEGAL
-        self.illegal += int(bad.sum())
+        if bad.any():
+            self.illegal += int(bad.sum())
+            if len(self.illegal_at) < 20:
+                self.illegal_at += [round(float(v), 4) for v in t[changed][bad][:20]]
         legal = ~bad
         self.count += int(steps[legal].sum())
         self.edges += int(legal.sum())
@@ -121,7 +125,7 @@ class QuadratureDecoder:
         return self.left.count, self.right.count
 
     def stats(self) -> dict:
-        return {w: {"count": d.count, "edges": d.edges, "illegal": d.illegal,
+        return {w: {"count": d.count, "edges": d.edges, "illegal": d.illegal, "illegal_at": d.illegal_at,
                     "cycles_measured": d.cycles_measured, "cycles_stopped": d.cycles_stopped,
                     "cycles_reversed": d.cycles_reversed,
                     "max_phase_error_deg": round(d.max_phase_error_deg, 3)}

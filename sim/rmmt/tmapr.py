@@ -48,6 +48,7 @@ class TmaprModel:
     def snap(self) -> tuple[int, int, int]:
         """Tile and heading at a stop; the model continues from the snapped pose."""
         tx, ty = math.floor(self.x / TILE_MM), math.floor(self.y / TILE_MM)
+
         h = int(round(math.degrees(self.th) / 90.0)) % 4 * 90
         self.x, self.y, self.th = (tx + 0.5) * TILE_MM, (ty + 0.5) * TILE_MM, math.radians(h)
         return tx, ty, h

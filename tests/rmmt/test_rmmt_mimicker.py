@@ -89,6 +89,7 @@ def test_carry_over_never_accumulates(increments, kind):
 def test_rounding_each_increment_would_drift_but_the_account_does_not():
     """10 000 increments of 0.3 cycles: per-increment rounding sends 0, the account 3000."""
     acc = M.CycleAccount()
+    acc.begin(M.MOVE)
     for _ in range(10_000):
         acc.feed(0.3 / M.K_CYCLES_PER_MM, 0.0)
         acc.due()
@@ -185,3 +186,25 @@ def test_ibm_software_view_follows_table_5_1_moves():
         counts = counts + 4 * np.array([dl, dr]) - (4 * np.array([dl, dr]) // 10) * 9
         tm.update(tuple(counts))
         assert tm.snap() == want
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(-3000, 3000), min_size=2, max_size=12), st.integers(1, 40))
+def test_a_moving_target_that_turns_back_never_makes_the_lines_jump(targets, blocks_between):
+    """Targets that change while the wheel runs (also behind it): every line change is
+    one Gray step, and the wheel ends on the last target."""
+    g = M.WaveGenerator()
+    words = []
+    for q in targets:
+        g.set_target_quarters(float(q), float(-q) / 2)
+        words.append(g.next_blocks(blocks_between))
+    g.set_target_quarters(float(targets[-1]), float(-targets[-1] // 2))
+    while not g.idle:
+        words.append(g.next_blocks(5))
+    w = np.concatenate(words)
+    d = np.concatenate(([0], w))
+    ch = d[1:] ^ d[:-1]
+    assert np.all(((ch & 3) != 3) & (((ch >> 2) & 3) != 3))
+    dec = QuadratureDecoder()
+    dec.feed(w, STEP * np.arange(len(w)))
+    assert dec.counts == (targets[-1], -targets[-1] // 2)

@@ -1,0 +1,113 @@
+"""The real processes: sim.arcos, sim.rmmt, onboard.arcosd and onboard.rmmt_daq on one
+scaled clock, the data board through python-can's slcan driver on a pty. The
+acquisition daemon is killed with SIGKILL at 20 random moments of a scan; the scan
+resumes each time and loses or repeats nothing."""
+from __future__ import annotations
+
+import json
+import random
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from mrobot_common import layout as L
+from mrobot_common.lcmbus import Bus, open_lcm
+from mrobot_common.simtime import ScaledClock
+from onboard.rmmt_daq.commands import C
+from onboard.rmmt_daq.send import CommandFailed, Operator
+from sim.rmmt.procs import Stack
+from sim.rmmt.script import serpentine
+
+REPO = Path(__file__).resolve().parents[2]
+LAB = REPO / "layouts" / "lab.layout"
+
+
+def _operator(stack):
+    env = stack.env
+    clock = ScaledClock(float(env["MROBOT_TIME_SCALE"]), float(env["MROBOT_TIME_ANCHOR"]))
+    return Operator(Bus(open_lcm(None), clock.monotonic, clock.utime), 0, clock, "test@proc",
+                    timeout_s=300.0, retry_errors=5), clock
+
+
+def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path, udpm_url):
+    lay = L.load(LAB)
+    cmds, tiles = serpentine(lay, (2, 2, 0), 8, 2, first_turn="left")
+    stack = Stack(tmp_path, lay, LAB, (2, 2, 0), scale=8.0, seed=3)
+    rnd = random.Random(20)
+    result = {}
+    try:
+        stack.start_all()
+        op, clock = _operator(stack)
+
+        def scan():
+            try:
+                op.wait_status(600.0)
+                op.run(C.CMD_START, argument="crash")
+                for code, fields in cmds:
+                    op.run(code, **fields)
+                result["ok"] = True
+            except (CommandFailed, Exception) as e:                 # reported below
+                result["error"] = repr(e)
+
+        th = threading.Thread(target=scan, daemon=True)
+        th.start()
+        kills = 0
+        while kills < 20 and th.is_alive():
+            st = op.status
+            if st is None or not st.ready or not stack.children["rmmt_daq"].alive():
+                time.sleep(0.05)
+                continue
+            time.sleep(rnd.uniform(0.1, 1.2))                       # a random moment of the scan
+            if not th.is_alive():
+                break
+            stack.children["rmmt_daq"].kill9()
+            kills += 1
+            op.status = None                                        # wait for the new daemon
+            time.sleep(rnd.uniform(0.0, 0.3))
+            stack.start_daq()
+        th.join(400)
+        assert not th.is_alive(), "scan did not finish"
+    finally:
+        codes = stack.stop_all()
+    assert result.get("ok"), result.get("error")
+    assert kills == 20, f"only {kills} kills before the scan ended"
+    assert codes["rmmt_daq"] == 0
+    db = sqlite3.connect(stack.dataset)
+    assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    rows = db.execute("SELECT box_scan, tile_x, tile_y, heading_deg, counts_left, counts_right, "
+                      "generated_left, generated_right FROM samples ORDER BY id").fetchall()
+    assert [(x, y) for _, x, y, *_ in rows] == tiles                # every tile once, in order
+    per = db.execute("SELECT COUNT(*) FROM readings GROUP BY sample_id").fetchall()
+    assert set(per) == {(72,)}
+    reports = {r["scan"]: r for r in map(json.loads, (tmp_path / "sim_report.jsonl").read_text().splitlines())}
+    for box_scan, x, y, h, cl, cr, gl, gr in rows:
+        rep = reports[box_scan]
+        assert tuple(rep["tmapr_tile"]) == (x, y) and rep["tmapr_heading_deg"] == h
+        assert rep["true_tile"] == [x, y]
+        assert (cl, cr) == tuple(rep["counts"]) == (gl, gr)
+    summary = json.loads((tmp_path / "sim_summary.json").read_text())
+    assert summary["decoder"]["left"]["illegal"] == summary["decoder"]["right"]["illegal"] == 0
+    assert op.resumes >= 1 and stack.daq_starts == 21
+    res = subprocess.run([sys.executable, "-m", "onboard.rmmt_daq", "info", str(stack.dataset), "--json"],
+                         capture_output=True, text=True, env=stack.env)
+    info = json.loads(res.stdout)
+    assert info["samples"] == len(tiles) and info["pending"] is None and info["integrity"] == "ok"
+
+
+def test_demo_writes_the_dataset_and_its_csv(tmp_path, udpm_url, py_env):
+    out = tmp_path / "demo"
+    res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--tiles", "10", "--lane-length", "5",
+                          "--layout", str(LAB), "--out", str(out), "--time-scale", "10"],
+                         capture_output=True, text=True, env=py_env, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["samples"] == s["distinct_tiles"] == 10 and s["box_tile_agrees"] == 10
+    assert s["integrity"] == "ok" and s["illegal_transitions"] == 0
+    assert s["invalid_readings"] >= 10                    # sensor 13 is dead on every tile
+    lines = (out / "scan.csv").read_text().splitlines()
+    assert len(lines) == 1 + 10 * 72
+    assert lines[0].startswith("tile_x,tile_y,heading_deg,level,row,col,temperature_c,utime,"
+                               "cycles_left,cycles_right")
