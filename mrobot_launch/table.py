@@ -114,6 +114,14 @@ DAEMONS: dict[str, DaemonSpec] = {d.name: d for d in [
                doc="lcm-logger recording every logged channel to LOG_DIR/run.lcmlog"),
     DaemonSpec("sim_arcos", "sim", _sim_arcos, restart="always",
                doc="ARCOS firmware simulator for every robot of the team, ground truth"),
+    DaemonSpec("rmmt_daq", "robot",
+               lambda c: _py("onboard.rmmt_daq", "--robot-id", c.robot.id, "--box", _link(c, "mmt"),
+                             "--dio", _link(c, "dio"),
+                             "--dataset", c.log_dir / f"rmmt-robot{c.robot.id}.sqlite"),
+               restart="always",
+               doc="thermal scanner: interface box (links.mmt), data board (links.dio), tile "
+                   "dataset LOG_DIR/rmmt-robot<id>.sqlite; layout and start tile through "
+                   "[daemon.rmmt_daq] args"),
     DaemonSpec("sim_camera", "robot", lambda c: _py("sim.camera", "publish", "--robot-id", c.robot.id),
                doc="simulated onboard camera: renders the robot's view from ground truth "
                    "(list it in a simulated robot's daemons instead of camerad)"),

@@ -26,11 +26,11 @@ INSTALL_HINT = ("the nidaq data-board back end needs NI's 'nidaqmx' Python packa
 
 def _import_nidaqmx():
     try:
-        import nidaqmx  # noqa: F401
-        from nidaqmx.constants import LineGrouping  # noqa: F401
+        import nidaqmx
+        from nidaqmx.constants import LineGrouping
     except ImportError as e:
         raise DioError(f"{INSTALL_HINT} ({e})") from None
-    return nidaqmx
+    return nidaqmx, LineGrouping
 
 
 class NiDaqBoard(DioBoard):
@@ -38,8 +38,7 @@ class NiDaqBoard(DioBoard):
 
     def __init__(self, device: str, url: str = "", clock=None, trigger_line="4", step_us="2000"):
         super().__init__()
-        nidaqmx = _import_nidaqmx()
-        from nidaqmx.constants import LineGrouping
+        nidaqmx, LineGrouping = _import_nidaqmx()
         self.url = url
         self.step_s = float(step_us) * 1e-6
         self.fifo_size = 1 << 16

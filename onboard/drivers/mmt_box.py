@@ -20,7 +20,7 @@ import re
 import select
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 N_CHANNELS = 72
 FIRST_CHANNEL = 101

@@ -1,14 +1,15 @@
-"""Thermal-scanner (RMMT, thesis Ch. 5) data acquisition: reserved, not built yet.
+"""The robotic thermal scanner's onboard half (RMMT, thesis Ch. 5).
 
-This package is where the onboard side of the robotic thermal scanner goes: the
-MMT interface-box link, the data-acquisition trigger pulse, the tile-by-tile
-acquisition loop and the encoder-pulse mimicker of Table 5.1 (582 quadrature
-cycles per tile, 810 for a 90-degree turn on one wheel).
+``python -m onboard.rmmt_daq`` is the acquisition daemon: it drives the cart tile by
+tile through ``onboard.arcosd``, mimics the cart's encoder pulses (Table 5.1) on the
+data board, triggers the MMT interface box and registers the 72 temperatures of each
+tile in a durable dataset. Subcommands ``export``, ``send`` and ``info``.
 
-What exists today is only the message layer it will speak: the types
-``daq_status_t``, ``tile_sample_t`` (72 temperatures, tile, heading) and
-``encoder_pulse_t`` in ``lcmtypes/``, and the channels ``R{id}_DAQ_STATUS``,
-``R{id}_TILE_SAMPLE`` and ``R{id}_ENCODER_PULSES`` in ``mrobot_common.channels``,
-whose owner is this package. There is no daemon here yet, so nothing in the
-launcher's table starts one.
+Modules: ``daemon`` (links, LCM, command line), ``scanner`` (the two modes, one command
+at a time), ``motion`` (straight runs and spins on odometry), ``mimicker`` and
+``pulses`` (cycles and the waveform), ``floor`` (tiles, anchor, the cart's offset),
+``commands`` (operator commands and their acceptance), ``dataset`` (SQLite),
+``status``, ``tasks`` (generator tasks on the select loop), ``export``, ``send``.
+Drivers: ``onboard.drivers.mmt_box``, ``onboard.drivers.dio_board`` (+ ``dio_can``,
+``dio_nidaq``). See docs/rmmt.md.
 """

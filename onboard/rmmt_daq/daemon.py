@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import sys
 from dataclasses import dataclass
 
 import lcmtypes
@@ -110,7 +109,6 @@ class RmmtDaemon:
         ch = lambda key: channels.channel(key, self.robot_id)  # noqa: E731
         self.ch = {k: ch(k) for k in ("STATE", "RMMT_CMD", "MOTION_CMD", "TILE_SAMPLE", "RMMT_STATUS",
                                        "DAQ_STATUS", "RMMT_LINK", "QUAD_CYCLES")}
-        self.fatal = None
 
     # -- lifecycle ------------------------------------------------------------
     def start(self):
@@ -500,8 +498,6 @@ def main(argv=None) -> int:
         finally:
             d.shutdown()
             d.loop.close()
-        if d.fatal is not None:
-            raise d.fatal
         return 0
 
     return run_main(body)

@@ -300,6 +300,7 @@ class Scanner:
             self.complete(msg.seq)
             self.state = S.STATE_PAUSED if self.paused else S.STATE_READY
             self._next()
+            self.d.status.publish_status()            # an operator waits for this
             return
         if isinstance(exc, Cancelled):
             return

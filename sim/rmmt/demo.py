@@ -17,6 +17,7 @@ import json
 import math
 import os
 import sqlite3
+import statistics
 import subprocess
 import sys
 import time
@@ -30,17 +31,12 @@ from mrobot_common.simtime import ScaledClock
 from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.procs import REPO, Stack
-from sim.rmmt.script import serpentine
+from sim.rmmt.script import lane_intervals, move_floor_s, serpentine
 
 DEFAULT_LAYOUT = REPO / "layouts" / "southbury.layout"
 # PatrolBot working limits of the firmware simulator (sim/arcos/models.py)
 ROBOT_ACCEL_MPS2 = 0.3
 ROBOT_VMAX_MPS = 1.5
-
-
-def move_floor_s(d_m: float = 0.6096, a: float = ROBOT_ACCEL_MPS2, vmax: float = ROBOT_VMAX_MPS) -> float:
-    """Fastest time for a run of d metres from rest to rest at the robot's limits."""
-    return 2 * math.sqrt(d_m / a) if d_m < vmax * vmax / a else d_m / vmax + vmax / a
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -122,17 +118,23 @@ def report(out, stack, lay, tiles, sim_s, wall_s, codes, op) -> int:
     db = sqlite3.connect(stack.dataset)
     reg = db.execute("SELECT box_scan, tile_x, tile_y, heading_deg, settle_s, n_valid FROM samples "
                      "ORDER BY id").fetchall()
+    times = [(u / 1e6, (x, y, h)) for u, x, y, h in
+             db.execute("SELECT utime, tile_x, tile_y, heading_deg FROM samples ORDER BY id")]
+    lane, turn = lane_intervals(times)
+    per_tile = statistics.median(lane) if lane else float("nan")
     reports = {r["scan"]: r for r in map(json.loads, (out / "sim_report.jsonl").read_text().splitlines())}
     agree = sum(1 for s in reg if s[0] in reports and tuple(reports[s[0]]["tmapr_tile"]) == (s[1], s[2])
                 and reports[s[0]]["tmapr_heading_deg"] == s[3])
     truth = sum(1 for s in reg if s[0] in reports and reports[s[0]]["true_tile"] == [s[1], s[2]])
     sim = json.loads((out / "sim_summary.json").read_text())
-    floor = 3.0 + 2.0 + move_floor_s()
+    floor = 3.0 + 2.0 + move_floor_s(0.6096, ROBOT_ACCEL_MPS2, ROBOT_ACCEL_MPS2, ROBOT_VMAX_MPS)
     summary = {
         "layout": lay.name, "tiles_planned": len(tiles), "samples": len(reg),
         "distinct_tiles": len({(s[1], s[2]) for s in reg}), "simulated_s": round(sim_s, 1),
-        "wall_s": round(wall_s, 1), "sim_s_per_tile": round(sim_s / max(1, len(reg)), 2),
-        "floor_s_per_tile": round(floor, 2), "ratio_to_floor": round(sim_s / max(1, len(reg)) / floor, 3),
+        "wall_s": round(wall_s, 1), "sim_s_per_tile_whole_scan": round(sim_s / max(1, len(reg)), 2),
+        "sim_s_per_tile_along_lanes": round(per_tile, 2),
+        "sim_s_per_u_turn_tile": round(statistics.median(turn), 2) if turn else None,
+        "floor_s_per_tile": round(floor, 2), "ratio_to_floor": round(per_tile / floor, 3),
         "box_tile_agrees": agree, "true_tile_agrees": truth,
         "invalid_readings": int(db.execute("SELECT COUNT(*) FROM readings WHERE status != 'ok'").fetchone()[0]),
         "phase_error_max_deg": max(sim["decoder"]["left"]["max_phase_error_deg"],

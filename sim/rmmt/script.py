@@ -8,8 +8,9 @@ see docs/rmmt.md.)
 """
 from __future__ import annotations
 
-import lcmtypes
+import math
 
+import lcmtypes
 from mrobot_common import layout as L
 
 C = lcmtypes.rmmt_cmd_t
@@ -49,3 +50,20 @@ def serpentine(layout: L.Layout, start, length: int, lanes: int, first_turn: str
         raise ValueError(f"the serpentine crosses tiles that are not free: "
                          f"{', '.join(L.tile_name(*t) if min(t) >= 0 else str(t) for t in bad[:5])}")
     return cmds, tiles
+
+
+def move_floor_s(d_m: float, accel: float, decel: float, vmax: float) -> float:
+    """Fastest rest-to-rest run of d metres with these limits (triangle or trapezoid)."""
+    v_peak = math.sqrt(2 * d_m * accel * decel / (accel + decel))
+    if v_peak <= vmax:
+        return v_peak / accel + v_peak / decel
+    return vmax / accel + vmax / decel + (d_m - vmax ** 2 / (2 * accel) - vmax ** 2 / (2 * decel)) / vmax
+
+
+def lane_intervals(samples):
+    """Seconds between consecutive samples ``[(t, (x, y, heading))]``: along a lane (same
+    heading) and across a U-turn."""
+    lane, turn = [], []
+    for (t0, (_, _, h0)), (t1, (_, _, h1)) in zip(samples, samples[1:]):
+        (lane if h0 == h1 else turn).append(t1 - t0)
+    return lane, turn

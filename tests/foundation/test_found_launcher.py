@@ -261,7 +261,11 @@ def test_every_table_row_builds_a_command_its_module_accepts(tmp_path, py_env):
         [[robot]]
         id = 0
         model = "p3dx-sh"
-        links = { arcos = "socket://127.0.0.1:8101", camera = "/dev/video0" }
+        [robot.links]
+        arcos = "socket://127.0.0.1:8101"
+        camera = "/dev/video0"
+        mmt = "/dev/ttyUSB1"
+        dio = "slcan:/dev/ttyACM0"
     """)
     team = team_mod.load(path, known_daemons=DAEMONS)
     for spec in DAEMONS.values():
