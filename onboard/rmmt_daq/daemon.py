@@ -320,6 +320,8 @@ class RmmtDaemon:
             except DioError as e:
                 self._board_failed(str(e))
         if self.motion.active and not self.robot_fresh():
+            if self.motion.goal is not None and not self.motion.goal.held:
+                log.info("no robot state for %.1f s: holding the robot", now - self.robot.t)
             self.motion.hold()
             if self.robot is None or now - self.robot.t > self.cfg.robot_lost_s:
                 self.motion.abort(f"no robot state from onboard.arcosd for {self.cfg.robot_lost_s:g} s")

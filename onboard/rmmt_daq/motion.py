@@ -83,6 +83,7 @@ class MotionController:
         self.goal: Goal | None = None
         self.last = None                 # (x, y, th, v, w) floor frame
         self.sent = 0
+        self.holds = 0                   # goals stopped because robot states stopped coming
 
     @property
     def active(self) -> bool:
@@ -105,6 +106,7 @@ class MotionController:
         g = self.goal
         if g is not None and not g.done and not g.held:
             g.held = True
+            self.holds += 1
             self.stop()
 
     def abort(self, reason: str = "aborted"):

@@ -142,6 +142,9 @@ def report(out, stack, lay, tiles, sim_s, wall_s, codes, op) -> int:
         "illegal_transitions": sim["decoder"]["left"]["illegal"] + sim["decoder"]["right"]["illegal"],
         "board_underruns": sim["underruns"], "box_replies_garbled": sim["garbled"],
         "operator_resumes": op.resumes, "exit_codes": codes,
+        "daemon_box_retries": op.status.box_retries if op.status else None,
+        "daemon_box_replies_bad": op.status.box_replies_bad if op.status else None,
+        "daemon_errors": op.status.errors if op.status else None,
         "integrity": db.execute("PRAGMA integrity_check").fetchone()[0],
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
