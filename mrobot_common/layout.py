@@ -181,6 +181,20 @@ class Layout:
                 out.append((x + dx, y + dy))
         return out
 
+    def free_array(self):
+        """``numpy`` bool array [rows, cols] of free tiles, row 0 = the first grid line
+        (the far side, largest y): the picture as written (see :meth:`row_col`)."""
+        import numpy as np
+        return np.array([[CHARS[c] in FREE_KINDS for c in row] for row in self.rows], dtype=bool)
+
+    def row_col(self, x: int, y: int) -> tuple[int, int]:
+        """Tile (x, y) as (row, col) of the picture (row 0 on top); headings agree:
+        0 = +x = +col, 90 = +y = up the page (-row)."""
+        return self.ny - 1 - y, x
+
+    def xy(self, row: int, col: int) -> tuple[int, int]:
+        return col, self.ny - 1 - row
+
     # -- racks -------------------------------------------------------------
     def racks(self) -> list[Rack]:
         out = []

@@ -20,6 +20,7 @@ from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import (EXIT_CODES_HELP, ConfigError, LinkError, Loop, run_main,
                                   setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.robot_pose import robot_pose
 from mrobot_common.simtime import add_time_args, clock_from_args
 from onboard.drivers import dio_board
 from onboard.drivers.dio_board import DioError
@@ -102,6 +103,7 @@ class RmmtDaemon:
         self.status = StatusPublisher(self)
         self.robot: Robot | None = None
         self._prev_odo = None
+        self.states_without_pose = 0
         self.ready = False
         self._startup = None
         self._journal_state = self.dataset.state()
@@ -148,14 +150,16 @@ class RmmtDaemon:
         self.runner.kick()
 
     def _on_state(self, ch, m):
-        if not all(math.isfinite(v) for v in (m.x_m, m.y_m, m.theta_rad)):
+        pose = robot_pose(m)                    # the pose the message says is the robot's
+        if pose is None:
+            self.states_without_pose += 1
             return
         now = self.clock.monotonic()
-        cur = (m.x_m, m.y_m, m.theta_rad)
+        cur = pose[:3]
         if self._prev_odo is not None and self.pulses is not None:
             self.pulses.feed(*odometry_increment(self._prev_odo, cur), now)
         self._prev_odo = cur
-        self.robot = Robot(m.x_m, m.y_m, m.theta_rad, m.v_mps, m.omega_radps, m.seq, now)
+        self.robot = Robot(*cur, m.v_mps, m.omega_radps, m.seq, now)
         if self.ready:
             p = self.scanner.robot_floor()
             if p is not None:

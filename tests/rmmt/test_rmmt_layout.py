@@ -57,6 +57,16 @@ def test_lab_room_and_the_api():
     assert d["rows"] == list(lay.rows) and len(d["racks"]) == 12
 
 
+def test_picture_coordinates_for_grid_users():
+    lay = L.parse(GOOD, "t.layout")
+    free = lay.free_array()
+    assert free.shape == (lay.ny, lay.nx) and free.sum() == len(lay.free_tiles())
+    for x, y in lay.tiles():
+        r, c = lay.row_col(x, y)
+        assert free[r, c] == lay.is_free(x, y) and lay.xy(r, c) == (x, y)
+    assert lay.row_col(2, 2) == (2, 2) and lay.rows[2][2] == "^"
+
+
 def test_coordinates_count_rows_from_the_bottom():
     lay = L.parse(GOOD, "t.layout")
     assert (lay.nx, lay.ny) == (5, 5)
