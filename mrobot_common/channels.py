@@ -69,6 +69,8 @@ _TABLE = [
             "saved calibration re-applied on connect: values, file, read-back state"),
     Channel("R{id}_MOTOR_ENABLE", "motor_enable_t", 0.0, True, "host",
             "motor power on/off, optionally with the empty standing command (Ch. 2.6)"),
+    Channel("R{id}_ARCOS_AUTH", "auth_status_t", 1.0, True, "onboard.arcosd",
+            "command authentication counters of arcosd (accepted, forged, replayed, ...)"),
     # per robot, camera and localisation
     Channel("R{id}_CAMERA_FRAME", "camera_frame_t", 10.0, False, "onboard.camerad",
             "compressed camera frame (not logged by default: large)"),
@@ -99,6 +101,8 @@ _TABLE = [
             "RMMT links: interface box (link_name mmt) and data board (dio)"),
     Channel("R{id}_QUAD_CYCLES", "quad_cycles_t", 10.0, True, "onboard.rmmt_daq",
             "pulse mimicker: signed quadrature cycles per cart wheel (Table 5.1)"),
+    Channel("R{id}_DAQ_AUTH", "auth_status_t", 1.0, True, "onboard.rmmt_daq",
+            "command authentication counters of the acquisition daemon"),
     # global
     Channel("SIM_GROUND_TRUTH", "sim_ground_truth_t", 10.0, True, "sim",
             "true poses of every simulated robot"),

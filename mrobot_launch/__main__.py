@@ -5,15 +5,19 @@ import argparse
 import json
 import logging
 import os
+import secrets
 import sys
 from pathlib import Path
 
-from mrobot_common import lcmbus
+from mrobot_common import auth, cliargs, lcmbus
 from mrobot_common.daemon import (EXIT_CODES_HELP, EXIT_OK, EXIT_USAGE, Clock, ConfigError, Loop,
                            run_main, setup_logging)
 from mrobot_launch import team as team_mod
 from mrobot_launch.supervisor import ProcSpec, Supervisor
 from mrobot_launch.table import DAEMONS, Ctx, build_argv
+from sim import isolate
+
+EPHEMERAL_KEY = "ephemeral.key"
 
 log = logging.getLogger("launch")
 
@@ -33,24 +37,78 @@ def build_parser() -> argparse.ArgumentParser:
     lcmbus.add_lcm_args(p)
     p.add_argument("--log-dir", type=Path, default=None,
                    help="where run.lcmlog and each process's output go (default: team.log_dir)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop everything after S seconds (default: run until signalled)")
-    p.add_argument("--grace", type=float, default=5.0, metavar="S",
+    p.add_argument("--duration", type=cliargs.positive_float, default=None, metavar="S",
+                   help="stop everything after S > 0 seconds (default: run until signalled)")
+    p.add_argument("--grace", type=cliargs.nonneg_float, default=5.0, metavar="S",
                    help="seconds between SIGINT and SIGKILL on shutdown (default %(default)s)")
-    p.add_argument("--backoff-max", type=float, default=30.0, metavar="S",
-                   help="longest restart back-off (default %(default)s)")
+    p.add_argument("--backoff-max", type=BACKOFF_MAX, default=30.0, metavar="S",
+                   help="longest restart back-off, >= 0.5 (the first back-off; "
+                        "default %(default)s)")
     p.add_argument("--only", default=None, metavar="NAMES",
-                   help="comma-separated daemon names to start (default: all listed)")
+                   help="comma-separated daemon or process names to start (default: all "
+                        "listed); a name the team file does not list is an error")
+    p.add_argument("--key-file", default=None, metavar="FILE",
+                   help="command-signing key file for this host's daemons (default: "
+                        f"${auth.ENV_KEY_FILE}, else the team file's [auth] key_file)")
+    p.add_argument("--insecure", action="store_true",
+                   help="run without command authentication (unsigned commands accepted); "
+                        "unsafe next to real robots, announced loudly")
     p.add_argument("--dry-run", action="store_true", help="print the process table as JSON and exit")
     p.add_argument("-v", "--verbose", action="count", default=1)
     return p
 
 
+BACKOFF_MAX = cliargs.float_range(0.5)
+
+
+def auth_args(team: team_mod.Team, spec, robot, name: str, log_dir: Path, host: str,
+              key_file: str | None = None, insecure: bool = False) -> list[str]:
+    """--key-file / --insecure / --auth-state for a daemon that signs or verifies commands."""
+    if not spec.auth:
+        return []
+    a = team.auth
+    insecure = insecure or a.insecure
+    if key_file is None and a.ephemeral:
+        if host != "all":
+            raise ConfigError(f"{team.path}: auth.ephemeral: a fresh key per start works only "
+                              f"when one launcher runs the whole team (--host all, simulation)")
+        key_file = str(log_dir / EPHEMERAL_KEY)
+    key_file = key_file or a.key_file_for(robot)
+    if key_file is None and not insecure:
+        where = f"robot {robot.id}" if robot is not None else "the base station"
+        verb = "signs" if spec.auth == "sign" else "verifies"
+        raise ConfigError(
+            f"{team.path}: {spec.name} on {where} {verb} commands but no key file is given: "
+            f"set [auth] key_file (or {'[[robot]]' if robot is not None else '[base]'} key_file, "
+            f"or --key-file), [auth] ephemeral = true in a simulation, or choose unsigned "
+            f"operation explicitly with [auth] insecure = true / --insecure")
+    out = ["--key-file", key_file] if key_file else []
+    if insecure:
+        out.append("--insecure")
+    if spec.auth == "verify":
+        out += ["--auth-state", str(log_dir / f"{name.replace('@', '_')}.auth.json")]
+    return out
+
+
+def check_only(team: team_mod.Team, only: set[str] | None) -> None:
+    if not only:
+        return
+    known = set(team.sim_daemons) | set(team.base_daemons) | {p.name for p in team.processes}
+    for r in team.robots:
+        known |= set(r.daemons)
+    unknown = sorted(only - known)
+    if unknown:
+        raise ConfigError(f"--only: {', '.join(map(repr, unknown))} not in {team.path} "
+                          f"(it lists: {', '.join(sorted(known)) or 'nothing'})")
+
+
 def plan(team: team_mod.Team, host: str, lcm_url: str, log_dir: Path,
-         only: set[str] | None = None) -> list[ProcSpec]:
+         only: set[str] | None = None, key_file: str | None = None,
+         insecure: bool = False) -> list[ProcSpec]:
     """The processes this host runs, in start order: sim, robots, base."""
     if host not in ("all", "base", "sim") and not host.startswith("robot:"):
         raise ConfigError(f"--host must be all, base, sim or robot:ID, got {host!r}")
+    check_only(team, only)
     want_robot = None
     if host.startswith("robot:"):
         try:
@@ -76,8 +134,9 @@ def plan(team: team_mod.Team, host: str, lcm_url: str, log_dir: Path,
         if spec.where != "robot" and robot is not None:
             raise ConfigError(f"{team.path}: robot {robot.id}: daemon {dname} runs on the {spec.where}")
         ov = team.overrides.get(dname, team_mod.DaemonOverride())
-        ctx = Ctx(team, robot, lcm_url, log_dir)
         name = f"{dname}@r{robot.id}" if robot is not None else dname
+        ctx = Ctx(team, robot, lcm_url, log_dir,
+                  auth_args(team, spec, robot, name, log_dir, host, key_file, insecure))
         specs.append(ProcSpec(name=name, argv=build_argv(spec, ctx, ov.args),
                               restart=ov.restart or spec.restart, env=ov.env,
                               start_delay_s=ov.start_delay_s,
@@ -92,14 +151,40 @@ def plan(team: team_mod.Team, host: str, lcm_url: str, log_dir: Path,
     return specs
 
 
+def prepare_keys(team: team_mod.Team, specs: list[ProcSpec], log_dir: Path, insecure: bool):
+    """Make the ephemeral key of a simulation, check every key file this host's daemons
+    use (a bad one is one clear error here, not a restart loop), and announce the mode."""
+    files = sorted({s.argv[s.argv.index("--key-file") + 1] for s in specs if "--key-file" in s.argv})
+    for f in files:
+        if team.auth.ephemeral and Path(f) == log_dir / EPHEMERAL_KEY:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            auth.write_keyring(f, auth.Keyring(Path(f), {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
+        auth.load_keyring(f)
+    if any("--insecure" in s.argv for s in specs):
+        print("launch: " + "!" * 72 + "\nlaunch: " + auth.INSECURE_BANNER.format(
+            why="--insecure / [auth] insecure") + "\nlaunch: " + "!" * 72,
+            file=sys.stderr, flush=True)
+    elif files:
+        print(f"launch: commands signed and verified with {', '.join(files)}"
+              + (" (fresh key for this run)" if team.auth.ephemeral else ""),
+              file=sys.stderr, flush=True)
+
+
 def run(args, clock: Clock | None = None) -> int:
     setup_logging(args.verbose, "launch")
     team = team_mod.load(args.team, known_daemons=DAEMONS)
     # arguments, then environment, then the team file
-    lcm_url = args.lcm_url or os.environ.get("LCM_DEFAULT_URL") or team.lcm_url or lcmbus.TEAM_URL
+    lcm_url = args.lcm_url or os.environ.get("LCM_DEFAULT_URL") or team.lcm_url
+    if team.sim_daemons or "sim" in team.raw:   # simulated robots never reach real ones
+        lcm_url, note = isolate.sim_lcm_url(lcm_url, team.path)
+        print(f"launch: {note}", file=sys.stderr, flush=True)
+    lcm_url = lcm_url or lcmbus.TEAM_URL
     log_dir = args.log_dir or team.log_dir
-    only = set(args.only.split(",")) if args.only else None
-    specs = plan(team, args.host, lcm_url, log_dir, only)
+    only = {n.strip() for n in args.only.split(",") if n.strip()} if args.only else None
+    if args.only is not None and not only:
+        raise ConfigError("--only: no names given")
+    key_file = args.key_file or os.environ.get(auth.ENV_KEY_FILE) or None
+    specs = plan(team, args.host, lcm_url, log_dir, only, key_file, args.insecure)
     if args.dry_run:
         print(json.dumps([{"name": s.name, "argv": s.argv, "restart": s.restart,
                            "log": str(s.log_path)} for s in specs], indent=2))
@@ -107,6 +192,7 @@ def run(args, clock: Clock | None = None) -> int:
     if not specs:
         raise ConfigError(f"{team.path}: nothing to run on host {args.host!r}")
     log_dir.mkdir(parents=True, exist_ok=True)
+    prepare_keys(team, specs, log_dir, args.insecure)
     clock = clock or Clock()
     bus = lcmbus.Bus(lcmbus.open_lcm(lcm_url, args.lcm_recv_buf), clock.monotonic)
     env = dict(os.environ)

@@ -1,23 +1,25 @@
 """``make demo``: run a simulated team end to end, record an LCM log, then report
 from the log.
 
-Steps: start the launcher on the team file for ``--duration`` seconds (inside
-the isolated network when run through ``make demo``), then run the replay tools
+Steps: start the launcher on the team file for ``--duration`` seconds, always inside
+an isolated network (``sim.isolate``: a private network namespace, or where none can
+be made the ttl=0 fallback on its own port, said on stderr), then run the replay tools
 on ``OUT/run.lcmlog``: ``info`` always, ``metrics`` (with figures) when the team
 runs the deployment planner.
 """
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK
+from mrobot_common import cliargs
+from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, run_main
 from mrobot_launch import team as team_mod
 from mrobot_launch.table import DAEMONS
+from sim import isolate
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_TEAM = REPO / "teams" / "demo.toml"
@@ -29,8 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
                                             "metrics and figures from the log.",
                                 epilog=EXIT_CODES_HELP + ".")
     p.add_argument("--team", type=Path, default=DEFAULT_TEAM, help="team file (default %(default)s)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="seconds to run (default: 75 with a planner, else 10)")
+    p.add_argument("--duration", type=cliargs.positive_float, default=None, metavar="S",
+                   help="seconds to run, > 0 (default: 75 with a planner, else 10)")
+    p.add_argument("--require-netns", action="store_true",
+                   help="fail (exit 3) instead of using the ttl=0 fallback when no private "
+                        "network namespace can be made")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo",
                    help="output folder for the log, process output and figures (default %(default)s)")
     return p
@@ -56,6 +61,10 @@ def _replay(args: list[str]) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    return run_main(lambda: run(args))
+
+
+def run(args) -> int:
     team = team_mod.load(args.team, known_daemons=DAEMONS)
     has_planner = "planner" in team.base_daemons
     duration = args.duration if args.duration is not None else (75.0 if has_planner else 10.0)
@@ -64,15 +73,17 @@ def main(argv=None) -> int:
     log = out / "run.lcmlog"
     if log.exists():
         log.unlink()
-    iso = os.environ.get("MROBOT_ISOLATION", "none")
-    print(f"demo: team {team.name} ({len(team.robots)} robots), {duration:.0f} s, "
-          f"isolation={iso}, LCM {os.environ.get('LCM_DEFAULT_URL', '(default)')}, output {out}",
-          flush=True)
-    if iso == "none":
-        print("demo: WARNING: not isolated; run it with `make demo` (sim.isolate)", file=sys.stderr)
+    cmd = [sys.executable, "-m", "mrobot_launch", str(args.team), "--duration", str(duration),
+           "--log-dir", str(out), "-v"]
+    try:       # the launcher runs isolated whether or not the demo was started that way
+        argv, env, mode = isolate.isolated_command(cmd, require=args.require_netns)
+    except RuntimeError as e:
+        print(f"demo: {e}", file=sys.stderr)
+        return isolate.EXIT_CANNOT_ISOLATE
+    print(f"demo: team {team.name} ({len(team.robots)} robots), {duration:g} s, "
+          f"isolation={mode}, output {out}", flush=True)
     t0 = time.monotonic()
-    rc = subprocess.run([sys.executable, "-m", "mrobot_launch", str(args.team), "--duration", str(duration),
-                         "--log-dir", str(out), "-v"]).returncode
+    rc = subprocess.run(argv, env=env).returncode
     print(f"demo: launcher exited {rc} after {time.monotonic() - t0:.1f} s", flush=True)
     if rc != 0:
         return rc

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import shutil
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 from urllib.parse import urlparse
@@ -24,6 +24,7 @@ class Ctx:
     robot: Robot | None
     lcm_url: str
     log_dir: Path
+    auth_args: list[str] = field(default_factory=list)   # --key-file/--insecure/--auth-state
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ class DaemonSpec:
     restart: str = "on-failure"     # always | on-failure | never
     takes_lcm_url: bool = True
     doc: str = ""
+    auth: str = ""                  # "sign" (publishes commands), "verify" (obeys them), ""
 
 
 def _py(module: str, *args) -> list[str]:
@@ -100,12 +102,13 @@ def _logger(ctx: Ctx) -> list[str]:
 DAEMONS: dict[str, DaemonSpec] = {d.name: d for d in [
     DaemonSpec("arcosd", "robot",
                lambda c: _py("onboard.arcosd", "--robot-id", c.robot.id, "--port", _link(c, "arcos")),
-               restart="always", doc="motor-controller link, encoder odometry, command watchdog"),
+               restart="always", auth="verify",
+               doc="motor-controller link, encoder odometry, command watchdog"),
     DaemonSpec("camerad", "robot",
                lambda c: _py("onboard.camerad", "--robot-id", c.robot.id, "--source", _link(c, "camera")),
                doc="camera capture -> compressed frames"),
     DaemonSpec("planner", "base", lambda c: _py("host.planner", "--team", c.team.path),
-               restart="always", doc="deployment law, layer depths -> motion commands"),
+               restart="always", auth="sign", doc="deployment law, layer depths -> motion commands"),
     DaemonSpec("localizer", "base",
                lambda c: _py("host.localizer", "daemon", "--intrinsics", "thesis"),
                doc="landmark detection, camera pose, odometry fusion (thesis intrinsics unless "
@@ -130,6 +133,8 @@ DAEMONS: dict[str, DaemonSpec] = {d.name: d for d in [
 
 def build_argv(spec: DaemonSpec, ctx: Ctx, extra: list[str]) -> list[str]:
     argv = spec.argv(ctx)
+    if spec.auth:
+        argv += list(ctx.auth_args)
     if spec.takes_lcm_url:
         argv += ["--lcm-url", ctx.lcm_url]
     return argv + list(extra)

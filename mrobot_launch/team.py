@@ -24,6 +24,11 @@ Example (see ``teams/demo.toml``)::
     args = ["--desired-distance", "1.3"]
     restart = "on-failure"
 
+    [auth]                       # command signing (docs/safety.md)
+    key_file = "/etc/mrobot/team.key"   # every host; [base] / [[robot]] key_file override
+    # insecure = true            # unsigned commands (loudly); or --insecure
+    # ephemeral = true           # simulation: a fresh key in log_dir at every start
+
 Every error names the file, the line and the field.
 """
 from __future__ import annotations
@@ -49,6 +54,21 @@ class Robot:
     radius_m: float | None = None
     start: tuple[float, float, float] | None = None   # x_m, y_m, theta_deg (sim)
     extra: dict = field(default_factory=dict)
+    key_file: str | None = None                       # this robot's key file
+
+
+@dataclass
+class AuthSettings:
+    """[auth]: how commands are signed. ``key_file`` is every host's default."""
+    key_file: str | None = None
+    base_key_file: str | None = None
+    insecure: bool = False
+    ephemeral: bool = False
+
+    def key_file_for(self, robot: "Robot | None") -> str | None:
+        if robot is not None:
+            return robot.key_file or self.key_file
+        return self.base_key_file or self.key_file
 
 
 @dataclass
@@ -82,6 +102,7 @@ class Team:
     overrides: dict[str, DaemonOverride]
     raw: dict
     processes: list[CustomProcess] = field(default_factory=list)
+    auth: AuthSettings = field(default_factory=AuthSettings)
 
     def robot(self, rid: int) -> Robot:
         for r in self.robots:
@@ -140,9 +161,10 @@ def load(path: str | Path, known_daemons=None) -> Team:
     """Parse and validate a team file. Raises ConfigError naming file, line and field."""
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as e:
         raise ConfigError(f"{path}: cannot read team file: {e.strerror}") from None
+    text = decode_text(data, path, "team file")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -153,9 +175,9 @@ def load(path: str | Path, known_daemons=None) -> Team:
         return _err(path, loc, where, table, index, key, msg)
 
     for k in raw:
-        if k not in ("team", "base", "sim", "robot", "daemon", "process"):
+        if k not in SECTIONS:
             raise err(k, k, None, None,
-                      f"unknown section [{k}] (expected team, base, sim, robot, daemon, process)")
+                      f"unknown section [{k}] (expected {', '.join(SECTIONS)})")
 
     team = raw.get("team", {})
     if not isinstance(team, dict):
@@ -177,6 +199,9 @@ def load(path: str | Path, known_daemons=None) -> Team:
         tbl = raw.get(sec, {})
         if not isinstance(tbl, dict):
             raise err(sec, sec, None, None, "must be a table")
+        for k in tbl:
+            if k not in ("daemons", "key_file") or (k == "key_file" and sec != "base"):
+                raise err(f"{sec}.{k}", sec, None, k, "unknown field")
         ds = tbl.get("daemons", [])
         if not _str_list(ds):
             raise err(f"{sec}.daemons", sec, None, "daemons", "must be a list of daemon names")
@@ -238,10 +263,13 @@ def load(path: str | Path, known_daemons=None) -> Team:
                     or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in start)):
                 raise err(f"{where}.start", "robot", i, "start", "must be [x_m, y_m, theta_deg]")
             start = tuple(float(x) for x in start)
+        kf = r.get("key_file")
+        if kf is not None and (not isinstance(kf, str) or not kf):
+            raise err(f"{where}.key_file", "robot", i, "key_file", "must be a file path")
         extra = {k: v for k, v in r.items()
-                 if k not in ("id", "model", "daemons", "links", "radius_m", "start")}
+                 if k not in ("id", "model", "daemons", "links", "radius_m", "start", "key_file")}
         robots.append(Robot(rid, model, list(ds), dict(links),
-                            float(radius) if radius is not None else None, start, extra))
+                            float(radius) if radius is not None else None, start, extra, kf))
 
     overrides = {}
     dtbl = raw.get("daemon", {})
@@ -289,4 +317,44 @@ def load(path: str | Path, known_daemons=None) -> Team:
         processes.append(CustomProcess(pname, list(cmd), pw, restart, dict(env), float(delay)))
 
     return Team(path, name, lcm_url, Path(log_dir), robots, base_daemons, sim_daemons,
-                overrides, raw, processes)
+                overrides, raw, processes, auth_settings(raw, err))
+
+
+SECTIONS = ("team", "base", "sim", "robot", "daemon", "process", "auth")
+
+
+def decode_text(data: bytes, path, what: str) -> str:
+    """UTF-8 text of a file, or a ConfigError naming the file, line and column."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        col = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
+        raise ConfigError(f"{path}:{line}: {what} is not UTF-8 text (byte 0x{data[e.start]:02x} "
+                          f"at column {col}); save it as UTF-8") from None
+
+
+def auth_settings(raw: dict, err) -> AuthSettings:
+    a = raw.get("auth", {})
+    if not isinstance(a, dict):
+        raise err("auth", "auth", None, None, "must be a table")
+    for k in a:
+        if k not in ("key_file", "insecure", "ephemeral"):
+            raise err(f"auth.{k}", "auth", None, k,
+                      "unknown field (expected key_file, insecure, ephemeral)")
+    kf = a.get("key_file")
+    if kf is not None and (not isinstance(kf, str) or not kf):
+        raise err("auth.key_file", "auth", None, "key_file", "must be a file path")
+    flags = {}
+    for k in ("insecure", "ephemeral"):
+        v = a.get(k, False)
+        if not isinstance(v, bool):
+            raise err(f"auth.{k}", "auth", None, k, f"must be true or false, got {v!r}")
+        flags[k] = v
+    if flags["ephemeral"] and kf:
+        raise err("auth.ephemeral", "auth", None, "ephemeral",
+                  "ephemeral makes its own key: remove key_file or ephemeral")
+    bkf = raw.get("base", {}).get("key_file") if isinstance(raw.get("base"), dict) else None
+    if bkf is not None and (not isinstance(bkf, str) or not bkf):
+        raise err("base.key_file", "base", None, "key_file", "must be a file path")
+    return AuthSettings(kf, bkf, flags["insecure"], flags["ephemeral"])

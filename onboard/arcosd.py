@@ -11,8 +11,10 @@ says so in ``robot_state_t.pose_source``), and bridges LCM:
 * executes ``R<id>_MOTION_CMD`` (motion_cmd_t): velocity -> VEL/RVEL,
   acceleration -> integrated velocity set-points re-sent every cycle
   (thesis Ch. 2.7), wheel speeds -> VEL2, stop -> STOP, e-stop -> ESTOP;
-  latest command wins, stale ones are ignored and counted, and a command
-  watchdog stops the robot when no fresh command arrives in time;
+  latest command wins; every command is verified (mrobot_common.auth: signature,
+  replay, freshness on this machine's clock) and rejections are counted and
+  published on ``R<id>_ARCOS_AUTH``; a command watchdog stops the robot when no
+  fresh command arrives in time;
 * writes calibration from ``R<id>_CALIB_WRITE`` (TICKSMM/DRIFTFACTOR/REVCOUNT)
   and re-reads the CONFIGpac;
 * re-applies the saved calibration of ``onboard.calibrate`` on every connect and
@@ -36,7 +38,7 @@ import sys
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop,
                            run_main, setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
@@ -62,7 +64,7 @@ RS = lcmtypes.robot_state_t
 class Settings:
     cycle_s: float = 0.1             # control cycle: set-point re-send, watchdog
     cmd_watchdog_s: float = 0.5      # stop when no fresh command for this long
-    cmd_freshness_s: float = 1.0     # ignore commands whose utime is older than this
+    cmd_freshness_s: float = 1.0     # freshness window of the command verifier (auth)
     watchdog_action: str = "estop"   # "estop" (fastest stop) or "stop" (decelerate)
     sync_timeout_s: float = 1.0
     max_sync_attempts: int = 10
@@ -85,7 +87,8 @@ class ArcosDaemon:
     """Injectable daemon core: a Bus, a link opener (url -> transport) and a Clock."""
 
     def __init__(self, bus: Bus, robot_id: int, url: str, *, opener=None, clock: Clock | None = None,
-                 settings: Settings | None = None, loop: Loop | None = None):
+                 settings: Settings | None = None, loop: Loop | None = None,
+                 verifier: auth.Verifier | None = None):
         self.bus = bus
         self.robot_id = channels.check_robot_id(robot_id)
         self.url = url
@@ -93,6 +96,10 @@ class ArcosDaemon:
         self.clock = clock or Clock()
         self.settings = settings or Settings()
         self.loop = loop or Loop(self.clock)
+        self.auth = verifier or auth.Verifier(None, insecure=True, clock=self.clock.monotonic,
+                                              window_s=self.settings.cmd_freshness_s,
+                                              name="arcosd")
+        self.ch_auth = channels.channel("ARCOS_AUTH", robot_id)
         self.ch_state = channels.channel("STATE", robot_id)
         self.ch_config = channels.channel("FW_CONFIG", robot_id)
         self.ch_link = channels.channel("LINK", robot_id)
@@ -130,8 +137,7 @@ class ArcosDaemon:
         self.watchdog_at = None
         self._watchdog_tid = None
         self._last_integrate = None
-        self._last_cmd = None            # (seq, utime)
-        self.counters = dict(cmd_accepted=0, cmd_stale=0, cmd_seq_rejected=0,
+        self.counters = dict(cmd_accepted=0, cmd_rejected=0,
                              cmd_wrong_robot=0, cmd_bad_mode=0, watchdog_stops=0,
                              calib_writes=0, calib_rejected=0, calib_reads=0, states=0,
                              standing_commands=0, motor_requests=0, motor_rejected=0)
@@ -146,6 +152,7 @@ class ArcosDaemon:
         self.loop.add_reader(self.bus.fileno(), lambda: self.bus.drain(0))
         self.loop.call_every(self.settings.cycle_s, self._guard(self._on_cycle))
         self.loop.call_every(self.settings.link_publish_s, self._guard(self._publish_link))
+        self.loop.call_every(self.settings.link_publish_s, self._guard(self._publish_auth))
         self._connect()
 
     def run(self):
@@ -163,6 +170,7 @@ class ArcosDaemon:
                 pass
         self._close_transport()
         self._set_state(LS.STATE_DOWN)
+        self.auth.save_state(force=True)
 
     def _guard(self, fn):
         def wrapped(*a):
@@ -345,6 +353,10 @@ class ArcosDaemon:
         self._last_link_state = m.state
         self.bus.publish(self.ch_link, m)
 
+    def _publish_auth(self):
+        self.bus.publish(self.ch_auth, self.auth.status(self.robot_id, self.clock.utime()))
+        self.auth.save_state()
+
     # -- packets -------------------------------------------------------------
     def _on_encoder(self, lr):
         self._last_encoder = lr
@@ -393,19 +405,12 @@ class ArcosDaemon:
         if msg.robot_id != self.robot_id:
             c["cmd_wrong_robot"] += 1
             return
-        age = self.clock.time() - msg.utime / 1e6
-        if msg.utime <= 0 or age > self.settings.cmd_freshness_s:
-            c["cmd_stale"] += 1
+        if self.auth.check(msg, ch) is not None:     # forged, altered, replayed, stale...
+            c["cmd_rejected"] += 1
             return
-        if self._last_cmd is not None:
-            seq, ut = self._last_cmd
-            if msg.seq <= seq and msg.utime <= ut:
-                c["cmd_seq_rejected"] += 1
-                return
         if msg.mode not in (MC.MODE_STOP, MC.MODE_VELOCITY, MC.MODE_ACCEL, MC.MODE_WHEEL, MC.MODE_ESTOP):
             c["cmd_bad_mode"] += 1
             return
-        self._last_cmd = (msg.seq, msg.utime)
         c["cmd_accepted"] += 1
         now = self.clock.monotonic()
         valid = self.settings.cmd_watchdog_s
@@ -502,7 +507,7 @@ class ArcosDaemon:
 
     def _on_calib_write(self, ch, msg):
         c = self.counters
-        if msg.robot_id != self.robot_id:
+        if msg.robot_id != self.robot_id or self.auth.check(msg, ch) is not None:
             c["calib_rejected"] += 1
             return
         checks = ((msg.set_ticks_mm, "ticks_mm", msg.ticks_mm, 1, 32767),
@@ -538,8 +543,7 @@ class ArcosDaemon:
 
     def _on_motor_enable(self, ch, msg):
         c = self.counters
-        age = self.clock.time() - msg.utime / 1e6
-        if (msg.robot_id != self.robot_id or msg.utime <= 0 or age > self.settings.cmd_freshness_s
+        if (msg.robot_id != self.robot_id or self.auth.check(msg, ch) is not None
                 or self.link is None or not self.link.up):
             c["motor_rejected"] += 1
             return
@@ -580,9 +584,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog-action", choices=("estop", "stop"), default=d.watchdog_action,
                    help="what the command watchdog sends: ESTOP (stop at once, default) or "
                         "STOP (decelerate at the working deceleration)")
-    p.add_argument("--cmd-freshness", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
-                   default=d.cmd_freshness_s, metavar="S",
-                   help="ignore motion commands whose utime is older than S (default %(default)s)")
     p.add_argument("--sip-timeout", type=cliargs.float_range(0.0, 600.0, lo_open=True),
                    default=d.sip_timeout_s, metavar="S",
                    help="reconnect when no SIP arrives for S seconds (default %(default)s)")
@@ -605,6 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the motors (thesis Ch. 2.6; only to reproduce the start-up delay)")
     add_lcm_args(p)
     add_time_args(p)
+    auth.add_auth_args(p, receiver=True)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -645,7 +647,9 @@ def main(argv=None) -> int:
         lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
         clock = clock_from_args(args)
         bus = Bus(lc, clock.monotonic, clock.utime)
-        daemon = ArcosDaemon(bus, args.robot_id, args.port, clock=clock, settings=settings)
+        verifier = auth.verifier_from_args(args, clock.monotonic, name="arcosd")
+        daemon = ArcosDaemon(bus, args.robot_id, args.port, clock=clock, settings=settings,
+                             verifier=verifier)
         daemon.loop.install_signal_handlers()
         try:
             daemon.run()

@@ -26,7 +26,10 @@ import shutil
 import subprocess
 import sys
 
-from mrobot_common.lcmbus import SIM_FALLBACK_URL
+from urllib.parse import parse_qs, urlparse
+
+from mrobot_common.daemon import ConfigError
+from mrobot_common.lcmbus import SIM_FALLBACK_URL, TEAM_URL
 
 ISOLATED_URL = "udpm://239.255.76.67:7667?ttl=0"
 ENV_FLAG = "MROBOT_ISOLATION"
@@ -176,6 +179,51 @@ def main(argv=None) -> int:
         return EXIT_CANNOT_ISOLATE
     _exec(argv2, env)
     return 0  # not reached
+
+
+def _udpm_ttl_port(url: str):
+    u = urlparse(url)
+    if u.scheme != "udpm":
+        return None, None
+    ttl = parse_qs(u.query).get("ttl", ["0"])[-1]     # lcm's default ttl is 0
+    try:
+        return int(ttl), u.port or 7667
+    except ValueError:
+        return None, None
+
+
+def sim_lcm_url(url: str | None, who="this run") -> tuple[str, str]:
+    """The LCM URL a run with simulated robots may use, and a note saying why.
+
+    Inside a verified private network namespace any URL stays on this machine. Outside
+    one, only ``memq://`` or a ``udpm`` URL with ``ttl=0`` on a port other than the
+    robots' (:data:`TEAM_URL`'s) is allowed; with no URL given the ttl=0 fallback
+    :data:`SIM_FALLBACK_URL` is used. Anything else is refused (ConfigError, exit 2).
+    """
+    if os.environ.get(ENV_FLAG) == "netns" and shutil.which("ip"):
+        try:
+            problems = check_isolated()
+        except (OSError, subprocess.CalledProcessError, ValueError) as e:
+            problems = [f"cannot inspect the namespace: {e}"]
+        if not problems:
+            url = url or ISOLATED_URL
+            return url, f"simulated robots: isolated (private network namespace), LCM {url}"
+    if url is None:
+        return SIM_FALLBACK_URL, (f"simulated robots: NOT in a private network namespace; using "
+                                  f"the ttl=0 fallback {SIM_FALLBACK_URL} (multicast stays on "
+                                  f"this host, on a port the robots do not use)")
+    if url.startswith("memq://"):
+        return url, "simulated robots: in-process LCM (memq://)"
+    ttl, port = _udpm_ttl_port(url)
+    _, team_port = _udpm_ttl_port(TEAM_URL)
+    if ttl == 0 and port != team_port:
+        return url, (f"simulated robots: NOT in a private network namespace; ttl=0 fallback "
+                     f"{url} (multicast stays on this host, port {port} is not the robots')")
+    raise ConfigError(
+        f"{who}: refusing to run simulated robots on LCM {url}: not in a private network "
+        f"namespace, and not ttl=0 on a port other than the robots' {team_port}, so simulated "
+        f"commands could reach real robots. Run it through `python -m sim.isolate -- ...` "
+        f"(make demo does), or use {SIM_FALLBACK_URL}")
 
 
 def route_lookup(addr: str) -> str | None:

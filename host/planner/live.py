@@ -37,12 +37,13 @@ import argparse
 import logging
 import math
 import re
+import socket
 import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
@@ -156,7 +157,8 @@ class PlannerCore:
 
     def __init__(self, bus: Bus, clock: Clock, params: Params, team: list[TeamEntry] | None = None,
                  source: str = "state", stale_s: float = 1.0, valid_for_s: float = 0.6,
-                 default_model: str = "p3dx", sensing_range_m: float | None = None):
+                 default_model: str = "p3dx", sensing_range_m: float | None = None,
+                 signer: auth.Signer | None = None):
         import lcmtypes
         self._lt = lcmtypes
         self.bus = bus
@@ -169,6 +171,8 @@ class PlannerCore:
         self.tracks: dict[int, Track] = {}
         self.count = Counters()
         self.sensing_range = sensing_range_m
+        # every command is signed (mrobot_common.auth); None: unsigned, for tests
+        self.signer = signer or auth.Signer(SENDER, None, wall=clock.time, mono=clock.monotonic)
         for e in team or []:
             self.tracks[e.robot_id] = Track(e)
         key = "STATE" if source == "state" else "FUSED_POSE"
@@ -301,9 +305,6 @@ class PlannerCore:
         m = self._lt.motion_cmd_t()
         m.utime = self.clock.utime()
         m.robot_id = rid
-        m.auth = self._lt.auth_t()
-        m.auth.sender_id = SENDER
-        m.auth.mac = bytes(32)
         m.mode = mode
         m.valid_for_s = self.valid_for_s
         return m
@@ -314,13 +315,13 @@ class PlannerCore:
         m.alpha_radps2 = alpha
         m.max_v_mps = self.p.v_max
         m.max_omega_radps = self.p.omega_max
-        self.bus.publish(channels.channel("MOTION_CMD", rid), m)
+        self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), m)
         self.count.commands_sent += 1
         self.tracks[rid].commands += 1
 
     def _publish_stop(self, rid):
         m = self._cmd(rid, self._lt.motion_cmd_t.MODE_STOP)
-        self.bus.publish(channels.channel("MOTION_CMD", rid), m)
+        self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), m)
         self.count.stops_sent += 1
 
     def _publish_depth(self, rid, depth, released, nb_ids):
@@ -386,6 +387,7 @@ def build_parser():
                     help="valid_for_s of each command")
     ap.add_argument("--model", default="p3dx", help="model of discovered robots")
     ap.add_argument("--no-guard", action="store_true", help="thesis collision avoidance only")
+    auth.add_auth_args(ap)
     ap.add_argument("-v", "--verbose", action="count", default=0)
     return ap
 
@@ -418,9 +420,11 @@ def main(argv=None) -> int:
             model(a.model)
         except ValueError as e:
             raise ConfigError(f"--model: {e}") from e
+        signer = auth.signer_from_args(a, f"planner@{socket.gethostname()}")
         lc = open_lcm(a.lcm_url, a.lcm_recv_buf)
         core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
-                                     valid_for_s=a.valid_for, default_model=a.model), a.period)
+                                     valid_for_s=a.valid_for, default_model=a.model,
+                                     signer=signer), a.period)
         print("planner stopped; " + ", ".join(f"{k} {v}" for k, v in core.count.as_dict().items()),
               file=sys.stderr, flush=True)
     return run_main(body)

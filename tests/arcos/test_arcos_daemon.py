@@ -200,22 +200,28 @@ def test_accel_mode_integrates_setpoints_to_limit(peer_tcp):
 
 
 def test_stale_and_non_advancing_commands_ignored(peer_tcp):
+    """Freshness on the daemon's own clock (mrobot_common.auth): a counter that does not
+    advance is a replay; a command arriving much later than its counter says is stale.
+    Unsigned test commands (the core's default verifier is insecure) use utime as counter."""
     h = Harness(peer_tcp.path)
     try:
         assert h.up()
         peer_tcp.clear()
-        h.command(MC.MODE_VELOCITY, utime=int((time.time() - 5) * 1e6), v_mps=0.2)
-        h.command(MC.MODE_VELOCITY, utime=0, v_mps=0.2)
-        h.run_for(0.3)
-        assert h.d.counters["cmd_stale"] == 2
-        assert not peer_tcp.commands(C.VEL)
-        ut = int(time.time() * 1e6)
+        ut = int((time.time() - 3600) * 1e6)      # the sender's clock disagrees: irrelevant
         h.command(MC.MODE_VELOCITY, utime=ut, seq=10, v_mps=0.1)
-        h.command(MC.MODE_VELOCITY, utime=ut, seq=10, v_mps=0.4)   # duplicate seq
-        h.command(MC.MODE_VELOCITY, utime=ut - 1000, seq=9, v_mps=0.4)  # older
+        h.command(MC.MODE_VELOCITY, utime=ut, seq=11, v_mps=0.4)          # same counter
+        h.command(MC.MODE_VELOCITY, utime=ut - 1000, seq=12, v_mps=0.4)   # older
+        h.command(MC.MODE_VELOCITY, utime=0, v_mps=0.4)                   # no counter
         h.run_for(0.3)
-        assert h.d.counters["cmd_seq_rejected"] == 2
+        assert h.d.auth.counters["replayed"] == 2 and h.d.auth.counters["malformed"] == 1
         assert {r[3] for r in peer_tcp.commands(C.VEL)} == {100}
+        h.run_for(1.0)
+        peer_tcp.clear()
+        # held back: its counter says 10 ms after the first one, it arrives 1.3 s after
+        h.command(MC.MODE_VELOCITY, utime=ut + 10_000, v_mps=0.4)
+        h.run_for(0.3)
+        assert h.d.auth.counters["stale"] == 1 and h.d.counters["cmd_rejected"] == 4
+        assert not peer_tcp.commands(C.VEL)
     finally:
         h.close()
 
@@ -392,7 +398,7 @@ def test_cli_help_and_bad_ports(capsys):
     assert "must be absolute" in capsys.readouterr().err
     assert arcosd.main(["--robot-id", "1", "--port", "bogus://x", "--lcm-url", "memq://"]) == 2
     assert arcosd.main(["--robot-id", "1", "--port", "/nonexistent/tty", "--lcm-url", "memq://",
-                        "--max-connect-failures", "1"]) == 1
+                        "--max-connect-failures", "1", "--insecure"]) == 1
     err = capsys.readouterr().err
     assert "/nonexistent/tty" in err and "No such file" in err
     assert arcosd.main(["--robot-id", "1", "--port", "/dev/null", "--model", "roomba",
@@ -404,7 +410,7 @@ def test_daemon_process_sigterm_closes_session_cleanly(peer_tcp, py_env):
     import subprocess
     import sys
     proc = subprocess.Popen([sys.executable, "-m", "onboard.arcosd", "--robot-id", "4",
-                             "--port", peer_tcp.path, "--lcm-url", "memq://"],
+                             "--port", peer_tcp.path, "--lcm-url", "memq://", "--insecure"],
                             env=py_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 10
