@@ -1,0 +1,207 @@
+"""A simulated team run for the safety tests: the real launcher, firmware simulator,
+one onboard.arcosd per robot and the live planner, in the isolated network of
+`make test`, with an LCM listener in the test process (process status, ground truth,
+auth status) and the recorded log analysed afterwards from the simulator's ground
+truth (never from what the stack believes)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import lcm
+
+import lcmtypes
+from mrobot_common import auth
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO_TEAM = REPO / "teams" / "demo.toml"
+
+# start poses of the demo team (Ch. 4.3.3), robots 0..9
+DEMO_STARTS = [(0, "p3dx-sh", 0.3, (0.312, 0.414, -172.8)), (1, "amigo", 0.1, (1.127, 0.457, -99.1)),
+               (2, "p3dx-sh", 0.3, (1.92, 0.431, -28.8)), (3, "amigo", 0.1, (2.696, 0.486, 141.1)),
+               (4, "p3dx-sh", 0.3, (0.682, 1.132, -28.1)), (5, "amigo", 0.1, (1.46, 1.135, 162.6)),
+               (6, "p3dx-sh", 0.3, (2.327, 1.153, -5.2)), (7, "amigo", 0.1, (0.336, 1.857, 159.4)),
+               (8, "p3dx-sh", 0.3, (1.14, 1.813, -137.3)), (9, "amigo", 0.1, (1.921, 1.82, -56.9))]
+
+
+def make_key(path: Path) -> Path:
+    auth.write_keyring(path, auth.Keyring(path, {1: os.urandom(32)}, 1))
+    return path
+
+
+def write_team(tmp: Path, *, port_base: int, n: int = 10, key_file: Path | None = None,
+               planner_args=(), sim_args=(), arcosd_args=(), extra="") -> Path:
+    """The demo team (first ``n`` robots) with its own ports, log folder and key."""
+    lines = ["[team]", f'name = "safety"', f'log_dir = "{tmp / "out"}"', "",
+             "[auth]", f'key_file = "{key_file}"' if key_file else "insecure = true", "",
+             "[sim]", 'daemons = ["sim_arcos"]', "", "[base]", 'daemons = ["planner", "logger"]', "",
+             "[daemon.planner]",
+             "args = " + json.dumps(["--desired-distance", "1.3", "--alert-distance", "0.9",
+                                     "--avoidance", "layered", *planner_args]),
+             "start_delay_s = 1.0", ""]
+    if sim_args:
+        lines += ["[daemon.sim_arcos]", "args = " + json.dumps(list(sim_args)), ""]
+    if arcosd_args:
+        lines += ["[daemon.arcosd]", "args = " + json.dumps(list(arcosd_args)), ""]
+    for rid, model, radius, start in DEMO_STARTS[:n]:
+        lines += ["[[robot]]", f"id = {rid}", f'model = "{model}"', f"radius_m = {radius}",
+                  "start = [%r, %r, %r]" % start, 'daemons = ["arcosd"]',
+                  f'links = {{ arcos = "socket://127.0.0.1:{port_base + rid}" }}', ""]
+    path = tmp / "team.toml"
+    path.write_text("\n".join(lines) + extra)
+    return path
+
+
+@dataclass
+class Listener:
+    """Background LCM listener: process status, auth status, ground truth (with the
+    wall time each arrived)."""
+    url: str
+    procs: dict = field(default_factory=dict)      # name -> last process_status_t
+    auth: dict = field(default_factory=dict)       # robot id -> last auth_status_t
+    truth: list = field(default_factory=list)      # (wall_s, sim_ground_truth_t)
+    links: dict = field(default_factory=dict)      # robot id -> last link_status_t
+
+    def __post_init__(self):
+        self.lc = lcm.LCM(self.url)
+        self.lc.subscribe("PROCESS_STATUS", self._proc)
+        self.lc.subscribe("^R[0-9]+_ARCOS_AUTH$", self._auth)
+        self.lc.subscribe("^R[0-9]+_LINK$", self._link)
+        self.lc.subscribe("SIM_GROUND_TRUTH", self._gt)
+        self._stop = False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _proc(self, ch, data):
+        m = lcmtypes.process_status_t.decode(data)
+        self.procs[m.name] = m
+
+    def _auth(self, ch, data):
+        m = lcmtypes.auth_status_t.decode(data)
+        self.auth[m.robot_id] = m
+
+    def _link(self, ch, data):
+        m = lcmtypes.link_status_t.decode(data)
+        self.links[m.robot_id] = m
+
+    def _gt(self, ch, data):
+        self.truth.append((time.time(), lcmtypes.sim_ground_truth_t.decode(data)))
+
+    def _run(self):
+        while not self._stop:
+            self.lc.handle_timeout(50)
+
+    def close(self):
+        self._stop = True
+        self.thread.join(2)
+
+    def pid(self, name: str, timeout=20.0) -> int:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.procs.get(name)
+            if m is not None and m.pid > 0 and m.state == lcmtypes.process_status_t.STATE_RUNNING:
+                return m.pid
+            time.sleep(0.05)
+        raise AssertionError(f"{name} never reported running: {self.procs.get(name)}")
+
+    def wait(self, pred, timeout, what):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def sim_time_at(self, wall: float) -> float:
+        """Simulated time at a wall-clock instant (from the ground-truth stamps)."""
+        prev = None
+        for t, m in self.truth:
+            w = m.utime / 1e6
+            if w >= wall:
+                if prev is None:
+                    return m.sim_time_s
+                (w0, s0) = prev
+                return s0 + (wall - w0) * (m.sim_time_s - s0) / max(w - w0, 1e-9)
+            prev = (w, m.sim_time_s)
+        raise AssertionError(f"no ground truth after wall time {wall}")
+
+
+class TeamRun:
+    """``python -m mrobot_launch TEAM --duration S`` as a child process (own session, so
+    the test can always clean up exactly what it started)."""
+
+    def __init__(self, team: Path, duration: float, env: dict, extra_args=()):
+        self.team = team
+        self.out = team.parent / "out"
+        self.url = env["LCM_DEFAULT_URL"]
+        self.listener = Listener(self.url)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "mrobot_launch", str(team), "--duration", str(duration),
+             "--grace", "3", *extra_args], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+    def wait(self, timeout: float) -> str:
+        try:
+            out, _ = self.proc.communicate(timeout=timeout)
+        finally:
+            self.stop()
+        return out
+
+    def stop(self):
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self.listener.close()
+
+    @property
+    def log(self) -> Path:
+        return self.out / "run.lcmlog"
+
+
+def metrics(log: Path, env: dict) -> dict:
+    res = subprocess.run([sys.executable, "-m", "host.replay", "metrics", str(log), "--json",
+                          "--desired-distance", "1.3"], capture_output=True, text=True, env=env,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return json.loads(res.stdout)
+
+
+def truth_samples(log: Path):
+    from host.replay.logread import events
+    return [e.msg for e in events(log, only={"SIM_GROUND_TRUTH"})]
+
+
+def no_collisions(samples) -> tuple[int, float]:
+    """(contact events, closest gap in m) over ground-truth samples, computed here from
+    the true poses and radii (not trusting a single counter)."""
+    closest = math.inf
+    for m in samples:
+        for i in range(m.n):
+            for j in range(i + 1, m.n):
+                gap = math.hypot(m.x_m[i] - m.x_m[j], m.y_m[i] - m.y_m[j]) - m.radius_m[i] - m.radius_m[j]
+                closest = min(closest, gap)
+    return (samples[-1].contact_events if samples else 0), closest
+
+
+def first_at_rest(samples, t_from: float, v_eps=0.01, w_eps=0.02, robots=None):
+    """Simulated time of the first ground-truth sample at or after ``t_from`` at which
+    every robot (or those in ``robots``) is at rest."""
+    for m in samples:
+        if m.sim_time_s < t_from:
+            continue
+        idx = [k for k in range(m.n) if robots is None or m.robot_id[k] in robots]
+        if all(abs(m.v_mps[k]) < v_eps and abs(m.omega_radps[k]) < w_eps for k in idx):
+            return m.sim_time_s
+    return None

@@ -1,0 +1,83 @@
+"""A rogue process inside the isolated network publishes 10,000 forged, altered, replayed,
+unknown-key and unsigned motion commands while the signed demo team deploys: none is
+obeyed, none of the planner's is rejected, and every arcosd's published counters account
+for each rogue command by reason. Collisions and convergence from the simulator's ground
+truth."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import lcmtypes
+from host.replay.logread import events
+from mrobot_common import auth
+from team_rig import TeamRun, make_key, metrics, no_collisions, truth_samples, write_team
+
+HERE = Path(__file__).resolve().parent
+N_ROGUE = 10_000
+
+
+def legit_commands(log: Path, key: bytes) -> dict[int, int]:
+    """Per robot: distinct commands in the log that carry a valid MAC under the team key."""
+    seen = {}
+    for e in events(log, only={"MOTION_CMD"}):
+        m = e.msg
+        if m is not None and m.auth.key_id == 1 and auth._mac(key, m) == bytes(m.auth.mac):
+            seen.setdefault(m.robot_id, set()).add(m.auth.counter)
+    return {r: len(c) for r, c in seen.items()}
+
+
+def last_auth_status(log: Path) -> dict[int, object]:
+    last = {}
+    for e in events(log, only={"ARCOS_AUTH"}):
+        last[e.msg.robot_id] = e.msg
+    return last
+
+
+def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, py_env, udpm_url):
+    key_path = make_key(tmp_path / "team.key")
+    key = auth.load_keyring(key_path).keys[1]
+    team = write_team(tmp_path, port_base=8401, key_file=key_path)
+    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
+    run = TeamRun(team, 36.0, env)
+    try:
+        rogue = subprocess.run([sys.executable, str(HERE / "rogue.py"), "--url", udpm_url,
+                                "--count", str(N_ROGUE), "--rate", "500",
+                                "--out", str(tmp_path / "rogue.json")],
+                               env=env, capture_output=True, text=True, timeout=150)
+        assert rogue.returncode == 0, rogue.stderr[-2000:]
+        out = run.wait(120)
+    finally:
+        run.stop()
+    assert run.proc.returncode == 0, out[-3000:]
+    sent = {int(r): k for r, k in json.loads((tmp_path / "rogue.json").read_text())["sent"].items()}
+    assert sum(sum(k.values()) for k in sent.values()) == N_ROGUE
+    status = last_auth_status(run.log)
+    legit = legit_commands(run.log, key)
+    report = {}
+    for rid in range(10):
+        s, st = sent[rid], status[rid]
+        report[rid] = dict(sent=s, accepted=st.accepted, legit=legit.get(rid, 0), bad_mac=st.bad_mac,
+                           unknown_key=st.unknown_key, unsigned=st.unsigned_rejected,
+                           replayed=st.replayed, stale=st.stale)
+        assert st.mode == lcmtypes.auth_status_t.MODE_VERIFY and st.accepted_unsigned == 0
+        # every rogue command rejected, under its own reason: none obeyed
+        assert st.bad_mac == s["forged"] + s["wrong_key"] + s["altered"], report[rid]
+        assert st.unknown_key == s["unknown_key"], report[rid]
+        assert st.unsigned_rejected == s["unsigned"], report[rid]
+        assert st.replayed == s["replayed"] and st.stale == 0, report[rid]
+        assert st.malformed == 0
+        # nothing accepted beyond the planner's own commands, and (allowing for the last
+        # second of commands after the final status) all of them accepted
+        assert 0 < st.accepted <= legit[rid], report[rid]
+        assert st.accepted >= legit[rid] - 10, report[rid]
+    print(json.dumps(report))
+    gt = truth_samples(run.log)
+    contacts, closest = no_collisions(gt)
+    m = metrics(run.log, py_env)
+    print(json.dumps({k: m[k] for k in ("contact_events", "closest_gap_m", "settling_time_s",
+                                         "final_error_pct")}))
+    assert contacts == 0 and m["max_simultaneous_collisions"] == 0 and closest > 0
+    assert abs(m["final_error_pct"]) <= 5.0
