@@ -137,6 +137,8 @@ class Bus:
         self._pub_seq: dict[str, int] = {}
         self._subs = []
         self.callback_errors = 0
+        self.publish_errors = 0         # sends the OS refused (firewall, ENOBUFS): like loss
+        self.last_publish_error = ""
 
     # -- receiving ---------------------------------------------------------
     def subscribe(self, channel: str, callback: Callable, msg_type=None, track_seq: bool = True):
@@ -218,7 +220,15 @@ class Bus:
                 msg.seq = self.next_seq(channel)
             if getattr(msg, "utime", None) == 0:
                 msg.utime = self.utime()
-        self.lc.publish(channel, msg.encode())
+        try:
+            self.lc.publish(channel, msg.encode())
+        except OSError as e:    # a refused datagram is a lost one: count it, never crash
+            self.publish_errors += 1
+            self.last_publish_error = f"{channel}: {e}"
+            n = self.publish_errors
+            if n in (1, 10, 100) or n % 1000 == 0:
+                log.warning("%d publish(es) refused by the OS (last: %s)", n,
+                            self.last_publish_error)
 
     def close(self):
         for s in self._subs:

@@ -75,23 +75,32 @@ def _sim_arcos(ctx: Ctx) -> list[str]:
     if [r.id for r in robots] != list(range(len(robots))):
         raise ConfigError(f"{ctx.team.path}: simulated robots must have ids 0..{len(robots) - 1} "
                           f"(the simulator numbers its robots in order), got {[r.id for r in robots]}")
-    ports = []
-    for r in robots:
-        url = r.links.get("arcos", "")
-        u = urlparse(url)
-        if u.scheme != "socket" or u.port is None:
-            raise ConfigError(f"{ctx.team.path}: robot {r.id}: links.arcos must be "
-                              f"socket://127.0.0.1:PORT when the simulator serves it, got {url!r}")
-        ports.append(u.port)
-    base = ports[0]
-    if ports != list(range(base, base + len(ports))):
-        raise ConfigError(f"{ctx.team.path}: simulated robots' links.arcos ports must be "
-                          f"consecutive from {base} in robot-id order, got {ports}")
     world = ctx.log_dir / "sim_world.toml"
     world.parent.mkdir(parents=True, exist_ok=True)
     world.write_text(sim_world_toml(ctx.team))
-    return _py("sim.arcos", "--robots", len(robots), "--tcp-port", base, "--no-pty",
-               "--world", world)
+    return _py("sim.arcos", "--robots", len(robots), *_sim_links(ctx, robots), "--world", world)
+
+
+def _sim_links(ctx: Ctx, robots) -> list:
+    """Simulator options serving the robots' links: consecutive TCP ports
+    (``socket://127.0.0.1:PORT``, MobileSim-like: a client that disconnects ends the
+    session) or ptys (``DIR/robot<id>``, like a serial port: a client that dies leaves the
+    controller running until its watchdog)."""
+    urls = [r.links.get("arcos", "") for r in robots]
+    if all(u.startswith("socket://") for u in urls):
+        ports = [urlparse(u).port for u in urls]
+        base = ports[0]
+        if None in ports or ports != list(range(base, base + len(ports))):
+            raise ConfigError(f"{ctx.team.path}: simulated robots' links.arcos ports must be "
+                              f"consecutive from {base} in robot-id order, got {ports}")
+        return ["--tcp-port", base, "--no-pty"]
+    dirs = {str(Path(u).parent) for u in urls}
+    names_ok = all(Path(u).name == f"robot{r.id}" for u, r in zip(urls, robots))
+    if all(u.startswith("/") for u in urls) and len(dirs) == 1 and names_ok:
+        return ["--tcp-port", 0, "--pty-dir", dirs.pop()]      # TCP on free ports, unused
+    raise ConfigError(f"{ctx.team.path}: simulated robots' links.arcos must all be "
+                      f"socket://127.0.0.1:PORT (consecutive ports) or all DIR/robot<id> "
+                      f"(ptys in one absolute folder), got {urls}")
 
 
 def _logger(ctx: Ctx) -> list[str]:

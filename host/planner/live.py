@@ -78,6 +78,8 @@ class Track:
     depth: int = 0                      # thesis depth (1 = border), 0 = unknown
     released: bool = False
     commands: int = 0
+    seq: int | None = None              # seq of the last accepted state
+    fw: tuple = (math.nan, math.nan, math.nan)   # its firmware pose (robot_state_t fw_*)
 
 
 @dataclass
@@ -90,11 +92,14 @@ class Counters:
     missing_drops: int = 0              # robot-cycles of team robots never heard
     stops_sent: int = 0
     commands_sent: int = 0
+    commands_resent: int = 0            # repeats within the period (loss tolerance)
     cycles: int = 0
     lost_states: int = 0                # sequence gaps on the state channels
     out_of_order: int = 0               # older utime than the one held
     seq_anomalies: int = 0              # repeated/backward seq on a state channel
                                         # (a restarted robot or two using one id)
+    reanchors: int = 0                  # odometry origins re-anchored after a daemon restart
+    reanchors_blind: int = 0            # ... without a usable firmware pose (no motion assumed)
 
     def as_dict(self):
         return dict(self.__dict__)
@@ -156,7 +161,7 @@ class PlannerCore:
     :meth:`tick` every period (``run`` does this in a select loop)."""
 
     def __init__(self, bus: Bus, clock: Clock, params: Params, team: list[TeamEntry] | None = None,
-                 source: str = "state", stale_s: float = 1.0, valid_for_s: float = 0.6,
+                 source: str = "state", stale_s: float = 1.0, valid_for_s: float = 0.4,
                  default_model: str = "p3dx", sensing_range_m: float | None = None,
                  signer: auth.Signer | None = None):
         import lcmtypes
@@ -166,6 +171,7 @@ class PlannerCore:
         self.p = params
         self.stale_s = stale_s
         self.valid_for_s = valid_for_s
+        self._last_sent: dict[int, tuple[float, object]] = {}   # robot -> (time, command)
         self.default_model = model(default_model)
         self.fixed_team = team is not None
         self.tracks: dict[int, Track] = {}
@@ -201,6 +207,12 @@ class PlannerCore:
         if tr.received_at is not None and msg.utime and msg.utime < tr.utime:
             self.count.out_of_order += 1
             return
+        if (self.source == "state" and tr.seq is not None and msg.seq < tr.seq
+                and math.isfinite(tr.x)):
+            self._reanchor(tr, msg)
+        tr.seq = msg.seq
+        tr.fw = (getattr(msg, "fw_x_m", math.nan), getattr(msg, "fw_y_m", math.nan),
+                 getattr(msg, "fw_theta_rad", math.nan))
         ox, oy, oth = tr.entry.origin
         c, s = math.cos(oth), math.sin(oth)
         tr.x = ox + c * px - s * py
@@ -208,6 +220,34 @@ class PlannerCore:
         tr.th = math.atan2(math.sin(pth + oth), math.cos(pth + oth))
         tr.v, tr.om, tr.utime = msg.v_mps, msg.omega_radps, msg.utime
         tr.received_at = self.clock.monotonic()
+
+    def _reanchor(self, tr: Track, msg):
+        """The robot's daemon restarted (its state seq went back): its own odometry starts
+        again at zero wherever the robot now is. Keep the common-frame pose continuous: the
+        new origin maps the new odometry onto the last known pose moved by what the
+        firmware's own pose says the robot did meanwhile (the controller keeps integrating
+        while the daemon is down); with no usable firmware pose, no motion is assumed."""
+        old, new = tr.fw, (msg.fw_x_m, msg.fw_y_m, msg.fw_theta_rad)
+        bx = by = dth = 0.0
+        if all(math.isfinite(v) for v in old + new):
+            c, s = math.cos(old[2]), math.sin(old[2])
+            dx, dy = new[0] - old[0], new[1] - old[1]
+            bx, by = c * dx + s * dy, -s * dx + c * dy
+            dth = math.atan2(math.sin(new[2] - old[2]), math.cos(new[2] - old[2]))
+        if not all(math.isfinite(v) for v in old + new) or math.hypot(bx, by) > 5.0:
+            bx = by = dth = 0.0                  # firmware pose reset or missing
+            self.count.reanchors_blind += 1
+        c, s = math.cos(tr.th), math.sin(tr.th)
+        nx, ny, nth = tr.x + c * bx - s * by, tr.y + s * bx + c * by, tr.th + dth
+        oth = nth - msg.theta_rad
+        co, so = math.cos(oth), math.sin(oth)
+        tr.entry.origin = (nx - (co * msg.x_m - so * msg.y_m), ny - (so * msg.x_m + co * msg.y_m),
+                           oth)
+        self.count.reanchors += 1
+        log.warning("robot %d: state stream restarted (seq %d after %d): odometry re-anchored at "
+                    "(%.3f, %.3f, %.1f deg), firmware says it moved %.3f m meanwhile",
+                    tr.entry.robot_id, msg.seq, tr.seq, nx, ny, math.degrees(nth),
+                    math.hypot(bx, by))
 
     # -- one cycle -------------------------------------------------------------
     def fresh_ids(self):
@@ -315,14 +355,31 @@ class PlannerCore:
         m.alpha_radps2 = alpha
         m.max_v_mps = self.p.v_max
         m.max_omega_radps = self.p.omega_max
-        self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), m)
+        self._send(rid, m)
         self.count.commands_sent += 1
         self.tracks[rid].commands += 1
 
     def _publish_stop(self, rid):
         m = self._cmd(rid, self._lt.motion_cmd_t.MODE_STOP)
-        self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), m)
+        self._send(rid, m)
         self.count.stops_sent += 1
+
+    def _send(self, rid, m):
+        self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), m)
+        self._last_sent[rid] = (self.clock.monotonic(), m)
+
+    def resend(self, max_age_s: float):
+        """Send each robot's latest command again (fresh counter and signature), if it is
+        younger than ``max_age_s``: one lost datagram then no longer lets a robot's
+        command watchdog stop it, so ``valid_for_s`` can stay short (a dead planner's
+        robots are at rest sooner)."""
+        now = self.clock.monotonic()
+        for rid, (t, m) in list(self._last_sent.items()):
+            if now - t <= max_age_s:
+                again = self._lt.motion_cmd_t.decode(m.encode())
+                again.utime = self.clock.utime()
+                self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), again)
+                self.count.commands_resent += 1
 
     def _publish_depth(self, rid, depth, released, nb_ids):
         m = self._lt.layer_depth_t()
@@ -339,13 +396,18 @@ class PlannerCore:
             self._publish_stop(rid)
 
 
-def run(lc, clock: Clock, core_kwargs: dict, period_s: float = 0.2, until=None) -> PlannerCore:
-    """Select loop: LCM fd + a fixed-period control timer."""
+def run(lc, clock: Clock, core_kwargs: dict, period_s: float = 0.2, until=None,
+        repeat: int = 1) -> PlannerCore:
+    """Select loop: LCM fd + a fixed-period control timer, and ``repeat`` evenly spaced
+    re-sends of the latest commands within each period."""
     bus = Bus(lc, clock.monotonic, clock.utime)
     core = PlannerCore(bus, clock, **core_kwargs)
     loop = Loop(clock)
     loop.add_reader(bus.fileno(), lambda: bus.drain(0.0))
     loop.call_every(period_s, core.tick)
+    for k in range(1, repeat + 1):
+        loop.call_every(period_s, lambda: core.resend(period_s),
+                        first_delay=period_s * (1 + k / (repeat + 1)))
     loop.install_signal_handlers()
     try:
         loop.run(until=until)
@@ -383,8 +445,13 @@ def build_parser():
                     help="control period in s")
     ap.add_argument("--stale-after", type=cliargs.float_range(0.0, 3600.0, lo_open=True), default=1.0,
                     help="drop states older than this (s)")
-    ap.add_argument("--valid-for", type=cliargs.float_range(0.0, 60.0, lo_open=True), default=0.6,
-                    help="valid_for_s of each command")
+    ap.add_argument("--valid-for", type=cliargs.float_range(0.0, 60.0, lo_open=True), default=0.4,
+                    help="valid_for_s of each command (default %(default)s: with one repeat per "
+                         "0.2 s period, three lost datagrams in a row stop a robot; a dead "
+                         "planner's robots are at rest within about 0.5 s)")
+    ap.add_argument("--cmd-repeat", type=cliargs.int_range(0, 10), default=1, metavar="N",
+                    help="send every command N more times, evenly spaced within the period, "
+                         "each freshly signed (default %(default)s; 0 = once)")
     ap.add_argument("--model", default="p3dx", help="model of discovered robots")
     ap.add_argument("--no-guard", action="store_true", help="thesis collision avoidance only")
     auth.add_auth_args(ap)
@@ -415,6 +482,8 @@ def main(argv=None) -> int:
         for name in ("period", "stale_after", "valid_for"):
             if not getattr(a, name) > 0:
                 raise ConfigError(f"--{name.replace('_', '-')}: must be > 0")
+        if not 0 <= a.cmd_repeat <= 10:
+            raise ConfigError(f"--cmd-repeat: must be 0..10, got {a.cmd_repeat}")
         team = load_team(a.team) if a.team else None
         try:
             model(a.model)
@@ -424,7 +493,7 @@ def main(argv=None) -> int:
         lc = open_lcm(a.lcm_url, a.lcm_recv_buf)
         core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
                                      valid_for_s=a.valid_for, default_model=a.model,
-                                     signer=signer), a.period)
+                                     signer=signer), a.period, repeat=a.cmd_repeat)
         print("planner stopped; " + ", ".join(f"{k} {v}" for k, v in core.count.as_dict().items()),
               file=sys.stderr, flush=True)
     return run_main(body)

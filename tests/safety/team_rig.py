@@ -37,9 +37,10 @@ def make_key(path: Path) -> Path:
     return path
 
 
-def write_team(tmp: Path, *, port_base: int, n: int = 10, key_file: Path | None = None,
-               planner_args=(), sim_args=(), arcosd_args=(), extra="") -> Path:
-    """The demo team (first ``n`` robots) with its own ports, log folder and key."""
+def write_team(tmp: Path, *, port_base: int = 0, n: int = 10, key_file: Path | None = None,
+               planner_args=(), sim_args=(), arcosd_args=(), extra="", pty: bool = False) -> Path:
+    """The demo team (first ``n`` robots) with its own ports (or ptys: links that behave
+    like serial ports), log folder and key."""
     lines = ["[team]", f'name = "safety"', f'log_dir = "{tmp / "out"}"', "",
              "[auth]", f'key_file = "{key_file}"' if key_file else "insecure = true", "",
              "[sim]", 'daemons = ["sim_arcos"]', "", "[base]", 'daemons = ["planner", "logger"]', "",
@@ -52,9 +53,10 @@ def write_team(tmp: Path, *, port_base: int, n: int = 10, key_file: Path | None 
     if arcosd_args:
         lines += ["[daemon.arcosd]", "args = " + json.dumps(list(arcosd_args)), ""]
     for rid, model, radius, start in DEMO_STARTS[:n]:
+        link = f"{tmp / 'pty'}/robot{rid}" if pty else f"socket://127.0.0.1:{port_base + rid}"
         lines += ["[[robot]]", f"id = {rid}", f'model = "{model}"', f"radius_m = {radius}",
                   "start = [%r, %r, %r]" % start, 'daemons = ["arcosd"]',
-                  f'links = {{ arcos = "socket://127.0.0.1:{port_base + rid}" }}', ""]
+                  f'links = {{ arcos = "{link}" }}', ""]
     path = tmp / "team.toml"
     path.write_text("\n".join(lines) + extra)
     return path
@@ -205,3 +207,51 @@ def first_at_rest(samples, t_from: float, v_eps=0.01, w_eps=0.02, robots=None):
         if all(abs(m.v_mps[k]) < v_eps and abs(m.omega_radps[k]) < w_eps for k in idx):
             return m.sim_time_s
     return None
+
+
+NFT_TABLE = "mrobot_loss"
+
+
+def nft_available() -> str | None:
+    """None when datagram loss can be injected here, else why not."""
+    import shutil
+    from sim import isolate
+    if shutil.which("nft") is None:
+        return ("nftables is not installed (`nft` missing): install Debian's nftables "
+                "(`make netfilter` or .ci/run does)")
+    if os.environ.get(isolate.ENV_FLAG) != "netns" or isolate.check_isolated():
+        return "not inside the private network namespace of `make test` (sim.isolate)"
+    res = subprocess.run(["nft", "list", "tables"], capture_output=True, text=True)
+    if res.returncode != 0:
+        return f"nft cannot run here: {res.stderr.strip()}"
+    return None
+
+
+class DatagramLoss:
+    """Drop ``percent`` % of the UDP datagrams to ``port`` on this namespace's loopback
+    (nftables ``numgen random``; the kernel here has no netem qdisc)."""
+
+    def __init__(self, percent: int, port: int):
+        self.percent, self.port = int(percent), int(port)
+
+    def _nft(self, *args):
+        subprocess.run(["nft", *args], check=True, capture_output=True, text=True)
+
+    def __enter__(self):
+        self._nft("add", "table", "inet", NFT_TABLE)
+        self._nft("add", "chain", "inet", NFT_TABLE, "in",
+                  "{ type filter hook input priority 0; policy accept; }")
+        self._nft("add", "rule", "inet", NFT_TABLE, "in", "udp", "dport", str(self.port),
+                  "numgen", "random", "mod", "100", "<", str(self.percent), "counter", "drop")
+        return self
+
+    def counters(self) -> tuple[int, int]:
+        """(datagrams dropped, bytes dropped) so far."""
+        out = subprocess.run(["nft", "list", "table", "inet", NFT_TABLE], capture_output=True,
+                             text=True, check=True).stdout
+        import re
+        m = re.search(r"counter packets (\d+) bytes (\d+)", out)
+        return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
+
+    def __exit__(self, *exc):
+        subprocess.run(["nft", "delete", "table", "inet", NFT_TABLE], capture_output=True)

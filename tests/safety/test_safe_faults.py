@@ -1,0 +1,275 @@
+"""Faults against the real daemons and the firmware simulator in the isolated network:
+kill -9 of one robot's arcosd and of the planner mid-deployment, 20 % datagram loss on the
+namespace's loopback, serial faults from the simulator's knobs. Each asserts no crash, no
+collision (from the simulator's ground truth) and the recovery times, and prints them."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import lcm
+import pytest
+
+import lcmtypes
+from mrobot_common import auth
+from team_rig import (DatagramLoss, TeamRun, first_at_rest, make_key, metrics, nft_available,
+                      no_collisions, truth_samples, write_team)
+
+MC = lcmtypes.motion_cmd_t
+
+
+def _restarted(listener, name, old_pid):
+    m = listener.procs.get(name)
+    return m is not None and m.pid not in (0, old_pid) and m.state == 1
+
+
+def _moving_after(gt, t0, v_eps=0.02, robots=None):
+    for m in gt:
+        if m.sim_time_s >= t0:
+            idx = [k for k in range(m.n) if robots is None or m.robot_id[k] in robots]
+            if any(abs(m.v_mps[k]) > v_eps or abs(m.omega_radps[k]) > 0.05 for k in idx):
+                return m.sim_time_s
+    return None
+
+
+def _converged(run, env, report):
+    gt = truth_samples(run.log)
+    contacts, closest = no_collisions(gt)
+    m = metrics(run.log, env)
+    report.update(contacts=contacts, closest_gap_m=round(closest, 3),
+                  settling_time_s=m["settling_time_s"], final_error_pct=round(m["final_error_pct"], 2))
+    print(json.dumps(report))
+    assert contacts == 0 and m["max_simultaneous_collisions"] == 0 and closest > 0, report
+    assert abs(m["final_error_pct"]) <= 5.0, report
+    return gt
+
+
+def test_kill9_arcosd_robot_stops_daemon_restarts_resyncs_team_carries_on(tmp_path, py_env, udpm_url):
+    """Robot 4's link is a pty (a serial port: the controller keeps its last set-point
+    when the daemon dies, until the firmware watchdog, 2 s, or the new daemon's resync)."""
+    team = write_team(tmp_path, pty=True, key_file=make_key(tmp_path / "team.key"),
+                      sim_args=["--gt-rate", "50"])
+    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
+    run = TeamRun(team, 40.0, env)
+    L = run.listener
+    try:
+        pid = L.pid("arcosd@r4")
+        L.wait(lambda: 4 in L.auth and L.auth[4].accepted > 20, 30, "robot 4 obeying the planner")
+        time.sleep(4.0)
+        t_kill = time.time()
+        os.kill(pid, signal.SIGKILL)
+        L.wait(lambda: _restarted(L, "arcosd@r4", pid), 15, "the launcher restarting arcosd@r4")
+        t_restart = time.time()
+        L.wait(lambda: L.links.get(4) is not None and L.links[4].state == 2
+               and L.links[4].utime / 1e6 > t_restart, 15, "robot 4's link up again")
+        t_up = time.time()
+        accepted_before = L.auth[4].accepted if 4 in L.auth else 0
+        L.wait(lambda: L.auth[4].utime / 1e6 > t_up and L.auth[4].accepted > 10, 15,
+               "robot 4 obeying the planner again")
+        out = run.wait(120)
+    finally:
+        run.stop()
+    assert run.proc.returncode == 0, out[-3000:]
+    gt = truth_samples(run.log)
+    tk = L.sim_time_at(t_kill)
+    rest = first_at_rest(gt, tk, robots={4})
+    moving = _moving_after(gt, rest, robots={4})
+    report = dict(robot4_at_rest_after_kill_s=round(rest - tk, 3),
+                  restart_after_kill_s=round(t_restart - t_kill, 3),
+                  link_up_after_kill_s=round(t_up - t_kill, 3),
+                  robot4_moving_again_after_kill_s=round(moving - tk, 3) if moving else None,
+                  accepted_before=accepted_before)
+    # at rest no later than the firmware watchdog (2 s) + stopping; moving again later
+    assert rest - tk <= 2.3, report
+    assert t_restart - t_kill <= 5.0 and moving is not None, report
+    planner_log = (run.out / "planner.log").read_text()
+    assert "robot 4: state stream restarted" in planner_log, "planner did not re-anchor robot 4"
+    _converged(run, py_env, report)
+
+
+def test_kill9_planner_every_robot_at_rest_within_0_6s_then_team_resumes(tmp_path, py_env, udpm_url):
+    team = write_team(tmp_path, port_base=8701, key_file=make_key(tmp_path / "team.key"),
+                      sim_args=["--gt-rate", "50"])
+    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
+    run = TeamRun(team, 40.0, env)
+    L = run.listener
+    try:
+        pid = L.pid("planner")
+        L.wait(lambda: len(L.auth) == 10 and all(a.accepted > 20 for a in L.auth.values()), 30,
+               "every robot obeying the planner")
+        time.sleep(3.0)
+        t_kill = time.time()
+        os.kill(pid, signal.SIGKILL)
+        L.wait(lambda: _restarted(L, "planner", pid), 15, "the launcher restarting the planner")
+        t_restart = time.time()
+        out = run.wait(120)
+    finally:
+        run.stop()
+    assert run.proc.returncode == 0, out[-3000:]
+    gt = truth_samples(run.log)
+    tk, tr = L.sim_time_at(t_kill), L.sim_time_at(t_restart)
+    rest = first_at_rest(gt, tk)
+    moving = _moving_after(gt, tr)
+    report = dict(all_at_rest_after_kill_s=round(rest - tk, 3),
+                  restart_after_kill_s=round(t_restart - t_kill, 3),
+                  moving_again_after_restart_s=round(moving - tr, 3) if moving else None)
+    assert rest - tk <= 0.6, report
+    assert moving is not None, report
+    _converged(run, py_env, report)
+
+
+def test_20pct_datagram_loss_no_collision_and_convergence(tmp_path, py_env, udpm_url):
+    why = nft_available()
+    if why is not None:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must run the packet-loss test: {why}")
+        pytest.skip(f"packet-loss test needs nftables inside the namespace: {why}")
+    team = write_team(tmp_path, port_base=8801, key_file=make_key(tmp_path / "team.key"))
+    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
+    port = int(udpm_url.split(":")[2].split("?")[0])
+    with DatagramLoss(20, port) as loss:
+        run = TeamRun(team, 45.0, env)
+        try:
+            out = run.wait(150)
+        finally:
+            run.stop()
+        dropped, _ = loss.counters()
+    assert run.proc.returncode == 0, out[-3000:]
+    plog = (run.out / "planner.log").read_text()
+    stats = dict(kv.rsplit(" ", 1) for kv in plog.rsplit("planner stopped; ", 1)[1].strip().split(", "))
+    report = dict(datagrams_dropped=dropped, planner_states=int(stats["states"]),
+                  planner_lost_states=int(stats["lost_states"]))
+    lost_frac = report["planner_lost_states"] / (report["planner_states"] + report["planner_lost_states"])
+    report["planner_state_loss_pct"] = round(100 * lost_frac, 1)
+    assert dropped > 1000 and 0.12 < lost_frac < 0.30, report
+    _converged(run, py_env, report)
+
+
+def _signed_driver(url, key_path, robots, stop):
+    """Signed velocity commands at 10 Hz to every robot: a slow circle."""
+    lc = lcm.LCM(url)
+    signer = auth.Signer("driver@test", auth.KeySource(key_path))
+    from mrobot_common.lcmbus import Bus
+    bus = Bus(lc)
+    while not stop.is_set():
+        for rid in robots:
+            m = MC()
+            m.robot_id, m.mode, m.v_mps, m.omega_radps = rid, MC.MODE_VELOCITY, 0.15, 0.1
+            signer.publish(bus, f"R{rid}_MOTION_CMD", m)
+        stop.wait(0.1)
+    for rid in robots:
+        m = MC()
+        m.robot_id, m.mode = rid, MC.MODE_STOP
+        signer.publish(bus, f"R{rid}_MOTION_CMD", m)
+
+
+def test_serial_faults_no_crash_odometry_continuous_bad_packets_counted(tmp_path, py_env, udpm_url):
+    """The firmware simulator in-process (its fault counters readable), the real arcosd as
+    processes: robot 0 gets corrupted checksums, robot 1 byte loss, corruption and two link
+    drops (1 s: within the SIP timeout; 3 s: the daemon reconnects)."""
+    from sim.arcos.cli import build_parser, config_from_args
+    from sim.arcos.simulator import Simulator
+    cfg = config_from_args(build_parser().parse_args(
+        ["--robots", "2", "--tcp-port", "0", "--no-pty", "--ideal", "--startup-delay", "0",
+         "--start", "0,0,0;6,0,180", "--lcm-url", udpm_url]))
+    cfg.robots[0].faults.update(corrupt=0.05)
+    cfg.robots[1].faults.update(byte_loss=0.002, corrupt=0.02)
+    sim = Simulator(cfg)
+    eps = sim.start()
+    sim.start_thread()
+    key = make_key(tmp_path / "team.key")
+    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
+    states = {0: [], 1: [], "links": {0: [], 1: []}}
+    lc = lcm.LCM(udpm_url)
+    lc.subscribe("^R[01]_STATE$", lambda c, d: states[int(c[1])].append(
+        (time.time(), lcmtypes.robot_state_t.decode(d))))
+    lc.subscribe("^R[01]_LINK$", lambda c, d: states["links"][int(c[1])].append(
+        (time.time(), lcmtypes.link_status_t.decode(d))))
+    procs = [subprocess.Popen([sys.executable, "-m", "onboard.arcosd", "--robot-id", str(i),
+                               "--port", ep["url"], "--key-file", str(key), "--sip-timeout", "2.0"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"a{i}.log", "w"))
+             for i, ep in enumerate(eps)]
+    stop = threading.Event()
+    driver = threading.Thread(target=_signed_driver, args=(udpm_url, key, (0, 1), stop), daemon=True)
+
+    def pump(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            lc.handle_timeout(50)
+
+    def up(i):
+        return states["links"][i] and states["links"][i][-1][1].state == 2
+
+    try:
+        end = time.monotonic() + 20
+        while not (up(0) and up(1)) and time.monotonic() < end:
+            pump(0.1)
+        assert up(0) and up(1), "daemons did not connect"
+        driver.start()
+        pump(4.0)
+        sim.drop_link(1, 1.0)
+        pump(4.0)
+        t_drop = time.time()
+        sim.drop_link(1, 3.0)
+        pump(3.0)
+        t_restored = time.time()
+        while not (up(1) and states["links"][1][-1][0] > t_restored) and time.monotonic() < end + 30:
+            pump(0.05)
+        t_reup = time.time()
+        pump(4.0)
+        stop.set()
+        driver.join(2)
+        pump(1.0)
+        assert all(p.poll() is None for p in procs), "an arcosd died"
+        truth = [sim.truth(i) for i in range(2)]
+        corrupted = [sim.links[i].faults.counters.packets_corrupted for i in range(2)]
+        lost = sim.links[1].faults.counters.bytes_lost_out
+        sim.stop()                           # the daemons see the link go: final totals
+        end2 = time.monotonic() + 10
+        while time.monotonic() < end2 and not all(
+                states["links"][i][-1][1].state != 2 for i in range(2)):
+            pump(0.05)
+    finally:
+        stop.set()
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        codes = [p.wait(10) for p in procs]
+        sim.stop()
+    assert codes == [0, 0]
+    final = [states["links"][i][-1][1] for i in range(2)]
+    report = dict(corrupted_sent=corrupted, bytes_lost_to_daemon=lost,
+                  packets_bad=[f.packets_bad for f in final], bytes_skipped=[f.bytes_skipped for f in final],
+                  connects=[f.connects for f in final],
+                  relink_after_restore_s=round(t_reup - t_restored, 3),
+                  long_drop_s=round(t_restored - t_drop, 3))
+    # every corrupted packet dropped and counted (a corrupted one can hide a false header,
+    # so the reader may count a little more, never less)
+    assert corrupted[0] > 5 and corrupted[0] <= final[0].packets_bad <= corrupted[0] * 1.5 + 3, report
+    assert final[1].packets_bad >= corrupted[1] and final[1].bytes_skipped > 0, report
+    assert final[0].connects == 1 and final[1].connects == 2, report   # only the 3 s drop relinks
+    assert t_reup - t_restored < 5.0, report
+    # odometry continuous: no step larger than the motion allows between two states
+    for i in (0, 1):
+        seq = [(t, s) for t, s in states[i] if math.isfinite(s.x_m)]
+        steps = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) / max(tb - ta, 0.05)
+                 for (ta, a), (tb, b) in zip(seq, seq[1:])]
+        report[f"odo_max_speed_r{i}_mps"] = round(max(steps), 3)
+        assert max(steps) < 0.5, report
+    # against the truth: robot 0 exact; robot 1 lost only what it did while unheard
+    x0, y0 = truth[0]["x_m"], truth[0]["y_m"]
+    s0 = states[0][-1][1]
+    err0 = math.hypot(s0.x_m - x0, s0.y_m - y0)
+    s1 = states[1][-1][1]
+    tx, ty = 6.0 - truth[1]["x_m"], -truth[1]["y_m"]          # robot 1 started facing -x
+    err1 = math.hypot(s1.x_m - tx, s1.y_m - ty)
+    report.update(odo_error_r0_m=round(err0, 4), odo_error_r1_m=round(err1, 4))
+    print(json.dumps(report))
+    assert err0 < 0.03, report
+    assert err1 < 0.15 * 2.1 + 0.05, report
