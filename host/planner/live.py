@@ -34,6 +34,7 @@ is assumed (the robots' poses already share one frame, e.g. fused poses).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import re
@@ -163,7 +164,7 @@ class PlannerCore:
     def __init__(self, bus: Bus, clock: Clock, params: Params, team: list[TeamEntry] | None = None,
                  source: str = "state", stale_s: float = 1.0, valid_for_s: float = 0.4,
                  default_model: str = "p3dx", sensing_range_m: float | None = None,
-                 signer: auth.Signer | None = None):
+                 signer: auth.Signer | None = None, drain_every: int = 8):
         import lcmtypes
         self._lt = lcmtypes
         self.bus = bus
@@ -172,6 +173,9 @@ class PlannerCore:
         self.stale_s = stale_s
         self.valid_for_s = valid_for_s
         self._last_sent: dict[int, tuple[float, object]] = {}   # robot -> (time, command)
+        # take pending states off the socket every N robots of a control cycle, so a long
+        # cycle (many robots) does not let the receive buffer overflow (0 = between cycles)
+        self.drain_every = drain_every
         self.default_model = model(default_model)
         self.fixed_team = team is not None
         self.tracks: dict[int, Track] = {}
@@ -303,6 +307,8 @@ class PlannerCore:
         dist = np.hypot(X[:, None] - X[None, :], Y[:, None] - Y[None, :])
         results = []
         for k in range(n):
+            if self.drain_every and k and k % self.drain_every == 0:
+                self.bus.drain(0.0)          # poses were snapshotted above: safe
             view = np.flatnonzero(dist[k] < sense)
             view = np.r_[k, view[view != k]]          # the robot itself first
             st = State(X[view], Y[view], TH[view], V[view] * np.cos(TH[view]),
@@ -395,6 +401,15 @@ class PlannerCore:
         for rid in self.tracks:
             self._publish_stop(rid)
 
+    def lost_per_robot(self) -> dict[int, int]:
+        """States missed per robot (sequence gaps on its state channel)."""
+        out = {}
+        for ch, st in self.bus.seq.stats.items():
+            m = _ID_RE.match(ch)
+            if m and (ch.endswith("_STATE") or ch.endswith("_FUSED_POSE")):
+                out[int(m.group(1))] = st.seq_gaps
+        return dict(sorted(out.items()))
+
 
 def run(lc, clock: Clock, core_kwargs: dict, period_s: float = 0.2, until=None,
         repeat: int = 1) -> PlannerCore:
@@ -452,6 +467,9 @@ def build_parser():
     ap.add_argument("--cmd-repeat", type=cliargs.int_range(0, 10), default=1, metavar="N",
                     help="send every command N more times, evenly spaced within the period, "
                          "each freshly signed (default %(default)s; 0 = once)")
+    ap.add_argument("--drain-every", type=int, default=8, metavar="N",
+                    help="read pending states every N robots of a control cycle (default "
+                         "%(default)s; 0 = only between cycles)")
     ap.add_argument("--model", default="p3dx", help="model of discovered robots")
     ap.add_argument("--no-guard", action="store_true", help="thesis collision avoidance only")
     auth.add_auth_args(ap)
@@ -484,6 +502,8 @@ def main(argv=None) -> int:
                 raise ConfigError(f"--{name.replace('_', '-')}: must be > 0")
         if not 0 <= a.cmd_repeat <= 10:
             raise ConfigError(f"--cmd-repeat: must be 0..10, got {a.cmd_repeat}")
+        if a.drain_every < 0:
+            raise ConfigError(f"--drain-every: must be >= 0, got {a.drain_every}")
         team = load_team(a.team) if a.team else None
         try:
             model(a.model)
@@ -493,8 +513,11 @@ def main(argv=None) -> int:
         lc = open_lcm(a.lcm_url, a.lcm_recv_buf)
         core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
                                      valid_for_s=a.valid_for, default_model=a.model,
-                                     signer=signer), a.period, repeat=a.cmd_repeat)
+                                     signer=signer, drain_every=a.drain_every), a.period,
+                   repeat=a.cmd_repeat)
         print("planner stopped; " + ", ".join(f"{k} {v}" for k, v in core.count.as_dict().items()),
+              file=sys.stderr, flush=True)
+        print("planner lost states per robot: " + json.dumps(core.lost_per_robot()),
               file=sys.stderr, flush=True)
     return run_main(body)
 

@@ -101,6 +101,8 @@ def test_shipped_team_files_validate_and_plan(path):
 
 def test_plan_per_host(tmp_path):
     path = write_team(tmp_path, """
+        [auth]
+        key_file = "/etc/mrobot/team.key"
         [base]
         daemons = ["logger"]
         [[robot]]
@@ -108,6 +110,7 @@ def test_plan_per_host(tmp_path):
         model = "p3dx-sh"
         daemons = ["arcosd"]
         links = { arcos = "/dev/ttyUSB0" }
+        key_file = "/etc/mrobot/r4.key"
     """)
     team = team_mod.load(path, known_daemons=DAEMONS)
     names = lambda host: [s.name for s in plan(team, host, "memq://", tmp_path)]
@@ -115,7 +118,10 @@ def test_plan_per_host(tmp_path):
     assert names("robot:4") == ["arcosd@r4"]
     assert names("base") == ["logger"]
     arcosd = plan(team, "robot:4", "memq://", tmp_path)[0]
-    assert arcosd.argv[-6:] == ["--robot-id", "4", "--port", "/dev/ttyUSB0", "--lcm-url", "memq://"]
+    assert arcosd.argv[-10:] == ["--robot-id", "4", "--port", "/dev/ttyUSB0",
+                                 "--key-file", "/etc/mrobot/r4.key",
+                                 "--auth-state", str(tmp_path / "arcosd_r4.auth.json"),
+                                 "--lcm-url", "memq://"]
     with pytest.raises(ConfigError, match="no such robot"):
         plan(team, "robot:9", "memq://", tmp_path)
 
