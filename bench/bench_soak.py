@@ -14,8 +14,10 @@ per process after the first window, latency of the last fifth: p50 <= 1.5 x the 
 no receive queue growing (last fifth max <= 2 x first fifth max + 64 KB), state loss < 1 %.
 
 Part 2 (50 robots on this 2-core machine): the planner's lost states in the same run with
-the old behaviour (``--drain-every 0``: the socket is read only between control cycles)
-and with the fix (pending states read every 8 robots of a cycle). Goal: loss < 1 %.
+the old behaviour (``--state-queue 30 --drain-every 0``: LCM's default subscription queue
+of 30 messages, which its receive thread fills and then drops from while a control cycle
+runs; read only between cycles) and with the fix (a 2000-message queue for the one regex
+subscription that carries every robot's state, read every 8 robots). Goal: loss < 1 %.
 """
 from __future__ import annotations
 
@@ -43,6 +45,8 @@ from mrobot_common import auth, cliargs  # noqa: E402
 from sim import isolate  # noqa: E402
 
 SAMPLE_S = 10.0
+BASELINE = "baseline (LCM's 30-message subscription queue, read between cycles)"
+FIX = "fix (2000-message state queue, read every 8 robots)"
 
 
 def team_file(tmp: Path, n: int, port_base: int, planner_args=()) -> Path:
@@ -252,8 +256,8 @@ def soak(minutes: float, env: dict, out: dict) -> bool:
 
 def fifty(seconds: float, env: dict, out: dict) -> bool:
     res = {}
-    for label, args in (("baseline --drain-every 0", ["--drain-every", "0"]),
-                        ("fix: --drain-every 8", ["--drain-every", "8"])):
+    for label, args in ((BASELINE, ["--drain-every", "0", "--state-queue", "30"]),
+                        (FIX, ["--drain-every", "8", "--state-queue", "2000"])):
         with tempfile.TemporaryDirectory(prefix="soak50-") as d:
             team = team_file(Path(d), 50, 9001, args)
             mon, counters, lost, rc, err = run_team(team, seconds, env, f"50 robots, {label}", False)
@@ -265,11 +269,12 @@ def fifty(seconds: float, env: dict, out: dict) -> bool:
         print(f"50 robots, {seconds:.0f} s, {label}: states received {counters.get('states')}, "
               f"lost {counters.get('lost_states')} of {total} ({res[label]['loss_pct']:.2f} %), "
               f"control cycles {counters.get('cycles')}, worst robot {res[label]['worst_robot']}")
-    b, f = res["baseline --drain-every 0"], res["fix: --drain-every 8"]
-    ratio = b["lost"] / f["lost"] if f["lost"] else math.inf
+    b, f = res[BASELINE], res[FIX]
     ok = f["loss_pct"] < 1.0
-    print(f"50 robots: lost states x{ratio:.1f} fewer than the baseline; goal < 1 %: "
-          f"{'PASS' if ok else 'FAIL'}")
+    versus = (f"x{b['lost'] / f['lost']:.1f} fewer" if f["lost"] else "none")
+    print(f"50 robots: lost {f['lost']} states ({f['loss_pct']:.2f} %) against {b['lost']} "
+          f"({b['loss_pct']:.2f} %) for the baseline in the same run ({versus}); "
+          f"goal < 1 %: {'PASS' if ok else 'FAIL'}")
     out["fifty"] = res
     return ok
 
@@ -282,6 +287,7 @@ def main(argv=None) -> int:
                    help="length of each 50-robot run (default %(default)s)")
     p.add_argument("--quick", action="store_true", help="1 minute soak, 40 s 50-robot runs")
     p.add_argument("--skip-50", action="store_true", help="only the demo-team soak")
+    p.add_argument("--only-50", action="store_true", help="only the 50-robot runs")
     p.add_argument("--json", type=Path, default=None, help="write the figures here")
     a = p.parse_args(argv)
     if a.quick:
@@ -293,7 +299,7 @@ def main(argv=None) -> int:
             return subprocess.run(argv2, env=env, cwd=ROOT).returncode
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = {}
-    ok = soak(a.minutes, env, out)
+    ok = True if a.only_50 else soak(a.minutes, env, out)
     if not a.skip_50:
         ok &= fifty(a.robots50_s, env, out)
     if a.json:

@@ -81,8 +81,8 @@ _TABLE = [
     Channel("R{id}_FUSED_POSE", "fused_pose_t", 10.0, True, "host.localizer",
             "odometry + camera fused planar pose"),
     # per robot, planner
-    Channel("R{id}_LAYER_DEPTH", "layer_depth_t", 5.0, True, "host.planner",
-            "layer depth and release state (collision avoidance II)"),
+    Channel("R{id}_LAYER_DEPTH", "layer_depth_t", 1.0, True, "host.planner",
+            "layer depth and release state (collision avoidance II), on change and at 1 Hz"),
     # per robot, RMMT
     Channel("R{id}_DAQ_STATUS", "daq_status_t", 2.0, True, "onboard.rmmt_daq",
             "RMMT acquisition status"),

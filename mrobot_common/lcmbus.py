@@ -141,11 +141,15 @@ class Bus:
         self.last_publish_error = ""
 
     # -- receiving ---------------------------------------------------------
-    def subscribe(self, channel: str, callback: Callable, msg_type=None, track_seq: bool = True):
+    def subscribe(self, channel: str, callback: Callable, msg_type=None, track_seq: bool = True,
+                  queue_capacity: int | None = None):
         """Subscribe ``callback(channel, msg)`` to a channel name or regex.
 
         ``msg_type`` None resolves the type per message from the channel registry;
         messages that do not decode are counted in ``stats(channel).decode_errors``.
+        ``queue_capacity``: messages LCM keeps for this subscription until they are
+        handled (LCM's default is 30; its receive thread drops the rest, silently): a
+        regex subscription over many robots' channels needs more.
         """
         def handler(ch, data):
             st = self.seq.get(ch)
@@ -177,6 +181,8 @@ class Bus:
                 raise
 
         sub = self.lc.subscribe(channel, handler)
+        if queue_capacity:
+            sub.set_queue_capacity(int(queue_capacity))
         self._subs.append(sub)
         return sub
 

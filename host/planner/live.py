@@ -14,7 +14,8 @@ announced in the previous cycle (one exchange round per cycle). It publishes
   4.9), ``valid_for_s``; the onboard daemon integrates them into velocity
   set-points;
 - ``R<id>_LAYER_DEPTH`` layer_depth_t (``depth`` 0 = outer layer, i.e. the
-  thesis depth minus one; ``released``; the neighbour ids).
+  thesis depth minus one; ``released``; the neighbour ids), when it changes and at
+  least once a second.
 
 Robots whose last state is older than ``--stale-after`` (default 1 s), and
 robots of the team never heard from, are dropped from every neighbourhood and
@@ -57,6 +58,7 @@ from .params import AVOIDANCE, LAWS, NEIGHBOURHOODS, Params, RobotModel, model, 
 log = logging.getLogger("host.planner")
 
 SENDER = "planner@base"
+DEPTH_KEEPALIVE_S = 1.0
 
 
 @dataclass
@@ -164,7 +166,8 @@ class PlannerCore:
     def __init__(self, bus: Bus, clock: Clock, params: Params, team: list[TeamEntry] | None = None,
                  source: str = "state", stale_s: float = 1.0, valid_for_s: float = 0.4,
                  default_model: str = "p3dx", sensing_range_m: float | None = None,
-                 signer: auth.Signer | None = None, drain_every: int = 8):
+                 signer: auth.Signer | None = None, drain_every: int = 8,
+                 state_queue: int = 2000):
         import lcmtypes
         self._lt = lcmtypes
         self.bus = bus
@@ -173,6 +176,7 @@ class PlannerCore:
         self.stale_s = stale_s
         self.valid_for_s = valid_for_s
         self._last_sent: dict[int, tuple[float, object]] = {}   # robot -> (time, command)
+        self._last_depth: dict[int, tuple[tuple, float]] = {}
         # take pending states off the socket every N robots of a control cycle, so a long
         # cycle (many robots) does not let the receive buffer overflow (0 = between cycles)
         self.drain_every = drain_every
@@ -187,7 +191,9 @@ class PlannerCore:
             self.tracks[e.robot_id] = Track(e)
         key = "STATE" if source == "state" else "FUSED_POSE"
         self.source = source
-        self.bus.subscribe(channels.get(key).regex(), self._on_pose)
+        # one subscription carries every robot's states: LCM's default queue (30 messages)
+        # overflows during one control cycle of a large team
+        self.bus.subscribe(channels.get(key).regex(), self._on_pose, queue_capacity=state_queue)
 
     # -- input ---------------------------------------------------------------
     def _on_pose(self, ch, msg):
@@ -388,6 +394,14 @@ class PlannerCore:
                 self.count.commands_resent += 1
 
     def _publish_depth(self, rid, depth, released, nb_ids):
+        """On change, and at least once a second (every receiver of the team's bus gets
+        every datagram: 5 Hz of unchanged depths per robot was most of the traffic)."""
+        key = (depth, bool(released), tuple(nb_ids))
+        now = self.clock.monotonic()
+        last = self._last_depth.get(rid)
+        if last is not None and last[0] == key and now - last[1] < DEPTH_KEEPALIVE_S:
+            return
+        self._last_depth[rid] = (key, now)
         m = self._lt.layer_depth_t()
         m.utime = self.clock.utime()
         m.robot_id = rid
@@ -467,6 +481,9 @@ def build_parser():
     ap.add_argument("--cmd-repeat", type=cliargs.int_range(0, 10), default=1, metavar="N",
                     help="send every command N more times, evenly spaced within the period, "
                          "each freshly signed (default %(default)s; 0 = once)")
+    ap.add_argument("--state-queue", type=int, default=2000, metavar="N",
+                    help="states LCM may hold for the planner between reads (default "
+                         "%(default)s; LCM's own default, 30, loses states of large teams)")
     ap.add_argument("--drain-every", type=int, default=8, metavar="N",
                     help="read pending states every N robots of a control cycle (default "
                          "%(default)s; 0 = only between cycles)")
@@ -504,6 +521,8 @@ def main(argv=None) -> int:
             raise ConfigError(f"--cmd-repeat: must be 0..10, got {a.cmd_repeat}")
         if a.drain_every < 0:
             raise ConfigError(f"--drain-every: must be >= 0, got {a.drain_every}")
+        if not 1 <= a.state_queue <= 1_000_000:
+            raise ConfigError(f"--state-queue: must be 1..1000000, got {a.state_queue}")
         team = load_team(a.team) if a.team else None
         try:
             model(a.model)
@@ -513,7 +532,8 @@ def main(argv=None) -> int:
         lc = open_lcm(a.lcm_url, a.lcm_recv_buf)
         core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
                                      valid_for_s=a.valid_for, default_model=a.model,
-                                     signer=signer, drain_every=a.drain_every), a.period,
+                                     signer=signer, drain_every=a.drain_every,
+                                     state_queue=a.state_queue), a.period,
                    repeat=a.cmd_repeat)
         print("planner stopped; " + ", ".join(f"{k} {v}" for k, v in core.count.as_dict().items()),
               file=sys.stderr, flush=True)
