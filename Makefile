@@ -11,10 +11,11 @@ LCMS   := $(wildcard lcmtypes/*.lcm)
 GEN    := build/lcmgen/mrobot/__init__.py
 PYTEST_ARGS ?=
 
-.PHONY: setup lcmgen test test-fast bench demo demo-rmmt replay-refs clean help browser-deps
+.PHONY: setup sysdeps lcmgen test test-fast bench demo demo-rmmt replay-refs clean help browser-deps
 
 help:
 	@echo "make setup   - create .venv, install pinned deps, generate LCM bindings"
+	@echo "make sysdeps - Debian packages some tests need (nftables; as root, CI runs it)"
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
@@ -39,6 +40,16 @@ $(GEN): $(LCMS) $(STAMP)
 lcmgen: $(GEN)
 
 setup: $(STAMP) $(GEN)
+
+# Debian packages the tests use beyond Python: nftables (`nft`) for the 20 % datagram-loss
+# test inside the test namespace (this kernel has no netem qdisc). Without it that test
+# says why and is skipped, except under CI, where it fails.
+SYSDEPS := nftables
+sysdeps:
+	@if command -v nft >/dev/null 2>&1; then echo "sysdeps: nftables present"; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(SYSDEPS); \
+	else echo "sysdeps: as root, run: apt-get install $(SYSDEPS)"; exit 1; fi
 
 test: setup
 	$(PY) -m sim.isolate -- $(PY) -m pytest $(PYTEST_ARGS)
