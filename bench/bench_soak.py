@@ -298,6 +298,7 @@ def main(argv=None) -> int:
         if mode == "netns":
             return subprocess.run(argv2, env=env, cwd=ROOT).returncode
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))     # stop the team on the way out
     out = {}
     ok = True if a.only_50 else soak(a.minutes, env, out)
     if not a.skip_50:

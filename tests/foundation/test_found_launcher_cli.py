@@ -149,8 +149,8 @@ def test_simulated_team_refuses_the_robots_network(tmp_path, capsys, monkeypatch
 def test_simulated_team_inside_the_namespace_says_so(tmp_path, capsys):
     from sim import isolate
     if isolate.check_isolated():
-        pytest.skip("runs inside the namespace of `make test` (sim.isolate); the fallback "
-                    "cases are covered above")
+        pytest.skip("needs the namespace of `make test` (sim.isolate); the fallback cases "
+                    "are tested above")
     url, note = isolate.sim_lcm_url(None)
     assert note.startswith("simulated robots: isolated (private network namespace)")
 
