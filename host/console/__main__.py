@@ -12,12 +12,14 @@ import argparse
 import asyncio
 import logging
 import signal
+import socket
 import sys
 
-from mrobot_common import cliargs
+from mrobot_common import auth, cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 
+from .commands import CommandPublisher
 from .core import ConsoleCore, Settings
 from .server import ConsoleServer
 
@@ -55,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "often (default %(default)s)")
     p.add_argument("--stale-after", type=cliargs.positive_float, default=d.stale_s, metavar="S",
                    help="data older than this is shown stale (default %(default)s s)")
+    auth.add_auth_args(p)
     p.add_argument("-v", "--verbose", action="count", default=1)
     return p
 
@@ -91,7 +94,9 @@ def main(argv=None) -> int:
         lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
         clock = Clock()
         bus = Bus(lc, clock.monotonic, clock.utime)
-        core = ConsoleCore(bus, clock, settings, team)
+        signer = auth.signer_from_args(args, f"console@{socket.gethostname()}")
+        core = ConsoleCore(bus, clock, settings, team,
+                           publisher=CommandPublisher(bus, clock, signer=signer))
         try:
             asyncio.run(serve(core, args.bind, args.port))
         finally:

@@ -1,18 +1,16 @@
 """Every command the console sends goes through :meth:`CommandPublisher.publish`.
 
-It fills the ``auth_t`` block of the command (sender, a per-sender counter that
-keeps increasing across restarts, key and MAC), so signing is one change here:
-pass a ``signer`` (a callable that sets ``auth.key_id`` and ``auth.mac`` on the
-message, e.g. the HMAC signer of ``mrobot_common.auth`` when it exists). Without
-one, commands go out unsigned (``key_id`` 0, MAC all zero), as every other
-sender's do today.
+It hands the command to an :class:`mrobot_common.auth.Signer`, which stamps ``seq`` and
+``utime`` and fills the ``auth_t`` block (sender, a per-sender counter that keeps
+increasing across restarts, key id, HMAC-SHA256 over the message as sent). Without a
+signer the commands go out unsigned (``key_id`` 0, MAC all zero): receivers then
+reject them unless they run ``--insecure`` (docs/safety.md).
 """
 from __future__ import annotations
 
 from collections import Counter
-from typing import Callable
 
-from mrobot_common import channels
+from mrobot_common import auth, channels
 
 SENDER = "console@base"
 #: the stop the console repeats to every robot while stop-all is engaged
@@ -20,36 +18,20 @@ STOP_MODE_NAME = "estop"
 
 
 class CommandPublisher:
-    def __init__(self, bus, clock, sender: str = SENDER,
-                 signer: Callable[[object], None] | None = None):
+    def __init__(self, bus, clock, sender: str = SENDER, signer: auth.Signer | None = None):
         import lcmtypes
         self._lt = lcmtypes
         self.bus = bus
         self.clock = clock
-        self.sender = sender
-        self.signer = signer
-        self._counter = 0
+        self.signer = signer or auth.Signer(sender, None, wall=clock.time, mono=clock.monotonic)
+        self.sender = self.signer.sender_id
         self.sent: Counter = Counter()
 
-    def _next_counter(self) -> int:
-        # the wall clock in microseconds, strictly increasing: a restarted
-        # console never reuses a counter a receiver has already seen
-        self._counter = max(self._counter + 1, self.clock.utime())
-        return self._counter
-
     def publish(self, channel: str, msg) -> None:
-        """Stamp, authenticate and publish one command message."""
+        """Stamp, sign and publish one command message."""
         if msg.utime == 0:
             msg.utime = self.clock.utime()
-        a = msg.auth
-        a.sender_id = self.sender
-        a.counter = self._next_counter()
-        if self.signer is not None:
-            self.signer(msg)
-        else:
-            a.key_id = 0
-            a.mac = bytes(32)
-        self.bus.publish(channel, msg)
+        self.signer.publish(self.bus, channel, msg)
         self.sent[channel] += 1
 
     def stop_robot(self, robot_id: int, estop: bool = True) -> None:

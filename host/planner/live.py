@@ -39,7 +39,6 @@ import json
 import logging
 import math
 import re
-import socket
 import sys
 from dataclasses import dataclass, field
 
@@ -219,7 +218,7 @@ class PlannerCore:
             return
         if (self.source == "state" and tr.seq is not None and msg.seq < tr.seq
                 and math.isfinite(tr.x)):
-            self._reanchor(tr, msg)
+            self._reanchor(tr, msg, px, py, pth)
         tr.seq = msg.seq
         tr.fw = (getattr(msg, "fw_x_m", math.nan), getattr(msg, "fw_y_m", math.nan),
                  getattr(msg, "fw_theta_rad", math.nan))
@@ -231,7 +230,7 @@ class PlannerCore:
         tr.v, tr.om, tr.utime = msg.v_mps, msg.omega_radps, msg.utime
         tr.received_at = self.clock.monotonic()
 
-    def _reanchor(self, tr: Track, msg):
+    def _reanchor(self, tr: Track, msg, px: float, py: float, pth: float):
         """The robot's daemon restarted (its state seq went back): its own odometry starts
         again at zero wherever the robot now is. Keep the common-frame pose continuous: the
         new origin maps the new odometry onto the last known pose moved by what the
@@ -249,10 +248,9 @@ class PlannerCore:
             self.count.reanchors_blind += 1
         c, s = math.cos(tr.th), math.sin(tr.th)
         nx, ny, nth = tr.x + c * bx - s * by, tr.y + s * bx + c * by, tr.th + dth
-        oth = nth - msg.theta_rad
+        oth = nth - pth                          # (px, py, pth): the new pose reading
         co, so = math.cos(oth), math.sin(oth)
-        tr.entry.origin = (nx - (co * msg.x_m - so * msg.y_m), ny - (so * msg.x_m + co * msg.y_m),
-                           oth)
+        tr.entry.origin = (nx - (co * px - so * py), ny - (so * px + co * py), oth)
         self.count.reanchors += 1
         log.warning("robot %d: state stream restarted (seq %d after %d): odometry re-anchored at "
                     "(%.3f, %.3f, %.1f deg), firmware says it moved %.3f m meanwhile",
@@ -528,7 +526,7 @@ def main(argv=None) -> int:
             model(a.model)
         except ValueError as e:
             raise ConfigError(f"--model: {e}") from e
-        signer = auth.signer_from_args(a, f"planner@{socket.gethostname()}")
+        signer = auth.signer_from_args(a, SENDER)      # one planner per team
         lc = open_lcm(a.lcm_url, a.lcm_recv_buf)
         core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
                                      valid_for_s=a.valid_for, default_model=a.model,

@@ -58,6 +58,9 @@ def team_file(path: Path, console_port: int, arcos_base: int) -> Path:
         name = "console-test"
         log_dir = "{path}"
 
+        [auth]
+        ephemeral = true
+
         [sim]
         daemons = ["sim_arcos"]
 
@@ -71,7 +74,8 @@ def team_file(path: Path, console_port: int, arcos_base: int) -> Path:
         [[process]]
         name = "console"
         cmd = ["{{python}}", "-m", "host.console", "--team", "{path / 'team.toml'}",
-               "--port", "{console_port}", "--deadman-timeout", "1.0"]
+               "--port", "{console_port}", "--deadman-timeout", "1.0",
+               "--key-file", "{path / 'ephemeral.key'}"]
         """
     body = textwrap.dedent(body)
     for rid, mdl, rad, (x, y, th) in ROBOTS:

@@ -57,7 +57,7 @@ def test_port_in_use_is_a_link_error(py_env, capsys):
     s.bind(("127.0.0.1", 0))
     s.listen()
     try:
-        rc = main(["--port", str(s.getsockname()[1]), "--lcm-url", "memq://"])
+        rc = main(["--port", str(s.getsockname()[1]), "--lcm-url", "memq://", "--insecure"])
     finally:
         s.close()
     assert rc == 1
@@ -66,7 +66,7 @@ def test_port_in_use_is_a_link_error(py_env, capsys):
 
 def test_real_process_serves_and_stops_cleanly_on_sigterm(py_env):
     p = subprocess.Popen([sys.executable, "-m", "host.console", "--port", "0",
-                          "--lcm-url", "memq://"], env=py_env, stdout=subprocess.PIPE,
+                          "--lcm-url", "memq://", "--insecure"], env=py_env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     try:
         line = p.stdout.readline()
