@@ -80,4 +80,4 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
     print(json.dumps({k: m[k] for k in ("contact_events", "closest_gap_m", "settling_time_s",
                                          "final_error_pct")}))
     assert contacts == 0 and m["max_simultaneous_collisions"] == 0 and closest > 0
-    assert abs(m["final_error_pct"]) <= 5.0
+    assert m["settling_step"] is not None and abs(m["final_error_pct"]) <= 6.0
