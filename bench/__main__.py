@@ -7,12 +7,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import subprocess
 import pkgutil
 import sys
 import time
 import traceback
 
 import bench
+from sim import isolate
 
 
 def discover() -> list[str]:
@@ -30,6 +33,11 @@ def build_parser():
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if os.environ.get(isolate.ENV_FLAG) not in ("netns", "ttl0"):
+        # benchmarks start simulated robots: never on the robots' network (docs/safety.md)
+        cmd = [sys.executable, "-m", "bench", *(sys.argv[1:] if argv is None else argv)]
+        argv2, env, mode = isolate.isolated_command(cmd)
+        return subprocess.run(argv2, env=env).returncode
     names = args.names or discover()
     unknown = [n for n in names if n not in discover()]
     if unknown:

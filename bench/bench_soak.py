@@ -297,6 +297,7 @@ def main(argv=None) -> int:
                                                      *(argv if argv is not None else sys.argv[1:])])
         if mode == "netns":
             return subprocess.run(argv2, env=env, cwd=ROOT).returncode
+        os.environ.update(env)           # the ttl=0 fallback (isolated_command said so)
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))     # stop the team on the way out
     out = {}

@@ -188,3 +188,31 @@ def test_property_launcher_only_never_ignores_a_name(tmp_path, names):
 def test_property_demo_rejects_bad_durations(tmp_path, value):
     cli_props.check_usage_error(demo.main, ["--team", str(team(tmp_path)), "--duration=" + value,
                                             "--out", str(tmp_path / "o")], names=("--duration",))
+
+
+def test_demo_run_directly_still_runs_its_team_isolated(tmp_path, py_env):
+    """`python -m mrobot_launch.demo` started outside `sim.isolate` (no MROBOT_ISOLATION):
+    its launcher still runs in a private namespace, or on the ttl=0 fallback, and says so."""
+    path = team(tmp_path, f"""
+        [team]
+        log_dir = "{tmp_path / 'out'}"
+        [sim]
+        daemons = ["sim_arcos"]
+        [base]
+        daemons = ["logger"]
+        [[robot]]
+        id = 0
+        model = "amigo"
+        links = {{ arcos = "socket://127.0.0.1:8561" }}
+    """)
+    env = {k: v for k, v in py_env.items() if k not in ("MROBOT_ISOLATION", "LCM_DEFAULT_URL")}
+    res = subprocess.run([sys.executable, "-m", "mrobot_launch.demo", "--team", str(path),
+                          "--duration", "2", "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    from sim import isolate
+    if isolate.can_isolate()[0]:
+        assert "isolation=netns" in res.stdout
+        assert "launch: simulated robots: isolated (private network namespace)" in res.stderr
+    else:
+        assert "isolation=ttl0" in res.stdout and "ttl=0 fallback" in res.stderr
