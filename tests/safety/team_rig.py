@@ -41,7 +41,7 @@ def write_team(tmp: Path, *, port_base: int = 0, n: int = 10, key_file: Path | N
                planner_args=(), sim_args=(), arcosd_args=(), extra="", pty: bool = False) -> Path:
     """The demo team (first ``n`` robots) with its own ports (or ptys: links that behave
     like serial ports), log folder and key."""
-    lines = ["[team]", f'name = "safety"', f'log_dir = "{tmp / "out"}"', "",
+    lines = ["[team]", 'name = "safety"', f'log_dir = "{tmp / "out"}"', "",
              "[auth]", f'key_file = "{key_file}"' if key_file else "insecure = true", "",
              "[sim]", 'daemons = ["sim_arcos"]', "", "[base]", 'daemons = ["planner", "logger"]', "",
              "[daemon.planner]",

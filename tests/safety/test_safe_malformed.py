@@ -4,7 +4,6 @@ daemon (real processes in the isolated network) counts them per channel, keeps r
 still acts on a valid message afterwards, and exits 0 on SIGTERM."""
 from __future__ import annotations
 
-import os
 import random
 import signal
 import subprocess
