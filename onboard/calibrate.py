@@ -35,7 +35,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import Clock, ConfigError, LinkError, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from onboard import calib_math as cm
@@ -346,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
                         "(default %(default)s)")
     add_lcm_args(p)
+    auth.add_auth_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -382,7 +383,8 @@ def main(argv=None) -> int:
         clock = Clock()
         bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
         client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
-                              sender="onboard.calibrate")
+                              sender="onboard.calibrate",
+                              signer=auth.signer_from_args(args, "onboard.calibrate").sign)
         ref = make_reference(args, client)
         cal = Calibrator(client, ref, opts)
         try:

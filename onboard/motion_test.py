@@ -35,7 +35,7 @@ import sys
 import numpy as np
 
 import lcmtypes
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import Clock, ConfigError, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from onboard import motion_programs as mp
@@ -397,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
                         "(default %(default)s)")
     add_lcm_args(p)
+    auth.add_auth_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -430,7 +431,8 @@ def main(argv=None) -> int:
         clock = Clock()
         bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
         client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
-                              sender="onboard.motion_test")
+                              sender="onboard.motion_test",
+                              signer=auth.signer_from_args(args, "onboard.motion_test").sign)
         truth = Truth(bus, args.robot_id if args.sim_index is None else args.sim_index)
         try:
             summary, files = run_test(client, args.test, args.out, truth=truth,

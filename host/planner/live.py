@@ -479,10 +479,10 @@ def build_parser():
     ap.add_argument("--cmd-repeat", type=cliargs.int_range(0, 10), default=1, metavar="N",
                     help="send every command N more times, evenly spaced within the period, "
                          "each freshly signed (default %(default)s; 0 = once)")
-    ap.add_argument("--state-queue", type=int, default=2000, metavar="N",
+    ap.add_argument("--state-queue", type=cliargs.int_range(1, 1_000_000), default=2000, metavar="N",
                     help="states LCM may hold for the planner between reads (default "
                          "%(default)s; LCM's own default, 30, loses states of large teams)")
-    ap.add_argument("--drain-every", type=int, default=8, metavar="N",
+    ap.add_argument("--drain-every", type=cliargs.nonneg_int, default=8, metavar="N",
                     help="read pending states every N robots of a control cycle (default "
                          "%(default)s; 0 = only between cycles)")
     ap.add_argument("--model", default="p3dx", help="model of discovered robots")
@@ -515,12 +515,6 @@ def main(argv=None) -> int:
         for name in ("period", "stale_after", "valid_for"):
             if not getattr(a, name) > 0:
                 raise ConfigError(f"--{name.replace('_', '-')}: must be > 0")
-        if not 0 <= a.cmd_repeat <= 10:
-            raise ConfigError(f"--cmd-repeat: must be 0..10, got {a.cmd_repeat}")
-        if a.drain_every < 0:
-            raise ConfigError(f"--drain-every: must be >= 0, got {a.drain_every}")
-        if not 1 <= a.state_queue <= 1_000_000:
-            raise ConfigError(f"--state-queue: must be 1..1000000, got {a.state_queue}")
         team = load_team(a.team) if a.team else None
         try:
             model(a.model)

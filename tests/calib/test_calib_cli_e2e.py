@@ -57,6 +57,10 @@ class Stack:
     """Simulator + arcosd, and an LCM listener for the test."""
 
     def __init__(self, tmp, env, url):
+        from mrobot_common import auth
+        key = tmp / "team.key"                 # every process signs / verifies with it
+        auth.write_keyring(key, auth.Keyring(key, {1: b"\x42" * 32}, 1))
+        env = dict(env, MROBOT_KEY_FILE=str(key))
         self.tmp, self.env, self.url = tmp, env, url
         self.calib_dir = tmp / "calib"
         world = tmp / "world.toml"
