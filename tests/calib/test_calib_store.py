@@ -247,9 +247,13 @@ def test_motor_enable_request(tmp_path):
         rig.client.set_motors(False, False)
         rig.client.set_motors(True, False)
         assert motion_after_enable(rig) == []
-        # a stale request is ignored and counted
+        # a request held back and delivered 1.5 s late is ignored and counted (freshness
+        # on arcosd's own clock against the sender's counter: mrobot_common.auth)
         m = lcmtypes.motor_enable_t()
-        m.utime, m.robot_id, m.enable = rig.clock.utime() - 5_000_000, 0, False
+        m.utime, m.robot_id, m.enable = rig.clock.utime(), 0, False
+        rig.client._auth_counter += 1
+        m.auth.sender_id, m.auth.counter = rig.client.sender, rig.client._auth_counter
+        rig.run_for(1.5)
         rig.client.bus.publish("R0_MOTOR_ENABLE", m)
         rig.run_for(0.3)
         assert rig.fleet.enabled[0] and rig.daemon.counters["motor_rejected"] == 1
