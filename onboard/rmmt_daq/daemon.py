@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import (EXIT_CODES_HELP, ConfigError, LinkError, Loop, run_main,
                                   setup_logging)
@@ -73,12 +73,16 @@ class RmmtDaemon:
     """Injectable core: a Bus, link openers, a Clock, a Loop."""
 
     def __init__(self, bus: Bus, settings: Settings, scan: ScanSettings, limits: MotionLimits,
-                 clock, loop: Loop | None = None, box_opener=None, dio_opener=None, verifier=None):
+                 clock, loop: Loop | None = None, box_opener=None, dio_opener=None, verifier=None,
+                 signer: auth.Signer | None = None):
         self.bus = bus
         self.cfg = settings
         self.robot_id = channels.check_robot_id(settings.robot_id)
         self.clock = clock
         self.loop = loop or Loop(clock)
+        # the motion commands to arcosd are signed (mrobot_common.auth); None: unsigned
+        self.signer = signer or auth.Signer(f"rmmt_daq@robot{self.robot_id}", None,
+                                            wall=clock.time, mono=clock.monotonic)
         self.box_opener = box_opener or (lambda url: open_box_link(url, settings.box_baud))
         self.dio_opener = dio_opener or (lambda url: dio_board.open_dio(url, clock))
         lay = settings.layout
@@ -336,19 +340,17 @@ class RmmtDaemon:
         m = MC()
         m.utime = self.clock.utime()
         m.robot_id = self.robot_id
-        m.auth.sender_id = f"rmmt_daq@robot{self.robot_id}"
         m.mode = MC.MODE_VELOCITY
         m.v_mps, m.omega_radps = float(v), float(w)
         m.valid_for_s = self.motion.lim.valid_for_s
-        self.bus.publish(self.ch["MOTION_CMD"], m)
+        self.signer.publish(self.bus, self.ch["MOTION_CMD"], m)
 
     def _send_stop(self):
         m = MC()
         m.utime = self.clock.utime()
         m.robot_id = self.robot_id
-        m.auth.sender_id = f"rmmt_daq@robot{self.robot_id}"
         m.mode = MC.MODE_STOP
-        self.bus.publish(self.ch["MOTION_CMD"], m)
+        self.signer.publish(self.bus, self.ch["MOTION_CMD"], m)
 
     def publish_sample(self, s):
         m = lcmtypes.tile_sample_t()
@@ -461,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="finish an interrupted command at start-up without waiting for CMD_RESUME")
     add_time_args(p)
     add_lcm_args(p)
+    auth.add_auth_args(p)                  # it signs the motion commands it sends arcosd
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -491,10 +494,12 @@ def main(argv=None) -> int:
         setup_logging(args.verbose, "rmmt_daq")
         cfg, scan, lim = settings_from_args(args)
         clock = clock_from_args(args)
+        signer = auth.signer_from_args(args, f"rmmt_daq@robot{args.robot_id}",
+                                       mono=clock.monotonic, wall=clock.time)
         lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
         bus = Bus(lc, clock.monotonic, clock.utime)
         try:
-            d = RmmtDaemon(bus, cfg, scan, lim, clock)
+            d = RmmtDaemon(bus, cfg, scan, lim, clock, signer=signer)
         except DatasetError as e:
             raise LinkError(str(e)) from None
         d.loop.install_signal_handlers()

@@ -91,6 +91,11 @@ class Stack:
         self.env = scaled_env(scale, env=env)
         self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
         self.env.setdefault("PYTHONUNBUFFERED", "1")
+        if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq signs, arcosd verifies (docs/safety.md)
+            from mrobot_common import auth
+            key = self.out / "stack.key"
+            auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
+            self.env["MROBOT_KEY_FILE"] = str(key)
         self.scale = scale
         self.dataset = Path(dataset or self.out / "scan.sqlite")
         self.children: dict[str, Child] = {}

@@ -13,7 +13,8 @@ from sim.rmmt.cli import main as sim_main
 from sim.rmmt.demo import main as demo_main
 
 REPO = Path(__file__).resolve().parents[2]
-DAQ = ["--robot-id", "0", "--box", "/dev/null", "--dio", "virtual:cli", "--dataset", "/tmp/cli.sqlite"]
+DAQ = ["--robot-id", "0", "--box", "/dev/null", "--dio", "virtual:cli", "--dataset", "/tmp/cli.sqlite",
+       "--insecure"]
 SEND = ["send", "--robot-id", "0", "f"]
 SIM = ["--layout", str(REPO / "layouts" / "lab.layout")]
 
