@@ -11,11 +11,11 @@ LCMS   := $(wildcard lcmtypes/*.lcm)
 GEN    := build/lcmgen/mrobot/__init__.py
 PYTEST_ARGS ?=
 
-.PHONY: setup sysdeps lcmgen test test-fast bench demo demo-rmmt replay-refs clean help browser-deps
+.PHONY: setup sysdeps lcmgen test test-fast bench demo demo-rmmt replay-refs clean help
 
 help:
 	@echo "make setup   - create .venv, install pinned deps, generate LCM bindings"
-	@echo "make sysdeps - Debian packages some tests need (nftables; as root, CI runs it)"
+	@echo "make sysdeps - Debian packages some tests need (nftables, chromium; as root, CI runs it)"
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
@@ -23,7 +23,6 @@ help:
 	@echo "make replay-refs - re-record the process-replay logs in tests/data/replay"
 	@echo "               (REPLAY_ARGS=--references: only the reference outputs)"
 	@echo "make clean   - remove build output (keeps .venv)"
-	@echo "make browser-deps - install the Debian packages the browser tests need (root or sudo)"
 
 $(STAMP): requirements.txt pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -41,14 +40,17 @@ lcmgen: $(GEN)
 
 setup: $(STAMP) $(GEN)
 
-# Debian packages the tests use beyond Python: nftables (`nft`) for the 20 % datagram-loss
-# test inside the test namespace (this kernel has no netem qdisc). Without it that test
-# says why and is skipped, except under CI, where it fails.
-SYSDEPS := nftables
+# Debian packages the tests use beyond Python (as root; CI runs this target):
+# - nftables (`nft`): the 20 % datagram-loss test inside the test namespace (this kernel
+#   has no netem qdisc); without it that test says why and is skipped, except under CI;
+# - chromium (+ a font): the browser tests of the web console, driven by Playwright from
+#   the tests (never `playwright install`).
+SYSDEPS := nftables chromium fonts-dejavu-core
 sysdeps:
-	@if command -v nft >/dev/null 2>&1; then echo "sysdeps: nftables present"; \
+	@if command -v nft >/dev/null 2>&1 && command -v chromium >/dev/null 2>&1; then \
+	  echo "sysdeps: nftables and $$(chromium --version 2>/dev/null) present"; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(SYSDEPS); \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(SYSDEPS); \
 	else echo "sysdeps: as root, run: apt-get install $(SYSDEPS)"; exit 1; fi
 
 test: setup
@@ -62,14 +64,6 @@ demo: setup
 
 demo-rmmt: setup
 	$(PY) -m sim.isolate -- $(PY) -m sim.rmmt.demo $(DEMO_ARGS)
-
-# Debian packages of the browser tests (tests/console): headless Chromium, driven by
-# Playwright from the tests (never `playwright install`); .ci/run installs the same.
-BROWSER_DEBS := chromium fonts-dejavu-core
-browser-deps:
-	@if command -v chromium >/dev/null; then echo "chromium present: $$(chromium --version)"; else \
-	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(BROWSER_DEBS); fi
 
 replay-refs: setup
 	$(PY) -m sim.isolate -- $(PY) tests/replay/rerecord.py $(REPLAY_ARGS)

@@ -1,6 +1,6 @@
 """Headless Chromium for the browser tests: Debian's ``chromium`` driven by Playwright.
 
-Never ``playwright install``: the browser is the system's (``make browser-deps``
+Never ``playwright install``: the browser is the system's (``make sysdeps``
 installs it; CI's ``.ci/run`` does the same). A missing browser fails the test
 with that instruction, it is not skipped.
 """
@@ -19,7 +19,7 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
 def require_chromium() -> str:
     if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):
         raise AssertionError(f"{CHROMIUM} not found: install the browser tests' Debian packages "
-                             f"with `make browser-deps` (apt-get install chromium)")
+                             f"with `make sysdeps` (apt-get install chromium)")
     return CHROMIUM
 
 
