@@ -6,11 +6,8 @@ per-blob refinement of the marker detector (``_detect_kernel.c``, used by
 :func:`host.localizer.detect.detect_markers`).
 
 The sources (next to this module) are compiled together on first use with the
-system C compiler (``$CC``, default ``cc``; ``-O2 -shared -fPIC -ffp-contract=off``) into
-``build/native/_gn_kernel-<hash>.so`` at the repository root, the hash covering the
-source and the flags, so an edited source is rebuilt and parallel processes never load
-a half-written file (each compiles to a private temporary file, then renames it into
-place).  If no compiler is found or the build fails, :func:`kernel` returns None once
+system C compiler into ``_gn_kernel-<hash>.so`` by :class:`mrobot_common.native.NativeLib`
+(where it goes, hashing and atomic builds are described there).  If no compiler is found or the build fails, :func:`kernel` returns None once
 with a logged warning and :mod:`host.localizer.gauss_newton` uses its numpy path (same
 results; :mod:`host.localizer.p3p` likewise).  Env ``MROBOT_NO_NATIVE=1`` forces the
 numpy path.
@@ -20,78 +17,28 @@ numpy path.
 """
 from __future__ import annotations
 
-import argparse
 import ctypes
-import hashlib
-import logging
-import os
-import shlex
-import shutil
-import subprocess
 import sys
-import tempfile
-import threading
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
+from mrobot_common import native
+
 __all__ = ["kernel", "load", "refine", "cost", "p3p_solve", "library_path", "disabled",
            "main"]
 
-log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_gn_kernel.c")
 SOURCES = (SOURCE, Path(__file__).with_name("_p3p_kernel.c"),   # one library
            Path(__file__).with_name("_solve_kernel.c"),
            Path(__file__).with_name("_detect_kernel.c"))
 HEADERS = (Path(__file__).with_name("_loc_native.h"),)
-BUILD_DIR = Path(__file__).resolve().parents[2] / "build" / "native"
-CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
-
-_lock = threading.Lock()
-_state: dict = {}                    # "lib": loaded CDLL or None after a failed attempt
 
 
-def disabled() -> bool:
-    """True when env MROBOT_NO_NATIVE asks for the numpy path."""
-    return os.environ.get("MROBOT_NO_NATIVE", "").strip() not in ("", "0")
-
-
-def library_path(build_dir: Optional[Path] = None) -> Path:
-    """Where the compiled kernel for the current source lives."""
-    h = hashlib.sha256(b"".join(src.read_bytes() for src in SOURCES + HEADERS)
-                       + " ".join(CFLAGS).encode()).hexdigest()[:16]
-    return Path(build_dir or BUILD_DIR) / f"_gn_kernel-{h}.so"
-
-
-def _compile(out: Path, cc: str) -> None:
-    cmd = shlex.split(cc)                     # $CC may carry a wrapper or flags
-    exe = shutil.which(cmd[0]) if cmd else None
-    if exe is None:
-        raise OSError(f"C compiler {cc!r} not found")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.stem + ".", suffix=".tmp.so", dir=out.parent)
-    os.close(fd)
-    try:
-        res = subprocess.run([exe, *cmd[1:], *CFLAGS, "-o", tmp,
-                              *map(str, SOURCES), "-lm"],
-                             capture_output=True, text=True, timeout=120)
-        if res.returncode != 0:
-            raise OSError(f"{cc} failed (exit {res.returncode}): {res.stderr.strip()[-500:]}")
-        os.replace(tmp, out)                  # atomic: readers see all or nothing
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def load(build_dir: Optional[Path] = None, cc: Optional[str] = None):
-    """Compile (if needed) and load the kernel; returns the ctypes function.  Raises
-    OSError (compiler missing, build failed, library unloadable) or subprocess errors."""
-    path = library_path(build_dir)
-    if not path.exists():
-        _compile(path, cc or os.environ.get("CC") or "cc")
-    lib = ctypes.CDLL(str(path))
+def _bind(lib):
+    """Argument types of every entry point; the Gauss-Newton function carries the rest."""
     fn = lib.gn_refine
     P = ctypes.c_void_p
     fn.argtypes = [ctypes.c_int, ctypes.c_int, P, P, P, P, P, P, P, ctypes.c_int,
@@ -130,23 +77,26 @@ def load(build_dir: Optional[Path] = None, cc: Optional[str] = None):
     return fn
 
 
+LIB = native.NativeLib("_gn_kernel", SOURCES, HEADERS, bind=_bind,
+                       what="native localiser kernel")
+disabled = native.disabled
+
+
+def library_path(build_dir: Optional[Path] = None) -> Path:
+    """Where the compiled kernel for the current sources lives."""
+    return LIB.library_path(build_dir)
+
+
+def load(build_dir: Optional[Path] = None, cc: Optional[str] = None):
+    """Compile (if needed) and load the kernel; returns the ctypes function.  Raises
+    OSError (compiler missing, build failed, library unloadable) or subprocess errors."""
+    return LIB.load(build_dir, cc)
+
+
 def kernel():
     """The loaded kernel, or None (numpy fallback: MROBOT_NO_NATIVE set, or the build
     failed; the failure is logged once as a warning)."""
-    if disabled():
-        return None
-    try:
-        return _state["lib"]
-    except KeyError:
-        pass
-    with _lock:
-        if "lib" not in _state:
-            try:
-                _state["lib"] = load()
-            except (OSError, ValueError, subprocess.SubprocessError, AttributeError) as e:
-                log.warning("native Gauss-Newton kernel unavailable, using numpy: %s", e)
-                _state["lib"] = None
-    return _state["lib"]
+    return LIB.kernel()
 
 
 def _cam(intr):
@@ -239,29 +189,7 @@ def p3p_solve(fn, world, bearings, abc, cos, v, near):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m host.localizer.gn_native",
-        description="Build or check the native kernels of the localiser.  Without --build "
-                    "only reports whether the library for the current sources is built "
-                    "and loads (nothing is compiled).",
-        epilog="exit codes: 0 built and loaded, 1 not built (without --build) or the build "
-               "or load failed (the numpy path will be used), 2 usage error")
-    p.add_argument("--build", action="store_true",
-                   help="compile now if the library for the current sources is not built")
-    args = p.parse_args(argv)
-    path = library_path()
-    if not args.build and not path.exists():
-        print(f"native kernel not built (would be {path}); run with --build",
-              file=sys.stderr)
-        return 1
-    try:
-        load()
-    except (OSError, ValueError, subprocess.SubprocessError, AttributeError) as e:
-        what = "build" if args.build else "load"
-        print(f"native kernel {what} failed: {e}", file=sys.stderr)
-        return 1
-    print(f"native kernel ready: {path}")
-    return 0
+    return LIB.main("python -m host.localizer.gn_native", argv)
 
 
 if __name__ == "__main__":

@@ -10,46 +10,32 @@ one range wide for larger ones (the spatial path); both feed the same Gabriel te
 ``DENSE_MAX`` is the measured crossover (``python -m bench.bench_planner`` prints
 both paths).
 
-The source is compiled on first use with the system C compiler (``$CC``, default
-``cc``; ``-O2 -shared -fPIC -ffp-contract=off``) into
-``build/native/_step_kernel-<hash>.so`` at the repository root (hash of source and
-flags; each build goes to a private temporary file that is renamed into place, so
-parallel processes never load a half-written library). Without a compiler, or with
-env ``MROBOT_NO_NATIVE=1``, :func:`available` is False and the numpy path is used.
+The source is compiled on first use with the system C compiler into
+``_step_kernel-<hash>.so`` by :class:`mrobot_common.native.NativeLib` (where it goes,
+hashing and atomic builds are described there). Without a compiler, or with env
+``MROBOT_NO_NATIVE=1``, :func:`available` is False and the numpy path is used.
 
     python -m host.planner.native --build      # compile now
 """
 from __future__ import annotations
 
-import argparse
 import ctypes as C
-import hashlib
-import logging
-import os
-import shlex
-import shutil
-import subprocess
 import sys
-import tempfile
-import threading
 from pathlib import Path
 
 import numpy as np
 
+from mrobot_common import native as native_build
+
 from .params import Params
 
-log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_step_kernel.c")
-BUILD_DIR = Path(__file__).resolve().parents[2] / "build" / "native"
-CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 #: teams up to this size use the all-pairs scan (measured crossover, see docs/planner.md)
 DENSE_MAX = 128
 
 STAGE_CONTROL, STAGE_ACCEL, STAGE_INTEGRATE = 1, 2, 4
 
-_lock = threading.Lock()
-_state: dict = {}
 
 _D = C.POINTER(C.c_double)
 _U8 = C.POINTER(C.c_uint8)
@@ -82,60 +68,31 @@ class PlIO(C.Structure):
                 ("ax", _D), ("ay", _D), ("alpha", _D), ("at", _D)]
 
 
-def disabled() -> bool:
-    return os.environ.get("MROBOT_NO_NATIVE", "").strip() not in ("", "0")
+def _bind(lib):
+    lib.pl_step.argtypes = [C.POINTER(PlParams), C.POINTER(PlIO), C.c_int]
+    lib.pl_step.restype = C.c_int
+    if lib.pl_abi_version() != 1:
+        raise OSError(f"{lib._name}: unexpected kernel ABI")
+    return lib
+
+
+LIB = native_build.NativeLib("_step_kernel", (SOURCE,), bind=_bind,
+                             what="planner native kernel")
+disabled = native_build.disabled
 
 
 def library_path(build_dir: Path | None = None) -> Path:
-    h = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
-    return Path(build_dir or BUILD_DIR) / f"_step_kernel-{h}.so"
-
-
-def _compile(out: Path, cc: str) -> None:
-    cmd = shlex.split(cc)
-    exe = shutil.which(cmd[0]) if cmd else None
-    if exe is None:
-        raise OSError(f"C compiler {cc!r} not found")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.stem + ".", suffix=".tmp.so", dir=out.parent)
-    os.close(fd)
-    try:
-        res = subprocess.run([exe, *cmd[1:], *CFLAGS, "-o", tmp, str(SOURCE), "-lm"],
-                             capture_output=True, text=True, timeout=120)
-        if res.returncode != 0:
-            raise OSError(f"{cc} failed (exit {res.returncode}): {res.stderr.strip()[-500:]}")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    return LIB.library_path(build_dir)
 
 
 def load(build_dir: Path | None = None, cc: str | None = None):
     """Compile if needed and load the kernel; raises OSError on failure."""
-    path = library_path(build_dir)
-    if not path.exists():
-        _compile(path, cc or os.environ.get("CC") or "cc")
-    lib = C.CDLL(str(path))
-    lib.pl_step.argtypes = [C.POINTER(PlParams), C.POINTER(PlIO), C.c_int]
-    lib.pl_step.restype = C.c_int
-    if lib.pl_abi_version() != 1:
-        raise OSError(f"{path}: unexpected kernel ABI")
-    return lib
+    return LIB.load(build_dir, cc)
 
 
 def kernel():
     """The loaded kernel, or None (no compiler, failed build, MROBOT_NO_NATIVE)."""
-    if disabled():
-        return None
-    if "lib" not in _state:
-        with _lock:
-            if "lib" not in _state:
-                try:
-                    _state["lib"] = load()
-                except OSError as e:
-                    log.warning("planner native kernel unavailable, using numpy: %s", e)
-                    _state["lib"] = None
-    return _state["lib"]
+    return LIB.kernel()
 
 
 def available() -> bool:
@@ -400,19 +357,7 @@ def accelerations(state, fx, fy, ft, released, radius, mass, inertia, sense_pair
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m host.planner.native",
-                                 description="Build the planner's native step kernel.")
-    ap.add_argument("--build", action="store_true", help="compile now (default: report)")
-    a = ap.parse_args(argv)
-    path = library_path()
-    if a.build:
-        try:
-            load()
-        except OSError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 1
-    print(f"native kernel {'ready' if path.exists() else 'not built'}: {path}")
-    return 0
+    return LIB.main("python -m host.planner.native", argv)
 
 
 if __name__ == "__main__":

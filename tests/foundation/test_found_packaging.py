@@ -38,8 +38,9 @@ def test_no_colliding_top_level_packages(installed):
 
 
 def test_c_sources_and_lcm_types_are_shipped(installed):
-    for name in ("_gn_kernel.c", "_p3p_kernel.c"):
-        assert (installed / "host" / "localizer" / name).stat().st_size > 1000
+    for name in ("localizer/_gn_kernel.c", "localizer/_p3p_kernel.c", "localizer/_solve_kernel.c",
+                 "localizer/_detect_kernel.c", "localizer/_loc_native.h", "planner/_step_kernel.c"):
+        assert (installed / "host" / name).stat().st_size > 1000, name
     assert len(list((installed / "lcmtypes").glob("*.lcm"))) == len(list((REPO / "lcmtypes").glob("*.lcm")))
 
 

@@ -260,7 +260,7 @@ def test_gn_native_unknown_options_rejected(arg):
 
 # ----------------------------------------------------------- gn_native --build
 def test_gn_native_build_flag_does_what_it_says(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(gn_native, "BUILD_DIR", tmp_path)
+    monkeypatch.setenv("MROBOT_NATIVE_DIR", str(tmp_path))
     assert gn_native.main([]) == 1                      # report only: nothing built
     assert list(tmp_path.iterdir()) == []
     assert "not built" in capsys.readouterr().err

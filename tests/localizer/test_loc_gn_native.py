@@ -118,10 +118,10 @@ def test_bad_compiler_falls_back_with_a_warning(monkeypatch, tmp_path, caplog, c
         gn_native.load(build_dir=tmp_path, cc=cc)
     assert not gn_native.library_path(tmp_path).exists()
     assert list(tmp_path.iterdir()) == []              # no temporary left behind
-    monkeypatch.setattr(gn_native, "BUILD_DIR", tmp_path)
-    monkeypatch.setattr(gn_native, "_state", {})
+    monkeypatch.setenv("MROBOT_NATIVE_DIR", str(tmp_path))
+    monkeypatch.setattr(gn_native.LIB, "_state", {})
     monkeypatch.setenv("CC", cc)
-    with caplog.at_level(logging.WARNING, logger="host.localizer.gn_native"):
+    with caplog.at_level(logging.WARNING, logger="mrobot_common.native"):
         assert gn_native.kernel() is None
     assert any("using numpy" in r.getMessage() for r in caplog.records)
     W, P, R0, C0 = _views(THESIS_INTRINSICS, 10, 4, 2, off_mm=30.0, off_deg=1.0)
