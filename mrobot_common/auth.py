@@ -45,12 +45,11 @@ import os
 import re
 import stat
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from mrobot_common import cliargs
+from mrobot_common import cliargs, tomlfile
 from mrobot_common.daemon import ConfigError
 
 log = logging.getLogger("auth")
@@ -86,11 +85,9 @@ class Keyring:
         return hashlib.sha256(self.keys[key_id]).hexdigest()[:12]
 
 
-def _line_of(text: str, key: str) -> str:
-    for n, line in enumerate(text.splitlines(), 1):
-        if re.match(rf"^\s*\"?{re.escape(key)}\"?\s*=", line):
-            return f":{n}"
-    return ""
+def _line_of(text: str, key: str, table: str | None = None) -> str:
+    line = tomlfile.key_line(text, table, key)
+    return f":{line}" if line else ""
 
 
 def check_permissions(path: Path) -> os.stat_result:
@@ -113,10 +110,7 @@ def check_permissions(path: Path) -> os.stat_result:
 
 def parse_keyring(text: str, path: Path | None = None) -> Keyring:
     where = str(path) if path else "<key file>"
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise AuthConfigError(f"{where}: TOML syntax error: {e}") from None
+    raw = tomlfile.parse(text, where, AuthConfigError, "key file")
     for k in raw:
         if k not in ("active", "keys"):
             raise AuthConfigError(f"{where}{_line_of(text, k)}: {k}: unknown field "
@@ -126,7 +120,7 @@ def parse_keyring(text: str, path: Path | None = None) -> Keyring:
         raise AuthConfigError(f"{where}: keys: needs a [keys] table with at least one key")
     keys: dict[int, bytes] = {}
     for kid, hexkey in keys_tbl.items():
-        loc = f"{where}{_line_of(text, kid)}: keys.{kid}"
+        loc = f"{where}{_line_of(text, kid, 'keys')}: keys.{kid}"
         if not re.fullmatch(r"[0-9]+", kid) or not 1 <= int(kid) <= MAX_KEY_ID:
             raise AuthConfigError(f"{loc}: key id must be an integer 1..{MAX_KEY_ID}")
         if not isinstance(hexkey, str) or not re.fullmatch(r"(?:[0-9a-fA-F]{2})+", hexkey):
@@ -150,15 +144,7 @@ def load_keyring(path) -> Keyring:
     """Read and check a key file; every error names the file."""
     path = Path(path)
     check_permissions(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise AuthConfigError(f"{path}: cannot read the key file: {e.strerror}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise AuthConfigError(f"{path}: not UTF-8 text (byte {e.start}); a key file is TOML") from None
-    return parse_keyring(text, path)
+    return parse_keyring(tomlfile.read_text(path, AuthConfigError, "the key file"), path)
 
 
 def format_keyring(ring: Keyring) -> str:

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from mrobot_common import auth, cliargs, lcmbus
-from mrobot_common.daemon import (EXIT_CODES_HELP, EXIT_OK, EXIT_USAGE, Clock, ConfigError, Loop,
+from mrobot_common.daemon import (EXIT_CODES_HELP, EXIT_OK, Clock, ConfigError, Loop,
                            run_main, setup_logging)
 from mrobot_launch import team as team_mod
 from mrobot_launch.supervisor import ProcSpec, Supervisor

@@ -34,10 +34,10 @@ Every error names the file, the line and the field.
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mrobot_common import tomlfile
 from mrobot_common.channels import MAX_ROBOT_ID
 from mrobot_common.daemon import ConfigError
 
@@ -111,46 +111,8 @@ class Team:
         raise KeyError(rid)
 
 
-class _Locator:
-    """Finds the line of a key inside a (possibly array-of-) table, for messages."""
-
-    _HDR = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\" ]+?)\s*\]\]?\s*(#.*)?$")
-    _KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+|\"[^\"]*\")\s*=")
-
-    def __init__(self, text: str):
-        self.lines = text.splitlines()
-
-    def find(self, table: str, index: int | None, key: str | None) -> int | None:
-        count = -1
-        cur = ""
-        cur_idx = None
-        hdr_line = None
-        for n, line in enumerate(self.lines, 1):
-            m = self._HDR.match(line)
-            if m:
-                name = m.group(2).replace('"', "").strip()
-                if m.group(1) == "[[" and name == table:
-                    count += 1
-                cur = name
-                cur_idx = count if name.split(".")[0] == table.split(".")[0] else None
-                if cur == table and (index is None or cur_idx == index):
-                    hdr_line = n
-                continue
-            if key is None:
-                continue
-            if cur == table and (index is None or cur_idx == index):
-                k = self._KEY.match(line)
-                if k and k.group(1).strip('"') == key:
-                    return n
-        if key is None or hdr_line is not None:
-            return hdr_line
-        return None
-
-
-def _err(path: Path, loc: _Locator, where: str, table: str, index, key, msg) -> ConfigError:
-    line = loc.find(table, index, key) or loc.find(table, index, None)
-    pos = f"{path}:{line}" if line else str(path)
-    return ConfigError(f"{pos}: {where}: {msg}")
+def _err(path: Path, text: str, where: str, table: str, index, key, msg) -> ConfigError:
+    return ConfigError(f"{tomlfile.position(path, text, table, key, index)}: {where}: {msg}")
 
 
 def _str_list(v) -> bool:
@@ -160,19 +122,10 @@ def _str_list(v) -> bool:
 def load(path: str | Path, known_daemons=None) -> Team:
     """Parse and validate a team file. Raises ConfigError naming file, line and field."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read team file: {e.strerror}") from None
-    text = decode_text(data, path, "team file")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: TOML syntax error: {e}") from None
-    loc = _Locator(text)
+    text, raw = tomlfile.load(path, ConfigError, "team file")
 
     def err(where, table, index, key, msg):
-        return _err(path, loc, where, table, index, key, msg)
+        return _err(path, text, where, table, index, key, msg)
 
     for k in raw:
         if k not in SECTIONS:
@@ -321,17 +274,6 @@ def load(path: str | Path, known_daemons=None) -> Team:
 
 
 SECTIONS = ("team", "base", "sim", "robot", "daemon", "process", "auth")
-
-
-def decode_text(data: bytes, path, what: str) -> str:
-    """UTF-8 text of a file, or a ConfigError naming the file, line and column."""
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = data.count(b"\n", 0, e.start) + 1
-        col = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
-        raise ConfigError(f"{path}:{line}: {what} is not UTF-8 text (byte 0x{data[e.start]:02x} "
-                          f"at column {col}); save it as UTF-8") from None
 
 
 def auth_settings(raw: dict, err) -> AuthSettings:

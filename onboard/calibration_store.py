@@ -47,12 +47,11 @@ import datetime as _dt
 import logging
 import math
 import os
-import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import lcmtypes
+from mrobot_common import tomlfile
 from onboard.drivers import arcos_commands as cmds
 
 log = logging.getLogger(__name__)
@@ -109,39 +108,16 @@ class SavedCalibration:
 # ---------------------------------------------------------------------------
 # reading
 
-def _line_of(text: str, section: str, key: str | None) -> int:
-    """1-based line of ``key`` inside ``[section]`` (of the section header if key is None)."""
-    current = None
-    head_line = 0
-    for n, line in enumerate(text.splitlines(), 1):
-        s = line.strip()
-        m = re.match(r"^\[\[?\s*([A-Za-z0-9_.]+)\s*\]\]?", s)
-        if m:
-            current = m.group(1)
-            if current == section and head_line == 0:
-                head_line = n
-            continue
-        if current == section and key is not None and re.match(rf"^{re.escape(key)}\s*=", s):
-            return n
-    return head_line or 1
-
-
 def load(path, robot_id: int | None = None) -> SavedCalibration:
     """Read and validate a calibration file; raise :class:`CalibrationFileError`."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise CalibrationFileError(f"{path}: cannot read: {e.strerror or e}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        m = re.search(r"line (\d+)", str(e))
-        raise CalibrationFileError(f"{path}:{m.group(1) if m else 1}: {e}") from None
+    text, data = tomlfile.load(path, CalibrationFileError, "calibration file")
 
     def bad(section, key, problem):
         where = f"{section}.{key}" if key else section
-        return CalibrationFileError(f"{path}:{_line_of(text, section, key)}: {where}: {problem}")
+        line = (tomlfile.key_line(text, section, key) if key else None) \
+            or tomlfile.key_line(text, section) or 1
+        return CalibrationFileError(f"{path}:{line}: {where}: {problem}")
 
     for section in ("robot", "calibration"):
         if not isinstance(data.get(section), dict):

@@ -35,10 +35,10 @@ import itertools
 import json
 import math
 import numbers
-import re
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+
+from mrobot_common import tomlfile
 
 from .params import MODELS, Params, START_SIDE, model, preset
 
@@ -71,50 +71,16 @@ class Spec:
     area_sets: list = field(default_factory=list)     # list of dicts
 
 
-class _Lines:
-    """Line numbers of ``key =`` inside ``[table]`` (for error messages)."""
-
-    HDR = re.compile(r"^\s*\[\[?\s*([A-Za-z0-9_.\-]+)\s*\]\]?")
-
-    def __init__(self, text: str):
-        self.lines = text.splitlines()
-
-    def find(self, table: str, key: str | None) -> int | None:
-        cur, hdr = "", None
-        for n, line in enumerate(self.lines, 1):
-            m = self.HDR.match(line)
-            if m:
-                cur = m.group(1)
-                if cur == table:
-                    hdr = n
-                continue
-            if cur == table and key is not None and re.match(rf"^\s*{re.escape(key)}\s*=", line):
-                return n
-        return hdr
-
-
 def _num(v) -> bool:
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def load(path: str | Path) -> Spec:
     path = Path(path)
-    try:
-        raw_bytes = path.read_bytes()
-    except OSError as e:
-        raise SpecError(f"{path}: cannot read: {e.strerror}") from None
-    try:
-        text = raw_bytes.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise SpecError(f"{path}: not UTF-8 text (byte {e.start})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SpecError(f"{path}: TOML syntax error: {e}") from None
-    loc = _Lines(text)
+    text, raw = tomlfile.load(path, SpecError, "study spec")
 
     def err(table, key, msg):
-        line = loc.find(table, key)
+        line = tomlfile.key_line(text, table, key) or tomlfile.key_line(text, table)
         pos = f"{path}:{line}" if line else str(path)
         return SpecError(f"{pos}: {table}{'.' + key if key else ''}: {msg}")
 

@@ -30,12 +30,12 @@ World file (all sections optional; lengths in metres, angles in degrees)::
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mrobot_common.daemon import ConfigError
+from mrobot_common import tomlfile
 from sim.arcos.faults import FAULT_KEYS
 from sim.arcos.models import RobotSpec, get_model
 
@@ -107,23 +107,8 @@ def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _line_of(text: str, section: str, index: int, key: str) -> int | None:
-    """Line (1-based) of ``key`` in the ``index``-th ``[section]``/``[[section]]`` table."""
-    lines = text.splitlines()
-    seen, inside = -1, False
-    for n, line in enumerate(lines, 1):
-        t = line.strip()
-        if t.startswith("["):
-            name = t.strip("[]").strip()
-            inside = name == section and (seen := seen + 1) == index
-            continue
-        if inside and (t.split("=", 1)[0].strip() == key):
-            return n
-    return None
-
-
 def _where(path, text, section, index, key):
-    line = _line_of(text, section, index, key)
+    line = tomlfile.key_line(text, section, key, index)
     table = f"{section}[{index}]" if section == "robot" else section
     return f"{path}:{line}:{table}.{key}" if line else f"{path}: {table}.{key}"
 
@@ -155,21 +140,7 @@ def _check_table(path, text, section, index, table):
 
 
 def load_world(path: str) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as e:
-        raise ConfigError(f"world file {path}: {e}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = raw[:e.start].count(b"\n") + 1
-        raise ConfigError(f"{path}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x} at "
-                          f"offset {e.start}); a TOML world file must be UTF-8") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"world file {path}: {e}") from None
+    text, data = tomlfile.load(path, ConfigError, "world file")
     unknown = set(data) - {"world", "defaults", "robot"}
     if unknown:
         raise ConfigError(f"world file {path}: unknown section(s) {sorted(unknown)}")

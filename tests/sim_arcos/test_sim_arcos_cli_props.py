@@ -63,7 +63,7 @@ def test_named_usage_errors(argv, name):
     ('[[robot]]\nmobilesim = 1\n', ":2:robot[0].mobilesim"),
     ('[[robot]]\nradius_m = true\n', ":2:robot[0].radius_m"),
     ('[world]\nwalls = [[0, 0, 1]]\n', ":2:world.walls"),
-    (b'[[robot]]\nname = "\xe9t\xe9"\n', ":2: not UTF-8"),
+    (b'[[robot]]\nname = "\xe9t\xe9"\n', ":2: world file is not UTF-8"),
 ])
 def test_bad_world_files_name_file_line_field(tmp_path, body, expect):
     w = tmp_path / "w.toml"
