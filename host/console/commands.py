@@ -5,6 +5,12 @@ It hands the command to an :class:`mrobot_common.auth.Signer`, which stamps ``se
 increasing across restarts, key id, HMAC-SHA256 over the message as sent). Without a
 signer the commands go out unsigned (``key_id`` 0, MAC all zero): receivers then
 reject them unless they run ``--insecure`` (docs/safety.md).
+
+``rmmt_cmd_t`` numbers itself (its ``seq`` is the command's sequence number, which the
+acquisition daemon's acceptance uses): :meth:`CommandPublisher.scanner` publishes it
+with ``stamp_seq=False``, so the seq is left as given and the MAC covers it as sent.
+:meth:`CommandPublisher.next_seq` gives a fresh command seq from the signer's counter
+(increasing across restarts).
 """
 from __future__ import annotations
 
@@ -27,12 +33,35 @@ class CommandPublisher:
         self.sender = self.signer.sender_id
         self.sent: Counter = Counter()
 
-    def publish(self, channel: str, msg) -> None:
-        """Stamp, sign and publish one command message."""
+    def publish(self, channel: str, msg, stamp_seq: bool = True) -> None:
+        """Stamp, sign and publish one command message (``stamp_seq`` False: the message's
+        own ``seq`` is kept)."""
         if msg.utime == 0:
             msg.utime = self.clock.utime()
-        self.signer.publish(self.bus, channel, msg)
+        if stamp_seq:
+            self.signer.publish(self.bus, channel, msg)
+        else:
+            self.signer.sign(msg)
+            self.bus.publish(channel, msg, stamp=False)
         self.sent[channel] += 1
+
+    def next_seq(self) -> int:
+        """A fresh command sequence number (``rmmt_cmd_t.seq``): from the signer's
+        increasing counter, so a restarted sender never reuses one."""
+        return self.signer.next_counter()
+
+    def scanner(self, robot_id: int, command: int, seq: int, **fields):
+        """One ``rmmt_cmd_t`` to the robot's acquisition daemon (``R<id>_RMMT_CMD``).
+        Re-sending a command is calling this again with the same ``seq`` (the daemon
+        ignores a duplicate; utime and the auth counter are fresh)."""
+        m = self._lt.rmmt_cmd_t()
+        m.robot_id = robot_id
+        m.command = command
+        m.seq = seq
+        for k, v in fields.items():
+            setattr(m, k, v)
+        self.publish(channels.channel("RMMT_CMD", robot_id), m, stamp_seq=False)
+        return m
 
     def stop_robot(self, robot_id: int, estop: bool = True) -> None:
         """A stop (``MODE_ESTOP``, or ``MODE_STOP`` = decelerate) to one robot."""

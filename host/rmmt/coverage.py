@@ -31,6 +31,12 @@ from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TURN_WEIGHTS = (0.6, 1.5, 4.0)
 TIME_TURN_MOVES = 1.5          # a 90 deg turn costs about 1.5 tile moves of time
+#: the acquisition daemon's command word (onboard.rmmt_daq.commands.WORDS) of a step:
+#: (planner command, acquire) -> word; the first step acquires on the start tile
+DAEMON_WORDS = {("f", True): "forward", ("b", True): "backward",
+                ("f", False): "move-forward", ("b", False): "move-backward",
+                ("l", False): "turn-left", ("r", False): "turn-right",
+                (None, True): "acquire"}
 
 
 @dataclass
@@ -56,18 +62,39 @@ class Plan:
                 "turn_bound_exact": b.get("exact"), "unreachable": self.unreachable,
                 "variant": self.variant, "plan_s": self.plan_s}
 
-    def to_json(self) -> dict:
-        return {**self.report(),
-                "steps": [{"tile": [int(r), int(c)], "heading_deg": HEADINGS_DEG[k],
-                           "acquire": bool(a), "command": cmd}
-                          for (r, c), k, a, cmd in zip(self.tiles, self.headings, self.acquire,
-                                                       [None] + self.commands)]}
+    def daemon_commands(self) -> list[str]:
+        """The plan as the acquisition daemon's command words, in order (a revisited
+        tile is moved through without acquiring)."""
+        out = []
+        for a, cmd in zip(self.acquire, [None] + self.commands):
+            if cmd is None and not a:
+                continue
+            out.append(DAEMON_WORDS[(cmd, bool(a) if cmd in (None, "f", "b") else False)])
+        return out
+
+    def to_json(self, grid: Grid) -> dict:
+        """JSON-ready plan in the layout's tile coordinates (x, y) and names."""
+        rep = self.report()
+        rep["unreachable"] = [list(grid.xy(t)) for t in self.unreachable]
+        x, y = grid.xy(self.tiles[0])
+        steps = []
+        for (r, c), k, a, cmd in zip(self.tiles, self.headings, self.acquire, [None] + self.commands):
+            tx, ty = grid.xy((r, c))
+            word = None
+            if cmd is not None or a:
+                word = DAEMON_WORDS[(cmd, bool(a) if cmd in (None, "f", "b") else False)]
+            steps.append({"tile": [tx, ty], "tile_id": grid.name((r, c)),
+                          "heading_deg": HEADINGS_DEG[k], "acquire": bool(a), "command": cmd,
+                          "daemon": word})
+        return {**rep, "start": {"tile": [x, y], "tile_id": grid.name(self.tiles[0]),
+                                 "heading_deg": HEADINGS_DEG[self.headings[0]]},
+                "steps": steps}
 
 
 class _Floor:
     """(tile, heading) state graph over the passable tiles."""
 
-    def __init__(self, free: np.ndarray, turn_weight: float):
+    def __init__(self, free: np.ndarray, turn_weight: float, no_turn: np.ndarray | None = None):
         self.free = free
         rows, cols = free.shape
         self.cols = cols
@@ -87,7 +114,7 @@ class _Floor:
             for hk in (k, (k + 2) % 4):
                 src.append(s * 4 + hk), dst.append(t * 4 + hk), w.append(np.ones(len(s)))
             del a, b
-        cells = idx[free]
+        cells = idx[free if no_turn is None else free & ~no_turn]
         for dk in (1, 3):
             for k in range(4):
                 src.append(cells * 4 + k), dst.append(cells * 4 + (k + dk) % 4)
@@ -198,6 +225,13 @@ def _plan_from_states(states, targets):
     return Plan(tiles, heads, cmds, acq, moves, turns)
 
 
+def reachable_states(free: np.ndarray, start, k0: int, no_turn: np.ndarray) -> np.ndarray:
+    """Tiles the cart can reach from (start, heading k0) without turning on ``no_turn``."""
+    floor = _Floor(free, 1.0, no_turn)
+    d = dijkstra(floor.g, indices=floor.state(*start, k0))
+    return np.isfinite(d.reshape(-1, 4)).any(axis=1).reshape(free.shape)
+
+
 def reachable(free: np.ndarray, start) -> np.ndarray:
     seen = np.zeros_like(free)
     stack = [tuple(start)]
@@ -213,23 +247,27 @@ def reachable(free: np.ndarray, start) -> np.ndarray:
     return seen
 
 
-def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True) -> Plan:
+def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True,
+         no_turn: np.ndarray | None = None, bound_time_s: float = 2.0) -> Plan:
     """A path from the grid's start visiting every reachable target (default: every
-    free tile); unreachable targets are listed in ``Plan.unreachable``."""
+    free tile); unreachable targets are listed in ``Plan.unreachable``. ``no_turn``:
+    tiles where the cart must not turn (next to an obstacle found during a scan: the
+    turn manoeuvre swings the cart over the neighbouring tiles)."""
     t0 = time.perf_counter()
     free = grid.free
     tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
-    reach = reachable(free, grid.start)
+    reach = reachable(free, grid.start) if no_turn is None else reachable_states(
+        free, grid.start, heading_index(grid.heading_deg), no_turn)
     unreachable = [tuple(map(int, x)) for x in np.argwhere(tg & ~reach)]
     tg &= reach
     k0 = heading_index(grid.heading_deg)
-    tb = bounds.turn_bound(free, tg) if tg.sum() > 1 else {"turns": 0, "cover_h": [], "cover_v": [],
+    tb = bounds.turn_bound(free, tg, bound_time_s) if tg.sum() > 1 else {"turns": 0, "cover_h": [], "cover_v": [],
                                                              "exact": True}
     covers = [("balanced", None, (tb["cover_h"], tb["cover_v"])), ("rows", "h", None),
               ("columns", "v", None)]
     best = None
     for w in TURN_WEIGHTS:
-        floor = _Floor(free, w)
+        floor = _Floor(free, w, no_turn)
         for name, axes, cover in covers:
             if cover is not None and not (cover[0] or cover[1]):
                 continue

@@ -1,17 +1,21 @@
-"""The minimal floor interface of the coverage planner: a 2-D array of tiles that
-are free (the cart may stand there) or blocked, a start tile and a heading.
+"""The coverage planner's view of a floor: which tiles are free, where the cart
+starts and which way it faces, built from a data-centre layout
+(:mod:`mrobot_common.layout`).
 
-Tiles are ``(row, col)``; row 0 is the top of the map. Headings are degrees,
-counter-clockwise from +col: 0 = east (+col), 90 = north (-row), 180 = west,
-270 = south (+row). The data-centre layout module builds a :class:`Grid` from a
-layout file (free = floor and perforated tiles; blocked = racks, CRAC units,
-columns, walls); tests build one from a character picture with :func:`from_text`.
+Tiles are ``(row, col)`` of the layout's picture (row 0 is its first grid line, the
+far side of the room: :meth:`~mrobot_common.layout.Layout.row_col`). Headings are
+degrees, counter-clockwise from +col: 0 = east (+col = +x), 90 = north (-row = +y),
+180 = west, 270 = south, the layout's and the scanner's convention. Free tiles are
+the layout's floor and perforated tiles; racks, CRAC units, columns and walls are
+blocked.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from mrobot_common.layout import tile_name
 
 #: heading index k (0..3) <-> degrees 90 k; unit steps (drow, dcol)
 STEPS = ((0, 1), (-1, 0), (0, -1), (1, 0))
@@ -28,7 +32,7 @@ def heading_index(deg: float) -> int:
 @dataclass
 class Grid:
     free: np.ndarray                 # bool [rows, cols]
-    start: tuple[int, int]
+    start: tuple[int, int]           # (row, col)
     heading_deg: float = 0.0
 
     def __post_init__(self):
@@ -46,43 +50,32 @@ class Grid:
     def shape(self):
         return self.free.shape
 
+    def xy(self, rc) -> tuple[int, int]:
+        """Layout tile (x, y) of picture tile (row, col)."""
+        return int(rc[1]), int(self.free.shape[0] - 1 - rc[0])
+
+    def rc(self, xy) -> tuple[int, int]:
+        return int(self.free.shape[0] - 1 - xy[1]), int(xy[0])
+
+    def name(self, rc) -> str:
+        return tile_name(*self.xy(rc))
+
     def blocked_copy(self, tiles) -> "Grid":
+        """The same floor with ``tiles`` (row, col) blocked."""
         f = self.free.copy()
         for r, c in tiles:
             f[r, c] = False
         return Grid(f, self.start, self.heading_deg)
 
 
-def from_text(text: str, heading_deg: float = 0.0) -> Grid:
-    """A grid from a picture: ``.`` free, ``S`` the start (free), anything else blocked."""
-    lines = [ln for ln in text.strip("\n").splitlines()]
-    width = max(len(ln) for ln in lines)
-    free = np.zeros((len(lines), width), dtype=bool)
-    start = None
-    for r, ln in enumerate(lines):
-        for c, ch in enumerate(ln):
-            free[r, c] = ch in ".S"
-            if ch == "S":
-                start = (r, c)
+def from_layout(layout, start=None) -> Grid:
+    """The planner's grid of a :class:`~mrobot_common.layout.Layout`; ``start`` =
+    ``(x, y, heading_deg)`` (default: the layout's start)."""
+    start = start or layout.start
     if start is None:
-        raise ValueError("the picture has no start tile 'S'")
-    return Grid(free, start, heading_deg)
-
-
-def rack_rows(rows: int = 20, cols: int = 25, rack_len: int | None = None, end_aisle: int = 2,
-              aisle: int = 2, rack_depth: int = 1, top: int = 2, gap_at: int | None = None,
-              start=(0, 0)) -> Grid:
-    """A room of rack rows along the columns: a ``top`` aisle, then rack rows of
-    ``rack_depth`` tiles separated by ``aisle``-wide aisles (hot and cold
-    alternately), ``end_aisle`` free columns at both ends of every rack row, and
-    optionally a cross-aisle gap one tile wide at column ``gap_at``."""
-    free = np.ones((rows, cols), dtype=bool)
-    rack_len = cols - 2 * end_aisle if rack_len is None else rack_len
-    c0 = (cols - rack_len) // 2
-    r = top
-    while r + rack_depth + top <= rows:
-        free[r:r + rack_depth, c0:c0 + rack_len] = False
-        if gap_at is not None:
-            free[r:r + rack_depth, gap_at] = True
-        r += rack_depth + aisle
-    return Grid(free, start, 0.0)
+        raise ValueError(f"layout {layout.name!r} ({layout.path}) has no start tile: give one "
+                         f"([start] in the file, '@' in the grid, or --start X,Y,HEADING)")
+    x, y, h = start
+    if not layout.is_free(x, y):
+        raise ValueError(f"start tile ({x}, {y}) is {layout.kind(x, y)}, not free floor")
+    return Grid(layout.free_array(), layout.row_col(x, y), float(h))

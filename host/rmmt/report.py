@@ -60,8 +60,9 @@ def build(room: Room, scan: Scan) -> dict:
     rows: dict[str, dict] = {}
     for rk, t, row, i, k, tin, tex in _inlets(room, scan):
         rs = rows.setdefault(row, {"inlet": [], "exhaust": []})
-        where = {"rack": rk.name, "row": row, "tile": list(t),
-                 "inlet_tile": list(front_tile(t, rk.front_deg)), "level": k,
+        inlet = front_tile(t, rk.front_deg)
+        where = {"rack": rk.name, "row": row, "tile": room.xy(t), "tile_id": room.name(t),
+                 "inlet_tile": room.xy(inlet), "inlet_tile_id": room.name(inlet), "level": k,
                  "height_ft": LEVELS_FT[k]}
         if not np.isfinite(tin):
             missing.append(where)
@@ -149,8 +150,9 @@ def to_markdown(rep: dict) -> str:
                     f"{s['peak_c']:.1f}", f"{s['peak_rack']} {s['peak_height_ft']:g} ft")
                    for s in rep["hot_spots"]]) if rep["hot_spots"] else ["none"]
     out += ["", f"## Out of the recommended range ({len(rep['out_of_range'])})", ""]
-    out += _table(["rack", "row", "height ft", "inlet C", "class"],
-                  [(o["rack"], o["row"], f"{o['height_ft']:g}", f"{o['temperature_c']:.1f}", o["class"])
+    out += _table(["rack", "row", "inlet tile", "height ft", "inlet C", "class"],
+                  [(o["rack"], o["row"], o["inlet_tile_id"], f"{o['height_ft']:g}",
+                    f"{o['temperature_c']:.1f}", o["class"])
                    for o in rep["out_of_range"]]) if rep["out_of_range"] else ["none"]
     out += ["", "## Supply-to-return rise per row", ""]
     out += _table(["row", "mean inlet C", "mean exhaust C", "rise C"],
@@ -158,7 +160,7 @@ def to_markdown(rep: dict) -> str:
     if rep["missing"]:
         out += ["", f"## Inlets without data ({len(rep['missing'])})", ""]
         out += _table(["rack", "height ft", "inlet tile"],
-                      [(m["rack"], f"{m['height_ft']:g}", tuple(m["inlet_tile"])) for m in rep["missing"]])
+                      [(m["rack"], f"{m['height_ft']:g}", m["inlet_tile_id"]) for m in rep["missing"]])
     return "\n".join(out) + "\n"
 
 

@@ -21,7 +21,12 @@ C = lcmtypes.rmmt_cmd_t
 ACQUISITION = frozenset({C.CMD_FORWARD, C.CMD_BACKWARD, C.CMD_ACQUIRE})
 TURNS = frozenset({C.CMD_TURN_LEFT, C.CMD_TURN_RIGHT})
 NUDGES = frozenset({C.CMD_NUDGE_LEFT, C.CMD_NUDGE_RIGHT, C.CMD_NUDGE_FORWARD, C.CMD_NUDGE_BACKWARD})
-ADJUSTMENT = TURNS | NUDGES
+#: one tile without acquisition (moving through a tile already scanned)
+THROUGH = frozenset({C.CMD_MOVE_FORWARD, C.CMD_MOVE_BACKWARD})
+#: commands that move the cart to the next tile along its heading
+TILE_MOVES = frozenset({C.CMD_FORWARD, C.CMD_BACKWARD}) | THROUGH
+FORWARDS = frozenset({C.CMD_FORWARD, C.CMD_MOVE_FORWARD})
+ADJUSTMENT = TURNS | NUDGES | THROUGH
 MOTION = ACQUISITION | ADJUSTMENT
 SESSION = frozenset({C.CMD_START, C.CMD_PAUSE, C.CMD_RESUME, C.CMD_STOP, C.CMD_SET_TILE})
 KNOWN = MOTION | SESSION | {C.CMD_NOP}
@@ -31,6 +36,7 @@ WORDS = {
     "forward": C.CMD_FORWARD, "f": C.CMD_FORWARD,
     "backward": C.CMD_BACKWARD, "b": C.CMD_BACKWARD,
     "acquire": C.CMD_ACQUIRE, "a": C.CMD_ACQUIRE,
+    "move-forward": C.CMD_MOVE_FORWARD, "move-backward": C.CMD_MOVE_BACKWARD,
     "turn-left": C.CMD_TURN_LEFT, "l": C.CMD_TURN_LEFT,
     "turn-right": C.CMD_TURN_RIGHT, "r": C.CMD_TURN_RIGHT,
     "nudge-left": C.CMD_NUDGE_LEFT, "left": C.CMD_NUDGE_LEFT,
@@ -85,11 +91,13 @@ class Acceptance:
         self.by_reason: dict[str, int] = {}
         self.last_reason = ""
         self.last_seq = -1
+        self.last_accepted_seq = -1               # highest seq taken, any sender
 
     def seed(self, sender_seqs: dict):
         """Seqs already acted on (from the dataset, after a restart)."""
         for s, q in sender_seqs.items():
             self.highest[s] = max(self.highest.get(s, -1), int(q))
+            self.last_accepted_seq = max(self.last_accepted_seq, int(q))
 
     def _reject(self, reason: str, seq: int = -1) -> Verdict:
         self.rejected += 1
@@ -119,6 +127,7 @@ class Acceptance:
         """The command was taken: its seq (and every lower one of that sender) is spent."""
         sender = msg.auth.sender_id or ""
         self.highest[sender] = max(self.highest.get(sender, -1), msg.seq)
+        self.last_accepted_seq = max(self.last_accepted_seq, msg.seq)
         self.accepted += 1
 
     def reject_state(self, reason: str, seq: int = -1) -> Verdict:

@@ -167,7 +167,8 @@ class RmmtDaemon:
         if self.ready:
             p = self.scanner.robot_floor()
             if p is not None:
-                self.motion.on_state(*p, m.v_mps, m.omega_radps, now)
+                self.motion.on_state(*p, m.v_mps, m.omega_radps, now,
+                                     stalled=bool(m.stall_left or m.stall_right))
         elif self._startup is None and self.box_up and self.pulses is not None:
             self._startup = self.runner.start(self._start_session(), "startup",
                                               lambda r, e: self._started(e))

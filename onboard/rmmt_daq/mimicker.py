@@ -150,6 +150,13 @@ class CycleAccount:
         self.win_rot = [0.0, 0.0]
         self.kind = None                     # the cart stands on its snapped tile
 
+    def undo(self):
+        """The movement was undone (a blocked move driven back): the cycles since the
+        last snap are exactly zero; the base stays."""
+        self.win_trans = 0.0
+        self.win_rot = [0.0, 0.0]
+        self.kind = None
+
     def resync(self, sent_left: int, sent_right: int):
         """After a restart: what the box has counted is what was sent; keep the base."""
         self.sent = [int(sent_left), int(sent_right)]

@@ -15,6 +15,15 @@ A goal is done when the remaining error is within tolerance and the robot has co
 to rest; it fails on a timeout. When robot states stop arriving the robot is stopped
 and the goal waits (:meth:`MotionController.hold`); the daemon gives it up after
 ``robot_lost_s``.
+
+**Obstacles.** A goal is *blocked* (it fails with ``blocked`` set and the robot is
+stopped) when the firmware reports a wheel stall (``robot_state_t.stall_left/right``:
+the wheels cannot turn, e.g. the towed cart is against something) for
+``stall_s``, or when the remaining distance (angle), while more than
+``progress_from_m`` (``progress_from_deg``), has not shrunk by ``progress_m``
+(``progress_deg``) within ``progress_s`` while set-points are sent. (Closer to the goal
+a creep delayed by the command loop may hunt around it; the goal's timeout rules
+there.)
 """
 from __future__ import annotations
 
@@ -43,6 +52,12 @@ class MotionLimits:
     rest_mps: float = 0.002
     rest_degps: float = 0.5
     valid_for_s: float = 0.4            # each set-point's validity at arcosd
+    stall_s: float = 0.3                # wheel stall reported this long: blocked
+    progress_s: float = 2.5             # no progress for this long: blocked
+    progress_m: float = 0.01
+    progress_deg: float = 1.0
+    progress_from_m: float = 0.1        # no-progress counts only this far from the goal: closer,
+    progress_from_deg: float = 5.0      # a lagging creep may hunt around it (the timeout rules)
 
     def straight_time(self, d: float) -> float:
         """Time of a run of ``d`` metres with this profile (for timeouts)."""
@@ -71,6 +86,13 @@ class Goal:
     failed: str = ""
     rest_since: float | None = None
     held: bool = False           # robot states stopped coming: stopped, waiting for them
+    blocked: bool = False        # stopped by an obstacle (stall or no progress)
+    watch_stall: bool = True     # False while backing away from an obstacle (the firmware
+                                 # reports the stall until its profile has turned round)
+    progress_s: float = 2.5
+    stall_since: float | None = None
+    best: float | None = None    # smallest remaining error so far (m or rad)
+    best_t: float = 0.0          # when it was last improved by the progress step
 
 
 class MotionController:
@@ -89,15 +111,19 @@ class MotionController:
     def active(self) -> bool:
         return self.goal is not None and not self.goal.done
 
-    def straight(self, x: float, y: float, heading: float, now: float) -> Goal:
+    def straight(self, x: float, y: float, heading: float, now: float, backing: bool = False) -> Goal:
+        """``backing``: undoing a blocked move (no stall watch, a longer progress window)."""
         d = math.hypot(x - self.last[0], y - self.last[1]) if self.last else 1.0
         self.goal = Goal("straight", heading, x, y, started=now,
-                         timeout_s=3.0 * self.lim.straight_time(d) + 20.0)
+                         timeout_s=3.0 * self.lim.straight_time(d) + 20.0, watch_stall=not backing,
+                         progress_s=self.lim.progress_s * (3.0 if backing else 1.0))
         return self.goal
 
-    def spin(self, heading: float, now: float) -> Goal:
+    def spin(self, heading: float, now: float, backing: bool = False) -> Goal:
         ang = wrap(heading - self.last[2]) if self.last else math.pi
-        self.goal = Goal("spin", heading, started=now, timeout_s=3.0 * self.lim.spin_time(ang) + 20.0)
+        self.goal = Goal("spin", heading, started=now, timeout_s=3.0 * self.lim.spin_time(ang) + 20.0,
+                         watch_stall=not backing,
+                         progress_s=self.lim.progress_s * (3.0 if backing else 1.0))
         return self.goal
 
     def hold(self):
@@ -115,16 +141,20 @@ class MotionController:
             self.goal.done = True
         self.stop()
 
-    def on_state(self, x, y, th, v, w, now):
+    def on_state(self, x, y, th, v, w, now, stalled: bool = False):
         """One robot state (floor frame): update the running goal."""
         self.last = (x, y, th, v, w)
         g = self.goal
         if g is None or g.done:
             return
+        if g.held:                        # states are back: progress is measured afresh
+            g.best, g.stall_since = None, None
         g.held = False
         lim = self.lim
         if now - g.started > g.timeout_s:
             self.abort(f"{g.kind} not done after {g.timeout_s:.0f} s")
+            return
+        if not g.reached and self._obstructed(g, x, y, th, now, stalled):
             return
         if g.reached:
             if abs(v) < lim.rest_mps and abs(w) < math.radians(lim.rest_degps):
@@ -138,6 +168,37 @@ class MotionController:
             self._straight(g, x, y, th, v)
         else:
             self._spin(g, th, w)
+
+    def _remaining(self, g: Goal, x, y, th) -> float:
+        if g.kind == "straight":
+            return abs((g.x - x) * math.cos(g.heading) + (g.y - y) * math.sin(g.heading))
+        return abs(wrap(g.heading - th))
+
+    def _obstructed(self, g: Goal, x, y, th, now, stalled) -> bool:
+        """Stall or no progress: stop, mark the goal blocked (True)."""
+        lim = self.lim
+        why = ""
+        if stalled and g.watch_stall:
+            if g.stall_since is None:
+                g.stall_since = now
+            elif now - g.stall_since >= lim.stall_s:
+                why = f"wheels stalled for {now - g.stall_since:.1f} s"
+        else:
+            g.stall_since = None
+        rem = self._remaining(g, x, y, th)
+        straight = g.kind == "straight"
+        step = lim.progress_m if straight else math.radians(lim.progress_deg)
+        near = rem <= (lim.progress_from_m if straight else math.radians(lim.progress_from_deg))
+        if g.best is None or rem < g.best - step or near:
+            g.best, g.best_t = rem, now
+        elif not why and now - g.best_t > g.progress_s:
+            unit = f"{rem:.3f} m" if g.kind == "straight" else f"{math.degrees(rem):.1f} deg"
+            why = f"no progress for {now - g.best_t:.1f} s ({unit} to go)"
+        if not why:
+            return False
+        g.blocked = True
+        self.abort(f"{g.kind} blocked: {why}")
+        return True
 
     def _profile(self, rem, vel, vmax, acc, creep, zone):
         """Signed set-point for ``rem`` left: braking profile, creep speed near the end."""

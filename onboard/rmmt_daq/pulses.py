@@ -129,6 +129,11 @@ class PulseOutput:
         self.account.snap(tiles, quarters)
         self._push(now)
 
+    def undo(self, now: float):
+        """The running movement was driven back: net zero cycles since the last snap."""
+        self.account.undo()
+        self._push(now)
+
     def _push(self, now: float):
         self.account.due()
         left, right = CycleAccount.to_cw(*self.account.sent)

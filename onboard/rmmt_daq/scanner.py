@@ -7,9 +7,17 @@
   pulses to play out, raise the trigger for ``trigger_s``, read the box's scan (72
   temperatures, latched encoder counts) and register it: sample, readings and the
   command's completion in one transaction, then publish it.
-* **Navigation adjustment** (l, r, nudges): turn +-90 degrees keeping the cart on its
-  tile (back the robot up by the cart offset so it stands over the cart's tile, spin,
-  drive out again), or move/turn slightly; no acquisition.
+* **Navigation adjustment** (l, r, nudges, move-forward/backward): turn +-90 degrees
+  keeping the cart on its tile (back the robot up by the cart offset so it stands over
+  the cart's tile, spin, drive out again), move one tile without acquiring (a tile
+  already scanned, crossed again), or move/turn slightly; no acquisition.
+
+**Obstacles.** When a tile move or a turn is blocked (the motion controller sees the
+wheels stall or no progress), the robot stops and drives back the way it came, so the
+cart stands again on the tile and heading it started from (the pulses since the last
+snap are made exactly zero); the command is aborted (journalled with the obstacle's
+tile), the queued commands are dropped (they assumed the move), and the status reports
+``blocked_seq`` and the tile. The daemon stays ready: the autonomous scan replans.
 
 Each command runs as a generator task (:mod:`onboard.rmmt_daq.tasks`). Before it
 moves, a command's intent is journalled; after a crash the daemon comes back paused
@@ -41,6 +49,14 @@ S = lcmtypes.rmmt_status_t
 
 class StepFailed(Exception):
     """A command could not complete (the intent stays pending; RESUME retries)."""
+
+
+class Blocked(Exception):
+    """A move was stopped by an obstacle; ``tile`` is where the obstacle is."""
+
+    def __init__(self, what: str, tile=None):
+        super().__init__(what)
+        self.tile = tile
 
 
 @dataclass
@@ -82,6 +98,10 @@ class Scanner:
         self.samples = 0
         self.errors = 0
         self.last_error = ""
+        self.obstacles = 0
+        self.blocked_seq = -1
+        self.blocked_tile = (0, 0)
+        self.blocked_reason = ""
 
     # -- restore -------------------------------------------------------------
     def restore(self, st, state_seq_now: int | None):
@@ -194,7 +214,7 @@ class Scanner:
             return "data board link is down"
         if c in cm.ACQUISITION and not self.d.box_up:
             return "interface box link is down"
-        if c in (C.CMD_FORWARD, C.CMD_BACKWARD) and self.layout is not None:
+        if c in cm.TILE_MOVES and self.layout is not None:
             tx, ty = self._step_target(c, self._last_queued_pose())
             if not self.layout.is_free(tx, ty):
                 return f"tile {tile_name(tx, ty) if tx >= 0 and ty >= 0 else (tx, ty)} is " \
@@ -205,7 +225,7 @@ class Scanner:
         """Pose the cart will have when the queue has run (for layout checks)."""
         x, y, h = self.pose
         for m in list(self.queue) + ([self.current] if self.current is not None else []):
-            if m.command in (C.CMD_FORWARD, C.CMD_BACKWARD):
+            if m.command in cm.TILE_MOVES:
                 x, y = self._step_target(m.command, (x, y, h))
             elif m.command == C.CMD_TURN_LEFT:
                 h = (h + 90) % 360
@@ -217,7 +237,7 @@ class Scanner:
     def _step_target(c, pose):
         x, y, h = pose
         dx, dy = DIRS[h]
-        k = 1 if c == C.CMD_FORWARD else -1
+        k = 1 if c in cm.FORWARDS else -1
         return x + k * dx, y + k * dy
 
     def _set_tile(self, msg) -> str:
@@ -304,12 +324,38 @@ class Scanner:
             return
         if isinstance(exc, Cancelled):
             return
+        if isinstance(exc, Blocked):
+            self._blocked(msg, exc)
+            return
         self.d.motion.abort(str(exc))
         if isinstance(exc, (BoxError, ConnectionError)):
             self.d.box_up = False
         self._error(f"{cm.name(msg.command)} (seq {msg.seq}) failed: {exc}")
         if not isinstance(exc, (StepFailed, BoxError, ConnectionError)):
             log.error("internal error in %s", cm.name(msg.command), exc_info=exc)
+
+    def _blocked(self, msg, exc: Blocked):
+        """The move is undone (the cart is back where it started): abort it, drop the
+        queue, report the obstacle, stay ready."""
+        self.obstacles += 1
+        self.blocked_seq = msg.seq
+        self.blocked_tile = tuple(exc.tile) if exc.tile is not None else tuple(self.pose[:2])
+        self.blocked_reason = str(exc)
+        dropped = [m.seq for m in self.queue]
+        self.last_aborted_seq = max([self.last_aborted_seq, msg.seq] + dropped)
+        self.queue.clear()
+        self.d.dataset.journal("aborted", {
+            "seq": msg.seq, "sender": msg.auth.sender_id, "cmd": msg.command, "reason": "blocked",
+            "blocked_tile": list(self.blocked_tile), "what": self.blocked_reason,
+            "pose": list(self.pose), "base": list(self.d.pulses.account.base),
+            "dropped": dropped, "state_seq": self.d.robot.seq if self.d.robot else None},
+            self.d.clock.utime())
+        self.pending = None
+        log.warning("%s (seq %d): obstacle on tile %s: %s; back on %s, %d queued command(s) "
+                    "dropped", cm.name(msg.command), msg.seq, self.layout_name(*self.blocked_tile),
+                    self.blocked_reason, self.layout_name(*self.pose[:2]), len(dropped))
+        self.state = S.STATE_PAUSED if self.paused else S.STATE_READY
+        self.d.status.publish_status()
 
     def _error(self, text: str):
         self.errors += 1
@@ -324,7 +370,7 @@ class Scanner:
         start = self.pose
         if resume is None:
             target = self._target_pose(c, start)
-            if c in cm.ACQUISITION or c in cm.TURNS:
+            if c in cm.ACQUISITION or c in cm.TURNS or c in cm.THROUGH:
                 self.pending = {"seq": msg.seq, "sender": msg.auth.sender_id, "cmd": c,
                                 "from": list(start), "to": list(target)}
                 self.d.dataset.journal("intent", self.pending, self.d.clock.utime())
@@ -333,6 +379,9 @@ class Scanner:
         if c in (C.CMD_FORWARD, C.CMD_BACKWARD):
             yield from self._move_tile(target)
             yield from self._acquire(msg, target)
+        elif c in cm.THROUGH:
+            yield from self._move_tile(target)
+            self._done(msg, target, snapped=True)
         elif c == C.CMD_ACQUIRE:
             self.d.pulses.begin(MOVE)
             self.d.pulses.snap(self.d.clock.monotonic())
@@ -346,7 +395,7 @@ class Scanner:
 
     def _target_pose(self, c, pose):
         x, y, h = pose
-        if c in (C.CMD_FORWARD, C.CMD_BACKWARD):
+        if c in cm.TILE_MOVES:
             x, y = self._step_target(c, pose)
         elif c == C.CMD_TURN_LEFT:
             h = (h + 90) % 360
@@ -357,9 +406,39 @@ class Scanner:
     def _drive(self, goal_fn, what: str):
         goal = goal_fn()
         ok = yield Until(lambda: goal.done, goal.timeout_s + 5.0)
+        if ok and goal.blocked:
+            raise Blocked(f"{what}: {goal.failed}", self._obstacle_tile(goal))
         if not ok or goal.failed:
             raise StepFailed(f"{what}: {goal.failed or 'no progress'}")
         self.motion_end_t = self.d.clock.monotonic()
+
+    def _obstacle_tile(self, goal):
+        """The tile the cart was moving into when it was stopped: 0.3 m ahead of the
+        cart along its motion (straight: along the heading; spin: the cart swings
+        round the robot's centre)."""
+        r = self.robot_floor()
+        if r is None:
+            return None
+        x, y, th = r
+        cx, cy = self.geo.cart_of_robot(x, y, th)
+        if goal.kind == "straight":
+            s = (goal.x - x) * math.cos(goal.heading) + (goal.y - y) * math.sin(goal.heading)
+            ux, uy = math.copysign(1.0, s) * math.cos(th), math.copysign(1.0, s) * math.sin(th)
+        else:
+            w = math.copysign(1.0, wrap(goal.heading - th)) * self.geo.offset_m
+            ux, uy = -w * math.sin(th), w * math.cos(th)
+            n = math.hypot(ux, uy) or 1.0
+            ux, uy = ux / n, uy / n
+        return self.geo.tile_of(cx + 0.3 * ux, cy + 0.3 * uy)
+
+    def _retreat(self, steps, blocked: Blocked):
+        """Drive the goals of ``steps`` (callables) in order to undo a blocked move."""
+        self.state = S.STATE_MOVING
+        for fn, what in steps:
+            try:
+                yield from self._drive(fn, what)
+            except Blocked as b:
+                raise StepFailed(f"{blocked} and then blocked backing away: {b}") from None
 
     def _move_tile(self, target):
         tx, ty, h = target
@@ -368,8 +447,18 @@ class Scanner:
         self.d.pulses.begin(MOVE)
         rx, ry = self.geo.robot_for_cart(*self.geo.tile_center(tx, ty), th)
         now = self.d.clock.monotonic
-        yield from self._drive(lambda: self.d.motion.straight(rx, ry, th, now()),
-                               f"move to tile {tile_name(tx, ty)}")
+        try:
+            yield from self._drive(lambda: self.d.motion.straight(rx, ry, th, now()),
+                                   f"move to tile {self.layout_name(tx, ty)}")
+        except Blocked as b:
+            b.tile = (tx, ty)
+            fx, fy, fh = self.pose
+            sx, sy = self.geo.robot_for_cart(*self.geo.tile_center(fx, fy), th)
+            yield from self._retreat([(lambda: self.d.motion.straight(sx, sy, th, now(), True),
+                                       f"back to tile {self.layout_name(fx, fy)}")], b)
+            self._check_snap((fx, fy, h))
+            self.d.pulses.undo(self.d.clock.monotonic())
+            raise
         self._check_snap(target)
         fx, fy, _ = self.pose
         dx, dy = DIRS[h]
@@ -408,12 +497,34 @@ class Scanner:
             phase = 3
         elif p is not None and math.hypot(p[0] - c0[0], p[1] - c0[1]) < 0.2:
             phase = 2
-        if d != 0 and phase <= 1:
-            yield from self._drive(lambda: m.straight(c0[0], c0[1], t0, now()), "turn: over the tile")
-        if phase <= 2:
-            yield from self._drive(lambda: m.spin(t1, now()), "turn: spin")
-        if d != 0:
-            yield from self._drive(lambda: m.straight(out[0], out[1], t1, now()), "turn: out again")
+        cur = phase
+        try:
+            if d != 0 and phase <= 1:
+                cur = 1
+                yield from self._drive(lambda: m.straight(c0[0], c0[1], t0, now()),
+                                       "turn: over the tile")
+            if phase <= 2:
+                cur = 2
+                yield from self._drive(lambda: m.spin(t1, now()), "turn: spin")
+            if d != 0:
+                cur = 3
+                yield from self._drive(lambda: m.straight(out[0], out[1], t1, now()),
+                                       "turn: out again")
+        except Blocked as b:
+            back = self.geo.robot_for_cart(c0[0], c0[1], t0)
+            steps = []
+            if cur >= 3:
+                steps.append((lambda: m.straight(c0[0], c0[1], t1, now(), True),
+                              "turn undone: over the tile"))
+            if cur >= 2:
+                steps.append((lambda: m.spin(t0, now(), True), "turn undone: spin back"))
+            if d != 0:
+                steps.append((lambda: m.straight(back[0], back[1], t0, now(), True),
+                              "turn undone: out"))
+            yield from self._retreat(steps, b)
+            self._check_snap((sx, sy, h0))
+            self.d.pulses.undo(self.d.clock.monotonic())
+            raise
         self._check_snap((sx, sy, h1))
         self.d.pulses.snap(self.d.clock.monotonic(), quarters=quarters)
         self.pose = (sx, sy, h1)

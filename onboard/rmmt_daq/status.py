@@ -62,6 +62,11 @@ class StatusPublisher:
         m.cmds_accepted, m.cmds_rejected, m.cmds_duplicate = a.accepted, a.rejected, a.duplicates
         m.last_reject_reason = a.last_reason
         m.last_reject_seq = a.last_seq
+        m.last_accepted_seq = a.last_accepted_seq
+        m.blocked_seq = sc.blocked_seq
+        m.blocked_tile_x, m.blocked_tile_y = sc.blocked_tile
+        m.obstacles = sc.obstacles
+        m.blocked_reason = sc.blocked_reason
         if sc.last_sample is not None:
             s = sc.last_sample[0]
             n, mean, lo, hi = sample_summary(s)

@@ -89,6 +89,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "return (AROS manuals; default: stay stopped)")
     p.add_argument("--physics-hz", type=cliargs.float_range(10.0, 10000.0), default=100.0,
                    help="physics rate, 10..10000 (default 100)")
+    g = p.add_argument_group("towed cart (RMMT)")
+    g.add_argument("--cart", type=_floats(2, "OFFSET_M,RADIUS_M"), default=None,
+                   metavar="OFFSET_M,RADIUS_M",
+                   help="every robot tows a cart: a disc of RADIUS_M rigidly attached OFFSET_M "
+                        "along its heading (negative: behind), e.g. -0.75,0.05")
+    g.add_argument("--cart-obstacle", type=_floats(4, "X0,Y0,X1,Y1"), action="append",
+                   default=[], metavar="X0,Y0,X1,Y1",
+                   help="a box on the floor (metres) that towed carts cannot enter (their robot "
+                        "stalls); repeatable. Needs --cart")
     g = p.add_argument_group("fault knobs")
     g.add_argument("--byte-loss", type=cliargs.fraction, default=None, metavar="P",
                    help="probability each byte is lost (both directions)")
@@ -107,6 +116,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_time_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
+
+
+def _floats(n: int, what: str):
+    def parse(text: str):
+        parts = text.split(",")
+        if len(parts) != n:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {what}")
+        return tuple(cliargs.finite_float(p.strip()) for p in parts)
+    parse.__name__ = what
+    return parse
 
 
 def config_from_args(args):
@@ -133,7 +152,12 @@ def config_from_args(args):
         tcp_base=None if args.no_tcp else args.tcp_port, pty=not args.no_pty,
         pty_dir=args.pty_dir, sip_cycle_s=args.sip_cycle, watchdog_s=args.watchdog,
         watchdog_resume=args.watchdog_resume,
-        physics_hz=args.physics_hz, gt_hz=args.gt_rate, lcm_url=lcm_url)
+        physics_hz=args.physics_hz, gt_hz=args.gt_rate, lcm_url=lcm_url,
+        cart=args.cart, cart_obstacles=[list(b) for b in args.cart_obstacle])
+    if args.cart_obstacle and args.cart is None:
+        raise ConfigError("--cart-obstacle needs --cart (the obstacles stop towed carts only)")
+    if args.cart is not None and not 0 <= args.cart[1] <= 2.0:
+        raise ConfigError(f"--cart: radius {args.cart[1]:g} m must be between 0 and 2 m")
     if not cfg.pty and cfg.tcp_base is None:
         raise ConfigError("--no-pty with --no-tcp leaves nothing to serve")
     if cfg.tcp_base and cfg.tcp_base + len(cfg.robots) - 1 > 65535:

@@ -61,6 +61,8 @@ class SimConfig:
     gt_hz: float = 10.0
     seed: int = 0
     lcm_url: str | None = None
+    cart: tuple | None = None                        # (offset_m, radius_m) towed by every robot
+    cart_obstacles: list = field(default_factory=list)   # boxes [x0, y0, x1, y1] carts meet
 
 
 def parse_delay(v, where="startup_delay_s") -> tuple:

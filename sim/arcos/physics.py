@@ -111,6 +111,8 @@ class Fleet:
         self.odo_dist = z()        # signed distance travelled (mm), for MOVE
         self.t = 0.0
         self.world = None          # set by the simulator (collisions)
+        self.tow_offset = np.full(n, np.nan)   # towed cart: centre along the heading (m)
+        self.tow_radius = z()
 
     # ------------------------------------------------------------------
     # derived firmware quantities
@@ -223,6 +225,8 @@ class Fleet:
         blocked = np.zeros(self.n, bool)
         if self.world is not None:
             blocked = self.world.blocked(self.x, self.y, nx, ny, self.radius)
+            blocked |= self.world.tow_blocked(self.x, self.y, self.th, nx, ny, nth,
+                                              self.tow_offset, self.tow_radius)
         self.stalled = blocked
         if blocked.any():
             nx[blocked] = self.x[blocked]

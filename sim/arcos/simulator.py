@@ -41,9 +41,13 @@ class Simulator:
         self.cfg = config
         self.clock = clock or Clock()
         self.rng = np.random.default_rng(config.seed)
-        self.world = World(config.walls)
+        self.world = World(config.walls, getattr(config, "cart_obstacles", None))
         self.fleet = Fleet(config.robots, rng=np.random.default_rng(config.seed + 1))
         self.fleet.world = self.world
+        cart = getattr(config, "cart", None)
+        if cart is not None:
+            self.fleet.tow_offset[:] = float(cart[0])
+            self.fleet.tow_radius[:] = float(cart[1])
         self.dt = 1.0 / float(config.physics_hz)
         self.firmwares = []
         for i, spec in enumerate(config.robots):

@@ -4,6 +4,13 @@ Units: metres and radians for poses, millimetres for sonar ranges. Robots are
 discs; walls are line segments (a wall is hit when a disc's centre comes
 closer than its radius). A robot whose next step would bring it deeper into
 another robot or a wall is blocked for that step (its wheels stall).
+
+A robot may tow a cart (the RMMT cart, docs/rmmt.md): a disc rigidly attached
+``offset`` metres along its heading (negative: behind). *Cart obstacles* are
+axis-aligned boxes on the floor that only towed carts meet (a blocked tile of a
+data-centre layout: the robot's own body is not checked against the room's racks
+either); a step that would bring a cart deeper into one is blocked, so the robot
+stalls pulling it.
 """
 from __future__ import annotations
 
@@ -15,11 +22,18 @@ _EPS = 1e-12
 
 
 class World:
-    def __init__(self, walls=None):
+    def __init__(self, walls=None, cart_obstacles=None):
         w = np.asarray(walls if walls is not None and len(walls) else np.zeros((0, 4)), float)
         if w.ndim != 2 or w.shape[1] != 4:
             raise ValueError("walls must be a list of [x1, y1, x2, y2] segments (metres)")
         self.walls = w
+        b = np.asarray(cart_obstacles if cart_obstacles is not None and len(cart_obstacles)
+                       else np.zeros((0, 4)), float)
+        if b.ndim != 2 or b.shape[1] != 4:
+            raise ValueError("cart obstacles must be a list of [x0, y0, x1, y1] boxes (metres)")
+        self.boxes = np.c_[np.minimum(b[:, 0], b[:, 2]), np.minimum(b[:, 1], b[:, 3]),
+                           np.maximum(b[:, 0], b[:, 2]), np.maximum(b[:, 1], b[:, 3])]
+        self.cart_contacts = 0
         self._pairs_prev = None
         self.block_pairs = None
         self.contact_events = 0
@@ -68,6 +82,27 @@ class World:
                     break
                 out |= more
         return out
+
+    def box_distance(self, x, y):
+        """Distance from each point to every cart obstacle (0 inside), shape (N, M)."""
+        b = self.boxes
+        dx = np.maximum(np.maximum(b[None, :, 0] - x[:, None], 0.0), x[:, None] - b[None, :, 2])
+        dy = np.maximum(np.maximum(b[None, :, 1] - y[:, None], 0.0), y[:, None] - b[None, :, 3])
+        return np.hypot(dx, dy)
+
+    def tow_blocked(self, x, y, th, nx, ny, nth, offset, radius):
+        """Robots whose towed cart (``offset`` m along the heading, NaN = none) would go
+        deeper into a cart obstacle with the step (x, y, th) -> (nx, ny, nth)."""
+        n = len(x)
+        tows = np.isfinite(offset)
+        if not len(self.boxes) or not tows.any():
+            return np.zeros(n, bool)
+        off = np.where(tows, offset, 0.0)
+        d_old = self.box_distance(x + off * np.cos(th), y + off * np.sin(th))
+        d_new = self.box_distance(nx + off * np.cos(nth), ny + off * np.sin(nth))
+        hit = ((d_new < radius[:, None]) & (d_new < d_old - 1e-9)).any(axis=1) & tows
+        self.cart_contacts += int(hit.sum())
+        return hit
 
     def update_contacts(self, x, y, radius, slack=0.002):
         """Count robot pairs in contact now and contacts begun (rising edges).

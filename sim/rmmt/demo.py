@@ -1,14 +1,19 @@
-"""``make demo-rmmt``: a scripted thermal scan through the real daemons, in simulation.
+"""``make demo-rmmt``: the autonomous thermal scan of a room through the real daemons,
+in simulation.
 
-Starts ``sim.arcos`` (a PatrolBot), ``sim.rmmt`` (the cart, its interface box and the
-data board's CAN node on ptys, the thermal field of the layout), ``onboard.arcosd`` and
-``onboard.rmmt_daq`` as separate processes on one scaled clock, then acts as the
-operator: START, a serpentine of ``--tiles`` tiles (acquire, f, and the U-turns' l/r),
-STOP. Writes OUT/scan.sqlite, its CSV export OUT/scan.csv, the simulator's per-scan
-report and OUT/summary.json (tiles, simulated time per tile beside the floor
-settle + trigger + one tile's motion at the robot's limits, the tile IBM's software
+Starts ``sim.arcos`` (a PatrolBot towing the cart), ``sim.rmmt`` (the cart, its
+interface box and the data board's CAN node on ptys, the thermal field of the
+layout), ``onboard.arcosd`` and ``onboard.rmmt_daq`` as separate processes on one
+scaled clock, then runs the autonomous scan as another process, ``python -m host.rmmt
+scan`` (the coverage plan fed to the daemon, replanned around tiles found blocked:
+``--block``), and afterwards ``python -m host.rmmt maps`` and ``report`` on the
+dataset. Writes OUT/scan.sqlite, OUT/scan.csv, OUT/maps/, OUT/report/,
+OUT/scan_result.json and OUT/summary.json: the scan time in simulated minutes beside
+its floor (tiles x (settle + trigger) + the path at the robot's limits) and beside the
+manual cart of the thesis (about 60 minutes for 2000 sq ft), the tile IBM's software
 reconstructs from the pulses against the registered one, phase error, invalid
-readings). Run it in the isolated network: ``make demo-rmmt``.
+readings. ``--scripted`` runs the earlier operator script (a serpentine of ``--tiles``)
+instead. Run it in the isolated network: ``make demo-rmmt``.
 """
 from __future__ import annotations
 
@@ -25,133 +30,232 @@ from pathlib import Path
 
 from mrobot_common import cliargs
 from mrobot_common import layout as layout_mod
-from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK
+from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, EXIT_USAGE
 from mrobot_common.lcmbus import Bus, open_lcm
 from mrobot_common.simtime import ScaledClock
 from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.send import CommandFailed, Operator
+from sim.rmmt.obstacles import parse_tile
 from sim.rmmt.procs import REPO, Stack
-from sim.rmmt.script import lane_intervals, move_floor_s, serpentine
+from sim.rmmt.script import lane_intervals, move_floor_s, path_floor_s, serpentine
 
 DEFAULT_LAYOUT = REPO / "layouts" / "southbury.layout"
 # PatrolBot working limits of the firmware simulator (sim/arcos/models.py)
-ROBOT_ACCEL_MPS2 = 0.3
-ROBOT_VMAX_MPS = 1.5
+ROBOT_LIMITS = {"accel": 0.3, "decel": 0.3, "vmax": 1.5,
+                "racc": math.radians(100), "rdec": math.radians(100), "rvmax": math.radians(300)}
+MANUAL_CART_MIN = 60.0          # the thesis: about an hour for 2000 sq ft with the manual cart
+SETTLE_S, TRIGGER_S = 3.0, 2.0
+
+
+def _tile(text: str):
+    try:
+        return parse_tile(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y or a tile name (e.g. G4)") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim.rmmt.demo", description=__doc__.splitlines()[0],
                                 epilog=EXIT_CODES_HELP + ".")
     p.add_argument("--layout", type=Path, default=DEFAULT_LAYOUT)
+    p.add_argument("--scripted", action="store_true",
+                   help="the operator script (a serpentine of --tiles) instead of the autonomous scan")
     p.add_argument("--tiles", type=cliargs.int_range(1, 2000), default=120,
-                   help="tiles to scan (default %(default)s; a serpentine of --lane-length lanes)")
+                   help="--scripted: tiles to scan (default %(default)s)")
     p.add_argument("--lane-length", type=cliargs.int_range(1, 500), default=20)
-    p.add_argument("--time-scale", type=cliargs.float_range(0.1, 100.0), default=10.0, metavar="K",
+    p.add_argument("--block", type=_tile, action="append", default=[], metavar="X,Y",
+                   help="a tile with an obstacle on it (the cart meets it; repeatable)")
+    p.add_argument("--time-scale", type=cliargs.float_range(0.1, 100.0), default=15.0, metavar="K",
                    help="simulated seconds per wall second (default %(default)s)")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo-rmmt")
     p.add_argument("--seed", type=cliargs.nonneg_int, default=0)
     p.add_argument("--open-sensors", default="13", help="dead thermocouples of the cart (default 13)")
     p.add_argument("--garble", type=cliargs.fraction, default=0.01,
                    help="chance of a malformed box reply (default %(default)s)")
+    p.add_argument("--no-maps", action="store_true", help="skip the maps and the report")
     return p
+
+
+def _clean(out: Path):
+    out.mkdir(parents=True, exist_ok=True)
+    for f in ("scan.sqlite", "scan.sqlite-wal", "scan.sqlite-shm", "sim_report.jsonl", "scan.csv",
+              "scan_result.json", "summary.json"):
+        (out / f).unlink(missing_ok=True)
 
 
 def run(args) -> int:
     lay = layout_mod.load(args.layout)
     if lay.start is None:
         print(f"demo: {args.layout} has no start tile", file=sys.stderr)
-        return 2
-    lanes = math.ceil(args.tiles / args.lane_length)
-    cmds, tiles = serpentine(lay, lay.start, args.lane_length, lanes)
+        return EXIT_USAGE
+    bad = [t for t in args.block if not lay.is_free(*t)]
+    if bad:
+        print(f"demo: --block {bad[0]}: not a free tile of {args.layout}", file=sys.stderr)
+        return EXIT_USAGE
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    for f in ("scan.sqlite", "scan.sqlite-wal", "scan.sqlite-shm", "sim_report.jsonl", "scan.csv"):
-        (out / f).unlink(missing_ok=True)
+    _clean(out)
     iso = os.environ.get("MROBOT_ISOLATION", "none")
-    print(f"demo-rmmt: {lay.name}, {len(tiles)} tiles in {lanes} lanes, time x{args.time_scale:g}, "
-          f"isolation={iso}, output {out}", flush=True)
+    what = "scripted serpentine" if args.scripted else "autonomous scan"
+    print(f"demo-rmmt: {what} of {lay.name} ({len(lay.free_tiles())} free tiles, "
+          f"{lay.room_area_sqft:.0f} sq ft), time x{args.time_scale:g}, isolation={iso}, "
+          f"obstacles {[layout_mod.tile_name(*t) for t in args.block] or 'none'}, output {out}",
+          flush=True)
     if iso == "none":
         print("demo-rmmt: WARNING: not isolated; run it with `make demo-rmmt`", file=sys.stderr)
     stack = Stack(out, lay, args.layout, lay.start, scale=args.time_scale, seed=args.seed,
-                  sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble])
+                  sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
+                  blocked=args.block)
     t_wall = time.monotonic()
-    ok = False
     try:
         stack.start_all()
-        env = stack.env
-        clock = ScaledClock(float(env["MROBOT_TIME_SCALE"]), float(env["MROBOT_TIME_ANCHOR"]))
-        bus = Bus(open_lcm(None), clock.monotonic, clock.utime)
-        done = [0]
-
-        def progress(code, st, dt):
-            if code in cm.ACQUISITION:
-                done[0] += 1
-                if done[0] % 10 == 0 or done[0] == len(tiles):
-                    print(f"demo-rmmt: {done[0]}/{len(tiles)} tiles, at {st.tile_id}, "
-                          f"{st.samples_recorded} samples, last mean {st.last_sample_mean_c:.1f} C",
-                          flush=True)
-
-        op = Operator(bus, 0, clock, "demo@sim", resend_s=1.0, timeout_s=120.0, retry_errors=3,
-                      progress=progress)
-        op.wait_status(60.0 * args.time_scale)
-        t_sim0 = clock.monotonic()
-        op.run(cm.C.CMD_START, argument=f"{lay.name}-demo")
-        for code, fields in cmds:
-            op.run(code, **fields)
-        sim_s = clock.monotonic() - t_sim0
-        op.run(cm.C.CMD_STOP)
-        ok = True
+        if args.scripted:
+            res = scripted(args, stack, lay)
+        else:
+            res = autonomous(args, stack, lay, out)
     except (CommandFailed, RuntimeError) as e:
         print(f"demo-rmmt: {e}", file=sys.stderr)
+        res = None
     finally:
         codes = stack.stop_all()
-    wall_s = time.monotonic() - t_wall
-    if not ok:
+    if res is None:
         return EXIT_LINK
-    return report(out, stack, lay, tiles, sim_s, wall_s, codes, op)
+    res["wall_s"] = round(time.monotonic() - t_wall, 1)
+    res["exit_codes"] = codes
+    return finish(out, stack, lay, res, args)
 
 
-def report(out, stack, lay, tiles, sim_s, wall_s, codes, op) -> int:
-    res = subprocess.run([sys.executable, "-m", "onboard.rmmt_daq", "export", str(stack.dataset),
-                          "--csv", str(out / "scan.csv")], env=stack.env, capture_output=True, text=True)
-    print(res.stdout.strip() or res.stderr.strip(), flush=True)
+def scripted(args, stack, lay) -> dict:
+    lanes = math.ceil(args.tiles / args.lane_length)
+    cmds, tiles = serpentine(lay, lay.start, args.lane_length, lanes)
+    env = stack.env
+    clock = ScaledClock(float(env["MROBOT_TIME_SCALE"]), float(env["MROBOT_TIME_ANCHOR"]))
+    bus = Bus(open_lcm(None), clock.monotonic, clock.utime)
+    done = [0]
+
+    def progress(code, st, dt):
+        if code in cm.ACQUISITION:
+            done[0] += 1
+            if done[0] % 10 == 0 or done[0] == len(tiles):
+                print(f"demo-rmmt: {done[0]}/{len(tiles)} tiles, at {st.tile_id}, "
+                      f"{st.samples_recorded} samples, last mean {st.last_sample_mean_c:.1f} C",
+                      flush=True)
+
+    op = Operator(bus, 0, clock, "demo@sim", resend_s=1.0, timeout_s=120.0, retry_errors=3,
+                  progress=progress)
+    op.wait_status(60.0 * args.time_scale)
+    t_sim0 = clock.monotonic()
+    op.run(cm.C.CMD_START, argument=f"{lay.name}-demo")
+    for code, fields in cmds:
+        op.run(code, **fields)
+    sim_s = clock.monotonic() - t_sim0
+    op.run(cm.C.CMD_STOP)
+    return {"mode": "scripted", "tiles_planned": len(tiles), "simulated_s": round(sim_s, 1),
+            "daemon": _daemon(op.status), "operator_resumes": op.resumes, "ok": True}
+
+
+def autonomous(args, stack, lay, out) -> dict:
+    argv = [sys.executable, "-m", "host.rmmt", "scan", str(args.layout), "--robot-id", "0",
+            "--name", f"{lay.name}-auto", "--json", str(out / "scan_result.json"),
+            "--ready-timeout", str(60.0 * args.time_scale)]
+    proc = subprocess.Popen(argv, env=stack.env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=open(out / "scan.log", "w"), text=True)
+    for line in proc.stdout:
+        if line.startswith("scan: "):
+            print(f"demo-rmmt: {line[6:].rstrip()}", flush=True)
+    proc.wait()
+    try:
+        res = json.loads((out / "scan_result.json").read_text())
+    except (OSError, ValueError):
+        raise RuntimeError(f"the autonomous scan exited {proc.returncode} without a result; "
+                           f"see {out / 'scan.log'}") from None
+    if not res["ok"]:
+        raise RuntimeError(f"the autonomous scan failed: {res['error']}; see {out / 'scan.log'}")
+    return {"mode": "autonomous", **{k: res[k] for k in (
+        "targets", "acquired", "skipped_names", "obstacle_names", "replans", "moves", "turns",
+        "moves_through", "commands", "resends", "resumes", "simulated_s")},
+        "plan": res["plan"], "executed": res.get("executed", []), "ok": True}
+
+
+def _daemon(st) -> dict:
+    if st is None:
+        return {}
+    return {"box_retries": st.box_retries, "box_replies_bad": st.box_replies_bad,
+            "errors": st.errors, "obstacles": st.obstacles}
+
+
+def dataset_checks(out: Path, stack) -> dict:
+    """What the dataset and the simulator's report say, independently of the operator."""
     db = sqlite3.connect(stack.dataset)
-    reg = db.execute("SELECT box_scan, tile_x, tile_y, heading_deg, settle_s, n_valid FROM samples "
+    reg = db.execute("SELECT box_scan, tile_x, tile_y, heading_deg, utime FROM samples "
                      "ORDER BY id").fetchall()
-    times = [(u / 1e6, (x, y, h)) for u, x, y, h in
-             db.execute("SELECT utime, tile_x, tile_y, heading_deg FROM samples ORDER BY id")]
-    lane, turn = lane_intervals(times)
-    per_tile = statistics.median(lane) if lane else float("nan")
     reports = {r["scan"]: r for r in map(json.loads, (out / "sim_report.jsonl").read_text().splitlines())}
     agree = sum(1 for s in reg if s[0] in reports and tuple(reports[s[0]]["tmapr_tile"]) == (s[1], s[2])
                 and reports[s[0]]["tmapr_heading_deg"] == s[3])
     truth = sum(1 for s in reg if s[0] in reports and reports[s[0]]["true_tile"] == [s[1], s[2]])
     sim = json.loads((out / "sim_summary.json").read_text())
-    floor = 3.0 + 2.0 + move_floor_s(0.6096, ROBOT_ACCEL_MPS2, ROBOT_ACCEL_MPS2, ROBOT_VMAX_MPS)
-    summary = {
-        "layout": lay.name, "tiles_planned": len(tiles), "samples": len(reg),
-        "distinct_tiles": len({(s[1], s[2]) for s in reg}), "simulated_s": round(sim_s, 1),
-        "wall_s": round(wall_s, 1), "sim_s_per_tile_whole_scan": round(sim_s / max(1, len(reg)), 2),
-        "sim_s_per_tile_along_lanes": round(per_tile, 2),
-        "sim_s_per_u_turn_tile": round(statistics.median(turn), 2) if turn else None,
-        "floor_s_per_tile": round(floor, 2), "ratio_to_floor": round(per_tile / floor, 3),
+    lane, turn = lane_intervals([(u / 1e6, (x, y, h)) for _, x, y, h, u in reg])
+    return {
+        "samples": len(reg), "distinct_tiles": len({(s[1], s[2]) for s in reg}),
         "box_tile_agrees": agree, "true_tile_agrees": truth,
+        "sim_s_per_tile_along_lanes": round(statistics.median(lane), 2) if lane else None,
         "invalid_readings": int(db.execute("SELECT COUNT(*) FROM readings WHERE status != 'ok'").fetchone()[0]),
         "phase_error_max_deg": max(sim["decoder"]["left"]["max_phase_error_deg"],
                                    sim["decoder"]["right"]["max_phase_error_deg"]),
         "illegal_transitions": sim["decoder"]["left"]["illegal"] + sim["decoder"]["right"]["illegal"],
         "board_underruns": sim["underruns"], "box_replies_garbled": sim["garbled"],
-        "operator_resumes": op.resumes, "exit_codes": codes,
-        "daemon_box_retries": op.status.box_retries if op.status else None,
-        "daemon_box_replies_bad": op.status.box_replies_bad if op.status else None,
-        "daemon_errors": op.status.errors if op.status else None,
         "integrity": db.execute("PRAGMA integrity_check").fetchone()[0],
     }
+
+
+def _tool(argv, env, what) -> bool:
+    res = subprocess.run([sys.executable, "-m", *argv], env=env, cwd=REPO, capture_output=True,
+                         text=True)
+    for line in (res.stdout.strip().splitlines() or res.stderr.strip().splitlines())[-2:]:
+        print(f"demo-rmmt: {what}: {line}", flush=True)
+    return res.returncode == 0
+
+
+def finish(out, stack, lay, res, args) -> int:
+    env = stack.env
+    _tool(["onboard.rmmt_daq", "export", str(stack.dataset), "--csv", str(out / "scan.csv")], env,
+          "export")
+    checks = dataset_checks(out, stack)
+    summary = {"layout": lay.name, "room_sqft": round(lay.room_area_sqft), **res, **checks}
+    summary.pop("executed", None)
+    if res["mode"] == "autonomous":
+        floor = path_floor_s(res["executed"], ROBOT_LIMITS, lay.tile_m, stack.offset_m,
+                             SETTLE_S, TRIGGER_S)
+        sim_min = res["simulated_s"] / 60
+        summary.update(
+            simulated_min=round(sim_min, 1), floor_min=round(floor["total_s"] / 60, 1),
+            ratio_to_floor=round(res["simulated_s"] / floor["total_s"], 3), floor=floor,
+            manual_cart_min=MANUAL_CART_MIN,
+            manual_cart_min_for_this_room=round(MANUAL_CART_MIN * lay.room_area_sqft / 2000.0, 1))
+    else:
+        one = SETTLE_S + TRIGGER_S + move_floor_s(lay.tile_m, ROBOT_LIMITS["accel"],
+                                                  ROBOT_LIMITS["decel"], ROBOT_LIMITS["vmax"])
+        summary.update(floor_s_per_tile=round(one, 2), ratio_to_floor=round(
+            checks["sim_s_per_tile_along_lanes"] / one, 3) if checks["sim_s_per_tile_along_lanes"] else None)
+    maps_ok = True
+    if not args.no_maps:
+        maps_ok = _tool(["host.rmmt", "maps", str(stack.dataset), "--layout", str(args.layout),
+                         "--out", str(out / "maps")], env, "maps")
+        maps_ok &= _tool(["host.rmmt", "report", str(stack.dataset), "--layout", str(args.layout),
+                          "--out", str(out / "report")], env, "report")
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
-    good = (summary["samples"] == len(tiles) and summary["distinct_tiles"] == len(tiles)
-            and agree == len(reg) and summary["illegal_transitions"] == 0 and summary["integrity"] == "ok")
-    print(f"demo-rmmt: {'OK' if good else 'PROBLEMS'}: dataset {stack.dataset}, CSV {out / 'scan.csv'}")
+    want = res.get("acquired", res.get("tiles_planned"))
+    good = (checks["samples"] == want and checks["distinct_tiles"] == want
+            and checks["box_tile_agrees"] == checks["samples"] and checks["illegal_transitions"] == 0
+            and checks["integrity"] == "ok" and maps_ok
+            and (not res.get("skipped_names") or bool(args.block)))
+    if res["mode"] == "autonomous":
+        print(f"demo-rmmt: {checks['samples']} tiles in {summary['simulated_min']} simulated min "
+              f"({summary['wall_s']:.0f} s wall): floor {summary['floor_min']} min "
+              f"(x{summary['ratio_to_floor']}); the manual cart of the thesis: about "
+              f"{MANUAL_CART_MIN:g} min for 2000 sq ft", flush=True)
+    print(f"demo-rmmt: {'OK' if good else 'PROBLEMS'}: dataset {stack.dataset}, CSV {out / 'scan.csv'}"
+          + ("" if args.no_maps else f", maps {out / 'maps'}, report {out / 'report'}"))
     return EXIT_OK if good else EXIT_LINK
 
 

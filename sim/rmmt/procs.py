@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from mrobot_common.simtime import scaled_env
+from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -83,7 +84,8 @@ def robot_start(layout, tile, heading_deg: int, offset_m: float):
 class Stack:
     def __init__(self, out: Path, layout, layout_path: str, start, *, scale: float = 10.0,
                  robot_id: int = 0, offset_m: float = -0.75, dataset: Path | None = None,
-                 sim_args=(), daq_args=(), ideal: bool = True, seed: int = 0, env=None):
+                 sim_args=(), daq_args=(), ideal: bool = True, seed: int = 0, env=None,
+                 blocked=()):
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.layout, self.layout_path, self.start = layout, str(layout_path), start
@@ -101,6 +103,7 @@ class Stack:
         self.children: dict[str, Child] = {}
         self.sim_args, self.daq_args = list(sim_args), list(daq_args)
         self.ideal, self.seed = ideal, seed
+        self.blocked = [tuple(t) for t in blocked]       # tiles with an obstacle on the floor
         self.daq_starts = 0
 
     def _py(self, module, *args):
@@ -113,6 +116,10 @@ class Stack:
                         "--physics-hz", 50, "--seed", self.seed)
         if self.ideal:
             argv.append("--ideal")
+        # the towed cart, and the obstacles it meets on blocked tiles
+        argv.append(f"--cart={self.offset_m},{CART_CONTACT_M}")
+        for box in tile_boxes(self.layout, self.blocked):
+            argv.append("--cart-obstacle=" + ",".join(f"{v:.4f}" for v in box))
         self.children["sim_arcos"] = Child("sim_arcos", argv, self.env, self.out, ready=True)
         self.arcos_url = self.children["sim_arcos"].info[0]["url"]
         pty = self.out / "pty"

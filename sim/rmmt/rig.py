@@ -27,6 +27,7 @@ from onboard.rmmt_daq.daemon import RmmtDaemon, Settings
 from onboard.rmmt_daq.motion import MotionLimits
 from onboard.rmmt_daq.scanner import ScanSettings
 from sim.arcos import Simulator, build_config
+from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
 from sim.rmmt.world import SimRmmt
 
 C = lcmtypes.rmmt_cmd_t
@@ -43,7 +44,7 @@ def robot_start(layout, tile, heading_deg, offset_m):
 class Rig:
     def __init__(self, workdir, layout="lab.layout", start=None, offset_m=-0.75, via="virtual",
                  scan: ScanSettings | None = None, seed=0, sim_kw=None, truth_errors=False,
-                 dataset=None, verifier=None, robot_id=0, settings_kw=None):
+                 dataset=None, verifier=None, robot_id=0, settings_kw=None, blocked=()):
         self.clock = FakeClock()
         self.loop = Loop(self.clock)
         self.lc = lcm.LCM("memq://")
@@ -52,9 +53,12 @@ class Rig:
         self.start = start
         self.robot_id = robot_id
         rs = robot_start(self.layout, start[:2], start[2], offset_m)
+        self.blocked = [tuple(t) for t in blocked]
         cfg = build_config(n_robots=1, models=["patrolbot"], starts=[rs], tcp_base=None,
                            truth_errors=truth_errors, seed=seed, physics_hz=50.0,
-                           defaults={"startup_delay_s": (0.0, 0.0)}, lcm_url=None)
+                           defaults={"startup_delay_s": (0.0, 0.0)}, lcm_url=None,
+                           cart=(offset_m, CART_CONTACT_M),
+                           cart_obstacles=tile_boxes(self.layout, self.blocked))
         self.sim = Simulator(cfg, clock=self.clock, lcm=self.lc)
         eps = self.sim.start()
         self.sim.attach(self.loop)

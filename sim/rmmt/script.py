@@ -60,6 +60,54 @@ def move_floor_s(d_m: float, accel: float, decel: float, vmax: float) -> float:
     return vmax / accel + vmax / decel + (d_m - vmax ** 2 / (2 * accel) - vmax ** 2 / (2 * decel)) / vmax
 
 
+def spin_floor_s(angle_rad: float, accel: float, decel: float, vmax: float) -> float:
+    """Fastest rest-to-rest turn in place (rad, rad/s^2, rad/s): the same profile."""
+    return move_floor_s(angle_rad, accel, decel, vmax)
+
+
+def path_floor_s(words, lim: dict, tile_m: float, offset_m: float, settle_s: float = 3.0,
+                 trigger_s: float = 2.0) -> dict:
+    """Floor of a scan executed as the daemon's command words (forward, backward,
+    move-forward, move-backward, turn-left, turn-right, acquire): every acquisition
+    costs settle + trigger; straight runs between stops (an acquisition, a turn, a
+    reversal) at the robot's limits ``lim`` (accel, decel, vmax in m/s^2, m/s; racc,
+    rdec, rvmax in rad/s^2, rad/s); a 90 deg turn in the tile is the daemon's manoeuvre:
+    back the robot up by the cart offset, spin, drive out again. Returns the parts."""
+    acq = runs = turns = 0.0
+    n_acq = n_turns = 0
+    run, run_dir = 0, 0
+
+    def close_run():
+        nonlocal run, runs
+        if run:
+            runs += move_floor_s(run * tile_m, lim["accel"], lim["decel"], lim["vmax"])
+        run = 0
+
+    turn_s = spin_floor_s(math.pi / 2, lim["racc"], lim["rdec"], lim["rvmax"])
+    if offset_m:
+        turn_s += 2 * move_floor_s(abs(offset_m), lim["accel"], lim["decel"], lim["vmax"])
+    for w in words:
+        if w in ("turn-left", "turn-right"):
+            close_run()
+            turns += turn_s
+            n_turns += 1
+            continue
+        if w == "acquire":
+            close_run()
+        else:
+            d = 1 if w in ("forward", "move-forward") else -1
+            if run and d != run_dir:
+                close_run()
+            run, run_dir = run + 1, d
+        if w in ("forward", "backward", "acquire"):
+            close_run()
+            acq += settle_s + trigger_s
+            n_acq += 1
+    close_run()
+    return {"acquisitions": n_acq, "turns": n_turns, "settle_trigger_s": acq, "runs_s": runs,
+            "turns_s": turns, "total_s": acq + runs + turns, "turn_manoeuvre_s": turn_s}
+
+
 def lane_intervals(samples):
     """Seconds between consecutive samples ``[(t, (x, y, heading))]``: along a lane (same
     heading) and across a U-turn."""

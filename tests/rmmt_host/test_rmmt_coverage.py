@@ -1,13 +1,24 @@
-"""Coverage planner and its bounds: legal complete paths, bounds checked against
-brute-force optima on small floors, replanning around tiles found blocked."""
+"""Coverage planner and its bounds on layouts: legal complete paths, bounds checked
+against brute-force optima on small floors, the shipped rooms, replanning around
+tiles found blocked."""
 import heapq
-import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from host.rmmt import bounds, coverage
-from host.rmmt.grid import STEPS, Grid, from_text, rack_rows
+from host.rmmt import bounds, cli, coverage
+from host.rmmt.grid import STEPS, Grid, from_layout
+from host.rmmt.rooms import rack_room
+from mrobot_common import layout as L
+from pictures import picture as from_text
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def rack_rows(**kw):
+    return from_layout(rack_room(**kw))
 
 
 def check_path(grid: Grid, p: coverage.Plan, targets=None):
@@ -157,3 +168,72 @@ def test_scan_without_surprises_follows_the_plan():
     assert rep.replans == 0 and rep.skipped == []
     assert (rep.moves, rep.turns) == (p.moves, p.turns)
     assert len(rep.visited) == int(g.free.sum())
+
+
+def _check_layout_plan(lay: L.Layout, plan: dict):
+    """A plan JSON against its layout: every move onto free floor, headings consistent,
+    every free tile acquired exactly once, the daemon's words in order."""
+    steps = plan["steps"]
+    dirs = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}
+    assert tuple(steps[0]["tile"]) == lay.start[:2] and steps[0]["heading_deg"] == lay.start[2]
+    for a, b in zip(steps, steps[1:]):
+        (x0, y0), (x1, y1) = a["tile"], b["tile"]
+        assert lay.is_free(x1, y1), b
+        assert b["tile_id"] == L.tile_name(x1, y1)
+        if b["command"] in ("l", "r"):
+            assert (x0, y0) == (x1, y1)
+            assert (b["heading_deg"] - a["heading_deg"]) % 360 == (90 if b["command"] == "l" else 270)
+            assert b["daemon"] == ("turn-left" if b["command"] == "l" else "turn-right")
+        else:
+            dx, dy = dirs[a["heading_deg"]]
+            k = 1 if b["command"] == "f" else -1
+            assert (x1 - x0, y1 - y0) == (k * dx, k * dy) and a["heading_deg"] == b["heading_deg"]
+            word = {"f": "forward", "b": "backward"}[b["command"]]
+            assert b["daemon"] == (word if b["acquire"] else f"move-{word}")
+    acquired = [tuple(s["tile"]) for s in steps if s["acquire"]]
+    assert len(acquired) == len(set(acquired)) == len(lay.free_tiles())
+    assert set(acquired) == set(lay.free_tiles())
+    assert plan["commands"] == [s["daemon"] for s in steps if s["daemon"]]
+
+
+@pytest.mark.parametrize("name", ["lab", "southbury"])
+def test_plan_cli_on_the_shipped_layouts(tmp_path, name, capsys):
+    path = REPO / "layouts" / f"{name}.layout"
+    out = tmp_path / "plan.json"
+    assert cli.main(["plan", str(path), "--json", str(out)]) == 0
+    plan = json.loads(out.read_text())
+    lay = L.load(path)
+    _check_layout_plan(lay, plan)
+    assert plan["layout"] == name and plan["free_tiles"] == len(lay.free_tiles())
+    assert plan["move_bound"] == bounds.move_bound(lay.free_array())
+    assert plan["moves"] >= plan["move_bound"] and plan["turns"] >= plan["turn_bound"]
+    assert plan["unreachable"] == []
+    assert f"{len(lay.free_tiles())} tiles" in capsys.readouterr().out
+
+
+def test_plan_from_another_start_and_bad_starts(tmp_path, capsys):
+    path = REPO / "layouts" / "lab.layout"
+    out = tmp_path / "p.json"
+    assert cli.main(["plan", str(path), "--json", str(out), "--start", "J7,180"]) == 0
+    plan = json.loads(out.read_text())
+    assert plan["start"] == {"tile": [9, 6], "tile_id": "J7", "heading_deg": 180}
+    assert cli.main(["plan", str(path), "--json", str(out), "--start", "D5,0"]) == 2   # a rack
+    assert "not free floor" in capsys.readouterr().err
+
+
+def test_no_turn_tiles_are_never_turned_on():
+    g = rack_rows(rows=10, cols=12)
+    mask = np.zeros(g.free.shape, bool)
+    mask[0:3, 0:6] = True
+    mask[g.start] = False
+    p = coverage.plan(g, no_turn=mask)
+    check_path(g, p)
+    for i, c in enumerate(p.commands):
+        if c in "lr":
+            assert not mask[p.tiles[i]], (i, p.tiles[i])
+    # a corridor whose only way on is a turn on a forbidden tile: the rest is unreachable
+    g2 = from_text("S..\n##.\n##.")
+    m2 = np.zeros(g2.free.shape, bool)
+    m2[0, 2] = True
+    p2 = coverage.plan(g2, no_turn=m2)
+    assert sorted(p2.unreachable) == [(1, 2), (2, 2)]

@@ -1,23 +1,39 @@
-"""A small rack-row room and a thermal field with hot spots placed on purpose,
-for the map and report tests (an in-test builder until layout files exist)."""
+"""A small rack-row room (a layout file) and a thermal field with hot spots placed on
+purpose, written as an acquisition dataset in the daemon's own format
+(onboard.rmmt_daq.dataset), for the map and report tests."""
+from pathlib import Path
+
 import numpy as np
 
-from host.rmmt.thermal import LEVELS, Rack, Room, Scan
+from mrobot_common import layout as L
+from onboard.rmmt_daq.dataset import Dataset, Sample
 
-# rows 0-1 aisle, 2 rack row A (fronts face north, row 1 is its cold aisle),
-# 3-4 hot aisle, 5 rack row B (fronts face south, row 6 cold aisle), 6-7 aisle
+# picture rows 0-1 aisle (row 1: the cold aisle of row A, whose fronts face north),
+# 2 rack row A, 3-4 hot aisle, 5 rack row B (fronts face south, row 6 its cold aisle),
+# 6-7 aisle. Layout y = 7 - picture row.
 ROWS, COLS = 8, 12
 RACK_COLS = range(2, 10)
+LAYOUT_TEXT = """\
+name = "hotspots"
+description = "two rack rows around a hot aisle"
+[start]
+heading_deg = 0
+---
+@...........
+..::::::::..
+..^^^^^^^^..
+............
+............
+..vvvvvvvv..
+..::::::::..
+............
+"""
 
 
-def room() -> Room:
-    free = np.ones((ROWS, COLS), bool)
-    racks = []
-    for name, r, front in (("A", 2, 90), ("B", 5, 270)):
-        for i, c in enumerate(RACK_COLS):
-            free[r, c] = False
-            racks.append(Rack(f"{name}{i + 1:02d}", [(r, c)], front, name))
-    return Room(free, racks)
+def layout(tmp_path: Path) -> tuple[L.Layout, Path]:
+    p = tmp_path / "hotspots.layout"
+    p.write_text(LAYOUT_TEXT)
+    return L.load(p), p
 
 
 def base_temp(r, c, k):
@@ -34,24 +50,47 @@ HOT = {("A", 2, 5): 28.5, ("A", 2, 6): 30.0, ("A", 3, 6): 29.0,      # spot 1: A
 COLD = {("B", 0, 0): 16.5}                                             # over-cooled, not hot
 
 
-def scan(missing=(), open_tc=()) -> tuple[Room, Scan]:
-    rm = room()
-    s = Scan()
+def field(missing=(), open_tc=()):
+    """{(row, col): (72 values or None, 72 statuses)} in the dataset's sensor order
+    (sensor i = 9 level + 3 row + col)."""
     rng = np.random.default_rng(5)
+    out = {}
     for r in range(ROWS):
         for c in range(COLS):
-            if not rm.free[r, c] or (r, c) in missing:
+            if (r in (2, 5) and c in RACK_COLS) or (r, c) in missing:
                 continue
             t = np.array([[[base_temp(r, c, k) for _ in range(3)] for _ in range(3)]
-                          for k in range(LEVELS)]) + rng.normal(0, 0.05, (LEVELS, 3, 3))
+                          for k in range(8)]) + rng.normal(0, 0.05, (8, 3, 3))
             for (row, i, k), v in {**HOT, **COLD}.items():
                 inlet_r = 1 if row == "A" else 6
                 if (r, c) == (inlet_r, RACK_COLS[i]):
                     t[k] = v + rng.normal(0, 0.05, (3, 3))
-            valid = np.ones(t.shape, bool)
+            status = np.full((8, 3, 3), "ok", dtype=object)
             for tile, k, sr, sc in open_tc:
                 if tile == (r, c):
-                    valid[k, sr, sc] = False
-                    t[k, sr, sc] = -9999.0        # what an open thermocouple might read
-            s.add((r, c), t, valid)
-    return rm, s
+                    status[k, sr, sc] = "open"
+            vals = [float(v) if s == "ok" else None for v, s in zip(t.ravel(), status.ravel())]
+            out[(r, c)] = (vals, list(status.ravel()))
+    return out
+
+
+def write_dataset(path: Path, lay: L.Layout, missing=(), open_tc=(), rescans=()) -> Path:
+    """The field as the daemon records it: one sample per tile (plus, for ``rescans``, an
+    earlier sample 10 C off, so only the current value may be used)."""
+    ds = Dataset(path, robot_id=0, layout=lay.name, tile_m=lay.tile_m)
+    scan = ds.open_scan("hotspots", 1_000_000)
+    seq = 0
+    for (r, c), (vals, status) in sorted(field(missing, open_tc).items()):
+        x, y = lay.xy(r, c)
+        versions = [[None if v is None else v + 10.0 for v in vals], vals] \
+            if (r, c) in rescans else [vals]
+        for v in versions:
+            seq += 1
+            s = Sample(tile=(x, y), tile_id=L.tile_name(x, y), heading_deg=0,
+                       utime=1_000_000 + seq * 8_000_000, cart_pose=(*lay.tile_center(x, y), 0.0),
+                       box_scan=seq, counts=(0, 0), generated=(0, 0), settle_s=3.0,
+                       premature=False, values=v, status=status, cmd_sender="test", cmd_seq=seq)
+            ds.add_sample(scan["id"], s, {"seq": seq, "sender": "test", "cmd": 1,
+                                          "pose": [x, y, 0]})
+    ds.close()
+    return path
