@@ -2,9 +2,11 @@
 
 Serves the Team page (the live deployment: every robot's odometry, fused and
 ground-truth pose, neighbourhood edges, layer depths, commanded vs measured
-speed, link and process status, stop-all) on http://127.0.0.1:8080/ and bridges
-LCM to the browser over one WebSocket per page. ``--bind 0.0.0.0`` (or an
-address of the team network) opens it to other machines.
+speed, link and process status, stop-all) and the Scanner page (the RMMT cart: the
+thesis's keys and buttons, the localisation window on the layout, status, the
+camera, a gamepad, the autonomous scan) on http://127.0.0.1:8080/ and bridges LCM to
+the browser over one WebSocket per page. ``--bind 0.0.0.0`` (or an address of the
+team network) opens it to other machines.
 """
 from __future__ import annotations
 
@@ -15,9 +17,10 @@ import signal
 import socket
 import sys
 
-from mrobot_common import auth, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.simtime import add_time_args, clock_from_args
 
 from .commands import CommandPublisher
 from .core import ConsoleCore, Settings
@@ -57,7 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "often (default %(default)s)")
     p.add_argument("--stale-after", type=cliargs.positive_float, default=d.stale_s, metavar="S",
                    help="data older than this is shown stale (default %(default)s s)")
+    p.add_argument("--layout", default=None, metavar="FILE.layout",
+                   help="data-centre layout for the Scanner page's localisation window and the "
+                        "autonomous scan")
+    p.add_argument("--scanner", type=cliargs.int_range(0, channels.MAX_ROBOT_ID), action="append",
+                   default=[], metavar="ID",
+                   help="a robot with the RMMT cart (repeatable; others appear when heard)")
     auth.add_auth_args(p)
+    add_time_args(p)
     p.add_argument("-v", "--verbose", action="count", default=1)
     return p
 
@@ -71,9 +81,22 @@ async def serve(core: ConsoleCore, bind: str, port: int, install_signals: bool =
 
     def ready(bound):
         host = f"[{bind}]" if ":" in bind else bind
+        print(f"host.console: scanner page http://{host}:{bound}/scanner", flush=True)
         print(f"host.console: serving http://{host}:{bound}/team", flush=True)
 
     await ConsoleServer(core).run(bind, port, stopping, ready)
+
+
+class StampClock(Clock):
+    """Wall time for the console's own timers (heartbeats, dead-man, staleness: people
+    use the pages), the simulation's time for message stamps (``--time-scale``: the
+    daemons judge a command's freshness on their scaled clock)."""
+
+    def __init__(self, stamps: Clock):
+        self.stamps = stamps
+
+    def time(self) -> float:
+        return self.stamps.time()
 
 
 def main(argv=None) -> int:
@@ -91,12 +114,19 @@ def main(argv=None) -> int:
         if settings.heartbeat_timeout_s <= settings.heartbeat_s:
             raise ConfigError(f"--deadman-timeout ({settings.heartbeat_timeout_s:g} s) must be "
                               f"longer than --heartbeat ({settings.heartbeat_s:g} s)")
+        layout = None
+        if args.layout:
+            from mrobot_common.layout import load
+            layout = load(args.layout)
+        clock = StampClock(clock_from_args(args))
         lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
-        clock = Clock()
         bus = Bus(lc, clock.monotonic, clock.utime)
-        signer = auth.signer_from_args(args, f"console@{socket.gethostname()}")
+        # the signer's counter runs on the simulation's clock, as the receivers' do
+        signer = auth.signer_from_args(args, f"console@{socket.gethostname()}",
+                                       mono=clock.stamps.monotonic, wall=clock.stamps.time)
         core = ConsoleCore(bus, clock, settings, team,
-                           publisher=CommandPublisher(bus, clock, signer=signer))
+                           publisher=CommandPublisher(bus, clock, signer=signer),
+                           layout=layout, scanners=args.scanner)
         try:
             asyncio.run(serve(core, args.bind, args.port))
         finally:

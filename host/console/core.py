@@ -10,11 +10,16 @@ Client -> core messages (``type``):
 - ``hb``: heartbeat (every ``heartbeat_s``; the dead-man watches it);
 - ``take`` / ``release`` ``{resource}``: ask for or give up control;
 - ``stop_all``: engage stop-all (any page may: stopping never needs control);
-- ``resume_all``: release stop-all (only the holder of ``team``).
+- ``resume_all``: release stop-all (only the holder of ``team``);
+- ``rmmt`` ``{robot, cmd, argument?}``: a scanner command (a daemon command word;
+  only from the holder of ``scanner:R<id>``, a ``stop`` from anyone);
+- ``autoscan`` ``{robot, action: start|stop, name?}``: the autonomous scan of the
+  console's layout run by the console (needs control of ``scanner:R<id>``).
 
 Core -> client: ``welcome`` (client id, heartbeat period, timeout), ``reply``
 (``ok``, ``text``) and, from the server's broadcast, ``snapshot`` (the team,
-control holders, stop-all state, recent events).
+control holders, stop-all state, recent events, the scanner carts, camera frames) and
+``samples`` (each cart's new tile samples, in order, never dropped).
 """
 from __future__ import annotations
 
@@ -22,8 +27,10 @@ import logging
 from collections import deque
 from dataclasses import dataclass
 
+from .camera import CameraView
 from .commands import CommandPublisher
 from .control import ControlArbiter
+from .scanner import ScannerDesk
 from .teamview import TeamView
 
 log = logging.getLogger("host.console")
@@ -42,7 +49,7 @@ class Settings:
 
 class ConsoleCore:
     def __init__(self, bus, clock, settings: Settings | None = None, team=None,
-                 publisher: CommandPublisher | None = None):
+                 publisher: CommandPublisher | None = None, layout=None, scanners=()):
         self.bus = bus
         self.clock = clock
         self.settings = settings or Settings()
@@ -55,6 +62,11 @@ class ConsoleCore:
         self._event_seq = 0
         self._client_seq = 0
         self.bad_client_messages = 0
+        self.layout = layout
+        self.scanner = ScannerDesk(self, layout)
+        for rid in scanners:
+            self.scanner.add_cart(rid)
+        self.camera = CameraView(bus, clock)
 
     # -- events ----------------------------------------------------------------
     def event(self, text: str) -> None:
@@ -106,6 +118,10 @@ class ConsoleCore:
         if kind == "stop_all":
             self.engage_stop_all(self._name(cid))
             return {"type": "reply", "ok": True, "text": "stop-all engaged"}
+        if kind == "rmmt":
+            return self.scanner.command(cid, data)
+        if kind == "autoscan":
+            return self.scanner.autoscan(cid, data)
         if kind == "resume_all":
             if not self.arbiter.may_command(cid, TEAM):
                 return {"type": "reply", "ok": False,
@@ -147,7 +163,9 @@ class ConsoleCore:
 
     # -- periodic ----------------------------------------------------------------
     def tick_deadman(self):
-        return self.arbiter.check()
+        lost = self.arbiter.check()
+        self.scanner.tick()
+        return lost
 
     def snapshot(self) -> dict:
         snap = self.view.snapshot()
@@ -157,4 +175,6 @@ class ConsoleCore:
         snap["stop_all"] = dict(self.stop)
         snap["events"] = list(self.events)
         snap["commands_sent"] = sum(self.commands.sent.values())
+        snap["scanner"] = self.scanner.snapshot()
+        snap["camera"] = self.camera.snapshot()
         return snap

@@ -4,7 +4,9 @@ One asyncio loop does everything: the LCM file descriptor is a loop reader
 (drained without blocking), snapshots, the dead-man check and the stop-all
 repeat run on fixed-period timers (missed ticks are skipped, never bunched),
 and each page has its own sender task with a latest-wins slot, so a slow page
-gets fewer snapshots instead of a growing queue.
+gets fewer snapshots instead of a growing queue. The scanner carts' tile samples go
+to each page in order as direct messages (never dropped: the localisation window
+colours every tile scanned), and each robot's camera as an MJPEG stream.
 """
 from __future__ import annotations
 
@@ -17,8 +19,11 @@ from aiohttp import WSMsgType, web
 
 log = logging.getLogger("host.console.server")
 
-PAGES = {"/": "team.html", "/team": "team.html"}
+PAGES = {"/": "team.html", "/team": "team.html", "/scanner": "scanner.html"}
 MAX_CLIENT_MESSAGE = 16 * 1024
+SAMPLES_PER_MESSAGE = 200
+MJPEG_BOUNDARY = "mrobotframe"
+MJPEG_POLL_S = 0.05
 
 
 def static_dir():
@@ -35,6 +40,7 @@ class PageConn:
         self.wake = asyncio.Event()
         self.dropped = 0
         self.sent = 0
+        self.samples_sent: dict[int, int] = {}      # robot -> samples delivered
 
     def offer_snapshot(self, text: str):
         if self.snapshot is not None:
@@ -92,9 +98,15 @@ class ConsoleServer:
         self.app.router.add_get("/api/snapshot", self.api_snapshot)
         for path in PAGES:
             self.app.router.add_get(path, self.page)
+        self.app.router.add_get("/api/layout", self.api_layout)
+        self.app.router.add_get("/api/scanner", self.api_scanner)
+        self.app.router.add_get(r"/video/{rid:\d+}.mjpeg", self.video_stream)
+        self.app.router.add_get(r"/video/{rid:\d+}.jpg", self.video_frame)
         self.app.router.add_get("/static/{name}", self.static)
         self.app.router.add_get("/favicon.ico", self.no_icon)
         self.snapshots_built = 0
+        self.stopping = None
+        self.mjpeg_frames = 0
 
     # -- http --------------------------------------------------------------------
     async def page(self, request):
@@ -120,6 +132,48 @@ class ConsoleServer:
 
     async def api_snapshot(self, request):
         return web.json_response(self.core.snapshot())
+
+    async def api_layout(self, request):
+        lay = self.core.layout
+        if lay is None:
+            raise web.HTTPNotFound(text="the console runs without --layout")
+        return web.json_response(lay.to_dict())
+
+    async def api_scanner(self, request):
+        """The carts (status, links, samples) and the camera frames, for scripts and tests."""
+        view = self.core.scanner.view
+        return web.json_response({"carts": self.core.scanner.snapshot(),
+                                  "samples": {str(r): v for r, v in view.samples.items()},
+                                  "camera": self.core.camera.snapshot()})
+
+    async def video_frame(self, request):
+        f = self.core.camera.latest(int(request.match_info["rid"]))
+        if f is None:
+            raise web.HTTPNotFound(text="no frame from this robot's camera yet")
+        return web.Response(body=f["jpeg"], content_type="image/jpeg",
+                            headers={"Cache-Control": "no-cache"})
+
+    async def video_stream(self, request):
+        """``multipart/x-mixed-replace``: every new frame of the robot's camera."""
+        rid = int(request.match_info["rid"])
+        resp = web.StreamResponse(headers={
+            "Content-Type": f"multipart/x-mixed-replace; boundary={MJPEG_BOUNDARY}",
+            "Cache-Control": "no-cache"})
+        await resp.prepare(request)
+        last = None
+        try:
+            while self.stopping is None or not self.stopping.is_set():
+                f = self.core.camera.latest(rid)
+                if f is not None and f["n"] != last:
+                    last = f["n"]
+                    head = (f"--{MJPEG_BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
+                            f"Content-Length: {len(f['jpeg'])}\r\n\r\n").encode()
+                    await resp.write(head + f["jpeg"] + b"\r\n")
+                    self.mjpeg_frames += 1
+                await asyncio.sleep(MJPEG_POLL_S)
+        except (ConnectionError, RuntimeError, asyncio.CancelledError):
+            pass
+        return resp
 
     # -- websocket -----------------------------------------------------------------
     async def ws_handler(self, request):
@@ -155,12 +209,21 @@ class ConsoleServer:
             return
         text = json.dumps(self.core.snapshot(), separators=(",", ":"))
         self.snapshots_built += 1
+        samples = self.core.scanner.view.samples
         for conn in list(self.pages.values()):
+            for rid, items in samples.items():
+                n = conn.samples_sent.get(rid, 0)
+                while n < len(items):
+                    part = items[n:n + SAMPLES_PER_MESSAGE]
+                    conn.send_direct({"type": "samples", "robot": rid, "from": n, "items": part})
+                    n += len(part)
+                conn.samples_sent[rid] = n
             conn.offer_snapshot(text)
 
     async def run(self, host: str, port: int, stopping: asyncio.Event, ready=None):
         """Serve until ``stopping`` is set. ``ready(port)`` is called once listening."""
         core = self.core
+        self.stopping = stopping
         loop = asyncio.get_running_loop()
         fd = core.bus.fileno()
         loop.add_reader(fd, core.bus.drain, 0.0)

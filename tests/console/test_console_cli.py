@@ -70,6 +70,8 @@ def test_real_process_serves_and_stops_cleanly_on_sigterm(py_env):
                          stderr=subprocess.PIPE, text=True)
     try:
         line = p.stdout.readline()
+        assert "scanner page http://127.0.0.1:" in line and line.rstrip().endswith("/scanner"), line
+        line = p.stdout.readline()
         assert "serving http://127.0.0.1:" in line, line + p.stderr.read()
         url = line.split()[-1]
         with urllib.request.urlopen(url, timeout=5) as r:

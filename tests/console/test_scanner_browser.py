@@ -1,0 +1,215 @@
+"""The Scanner page in a real browser (Debian's headless Chromium via Playwright) on the
+simulated RMMT stack in the isolated network: sim.arcos (the PatrolBot towing the
+cart), sim.rmmt (box, board, thermal field), onboard.arcosd, onboard.rmmt_daq, the
+simulated camera and the console, on one scaled clock. The test types the thesis's
+keys and checks against the simulator's ground truth that the cart moves a tile, that
+the samples arrive on the page, the camera's frames show, a gamepad drives the cart,
+a watcher is refused, and that closing the controlling page stops the cart (dead-man).
+Screenshots go to the test's tmp dir."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import lcm
+import pytest
+
+import lcmtypes
+from console_browser import chromium
+from mrobot_common import layout as L
+from sim.rmmt.procs import Stack
+
+REPO = Path(__file__).resolve().parents[2]
+LAB = REPO / "layouts" / "lab.layout"
+SCALE = 6.0
+OFFSET = -0.75
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class CartTruth:
+    """The cart's true tile from SIM_GROUND_TRUTH (independent of the console and daemon)."""
+
+    def __init__(self, lay):
+        self.lay = lay
+        self.lc = lcm.LCM(os.environ["LCM_DEFAULT_URL"])
+        self.pose = None
+        self.speeds = []
+        self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
+        self.stop = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _on(self, ch, data):
+        m = lcmtypes.sim_ground_truth_t.decode(data)
+        if m.n:
+            self.pose = (m.x_m[0], m.y_m[0], m.theta_rad[0])
+            self.speeds.append((time.monotonic(), abs(m.v_mps[0])))
+
+    def _run(self):
+        while not self.stop:
+            self.lc.handle_timeout(100)
+
+    def tile(self):
+        x, y, th = self.pose
+        return self.lay.tile_at(x + OFFSET * math.cos(th), y + OFFSET * math.sin(th))
+
+    def max_speed(self, since):
+        v = [s for t, s in self.speeds if t >= since]
+        assert v, "no ground truth"
+        return max(v)
+
+    def close(self):
+        self.stop = True
+        self.t.join(2)
+
+
+def _wait(pred, timeout, what):
+    end = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < end:
+        last = pred()
+        if last:
+            return last
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what} (last {last!r})")
+
+
+@pytest.fixture(scope="module")
+def scanner(tmp_path_factory):
+    if os.environ.get("MROBOT_ISOLATION") != "netns":
+        raise AssertionError("the browser tests run the stack inside the isolated network: "
+                             "run them through `make test` or `python -m sim.isolate -- pytest`")
+    d = tmp_path_factory.mktemp("scanner")
+    lay = L.load(LAB)
+    stack = Stack(d, lay, LAB, lay.start, scale=SCALE, seed=1, sim_args=["--open-sensors", "13"])
+    procs = []
+    truth = CartTruth(lay)
+    try:
+        stack.start_all()
+        env = stack.env                      # PYTHONPATH and the time scale
+        port = _free_port()
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "host.console", "--port", str(port), "--layout", str(LAB),
+             "--scanner", "0", "--deadman-timeout", "1.0"], env=env, cwd=REPO,
+            stdout=subprocess.DEVNULL, stderr=open(d / "console.log", "w")))
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "sim.camera", "publish", "--robot-id", "0", "--rate", "4"],
+            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "camera.log", "w")))
+
+        def ready():
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/scanner", timeout=2) as r:
+                    j = json.loads(r.read())
+            except OSError:
+                return None
+            c = j["carts"].get("0")
+            return j if c and c["status"] and c["status"]["ready"] and j["camera"].get("0") else None
+        _wait(ready, 90, "the cart's daemon ready and camera frames in the console")
+        _wait(lambda: truth.pose is not None, 10, "ground truth")
+        yield {"url": f"http://127.0.0.1:{port}/scanner", "port": port, "dir": d, "truth": truth,
+               "stack": stack}
+    finally:
+        truth.close()
+        for p in procs:
+            p.terminate()
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        stack.stop_all()
+
+
+def _open(ctx, url):
+    page = ctx.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(url)
+    page.wait_for_function("window.scannerStats && scannerStats.snapshots > 2", timeout=15000)
+    page.wait_for_function("document.getElementById('robot').value === '0'", timeout=5000)
+    page.errors = errors
+    return page
+
+
+def _status(page, key):
+    return page.eval_on_selector(f"#status tr[data-key='{key}'] td:nth-child(2)", "e => e.textContent")
+
+
+def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner):
+    truth = scanner["truth"]
+    with chromium() as ctx:
+        a = _open(ctx, scanner["url"])
+        a.click("#take-control")
+        a.wait_for_selector("#control-status.mine", timeout=5000)
+        a.fill("#scan-name", "browser")
+        a.click("button[data-cmd='start']")
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                            ".textContent === 'browser'", timeout=10000)
+        a.click("button[data-cmd='acquire']")
+        a.wait_for_function("scannerStats.samples >= 1", timeout=30000)
+        assert truth.tile() == (2, 2)
+        # the thesis's key: f = one tile forward and acquire
+        a.keyboard.press("f")
+        a.wait_for_function("scannerStats.samples >= 2", timeout=30000)
+        assert truth.tile() == (3, 2)                          # the simulated cart moved a tile
+        assert _status(a, "tile").startswith("D3 (3, 2) heading 0")
+        # l = turn 90 deg in the tile; an arrow = a nudge
+        a.keyboard.press("l")
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='tile'] td:nth-child(2)\")"
+                            ".textContent.includes('heading 90')", timeout=30000)
+        assert truth.tile() == (3, 2)
+        a.keyboard.press("ArrowRight")
+        a.wait_for_function("scannerStats.sent.includes('nudge-right')", timeout=5000)
+        # the camera's frames in the vision window
+        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
+        # a gamepad: button A = f (the page polls the Gamepad API; here a pad is handed in)
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
+                            ".textContent === '-'", timeout=30000)
+        a.evaluate("scannerGamepad.poll([{id: 'test pad', connected: true, axes: [0, 0], "
+                   "buttons: [{pressed: true, value: 1}]}], 1e9)")
+        a.evaluate("scannerGamepad.poll([{id: 'test pad', connected: true, axes: [0, 0], "
+                   "buttons: [{pressed: true, value: 1}]}], 1e9 + 100)")       # held: once
+        a.wait_for_function("scannerStats.samples >= 3", timeout=30000)
+        assert truth.tile() == (3, 3)
+        assert a.evaluate("scannerStats.sent.filter(c => c === 'forward').length") == 2
+        a.wait_for_function("scannerStats.draws > 5", timeout=5000)
+        a.screenshot(path=str(scanner["dir"] / "scanner_page.png"), full_page=True)
+        assert (scanner["dir"] / "scanner_page.png").stat().st_size > 30000
+        # a second page watches: refused, the keys do nothing
+        b = _open(ctx, scanner["url"])
+        b.wait_for_function("document.getElementById('control-status').textContent.startsWith('watching (')",
+                            timeout=5000)
+        b.click("#take-control")
+        b.wait_for_function("scannerStats.lastReply && scannerStats.lastReply.ok === false", timeout=5000)
+        b.keyboard.press("f")
+        b.wait_for_function("scannerStats.lastReply.text.includes('take control')", timeout=5000)
+        b.screenshot(path=str(scanner["dir"] / "scanner_watcher.png"), full_page=True)
+        # dead-man: the controlling page goes away while the cart moves (b: back to (3, 2);
+        # (3, 4) ahead is a rack, which the daemon refuses)
+        a.keyboard.press("b")
+        _wait(lambda: truth.max_speed(time.monotonic() - 0.3) > 0.05, 20, "the cart moving")
+        a.close()
+        b.wait_for_function("[...document.querySelectorAll('#events li')].some(li => "
+                            "li.textContent.includes('dead-man'))", timeout=10000)
+        b.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                            ".textContent === '(none open)'", timeout=10000)
+        t0 = time.monotonic()
+        time.sleep(1.5)
+        v = truth.max_speed(t0 + 0.5)
+        print(f"max ground-truth speed after the dead-man: {v:.4f} m/s")
+        assert v < 0.01
+        b.screenshot(path=str(scanner["dir"] / "scanner_dead_man.png"), full_page=True)
+        assert a.errors == [] and b.errors == []
