@@ -114,3 +114,10 @@ def test_script_parsing(tmp_path):
                        ("set-tile 1 2", "s.txt:1:"), ("acquire\nnudge-left -3", "s.txt:2:")]:
         with pytest.raises(ConfigError, match=where):
             parse_script(bad, "s.txt")
+
+
+def test_demo_blocked_tiles_are_checked():
+    check_usage_error(demo_main, ["--block", "abc"], names=["--block"])
+    err = check_usage_error(demo_main, ["--layout", str(REPO / "layouts" / "lab.layout"),
+                                        "--block", "0,0"])
+    assert "not a free tile" in err

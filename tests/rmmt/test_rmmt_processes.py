@@ -97,17 +97,45 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
     assert info["samples"] == len(tiles) and info["pending"] is None and info["integrity"] == "ok"
 
 
-def test_demo_writes_the_dataset_and_its_csv(tmp_path, udpm_url, py_env):
+def test_demo_autonomous_scan_of_the_lab_end_to_end(tmp_path, udpm_url, py_env):
+    """make demo-rmmt at small scale: the autonomous scan of the lab through the real
+    daemons (host.rmmt scan as a process), an obstacle on G4 found during the scan,
+    then the maps and the report."""
     out = tmp_path / "demo"
-    res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--tiles", "10", "--lane-length", "5",
-                          "--layout", str(LAB), "--out", str(out), "--time-scale", "10"],
+    res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(LAB),
+                          "--block", "6,3", "--out", str(out), "--time-scale", "12"],
                          capture_output=True, text=True, env=py_env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
-    assert s["samples"] == s["distinct_tiles"] == 10 and s["box_tile_agrees"] == 10
+    assert s["mode"] == "autonomous" and s["targets"] == 55
+    assert s["obstacle_names"] == ["G4"] and s["skipped_names"] == [] and s["replans"] == 1
+    assert s["acquired"] == s["samples"] == s["distinct_tiles"] == 54
+    assert s["box_tile_agrees"] == s["true_tile_agrees"] == 54
     assert s["integrity"] == "ok" and s["illegal_transitions"] == 0
-    assert s["invalid_readings"] >= 10                    # sensor 13 is dead on every tile
+    assert s["invalid_readings"] >= 54                    # sensor 13 is dead on every tile
+    assert 0 < s["floor_min"] < s["simulated_min"] and s["ratio_to_floor"] > 1.0
+    assert "min" in res.stdout and "floor" in res.stdout and "60 min" in res.stdout
     lines = (out / "scan.csv").read_text().splitlines()
-    assert len(lines) == 1 + 10 * 72
+    assert len(lines) == 1 + 54 * 72
     assert lines[0].startswith("tile_x,tile_y,heading_deg,level,row,col,temperature_c,utime,"
                                "cycles_left,cycles_right")
+    assert len(list((out / "maps").glob("level_*.png"))) == 8
+    assert len(list((out / "maps").glob("level_*.csv"))) == 8
+    assert sorted(p.name for p in (out / "maps").glob("inlet_row_*.png")) == ["inlet_row_A.png",
+                                                                            "inlet_row_B.png"]
+    rep = json.loads((out / "report" / "report.json").read_text())
+    assert rep["dataset"]["tiles"] == 54 and rep["racks"] == 12
+    assert (out / "report" / "report.md").read_text().startswith("# Rack inlet temperatures")
+
+
+def test_demo_scripted_serpentine(tmp_path, udpm_url, py_env):
+    out = tmp_path / "demo"
+    res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--scripted", "--tiles", "6",
+                          "--lane-length", "3", "--layout", str(LAB), "--out", str(out),
+                          "--time-scale", "10", "--no-maps"],
+                         capture_output=True, text=True, env=py_env, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "scripted" and s["samples"] == s["distinct_tiles"] == 6
+    assert s["box_tile_agrees"] == 6 and s["integrity"] == "ok"
+    assert len((out / "scan.csv").read_text().splitlines()) == 1 + 6 * 72
