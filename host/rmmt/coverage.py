@@ -13,7 +13,9 @@ all vertical segments, gives the *lines* to sweep. A greedy chain then
 repeatedly picks the line whose uncovered part can be reached most cheaply
 from the cart's current tile and heading (Dijkstra over (tile, heading) states,
 cost = moves + w x turns), drives there and sweeps the uncovered part end to
-end. Several covers and turn weights are tried; the plan with the smallest
+end. Several covers and turn weights are tried, then ``RESTARTS`` more chains whose
+choice of the next line is perturbed (each candidate's cost times 1 + 0.3 u, u
+uniform, a fixed seed: the plan is reproducible); the plan with the smallest
 estimated time (moves + 1.5 turns) wins. Revisited tiles are crossed without a
 new acquisition (``acquire`` false).
 """
@@ -30,6 +32,8 @@ from . import bounds
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TURN_WEIGHTS = (0.6, 1.5, 4.0)
+RESTARTS = 12                  # perturbed chains after the deterministic ones
+RESTART_NOISE = 0.3
 TIME_TURN_MOVES = 1.5          # a 90 deg turn costs about 1.5 tile moves of time
 #: the acquisition daemon's command word (onboard.rmmt_daq.commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
@@ -154,7 +158,7 @@ def _lines(free, targets, axes, cover=None):
     return out
 
 
-def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0):
+def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0, rng=None):
     todo = targets.copy()
     r, c = start
     states = [(r, c, k0)]
@@ -183,6 +187,8 @@ def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0):
         kk = np.r_[ax, (ax + 2) % 4, (ax + 2) % 4, ax]
         st = flat[ent] * 4 + kk
         d = dist[st]
+        if rng is not None:                                     # a perturbed restart
+            d = d * (1.0 + RESTART_NOISE * rng.random(len(d)))
         key = np.lexsort((-np.r_[span, span, span, span], d))
         j = key[0]
         if not np.isfinite(d[j]):
@@ -261,27 +267,27 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     unreachable = [tuple(map(int, x)) for x in np.argwhere(tg & ~reach)]
     tg &= reach
     k0 = heading_index(grid.heading_deg)
-    tb = bounds.turn_bound(free, tg, bound_time_s) if tg.sum() > 1 else {"turns": 0, "cover_h": [], "cover_v": [],
-                                                             "exact": True}
+    tb = bounds.turn_bound(free, tg, bound_time_s) if tg.sum() > 1 else {
+        "turns": 0, "cover_h": [], "cover_v": [], "exact": True}
     covers = [("balanced", None, (tb["cover_h"], tb["cover_v"])), ("rows", "h", None),
               ("columns", "v", None)]
-    best = None
-    for w in TURN_WEIGHTS:
-        floor = _Floor(free, w, no_turn)
-        for name, axes, cover in covers:
-            if cover is not None and not (cover[0] or cover[1]):
-                continue
-            if cover is None and w != TURN_WEIGHTS[1]:
-                continue                        # all-rows / all-columns: one weight
-            lines = _lines(free, tg, axes or "hv", cover)
-            states, left = _chain(floor, tg, lines, grid.start, k0)
-            if left.any():
-                continue
-            p = _plan_from_states(states, tg)
-            p.variant = f"{name}, turn weight {w:g}"
-            score = p.moves + TIME_TURN_MOVES * p.turns
-            if best is None or score < best[0]:
-                best = (score, p)
+    runs = [(w, name, axes, cover) for w in TURN_WEIGHTS for name, axes, cover in covers
+            if not (cover is not None and not (cover[0] or cover[1]))
+            and not (cover is None and w != TURN_WEIGHTS[1])]       # all-rows/columns: one weight
+    rng = np.random.default_rng(0)
+    floors, best = {}, None
+    for i in range(len(runs) + (RESTARTS if runs else 0)):
+        w, name, axes, cover = runs[i % len(runs)]
+        floor = floors.get(w) or floors.setdefault(w, _Floor(free, w, no_turn))
+        lines = _lines(free, tg, axes or "hv", cover)
+        states, left = _chain(floor, tg, lines, grid.start, k0, rng if i >= len(runs) else None)
+        if left.any():
+            continue
+        p = _plan_from_states(states, tg)
+        p.variant = f"{name}, turn weight {w:g}" + (", perturbed" if i >= len(runs) else "")
+        score = p.moves + TIME_TURN_MOVES * p.turns
+        if best is None or score < best[0]:
+            best = (score, p)
     p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
     if with_bounds:
