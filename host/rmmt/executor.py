@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import lcmtypes
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.layout import tile_name
 from onboard.rmmt_daq import commands as cm
 
@@ -358,6 +358,7 @@ def add_scan_parser(sub):
     q.add_argument("--keep-open", action="store_true", help="do not close the scan at the end")
     q.add_argument("--json", default=None, metavar="OUT.json", help="write the result here")
     q.add_argument("-q", "--quiet", action="store_true")
+    auth.add_auth_args(q)
     add_time_args(q)
     add_lcm_args(q)
     q.set_defaults(func=cmd_scan)
@@ -371,8 +372,9 @@ def cmd_scan(args) -> int:
     from mrobot_common.simtime import clock_from_args
     lay = load(args.layout)
     clock = clock_from_args(args)
+    signer = auth.signer_from_args(args, args.sender, mono=clock.monotonic, wall=clock.time)
     bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-    pub = CommandPublisher(bus, clock, sender=args.sender)
+    pub = CommandPublisher(bus, clock, signer=signer)
 
     def progress(ex):
         if not args.quiet and (ex.acquired % 10 == 0 or ex.acquired == int(ex.targets.sum())):
