@@ -101,6 +101,8 @@ class ScanExecutor:
         self.commands = self.resends = self.resumes = 0
         self.executed: list[str] = []               # command words done, in order
         self.t_start = self.t_end = None
+        self.replan_when_idle = False               # a command was refused: replan from the daemon's pose
+        self.refusals = 0
         self.last_progress_t = clock.monotonic()
         self._last_resume_t = -1e9
 
@@ -164,6 +166,12 @@ class ScanExecutor:
         self._account(st, now)
         if self.phase != "run":
             return
+        if self.replan_when_idle:
+            if self.sent or st.current_cmd_seq != -1 or st.queue_depth:
+                return                                    # what was taken runs first
+            self.replan_when_idle = False
+            self.pose = (st.tile_x, st.tile_y, st.heading_deg)
+            self._plan(first=False)
         if st.state == S.STATE_ERROR or (st.state == S.STATE_PAUSED and st.resumable):
             if now - self._last_resume_t > 3 * self.resend_s:
                 if self.resumes >= self.retry_errors:
@@ -212,7 +220,8 @@ class ScanExecutor:
             if st.last_reject_seq == s.seq and not s.accepted:
                 if st.last_reject_reason.startswith("queue full"):
                     return                                # taken when re-sent
-                raise ScanFailed(f"{s.word} (seq {s.seq}) refused: {st.last_reject_reason}")
+                self._refused(st, s)
+                return
             if st.last_aborted_seq >= s.seq:
                 raise ScanFailed(f"{s.word} (seq {s.seq}) dropped by a stop: "
                                  f"{st.last_error or 'CMD_STOP from another sender'}")
@@ -221,6 +230,21 @@ class ScanExecutor:
                 self._done(s, now)
                 continue
             break
+
+    def _refused(self, st, s: Step):
+        """The daemon refused a command (its state or the layout): what it had taken runs
+        on; then the rest is replanned from where it says the cart is."""
+        self.refusals += 1
+        self.replans += 1
+        log.warning("%s (seq %d) refused: %s; replanning from the daemon's pose", s.word, s.seq,
+                    st.last_reject_reason)
+        if self.replans > self.max_replans:
+            raise ScanFailed(f"{s.word} (seq {s.seq}) refused: {st.last_reject_reason} "
+                             f"(more than {self.max_replans} replans)")
+        i = self.sent.index(s)
+        self.sent = self.sent[:i]                          # taken before it: still to be done
+        self.steps.clear()
+        self.replan_when_idle = True
 
     def _done(self, s: Step, now):
         self.pose = s.pose
@@ -318,7 +342,8 @@ class ScanExecutor:
                 "skipped_names": [self._name(t) for t in self.skipped],
                 "obstacles": [list(t) for t in self.discovered],
                 "obstacle_names": [self._name(t) for t in self.discovered],
-                "replans": self.replans, "moves": self.moves, "turns": self.turns,
+                "replans": self.replans, "refusals": self.refusals,
+                "moves": self.moves, "turns": self.turns,
                 "moves_through": self.through, "commands": self.commands,
                 "resends": self.resends, "resumes": self.resumes,
                 "simulated_s": round(sim_s, 1) if sim_s is not None else None,

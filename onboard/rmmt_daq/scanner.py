@@ -202,7 +202,9 @@ class Scanner:
         self._next()
         return ""
 
-    def _motion_refusal(self, msg) -> str:
+    def _motion_refusal(self, msg, pose=None) -> str:
+        """Why ``msg`` cannot run; ``pose``: where the cart will be when it starts
+        (default: after the running command and the queue)."""
         c = msg.command
         if c in cm.ACQUISITION and self.scan is None:
             return "no scan open: send CMD_START first"
@@ -215,16 +217,17 @@ class Scanner:
         if c in cm.ACQUISITION and not self.d.box_up:
             return "interface box link is down"
         if c in cm.TILE_MOVES and self.layout is not None:
-            tx, ty = self._step_target(c, self._last_queued_pose())
+            tx, ty = self._step_target(c, pose or self._last_queued_pose())
             if not self.layout.is_free(tx, ty):
                 return f"tile {tile_name(tx, ty) if tx >= 0 and ty >= 0 else (tx, ty)} is " \
                        f"{self.layout.kind(tx, ty)}, not free floor"
         return ""
 
     def _last_queued_pose(self):
-        """Pose the cart will have when the queue has run (for layout checks)."""
+        """Pose the cart will have when the running command and the queue have run, in
+        that order (for layout checks)."""
         x, y, h = self.pose
-        for m in list(self.queue) + ([self.current] if self.current is not None else []):
+        for m in ([self.current] if self.current is not None else []) + list(self.queue):
             if m.command in cm.TILE_MOVES:
                 x, y = self._step_target(m.command, (x, y, h))
             elif m.command == C.CMD_TURN_LEFT:
@@ -297,7 +300,7 @@ class Scanner:
             return
         if self.queue:
             msg = self.queue.popleft()
-            why = self._motion_refusal(msg)
+            why = self._motion_refusal(msg, self.pose)       # it is next: from where the cart is
             if why:
                 self.d.acceptance.reject_state(why, msg.seq)
                 self._next()

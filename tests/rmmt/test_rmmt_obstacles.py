@@ -116,3 +116,21 @@ def test_a_turn_that_swings_the_cart_into_an_obstacle_is_undone(tmp_path):
         assert all(tuple(rep["tmapr_tile"]) == tuple(rep["true_tile"]) for rep in r.world.reports)
     finally:
         r.close()
+
+
+def test_queued_commands_are_checked_from_where_the_cart_will_be(tmp_path):
+    # on (1, 3) facing +x with the wall at (0, 3) behind: l then b ends on (1, 2); checked
+    # in the wrong order (b first, along +x) the b would run into the wall and be refused
+    r = _rig(tmp_path, start=(1, 3, 0))
+    try:
+        r.do(C.CMD_ACQUIRE)
+        r.send(C.CMD_TURN_LEFT)
+        s2 = r.send(C.CMD_BACKWARD)
+        s3 = r.send(C.CMD_MOVE_FORWARD)                # back onto (1, 3), moving through
+        r.run_until(lambda: r.status.last_done_seq >= s3, 200, "l, b, mf done")
+        st = r.status
+        assert st.cmds_rejected == 0, st.last_reject_reason
+        assert (st.tile_x, st.tile_y, st.heading_deg) == (1, 3, 90)
+        assert [(x, y) for x, y, *_ in _samples(r)] == [(1, 3), (1, 2)] and s2 < s3
+    finally:
+        r.close()
