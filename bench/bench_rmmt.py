@@ -80,7 +80,7 @@ def processes(tiles: int, lane_len: int, scale: float):
             st.start_all()
             clock = ScaledClock(float(st.env["MROBOT_TIME_SCALE"]), float(st.env["MROBOT_TIME_ANCHOR"]))
             op = Operator(Bus(open_lcm(None), clock.monotonic, clock.utime), 0, clock, "bench",
-                          timeout_s=300, retry_errors=3)
+                          timeout_s=300, retry_errors=3, signer=st.signer("bench", clock))
             op.wait_status(600)
             op.run(C.CMD_START, argument="bench")
             t_wall, t_sim = time.perf_counter(), clock.monotonic()

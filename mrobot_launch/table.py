@@ -130,7 +130,7 @@ DAEMONS: dict[str, DaemonSpec] = {d.name: d for d in [
                lambda c: _py("onboard.rmmt_daq", "--robot-id", c.robot.id, "--box", _link(c, "mmt"),
                              "--dio", _link(c, "dio"),
                              "--dataset", c.log_dir / f"rmmt-robot{c.robot.id}.sqlite"),
-               restart="always", auth="sign",
+               restart="always", auth="verify",     # operator commands; it also signs
                doc="thermal scanner: interface box (links.mmt), data board (links.dio), tile "
                    "dataset LOG_DIR/rmmt-robot<id>.sqlite; layout and start tile through "
                    "[daemon.rmmt_daq] args"),

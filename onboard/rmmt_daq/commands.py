@@ -1,20 +1,23 @@
 """Operator commands of the scanner (``rmmt_cmd_t``): names, keys and acceptance.
 
 Every command the daemon receives goes through :meth:`Acceptance.check` (called from
-the daemon's single acceptance function): authentication hook, robot id, freshness,
-duplicate (re-sent seq), known command. Rejections are counted by reason and shown
+the daemon's single acceptance function): robot id, authentication and freshness
+(:class:`mrobot_common.auth.Verifier`), known command, duplicate (re-sent seq). Rejections are counted by reason and shown
 in the status (with the refused seq); duplicates are counted apart (re-sending is how
 an operator makes an at-most-once bus reliable). A seq is spent only when the daemon
 takes the command (:meth:`Acceptance.consume`): a refused command may be sent again.
 
-Authentication: ``verifier(msg) -> (ok, reason)`` is called first; the default accepts
-unsigned commands (``auth.key_id == 0``). An HMAC verifier plugs in there.
+Authentication and freshness are the verifier's (HMAC-SHA256, per-sender counter judged on
+this machine's clock, docs/safety.md); the daemon's default verifier is the insecure one
+(unsigned commands accepted, as in-process tests send them). No check here compares the
+sender's clock with this machine's.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import lcmtypes
+from mrobot_common import auth
 
 C = lcmtypes.rmmt_cmd_t
 
@@ -66,11 +69,6 @@ def code_of(word: str) -> int:
         raise ValueError(f"unknown command {word!r} (known: {', '.join(sorted(WORDS))})") from None
 
 
-def accept_unsigned(msg) -> tuple[bool, str]:
-    """Default verifier: commands are not signed yet (auth.key_id 0)."""
-    return True, ""
-
-
 @dataclass
 class Verdict:
     ok: bool
@@ -79,11 +77,10 @@ class Verdict:
 
 
 class Acceptance:
-    def __init__(self, robot_id: int, clock, freshness_s: float = 10.0, verifier=None):
+    def __init__(self, robot_id: int, verifier: auth.Verifier, channel: str = ""):
         self.robot_id = robot_id
-        self.clock = clock
-        self.freshness_s = freshness_s
-        self.verifier = verifier or accept_unsigned
+        self.verifier = verifier
+        self.channel = channel
         self.highest: dict[str, int] = {}         # per sender: highest seq accepted
         self.accepted = 0
         self.rejected = 0
@@ -108,16 +105,12 @@ class Acceptance:
         return Verdict(False, reason=reason)
 
     def check(self, msg) -> Verdict:
-        ok, why = self.verifier(msg)
-        if not ok:
-            return self._reject(f"authentication: {why}", msg.seq)
         if msg.robot_id != self.robot_id:
             return self._reject(f"wrong robot: {msg.robot_id}, this is {self.robot_id}", msg.seq)
+        if self.verifier.check(msg, self.channel) is not None:   # forged, altered, replayed, stale
+            return self._reject(f"authentication: {self.verifier.last_rejection}", msg.seq)
         if msg.command not in KNOWN:
             return self._reject(f"unknown command: {msg.command}", msg.seq)
-        age = self.clock.time() - msg.utime / 1e6
-        if msg.utime <= 0 or age > self.freshness_s:
-            return self._reject(f"stale: {age:.1f} s old (limit {self.freshness_s:g} s)", msg.seq)
         if msg.seq <= self.highest.get(msg.auth.sender_id or "", -1):
             self.duplicates += 1
             return Verdict(False, duplicate=True, reason="duplicate")

@@ -4,8 +4,10 @@ Owns the interface-box link (pyserial URL), the data board (CAN I/O node or NI b
 and the dataset (SQLite). Subscribes ``R<id>_STATE`` (pose from onboard.arcosd) and
 ``R<id>_RMMT_CMD`` (operator commands); publishes ``R<id>_MOTION_CMD`` (to arcosd),
 ``R<id>_TILE_SAMPLE`` (after each registered tile), ``R<id>_RMMT_STATUS`` and
-``R<id>_DAQ_STATUS`` (2 Hz), ``R<id>_RMMT_LINK`` (box and board, 1 Hz) and
-``R<id>_QUAD_CYCLES`` (pulse mimicker). See docs/rmmt.md.
+``R<id>_DAQ_STATUS`` (2 Hz), ``R<id>_RMMT_LINK`` (box and board, 1 Hz),
+``R<id>_DAQ_AUTH`` (command verification, 1 Hz) and ``R<id>_QUAD_CYCLES`` (pulse
+mimicker). Operator commands are verified, motion commands to arcosd signed, with one key
+file (docs/safety.md). See docs/rmmt.md.
 """
 from __future__ import annotations
 
@@ -62,7 +64,7 @@ class Settings:
     box_baud: int = 115200
     box_timeout_s: float = 1.0
     box_retries: int = 3
-    cmd_freshness_s: float = 10.0
+    cmd_freshness_s: float = 5.0     # freshness window of the default (insecure) verifier
     reconnect_s: float = 2.0
     robot_timeout_s: float = 1.0      # no R<id>_STATE for this long: stop and wait
     robot_lost_s: float = 15.0        # ... for this long: the running command fails
@@ -101,7 +103,11 @@ class RmmtDaemon:
         self.box_error = ""
         self.pulses: PulseOutput | None = None
         self.runner = Runner(self.loop, lambda: self.box_link)
-        self.acceptance = cm.Acceptance(self.robot_id, clock, settings.cmd_freshness_s, verifier)
+        # operator commands are verified (mrobot_common.auth); None: unsigned ones accepted
+        self.verifier = verifier or auth.Verifier(None, insecure=True, clock=clock.monotonic,
+                                                  window_s=settings.cmd_freshness_s, name="rmmt_daq")
+        self.acceptance = cm.Acceptance(self.robot_id, self.verifier,
+                                        channels.channel("RMMT_CMD", self.robot_id))
         self.motion = MotionController(self._send_motion, self._send_stop, limits)
         self.scanner = Scanner(self, self.geo, scan, lay)
         self.status = StatusPublisher(self)
@@ -114,7 +120,7 @@ class RmmtDaemon:
         self.acceptance.seed(self._journal_state.sender_seqs)
         ch = lambda key: channels.channel(key, self.robot_id)  # noqa: E731
         self.ch = {k: ch(k) for k in ("STATE", "RMMT_CMD", "MOTION_CMD", "TILE_SAMPLE", "RMMT_STATUS",
-                                       "DAQ_STATUS", "RMMT_LINK", "QUAD_CYCLES")}
+                                       "DAQ_STATUS", "RMMT_LINK", "QUAD_CYCLES", "DAQ_AUTH")}
 
     # -- lifecycle ------------------------------------------------------------
     def start(self):
@@ -124,10 +130,16 @@ class RmmtDaemon:
         self.loop.call_every(0.05, self._guard(self._tick))
         self.loop.call_every(0.5, self._guard(self.status.publish_status))
         self.loop.call_every(1.0, self._guard(self._links))
+        self.loop.call_every(1.0, self._guard(self._publish_auth))
         self.loop.call_every(0.1, self._guard(self.status.publish_cycles))
         self._links()
 
+    def _publish_auth(self):
+        self.bus.publish(self.ch["DAQ_AUTH"], self.verifier.status(self.robot_id, self.clock.utime()))
+        self.verifier.save_state()
+
     def shutdown(self):
+        self.verifier.save_state(force=True)
         self.runner.cancel_all()
         self.motion.abort("shutdown")
         if self.board is not None:
@@ -455,8 +467,6 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="DEG", help="left/right nudge (default %(default)s)")
     p.add_argument("--queue", type=cliargs.int_range(1, 1000), default=s.queue_len, metavar="N",
                    help="commands waiting at most (default %(default)s)")
-    p.add_argument("--cmd-freshness", type=cliargs.positive_float, default=10.0, metavar="S",
-                   help="ignore commands older than S (default %(default)s)")
     p.add_argument("--box-timeout", type=cliargs.positive_float, default=1.0, metavar="S")
     p.add_argument("--box-retries", type=cliargs.int_range(0, 20), default=3, metavar="N",
                    help="re-asks of a malformed or missing reply (default %(default)s)")
@@ -464,7 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="finish an interrupted command at start-up without waiting for CMD_RESUME")
     add_time_args(p)
     add_lcm_args(p)
-    auth.add_auth_args(p)                  # it signs the motion commands it sends arcosd
+    # one key file: operator commands are verified, the motion commands to arcosd signed
+    auth.add_auth_args(p, receiver=True)
+    p.set_defaults(cmd_freshness=Settings.cmd_freshness_s)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -480,7 +492,7 @@ def settings_from_args(args):
     cfg = Settings(robot_id=args.robot_id, box_url=args.box, dio_url=args.dio, dataset=args.dataset,
                    layout=lay, start_tile=args.start_tile, offset_m=args.cart_offset,
                    box_baud=args.box_baud, box_timeout_s=args.box_timeout,
-                   box_retries=args.box_retries, cmd_freshness_s=args.cmd_freshness)
+                   box_retries=args.box_retries)
     scan = ScanSettings(settle_s=args.settle, trigger_s=args.trigger, nudge_m=args.nudge_distance,
                         nudge_deg=args.nudge_angle, queue_len=args.queue, auto_resume=args.auto_resume)
     lim = MotionLimits(max_speed_mps=args.speed, accel_mps2=args.accel, max_turn_degps=args.turn_rate,
@@ -497,10 +509,11 @@ def main(argv=None) -> int:
         clock = clock_from_args(args)
         signer = auth.signer_from_args(args, f"rmmt_daq@robot{args.robot_id}",
                                        mono=clock.monotonic, wall=clock.time)
+        verifier = auth.verifier_from_args(args, clock.monotonic, name="rmmt_daq")
         lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
         bus = Bus(lc, clock.monotonic, clock.utime)
         try:
-            d = RmmtDaemon(bus, cfg, scan, lim, clock, signer=signer)
+            d = RmmtDaemon(bus, cfg, scan, lim, clock, signer=signer, verifier=verifier)
         except DatasetError as e:
             raise LinkError(str(e)) from None
         d.loop.install_signal_handlers()

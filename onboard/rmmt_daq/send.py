@@ -19,7 +19,7 @@ import sys
 import time
 
 import lcmtypes
-from mrobot_common import channels, cliargs
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, run_main
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.simtime import add_time_args, clock_from_args
@@ -76,11 +76,13 @@ class Operator:
 
     def __init__(self, bus: Bus, robot_id: int, clock, sender: str = "operator",
                  resend_s: float = 1.0, timeout_s: float = 120.0, retry_errors: int = 0,
-                 progress=None):
+                 progress=None, signer: auth.Signer | None = None):
         self.bus = bus
         self.robot_id = robot_id
         self.clock = clock
         self.sender = sender
+        # every copy is signed afresh (new counter); seq stays the command's own
+        self.signer = signer or auth.Signer(sender, None, wall=clock.time, mono=clock.monotonic)
         self.resend_s = resend_s
         self.timeout_s = timeout_s
         self.retry_errors = retry_errors
@@ -99,6 +101,7 @@ class Operator:
 
     def _publish(self, code, seq, fields):
         m = cm.make(code, self.robot_id, seq, sender=self.sender, utime=self.clock.utime(), **fields)
+        self.signer.sign(m)
         self.bus.publish(self.ch_cmd, m, stamp=False)
 
     def _wait(self, seconds):
@@ -183,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     add_time_args(p)
     add_lcm_args(p)
+    auth.add_auth_args(p)
     return p
 
 
@@ -224,8 +228,9 @@ def main(argv=None) -> int:
                       f"heading {st.heading_deg}, {st.tiles_registered} tiles, {st.samples_recorded} "
                       f"samples", flush=True)
 
+        signer = auth.signer_from_args(args, args.sender, mono=clock.monotonic, wall=clock.time)
         op = Operator(bus, args.robot_id, clock, args.sender, args.resend, args.timeout,
-                      args.retry_errors, progress)
+                      args.retry_errors, progress, signer)
         try:
             op.wait_status(args.timeout)
             for code, fields in cmds:

@@ -141,7 +141,7 @@ def scripted(args, stack, lay) -> dict:
                       flush=True)
 
     op = Operator(bus, 0, clock, "demo@sim", resend_s=1.0, timeout_s=120.0, retry_errors=3,
-                  progress=progress)
+                  progress=progress, signer=stack.signer("demo@sim", clock))
     op.wait_status(60.0 * args.time_scale)
     t_sim0 = clock.monotonic()
     op.run(cm.C.CMD_START, argument=f"{lay.name}-demo")

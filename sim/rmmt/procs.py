@@ -93,7 +93,7 @@ class Stack:
         self.env = scaled_env(scale, env=env)
         self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
         self.env.setdefault("PYTHONUNBUFFERED", "1")
-        if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq signs, arcosd verifies (docs/safety.md)
+        if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq verifies and signs, arcosd verifies
             from mrobot_common import auth
             key = self.out / "stack.key"
             auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
@@ -105,6 +105,12 @@ class Stack:
         self.ideal, self.seed = ideal, seed
         self.blocked = [tuple(t) for t in blocked]       # tiles with an obstacle on the floor
         self.daq_starts = 0
+
+    def signer(self, sender: str, clock):
+        """A command signer with the stack's key (operator commands are verified)."""
+        from mrobot_common import auth
+        return auth.Signer(sender, auth.KeySource(self.env["MROBOT_KEY_FILE"], clock.monotonic),
+                           wall=clock.time, mono=clock.monotonic)
 
     def _py(self, module, *args):
         return [sys.executable, "-m", module, *map(str, args)]

@@ -16,7 +16,7 @@ from pathlib import Path
 import lcm
 
 import lcmtypes
-from mrobot_common import channels
+from mrobot_common import auth, channels
 from mrobot_common import layout as L
 from mrobot_common.daemon import FakeClock, Loop
 from mrobot_common.lcmbus import Bus
@@ -44,7 +44,7 @@ def robot_start(layout, tile, heading_deg, offset_m):
 class Rig:
     def __init__(self, workdir, layout="lab.layout", start=None, offset_m=-0.75, via="virtual",
                  scan: ScanSettings | None = None, seed=0, sim_kw=None, truth_errors=False,
-                 dataset=None, verifier=None, robot_id=0, settings_kw=None, blocked=()):
+                 dataset=None, key_file=None, robot_id=0, settings_kw=None, blocked=()):
         self.clock = FakeClock()
         self.loop = Loop(self.clock)
         self.lc = lcm.LCM("memq://")
@@ -76,7 +76,11 @@ class Rig:
                                  dataset=self.dataset_path, layout=self.layout, start_tile=start,
                                  offset_m=offset_m, **(settings_kw or {}))
         self.scan_settings = scan or ScanSettings()
-        self.verifier = verifier
+        # with a key file the daemon verifies operator commands and the rig signs them;
+        # without one both run unsigned (the daemon's default, insecure verifier)
+        keys = auth.KeySource(key_file, self.clock.monotonic) if key_file else None
+        self.key_source = keys
+        self.signer = auth.Signer("test", keys, wall=self.clock.time, mono=self.clock.monotonic)
         self.daq = None
         self.boot()
         self.op_bus = self._bus()
@@ -93,8 +97,12 @@ class Rig:
     def boot(self):
         """Start (or restart) the acquisition daemon, on a loop of its own."""
         self.daq_loop = Loop(self.clock)
+        verifier = None
+        if self.key_source is not None:        # a fresh verifier per boot, as a restarted process
+            verifier = auth.Verifier(self.key_source, clock=self.clock.monotonic, window_s=2.0,
+                                     name="rmmt_daq")
         self.daq = RmmtDaemon(self._bus(), self.settings, self.scan_settings, MotionLimits(),
-                              self.clock, loop=self.daq_loop, verifier=self.verifier)
+                              self.clock, loop=self.daq_loop, verifier=verifier)
         self.daq.start()
 
     def crash(self):
@@ -149,6 +157,7 @@ class Rig:
     def send(self, command, **fields):
         self.seq += 1
         m = cm.make(command, self.robot_id, self.seq, sender="test", utime=self.clock.utime(), **fields)
+        self.signer.sign(m)
         self.op_bus.publish(channels.channel("RMMT_CMD", self.robot_id), m, stamp=False)
         return self.seq
 

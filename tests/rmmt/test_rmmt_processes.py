@@ -29,7 +29,7 @@ def _operator(stack):
     env = stack.env
     clock = ScaledClock(float(env["MROBOT_TIME_SCALE"]), float(env["MROBOT_TIME_ANCHOR"]))
     return Operator(Bus(open_lcm(None), clock.monotonic, clock.utime), 0, clock, "test@proc",
-                    timeout_s=300.0, retry_errors=5), clock
+                    timeout_s=300.0, retry_errors=5, signer=stack.signer("test@proc", clock)), clock
 
 
 def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path, udpm_url):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import lcmtypes
-from mrobot_common import channels
+from mrobot_common import auth, channels
 from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.scanner import ScanSettings
 from sim.rmmt.rig import Rig
@@ -212,47 +212,74 @@ def test_crash_and_resume_in_process(tmp_path, when):
 
 
 def test_the_acceptance_function_refuses_and_counts(tmp_path):
-    refused = []
-
-    def verifier(msg):
-        if msg.auth.sender_id == "mallory":
-            return False, "bad signature"
-        return True, ""
-
-    r = Rig(tmp_path, verifier=verifier, start=(3, 3, 90))
+    """Every operator command passes one acceptance function: the HMAC verifier of
+    mrobot_common.auth (forged, altered, replayed, unknown-key, unsigned and late commands
+    rejected and counted on R0_DAQ_AUTH), then robot id, command and the daemon's state."""
+    key = tmp_path / "keys.toml"
+    auth.write_keyring(key, auth.Keyring(key, {1: bytes(range(32)), 2: bytes(range(1, 33))}, 1))
+    other = tmp_path / "other.toml"          # the same key ids, other secrets: a forger's file
+    auth.write_keyring(other, auth.Keyring(other, {1: bytes(32)}, 1))
+    stranger = tmp_path / "stranger.toml"    # a key id the daemon does not know
+    auth.write_keyring(stranger, auth.Keyring(stranger, {7: bytes(range(2, 34))}, 7))
+    r = Rig(tmp_path, key_file=key, start=(3, 3, 90))
+    auth_status = []
+    r.op_bus.subscribe(channels.channel("DAQ_AUTH", 0), lambda ch, m: auth_status.append(m),
+                       lcmtypes.auth_status_t)
+    forger, unknown = (auth.Signer("test", auth.KeySource(f, r.clock.monotonic), wall=r.clock.time,
+                                   mono=r.clock.monotonic) for f in (other, stranger))
     try:
         r.wait_ready()
         ch = channels.channel("RMMT_CMD", 0)
 
-        def raw(code, seq, **kw):
-            m = cm.make(code, kw.pop("robot_id", 0), seq, sender=kw.pop("sender", "t"),
-                        utime=kw.pop("utime", r.clock.utime()), **kw)
+        def build(code, seq, **kw):
+            return cm.make(code, kw.pop("robot_id", 0), seq, sender="test", utime=r.clock.utime(), **kw)
+
+        def publish(m):
             r.op_bus.publish(ch, m, stamp=False)
             r.run(0.2)
-            refused.append(r.status.last_reject_reason)
             return r.status
+
+        def raw(code, seq, **kw):
+            return publish(r.signer.sign(build(code, seq, **kw)))
 
         st = raw(C.CMD_ACQUIRE, 1)
         assert st.last_reject_seq == 1 and "no scan open" in st.last_reject_reason
         st = raw(C.CMD_START, 1, argument="acc")        # the refused seq may be sent again
         assert st.scan_open and st.cmds_accepted == 1
         assert raw(C.CMD_FORWARD, 2, robot_id=5).last_reject_reason.startswith("wrong robot")
-        assert raw(C.CMD_FORWARD, 3, utime=r.clock.utime() - 60_000_000).last_reject_reason.startswith("stale")
+        assert publish(build(C.CMD_FORWARD, 3)).last_reject_reason.startswith(
+            "authentication: unsigned")
+        assert publish(forger.sign(build(C.CMD_FORWARD, 3))).last_reject_reason.startswith(
+            "authentication: bad_mac")                  # key id 1, but not our key 1
+        altered = r.signer.sign(build(C.CMD_SET_TILE, 3, tile_x=3, tile_y=3, heading_deg=90))
+        altered.tile_x = 2
+        assert publish(altered).last_reject_reason.startswith("authentication: bad_mac")
+        assert publish(unknown.sign(build(C.CMD_FORWARD, 3))).last_reject_reason.startswith(
+            "authentication: unknown_key")
+        held = r.signer.sign(build(C.CMD_TURN_LEFT, 3))     # signed now, delivered 5 s late
+        r.run(5.0)
+        raw(C.CMD_NOP, 3)
+        assert publish(held).last_reject_reason.startswith("authentication: replayed")
+        held = r.signer.sign(build(C.CMD_TURN_LEFT, 4))
+        r.run(5.0)
+        assert publish(held).last_reject_reason.startswith("authentication: stale")
         assert raw(99, 4).last_reject_reason.startswith("unknown command")
-        assert raw(C.CMD_FORWARD, 5, sender="mallory").last_reject_reason == "authentication: bad signature"
         st = raw(C.CMD_FORWARD, 6)                      # (3, 4) is a rack in the lab
         assert "rack" in st.last_reject_reason and st.last_reject_seq == 6
         assert raw(C.CMD_SET_TILE, 7, tile_x=3, tile_y=4, heading_deg=90).last_reject_reason.endswith(
             "not free floor in the layout")
         rejected = r.status.cmds_rejected
-        assert rejected == 7 and r.daq.acceptance.by_reason["authentication"] == 1
+        assert rejected == 11 and r.daq.acceptance.by_reason["authentication"] == 6
         r.do(C.CMD_TURN_LEFT)                           # a duplicate of it is not run twice
-        seq = r.seq
-        m = cm.make(C.CMD_TURN_LEFT, 0, seq, sender="test", utime=r.clock.utime())
-        r.op_bus.publish(ch, m, stamp=False)
+        publish(r.signer.sign(build(C.CMD_TURN_LEFT, r.seq)))
         r.run(3.0)
         assert r.status.heading_deg == 180 and r.status.cmds_duplicate >= 1
         assert r.status.cmds_rejected == rejected
+        r.run(1.1)
+        a = auth_status[-1]
+        assert a.receiver == "rmmt_daq" and a.mode == a.MODE_VERIFY and list(a.key_ids) == [1, 2]
+        assert (a.bad_mac, a.unknown_key, a.replayed, a.stale, a.unsigned_rejected) == (2, 1, 1, 1, 1)
+        assert a.accepted == r.daq.verifier.counters["accepted"] >= 8 and a.accepted_unsigned == 0
     finally:
         r.close()
 
