@@ -19,7 +19,7 @@ help:
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
-	@echo "make demo-rmmt - scripted thermal scan (>= 100 tiles) through the real daemons; dataset + CSV"
+	@echo "make demo-rmmt - autonomous thermal scan of the 2000 sq ft room through the real daemons: dataset, maps, report"
 	@echo "make replay-refs - re-record the process-replay logs in tests/data/replay"
 	@echo "               (REPLAY_ARGS=--references: only the reference outputs)"
 	@echo "make clean   - remove build output (keeps .venv)"

@@ -86,6 +86,7 @@ class Goal:
     failed: str = ""
     rest_since: float | None = None
     held: bool = False           # robot states stopped coming: stopped, waiting for them
+    last_t: float | None = None  # time of the last robot state seen by this goal
     blocked: bool = False        # stopped by an obstacle (stall or no progress)
     watch_stall: bool = True     # False while backing away from an obstacle (the firmware
                                  # reports the stall until its profile has turned round)
@@ -147,9 +148,12 @@ class MotionController:
         g = self.goal
         if g is None or g.done:
             return
-        if g.held:                        # states are back: progress is measured afresh
-            g.best, g.stall_since = None, None
+        if g.held:                        # states are back: progress is measured afresh, and
+            g.best, g.stall_since = None, None   # the time held does not count against
+            if g.last_t is not None:             # the goal's timeout
+                g.started += max(0.0, now - g.last_t)
         g.held = False
+        g.last_t = now
         lim = self.lim
         if now - g.started > g.timeout_s:
             self.abort(f"{g.kind} not done after {g.timeout_s:.0f} s")

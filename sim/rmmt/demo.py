@@ -65,8 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lane-length", type=cliargs.int_range(1, 500), default=20)
     p.add_argument("--block", type=_tile, action="append", default=[], metavar="X,Y",
                    help="a tile with an obstacle on it (the cart meets it; repeatable)")
-    p.add_argument("--time-scale", type=cliargs.float_range(0.1, 100.0), default=15.0, metavar="K",
-                   help="simulated seconds per wall second (default %(default)s)")
+    p.add_argument("--time-scale", type=cliargs.float_range(0.1, 100.0), default=8.0, metavar="K",
+                   help="simulated seconds per wall second (default %(default)s; lower it on a "
+                        "busy machine: the daemons hold the robot when its state is more than "
+                        "1 simulated second late)")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo-rmmt")
     p.add_argument("--seed", type=cliargs.nonneg_int, default=0)
     p.add_argument("--open-sensors", default="13", help="dead thermocouples of the cart (default 13)")
@@ -156,7 +158,9 @@ def scripted(args, stack, lay) -> dict:
 def autonomous(args, stack, lay, out) -> dict:
     argv = [sys.executable, "-m", "host.rmmt", "scan", str(args.layout), "--robot-id", "0",
             "--name", f"{lay.name}-auto", "--json", str(out / "scan_result.json"),
-            "--ready-timeout", str(60.0 * args.time_scale)]
+            "--ready-timeout", str(60.0 * args.time_scale),
+            # a 415-tile scan on a shared machine meets a few late-state errors; each is resumed
+            "--retry-errors", "20"]
     proc = subprocess.Popen(argv, env=stack.env, cwd=REPO, stdout=subprocess.PIPE,
                             stderr=open(out / "scan.log", "w"), text=True)
     for line in proc.stdout:
