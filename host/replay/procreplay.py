@@ -6,18 +6,22 @@ The core runs on an in-process bus (``memq://``) with an injected
 first runs the core's periodic work that falls due before the record's time (advancing
 the clock to each deadline), then sets the clock to the record's time, publishes the
 record's bytes unchanged, handles everything pending and calls the core's ``after_input``
-hook. Every message the core publishes on an output channel is captured with the clock's
-time. Same input, same code: same outputs, bit for bit.
+hook. A core with timers of its own (an event loop) says when the next is due
+(``next_due_us``) and the driver runs it there (``run_due``), in time order with the
+ticks and the records. Every message the core publishes on an output channel is captured
+with the clock's time. Same input, same code: same outputs, bit for bit.
 
 Comparison (:func:`compare`) decodes reference and replay messages with the registry
 types, flattens them to columns (:mod:`host.replay.schema`) and compares column by column
 per channel, in order: named ignored fields are skipped, numbers within a tolerance
-(absolute + relative) are equal, and every difference is listed readably
+(absolute + relative; a tolerance's column may be a glob, ``temperature_c_*``) are
+equal, and every difference is listed readably
 (``R1_MOTION_CMD #17 at +3.400 s: accel_mps2 0.0123 != reference 0.0124``). The
 reference is an LCM log; :func:`write_log` re-records it (the tests' ``--update-refs``).
 """
 from __future__ import annotations
 
+import fnmatch
 import math
 import re
 from dataclasses import dataclass, field
@@ -42,11 +46,16 @@ class Spec:
     """One daemon core under replay.
 
     ``build(bus, clock)`` returns the core; it may have ``tick()`` (run every
-    ``period_s`` of log time) and ``after_input()`` (after every input record).
+    ``period_s`` of log time), ``after_input()`` (after every input record),
+    ``next_due_us()`` and ``run_due()`` (its own timers: the log time of the next one,
+    None for none, and running what is due; the driver sets the clock there first) and
+    ``close()`` (after the replay).
     ``ignore`` names flattened columns never compared (``"*"`` for every channel or a
     registry key such as ``"MOTION_CMD"``); ``unordered`` names list columns whose order
     carries no meaning (compared sorted); ``tolerance`` gives per-column absolute
-    tolerances (``"*"`` default for all float columns) and ``rel_tol`` a relative one."""
+    tolerances (``"*"`` default for all float columns; keys may be globs) and ``rel_tol``
+    a relative one. ``input_log``: the log the spec is replayed on, when it is not the
+    default one of :mod:`host.replay.specs`."""
     name: str
     inputs: str                           # regex of the log channels fed in
     outputs: str                          # regex of the channels compared
@@ -57,6 +66,7 @@ class Spec:
     tolerance: dict = field(default_factory=lambda: {"*": 1e-9})
     rel_tol: float = 1e-9
     compare_time: bool = True             # compare publish times too (column "publish_utime_us")
+    input_log: Path | None = None
 
 
 class ReplayClock(FakeClock):
@@ -114,35 +124,51 @@ def run(spec: Spec, log_path, start_us: int | None = None, end_us: int | None = 
     core = spec.build(bus, clock)
     tick = getattr(core, "tick", None) if spec.period_s else None
     after = getattr(core, "after_input", None)
+    due = getattr(core, "next_due_us", None)
     period_us = round(spec.period_s * 1e6) if tick else 0
     next_tick = t0 + period_us if tick else math.inf
 
     def run_ticks(until_us: int):
+        """The ticks and the core's own timers due up to ``until_us``, in time order."""
         nonlocal next_tick
-        while next_tick <= until_us:
-            clock.set_us(next_tick)
-            tick()
-            bus.drain(0.0)
-            next_tick += period_us
+        while True:
+            nd = due() if due else None
+            nd = math.inf if nd is None else nd
+            n = min(next_tick, nd)
+            if n > until_us:
+                return
+            clock.set_us(n)
+            if n == next_tick:
+                tick()
+                bus.drain(0.0)
+                next_tick += period_us
+            if n == nd:
+                core.run_due()
+                bus.drain(0.0)
 
     last = t0
-    for ev in logread.raw_events(log_path, start_offset=logread.offset_at(log_path, t0)
-                                 if start_us is not None else 0):
-        if ev.timestamp < t0 or not rx_in.fullmatch(ev.channel):
-            continue
-        if end_us is not None and ev.timestamp >= end_us:
-            break
-        run_ticks(ev.timestamp)
-        clock.set_us(ev.timestamp)
-        last = ev.timestamp
-        cap.inject(ev.channel, ev.data)
-        lc.publish(ev.channel, ev.data)
-        bus.drain(0.0)
-        if after:
-            after()
+    try:
+        for ev in logread.raw_events(log_path, start_offset=logread.offset_at(log_path, t0)
+                                     if start_us is not None else 0):
+            if ev.timestamp < t0 or not rx_in.fullmatch(ev.channel):
+                continue
+            if end_us is not None and ev.timestamp >= end_us:
+                break
+            run_ticks(ev.timestamp)
+            clock.set_us(ev.timestamp)
+            last = ev.timestamp
+            cap.inject(ev.channel, ev.data)
+            lc.publish(ev.channel, ev.data)
             bus.drain(0.0)
-    run_ticks(last)
-    return cap.out
+            if after:
+                after()
+                bus.drain(0.0)
+        run_ticks(last)
+        return list(cap.out)
+    finally:
+        close = getattr(core, "close", None)
+        if close:
+            close()
 
 
 # ---------------------------------------------------------------------- logs
@@ -227,6 +253,16 @@ def _named(table: dict, channel: str) -> set:
     return out
 
 
+def _tolerance(table: dict, col: str) -> float:
+    """The column's tolerance: its own, else the first glob matching it, else ``"*"``."""
+    if col in table:
+        return table[col]
+    for pat, tol in table.items():
+        if pat != "*" and fnmatch.fnmatchcase(col, pat):
+            return tol
+    return table.get("*", 0.0)
+
+
 def _rows(channel: str, msgs: list[Output]):
     hit = channels.lookup(channel)
     if hit is None:
@@ -276,7 +312,7 @@ def compare(spec: Spec, replay: list[Output], reference: list[Output]) -> Report
                     continue
                 if col in unordered:
                     x, y = tuple(sorted(x)), tuple(sorted(y))
-                tol = spec.tolerance.get(col, spec.tolerance.get("*", 0.0))
+                tol = _tolerance(spec.tolerance, col)
                 if not _equal(x, y, tol, spec.rel_tol):
                     rep.differences.append(Difference(ch, k, t_s, col, x, y))
     return rep
@@ -284,8 +320,8 @@ def compare(spec: Spec, replay: list[Output], reference: list[Output]) -> Report
 
 def check(spec: Spec, input_log, reference_log, update: bool = False) -> Report:
     """Replay and compare; with ``update`` write the reference instead (returns a clean
-    report of the new reference)."""
-    outputs = run(spec, input_log)
+    report of the new reference). ``input_log`` None: the spec's own."""
+    outputs = run(spec, input_log or spec.input_log)
     if update:
         write_log(reference_log, outputs)
     ref = read_log(reference_log)

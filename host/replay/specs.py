@@ -13,6 +13,10 @@ narrowest interface that still runs its real code:
   output is ``R*_STATE`` with only the odometry fields set (pose and accumulators), for
   the states whose ``pose_source`` is the encoder odometry. This
   leaves out arcosd's link and configuration code, which replays cannot drive.
+- ``rmmt_daq``: the RMMT acquisition controller, :class:`onboard.rmmt_daq.daemon.RmmtDaemon`
+  whole, with the simulated interface box and data board of :mod:`sim.rmmt` driven from
+  the log's ground truth, on its own input log (a scan on the in-process rig); see
+  :mod:`host.replay.rmmt_spec`.
 
 To add a daemon: a function returning a :class:`Spec`, listed in :data:`SPECS`.
 """
@@ -21,6 +25,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mrobot_common import channels
+from host.replay import rmmt_spec
 from host.replay.procreplay import Spec
 
 REPO = Path(__file__).resolve().parents[2]
@@ -31,6 +36,11 @@ INPUT_LOG = DATA / "demo3.lcmlog"
 
 def reference_log(name: str) -> Path:
     return DATA / f"{name}_ref.lcmlog"
+
+
+def input_log(spec: Spec) -> Path:
+    """The log a spec is replayed on: its own, else the 3-robot demo run."""
+    return spec.input_log or INPUT_LOG
 
 
 # ---------------------------------------------------------------------- planner
@@ -148,4 +158,5 @@ def odometry() -> Spec:
                 rel_tol=1e-12)
 
 
-SPECS = {"planner": planner, "localizer": localizer, "odometry": odometry}
+SPECS = {"planner": planner, "localizer": localizer, "odometry": odometry,
+         "rmmt_daq": rmmt_spec.rmmt_daq}

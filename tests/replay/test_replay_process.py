@@ -1,6 +1,7 @@
 """Process replay: the recorded demo run through the planner, the localiser and arcosd's
-odometry in lockstep, compared with reference logs; a changed gain or odometry constant
-must be caught, with a readable diff."""
+odometry in lockstep (and a recorded RMMT scan through the acquisition controller,
+tests/replay/test_replay_rmmt.py), compared with reference logs; a changed gain or
+odometry constant must be caught, with a readable diff."""
 import dataclasses
 
 import lcmtypes
@@ -12,7 +13,7 @@ from host.replay import logread, procreplay, specs
 @pytest.mark.parametrize("name", sorted(specs.SPECS))
 def test_replay_matches_reference(name, update_refs):
     spec = specs.SPECS[name]()
-    rep = procreplay.check(spec, specs.INPUT_LOG, specs.reference_log(name), update=update_refs)
+    rep = procreplay.check(spec, specs.input_log(spec), specs.reference_log(name), update=update_refs)
     assert rep.ok, rep.summary()
     n_out = sum(n for n, _ in rep.channels.values())
     assert n_out > 100, rep.channels          # the replay produced real traffic
