@@ -43,13 +43,16 @@ class RigLogger:
 
 
 def record_scan(workdir, log_path, commands, channels: str = ".*", scan_name: str = "replay",
-                tail_s: float = 1.0, **rig_kw) -> dict:
+                tail_s: float = 1.0, setup=None, **rig_kw) -> dict:
     """A scan on a fresh rig: START ``scan_name``, each of ``commands`` (``[(code,
     fields)]``) until the daemon reports it done, STOP, ``tail_s`` more seconds.
+    ``setup(rig)`` runs first (faults of the simulated box...).
     Returns ``{"log", "dataset", "events", "samples", "sim_s"}``."""
     rig = Rig(workdir, **rig_kw)
     rec = RigLogger(rig, log_path, channels)
     try:
+        if setup is not None:
+            setup(rig)
         rig.wait_ready()
         rig.do(C.CMD_START, argument=scan_name, timeout=5)
         for code, fields in commands:

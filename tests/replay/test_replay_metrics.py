@@ -152,3 +152,72 @@ def test_batched_average_distance_equals_the_per_sample_one(kind, comm):
     b = pm.average_neighbour_distance(x, y, kind, comm)
     assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isnan(a[10])
     assert np.nanmax(np.abs(a - b)) < 1e-12
+
+
+def _dataset_scan(path, turn_deg=45.0):
+    """The scan metrics from the daemon's dataset itself (SQLite), by the same
+    definitions, computed here from the samples table."""
+    import sqlite3
+    db = sqlite3.connect(path)
+    rows = db.execute("SELECT tile_x, tile_y, heading_deg, utime, cart_x_m, cart_y_m, n_valid, "
+                      "settle_s FROM samples ORDER BY id").fetchall()
+    seen, repeats, revisits, turns, path_m = set(), 0, 0, 0, 0.0
+    for k, (x, y, h, _, cx, cy, _, _) in enumerate(rows):
+        if k:
+            px, py, ph, _, pcx, pcy, _, _ = rows[k - 1]
+            turns += int(min(abs(h - ph), 360 - abs(h - ph)) > turn_deg)
+            path_m += math.hypot(cx - pcx, cy - pcy)
+            if (x, y) == (px, py):
+                repeats += 1
+            elif (x, y) in seen:
+                revisits += 1
+        seen.add((x, y))
+    (started, ended), = db.execute("SELECT started_utime, ended_utime FROM scans").fetchall()
+    return {"samples": len(rows), "tiles": len(seen), "repeats": repeats, "revisits": revisits,
+            "turns": turns, "path_m": path_m, "scan_time_s": (rows[-1][3] - rows[0][3]) / 1e6,
+            "samples_flagged": sum(1 for r in rows if r[6] < 72),
+            "settle_min_s": min(r[7] for r in rows), "scan_open_s": (ended - started) / 1e6}
+
+
+def test_scan_metrics_of_a_recorded_rig_scan_equal_its_dataset(tmp_path, py_env):
+    """A real scan (the acquisition daemon with arcosd, the firmware simulator and the
+    simulated box and board, sim/rmmt/rig.py), logged as lcm-logger would: `metrics` on
+    the log gives what the daemon's dataset holds."""
+    from mrobot_common import layout as L
+    from sim.rmmt.riglog import record_scan
+    from sim.rmmt.script import serpentine
+    C = lcmtypes.rmmt_cmd_t
+    from host.replay.rmmt_spec import REPO
+    lay = L.load(REPO / "layouts" / "lab.layout")
+    cmds, tiles = serpentine(lay, lay.start, 2, 2, first_turn="left")
+    # a left turn and a step onto the start tile again (a revisit), then a re-scan (a repeat)
+    cmds += [(C.CMD_TURN_LEFT, {}), (C.CMD_FORWARD, {}), (C.CMD_ACQUIRE, {})]
+
+    def faults(rig):
+        rig.world.box.open_prob = 0.01          # intermittent open thermocouples
+
+    res = record_scan(tmp_path / "rig", tmp_path / "scan.lcmlog", cmds, setup=faults)
+    out = subprocess.run([sys.executable, "-m", "host.replay", "metrics", res["log"], "--json"],
+                         capture_output=True, text=True, env=py_env)
+    assert out.returncode == 0, out.stderr
+    (s,) = json.loads(out.stdout)["scan"]
+    want = _dataset_scan(res["dataset"])
+    assert (want["samples"], want["tiles"], want["revisits"], want["repeats"], want["turns"]) == \
+        (6, 4, 1, 1, 3)                         # what the commands make, in the dataset
+    for k in ("samples", "tiles", "repeats", "revisits", "turns", "samples_flagged"):
+        assert s[k] == want[k], k
+    assert 0 < s["samples_flagged"] < s["samples"]      # the intermittent sensors, seeded
+    assert s["daq_samples_recorded"] == want["samples"] and s["tiles_total"] == len(lay.free_tiles())
+    assert s["path_m"] == pytest.approx(want["path_m"], abs=1e-9)
+    assert s["scan_time_s"] == pytest.approx(want["scan_time_s"], abs=1e-6)
+    assert s["settle_min_s"] == pytest.approx(want["settle_min_s"], abs=1e-9)
+    assert s["scan_closed"] and abs(s["scan_open_s"] - want["scan_open_s"]) < 0.01
+    assert s["obstacles"] == 0 and s["pulse_mismatches"] == 0 and s["cmds_rejected"] == 0
+
+
+def test_scan_metrics_of_the_rmmt_replay_input():
+    """The checked-in rig scan (the process-replay input): the daemon's own statuses."""
+    from host.replay.rmmt_spec import INPUT_LOG
+    (s,) = scan.compute(INPUT_LOG)
+    assert (s["samples"], s["tiles"], s["repeats"], s["revisits"], s["turns"]) == (8, 6, 1, 1, 3)
+    assert s["daq_time_s"] is None and s["scan_closed"] and s["scan_open_s"] > s["scan_time_s"]

@@ -138,3 +138,60 @@ def test_reference_logs_are_plain_lcm_logs(tmp_path):
     evs = list(lcm.EventLog(str(path)))
     assert [(e.channel, e.data, e.timestamp) for e in evs] == \
         [(o.channel, o.data, o.utime) for o in out]
+
+
+class _TimerCore:
+    """A core with timers of its own (as an event loop has): publishes at each deadline
+    (x 1.0) and after each input (x 2.0)."""
+
+    def __init__(self, bus, clock):
+        self.bus, self.clock = bus, clock
+        self.due = [clock.utime() + d for d in (150, 1_000, 1_001, 25_000)]
+        self.closed = False
+
+    def _pub(self, x):
+        self.bus.lc.publish("R3_FUSED_POSE", _msg(self.clock.utime(), x))
+
+    def next_due_us(self):
+        return self.due[0] if self.due else None
+
+    def run_due(self):
+        while self.due and self.due[0] <= self.clock.utime():
+            self.due.pop(0)
+            self._pub(1.0)
+
+    def after_input(self):
+        self._pub(2.0)
+
+    def close(self):
+        self.closed = True
+
+
+def test_a_cores_own_timers_run_at_their_deadlines_in_time_order(tmp_path):
+    import lcm
+    t0 = 1_700_000_000_000_000
+    path = tmp_path / "in.lcmlog"
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    for dt in (0, 1_000, 30_000):
+        log.write_event(t0 + dt, "IN", b"x")
+    log.close()
+    cores = []
+
+    def build(bus, clock):
+        cores.append(_TimerCore(bus, clock))
+        return cores[0]
+    spec = procreplay.Spec("t", inputs="IN", outputs="R3_FUSED_POSE", build=build)
+    out = procreplay.run(spec, path)
+    got = [(o.utime - t0, lcmtypes.fused_pose_t.decode(o.data).x_m) for o in out]
+    # a timer due at an input's time runs before the input, as the daemon's loop would
+    assert got == [(0, 2.0), (150, 1.0), (1_000, 1.0), (1_000, 2.0), (1_001, 1.0),
+                   (25_000, 1.0), (30_000, 2.0)]
+    assert cores[0].closed
+
+
+def test_tolerances_may_name_columns_by_glob():
+    ref = [procreplay.Output(10, "R3_FUSED_POSE", _msg(10, 2.0))]
+    far = [procreplay.Output(10, "R3_FUSED_POSE", _msg(10, 2.5))]
+    assert procreplay.compare(_spec(tolerance={"x_*": 0.6, "*": 0.0}), far, ref).ok
+    assert not procreplay.compare(_spec(tolerance={"y_*": 0.6, "*": 0.0}), far, ref).ok
+    assert procreplay.compare(_spec(tolerance={"x_m": 0.6, "x_*": 0.0, "*": 0.0}), far, ref).ok
