@@ -221,16 +221,24 @@ class Report:
         lines = [f"process replay '{self.spec}': {verdict}"]
         for ch, (n, m) in sorted(self.count_mismatch.items()):
             lines.append(f"  {ch}: {n} messages in the replay, {m} in the reference")
-        per: dict[tuple, int] = {}
+        # the elements of a flattened array (temperature_c_0 ... _71) count as one field
+        per: dict[tuple, tuple[set, set]] = {}
         for d in self.differences:
-            per[(d.channel, d.column)] = per.get((d.channel, d.column), 0) + 1
-        for (ch, col), n in sorted(per.items()):
-            lines.append(f"  {ch}.{col}: {n} message(s) differ")
+            msgs, cols = per.setdefault((d.channel, _ARRAY_ELEMENT.sub("_*", d.column)),
+                                        (set(), set()))
+            msgs.add(d.index)
+            cols.add(d.column)
+        for (ch, col), (msgs, cols) in sorted(per.items()):
+            many = f" ({len(cols)} elements)" if len(cols) > 1 else ""
+            lines.append(f"  {ch}.{col}{many}: {len(msgs)} message(s) differ")
         for d in self.differences[:max_lines]:
             lines.append("    " + str(d))
         if len(self.differences) > max_lines:
             lines.append(f"    ... {len(self.differences) - max_lines} more")
         return "\n".join(lines)
+
+
+_ARRAY_ELEMENT = re.compile(r"_[0-9]+$")
 
 
 def _fmt(v):

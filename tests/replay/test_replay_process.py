@@ -195,3 +195,19 @@ def test_tolerances_may_name_columns_by_glob():
     assert procreplay.compare(_spec(tolerance={"x_*": 0.6, "*": 0.0}), far, ref).ok
     assert not procreplay.compare(_spec(tolerance={"y_*": 0.6, "*": 0.0}), far, ref).ok
     assert procreplay.compare(_spec(tolerance={"x_m": 0.6, "x_*": 0.0, "*": 0.0}), far, ref).ok
+
+
+def test_summary_counts_an_arrays_elements_as_one_field():
+    def sample(temps):
+        m = lcmtypes.tile_sample_t()
+        m.robot_id, m.tile_id = 0, "C3"
+        m.temperature_c = list(temps)
+        return procreplay.Output(5, "R0_TILE_SAMPLE", m.encode())
+    base = [20.0] * 72
+    changed = list(base)
+    changed[3], changed[40] = 21.0, 19.0
+    spec = procreplay.Spec("t", inputs="X", outputs="R0_TILE_SAMPLE", build=None)
+    rep = procreplay.compare(spec, [sample(changed)], [sample(base)])
+    text = rep.summary()
+    assert "R0_TILE_SAMPLE.temperature_c_* (2 elements): 1 message(s) differ" in text
+    assert "R0_TILE_SAMPLE #0 at +0.000 s: temperature_c_40 19.0 != reference 20.0" in text
