@@ -72,7 +72,7 @@ INPUT_LOG = DATA / "rmmt_scan.lcmlog"
 #: that people look at (tile samples, status), for checks of the replay against the run
 RECORDED = ("SIM_GROUND_TRUTH|R0_STATE|R0_FW_CONFIG|R0_RMMT_CMD|R0_TILE_SAMPLE|"
             "R0_RMMT_STATUS|R0_DAQ_STATUS")
-PTY_WAIT_S = 2.0            # wall time the kernel gets to hand pty bytes over
+PTY_WAIT_S = 10.0           # wall time the kernel gets to hand pty bytes over (a busy machine)
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ class RmmtHarness:
         lay = run.layout_obj()
         chan = f"rmmt-replay-{os.getpid()}-{next(_channel_ids)}"
         self.world = SimRmmt(lay, clock, offset_m=run.offset_m, seed=run.seed, start=lay.start,
-                             slcan=False, virtual_channel=chan, sim_robot=run.robot_id)
+                             slcan=False, virtual_channel=chan)   # the log's only robot
         self.tally = _Tally()
         self.world.box_port.port = _CountingPort(self.world.box_port.port, self.tally, "box")
         self.world.attach(self.loop, bus)

@@ -64,7 +64,8 @@ def record_references(names) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python tests/replay/rerecord.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--inputs", action="store_true", help="re-run the demo for the input log")
+    ap.add_argument("--inputs", action="store_true",
+                    help="re-record the input logs (the demo; the RMMT scan on the rig)")
     ap.add_argument("--references", action="store_true", help="re-write the reference logs")
     ap.add_argument("--duration", type=float, default=12.0, help="demo seconds (default 12)")
     ap.add_argument("--only", action="append", choices=sorted(specs.SPECS), metavar="SPEC",
