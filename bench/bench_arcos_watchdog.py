@@ -26,6 +26,7 @@ import lcm
 import lcmtypes
 from mrobot_common.daemon import FakeClock, Loop
 from mrobot_common.lcmbus import Bus
+from mrobot_common.subproc import die_with_parent
 from onboard.arcosd import ArcosDaemon, Settings
 
 MC = lcmtypes.motion_cmd_t
@@ -80,7 +81,7 @@ def wall_once(url_gt: str) -> tuple[float, float]:
     proc = subprocess.Popen([sys.executable, "-m", "sim.arcos", "--robots", "1", "--tcp-port", "0",
                              "--no-pty", "--ideal", "--startup-delay", "0", "--gt-rate", "50",
                              "--lcm-url", url_gt], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True, env=env)
+                            stderr=subprocess.DEVNULL, text=True, env=env, preexec_fn=die_with_parent)
     try:
         eps = []
         for line in proc.stdout:

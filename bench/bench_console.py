@@ -21,6 +21,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+from mrobot_common.subproc import die_with_parent
+
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests" / "console"))
 
@@ -61,15 +63,18 @@ while True:
 
 
 def measure(n: int, seconds: float, env: dict) -> dict:
-    from console_browser import chromium
     import socket
+
+    from console_browser import chromium
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     procs = [subprocess.Popen([sys.executable, "-m", "host.console", "--port", str(port)],
-                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              preexec_fn=die_with_parent)]
     if n:
-        procs.append(subprocess.Popen([sys.executable, "-c", PUBLISHER, str(n)], env=env))
+        procs.append(subprocess.Popen([sys.executable, "-c", PUBLISHER, str(n)], env=env,
+                                      preexec_fn=die_with_parent))
     try:
         t = time.monotonic() + 20
         while True:

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 
+from mrobot_common.subproc import die_with_parent
 from onboard.drivers.arcos_packet import PacketReader, command
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -40,7 +41,8 @@ def _start_sim(n: int):
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim.arcos", "--robots", str(n), "--tcp-port", "0",
          "--startup-delay", "0"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        preexec_fn=die_with_parent)
     eps = []
     while True:
         line = proc.stdout.readline()

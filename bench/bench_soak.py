@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 import lcmtypes  # noqa: E402
 from mrobot_common import auth, cliargs  # noqa: E402
+from mrobot_common.subproc import die_with_parent
 from sim import isolate  # noqa: E402
 
 SAMPLE_S = 10.0
@@ -171,7 +172,7 @@ def run_team(team: Path, seconds: float, env: dict, progress: str, sample: bool)
     mon.thread.start()
     proc = subprocess.Popen([sys.executable, "-m", "mrobot_launch", str(team), "--duration", str(seconds)],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=die_with_parent)
     t0 = time.monotonic()
     try:
         next_sample = t0 + SAMPLE_S

@@ -2,7 +2,6 @@
 SIGKILL after a grace period), and publish each process's status on LCM."""
 from __future__ import annotations
 
-import ctypes
 import logging
 import os
 import signal
@@ -12,20 +11,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mrobot_common.daemon import EXIT_USAGE, Clock
+from mrobot_common.subproc import die_with_parent
 
 log = logging.getLogger("launch")
-
-_PR_SET_PDEATHSIG = 1
-
-
-def _child_setup():
-    # Die with the launcher even if it is SIGKILLed: the kernel sends SIGTERM.
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
-
 
 @dataclass
 class ProcSpec:
@@ -99,7 +87,7 @@ class Supervisor:
         try:
             p.popen = subprocess.Popen(p.spec.argv, env=env, stdin=subprocess.DEVNULL,
                                        stdout=out, stderr=subprocess.STDOUT,
-                                       start_new_session=True, preexec_fn=_child_setup)
+                                       start_new_session=True, preexec_fn=die_with_parent)
         except OSError as e:
             p.popen = None
             p.last_exit = 127

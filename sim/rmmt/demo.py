@@ -33,6 +33,7 @@ from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, EXIT_USAGE
 from mrobot_common.lcmbus import Bus, open_lcm
 from mrobot_common.simtime import ScaledClock
+from mrobot_common.subproc import die_with_parent
 from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.obstacles import parse_tile
@@ -161,7 +162,7 @@ def autonomous(args, stack, lay, out) -> dict:
             "--ready-timeout", str(60.0 * args.time_scale),
             # a 415-tile scan on a shared machine meets a few late-state errors; each is resumed
             "--retry-errors", "20"]
-    proc = subprocess.Popen(argv, env=stack.env, cwd=REPO, stdout=subprocess.PIPE,
+    proc = subprocess.Popen(argv, env=stack.env, cwd=REPO, stdout=subprocess.PIPE, preexec_fn=die_with_parent,
                             stderr=open(out / "scan.log", "w"), text=True)
     for line in proc.stdout:
         if line.startswith("scan: "):

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from mrobot_common.simtime import scaled_env
+from mrobot_common.subproc import die_with_parent
 from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
 
 REPO = Path(__file__).resolve().parents[2]
@@ -30,7 +31,8 @@ class Child:
         self.log_path = out / f"{name}.log"
         self.log = open(self.log_path, "a")
         self.proc = subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE if ready else self.log,
-                                     stderr=self.log, text=True, start_new_session=True)
+                                     stderr=self.log, text=True, start_new_session=True,
+                                     preexec_fn=die_with_parent)
         self.info: list[dict] = []
         if ready:
             self._wait_ready(timeout_s)
