@@ -8,11 +8,13 @@ subprocess (:func:`run_module`) when the module must not be imported twice.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import math
 import subprocess
 import sys
 
+import pytest
 from hypothesis import strategies as st
 
 #: Text a user might type where a number is expected.
@@ -54,6 +56,33 @@ def check_usage_error(main, argv, *, names=()) -> str:
     for n in names:
         assert n in text, f"argv {argv!r}: stderr does not name {n!r}: {text[-800:]}"
     return text
+
+
+def with_option(base, opt, value):
+    """``base`` with ``opt`` (and its value) taken out, then ``opt=value`` appended."""
+    argv = list(base)
+    if opt in argv:
+        i = argv.index(opt)
+        del argv[i:i + 2]
+    return argv + [f"{opt}={value}"]
+
+
+def refuse_to_serve(module: str, cls: str, method: str = "run"):
+    """A module-scoped autouse fixture patching ``module.cls.method`` to exit 99.
+
+    An accepted bad value would start serving for ever: this makes it fail fast instead.
+    Use as ``never_serve = refuse_to_serve("onboard.arcosd", "ArcosDaemon")``.
+    """
+    @pytest.fixture(autouse=True, scope="module")
+    def never_serve():
+        target = getattr(importlib.import_module(module), cls)
+
+        def refuse(*a, **k):
+            raise SystemExit(99)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(target, method, refuse)
+            yield
+    return never_serve
 
 
 def run_module(module: str, argv, *, env=None, timeout=30, cwd=None):

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers
+from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers, refuse_to_serve
 from onboard.arcosd import main
 
 BASE = ["--robot-id", "1", "--port", "/dev/null-arcos"]
@@ -13,19 +13,8 @@ FLOAT_OPTS = ["--cmd-watchdog", "--cmd-freshness", "--sip-timeout", "--sync-time
               "--reconnect-delay"]
 INT_OPTS = ["--robot-id", "--baud", "--max-connect-failures"]
 
+never_serve = refuse_to_serve("onboard.arcosd", "ArcosDaemon")
 
-
-@pytest.fixture(autouse=True, scope="module")
-def never_serve():
-    """An accepted bad value would start serving for ever: fail fast instead (exit 99)."""
-    import importlib
-    mod = importlib.import_module("onboard.arcosd")
-
-    def refuse(*a, **k):
-        raise SystemExit(99)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(mod.ArcosDaemon, "run", refuse)
-        yield
 
 @settings(max_examples=60, deadline=None)
 @given(st.sampled_from(FLOAT_OPTS + INT_OPTS), BAD_NUMBERS)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers
+from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers, with_option
 from onboard.rmmt_daq.__main__ import main as daq_main
 from sim.rmmt.cli import main as sim_main
 from sim.rmmt.demo import main as demo_main
@@ -29,36 +29,28 @@ SEND_NUMBERS = ["--timeout", "--resend", "--retry-errors", "--robot-id"]
 DEMO_NUMBERS = ["--tiles", "--lane-length", "--time-scale", "--garble", "--seed"]
 
 
-def _with(base, opt, value):
-    argv = list(base)
-    if opt in argv:
-        i = argv.index(opt)
-        del argv[i:i + 2]
-    return argv + [f"{opt}={value}"]
-
-
 @settings(max_examples=40, deadline=None)
 @given(st.sampled_from(DAQ_NUMBERS), BAD_NUMBERS)
 def test_daemon_rejects_bad_numbers(opt, text):
-    check_usage_error(daq_main, _with(DAQ, opt, text), names=[opt])
+    check_usage_error(daq_main, with_option(DAQ, opt, text), names=[opt])
 
 
 @settings(max_examples=30, deadline=None)
 @given(st.sampled_from(DAQ_NONNEG), negative_numbers())
 def test_daemon_rejects_negative_numbers(opt, text):
-    check_usage_error(daq_main, _with(DAQ, opt, text), names=[opt])
+    check_usage_error(daq_main, with_option(DAQ, opt, text), names=[opt])
 
 
 @settings(max_examples=30, deadline=None)
 @given(st.sampled_from(SIM_NUMBERS), BAD_NUMBERS)
 def test_simulator_rejects_bad_numbers(opt, text):
-    check_usage_error(sim_main, _with(SIM, opt, text), names=[opt])
+    check_usage_error(sim_main, with_option(SIM, opt, text), names=[opt])
 
 
 @settings(max_examples=20, deadline=None)
 @given(st.sampled_from(SEND_NUMBERS), st.one_of(BAD_NUMBERS, negative_numbers()))
 def test_sender_rejects_bad_numbers(opt, text):
-    check_usage_error(daq_main, SEND[:1] + _with(SEND[1:], opt, text), names=[opt])
+    check_usage_error(daq_main, SEND[:1] + with_option(SEND[1:], opt, text), names=[opt])
 
 
 @settings(max_examples=20, deadline=None)
@@ -71,7 +63,7 @@ def test_demo_rejects_bad_numbers(opt, text):
     (DAQ + ["--time-scale", "5"], "--time-anchor"),
     (DAQ + ["--start-tile", "1,2"], "--start-tile"),
     (DAQ + ["--start-tile", "1,1,45"], "heading 0, 90, 180 or 270"),
-    (_with(DAQ, "--dio", "nocolon"), "--dio"),
+    (with_option(DAQ, "--dio", "nocolon"), "--dio"),
     (DAQ + ["--layout", str(REPO / "layouts" / "lab.layout"), "--start-tile", "3,4,0"], "not free floor"),
     (DAQ + ["--layout", "/nonexistent.layout"], "cannot read layout"),
     (SEND + ["bogus"], "unknown command 'bogus'"),
@@ -94,7 +86,7 @@ def test_a_bad_layout_file_names_line_and_column(tmp_path):
 def test_an_unwritable_dataset_is_an_io_error(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    rc = daq_main(_with(DAQ, "--dataset", str(blocker / "sub" / "d.sqlite")))
+    rc = daq_main(with_option(DAQ, "--dataset", str(blocker / "sub" / "d.sqlite")))
     assert rc == 1
     assert "Traceback" not in capsys.readouterr().err
 

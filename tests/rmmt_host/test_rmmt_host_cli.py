@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers, run_module
+from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers, run_module, with_option
 from host.rmmt.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
@@ -26,26 +26,18 @@ CASES = [(sub, opt) for sub, (_, opts) in NUMBERS.items() for opt in opts]
 NONNEG = [c for c in CASES if c[1] not in ("--vmin", "--vmax")]
 
 
-def _with(base, opt, value):
-    argv = list(base)
-    if opt in argv:
-        i = argv.index(opt)
-        del argv[i:i + 2]
-    return argv + [f"{opt}={value}"]
-
-
 @settings(max_examples=40, deadline=None)
 @given(st.sampled_from(CASES), BAD_NUMBERS)
 def test_every_numeric_option_rejects_text_and_non_finite(case, text):
     sub, opt = case
-    check_usage_error(main, _with(NUMBERS[sub][0], opt, text), names=[opt])
+    check_usage_error(main, with_option(NUMBERS[sub][0], opt, text), names=[opt])
 
 
 @settings(max_examples=30, deadline=None)
 @given(st.sampled_from(NONNEG), negative_numbers())
 def test_counts_and_durations_reject_negatives(case, text):
     sub, opt = case
-    check_usage_error(main, _with(NUMBERS[sub][0], opt, text), names=[opt])
+    check_usage_error(main, with_option(NUMBERS[sub][0], opt, text), names=[opt])
 
 
 @pytest.mark.parametrize("argv,needle", [

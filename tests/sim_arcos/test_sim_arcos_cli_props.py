@@ -6,25 +6,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cli_props import BAD_NUMBERS, check_usage_error, negative_numbers, out_of_port_range
+from cli_props import (BAD_NUMBERS, check_usage_error, negative_numbers, out_of_port_range,
+                       refuse_to_serve)
 from sim.arcos.cli import main
 
 FLOAT_OPTS = ["--sip-cycle", "--physics-hz", "--gt-rate", "--watchdog", "--latency", "--jitter",
               "--slip-noise", "--byte-loss", "--corrupt", "--drop-link-at", "--restore-after"]
 
+never_serve = refuse_to_serve("sim.arcos.simulator", "Simulator")
 
-
-@pytest.fixture(autouse=True, scope="module")
-def never_serve():
-    """An accepted bad value would start serving for ever: fail fast instead (exit 99)."""
-    import importlib
-    mod = importlib.import_module("sim.arcos.simulator")
-
-    def refuse(*a, **k):
-        raise SystemExit(99)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(mod.Simulator, "run", refuse)
-        yield
 
 @settings(max_examples=60, deadline=None)
 @given(st.sampled_from(FLOAT_OPTS), BAD_NUMBERS)
