@@ -29,6 +29,7 @@ from mrobot_common import cliargs
 from . import cli_common, metrics
 from .params import (AVOIDANCE, LAWS, MODELS, NEIGHBOURHOODS, ROBOT_KINDS, START_SIDE, Params,
                      model, preset)
+from .jsonsafe import clean
 from .placement import hex_pack, place
 from .sim import run_batch
 
@@ -287,22 +288,6 @@ def write_csv(path, rows):
         w.writerow(keys + ["seed"])
         for r in rows:
             w.writerow([r[k] for k in keys] + [" ".join(map(str, r["seed"]))])
-
-
-def clean(o):
-    """JSON-safe copy: numpy scalars/arrays to Python, NaN/inf to None."""
-    if isinstance(o, dict):
-        return {str(k): clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return clean(o.tolist())
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (float, np.floating)):
-        v = float(o)
-        return v if math.isfinite(v) else None
-    return o
 
 
 def _json_default(o):

@@ -33,11 +33,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from mrobot_common import cliargs
 
 from . import study_report, study_spec
+from .jsonsafe import clean
 from .study_spec import SpecError, task_key, tasks
 
 RESULT_FIELDS = ("max_simultaneous_collisions", "contact_events", "closest_gap_m",
@@ -95,7 +94,7 @@ class Store:
     def save(self, key: str, result: dict) -> None:
         final = self.path(key)
         tmp = final.with_name(f".{key}.{os.getpid()}.tmp")
-        data = json.dumps(_clean(result), sort_keys=True, allow_nan=False).encode()
+        data = json.dumps(clean(result), sort_keys=True, allow_nan=False).encode()
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
             os.write(fd, data)
@@ -108,18 +107,6 @@ class Store:
             os.fsync(dfd)
         finally:
             os.close(dfd)
-
-
-def _clean(o):
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
-    return o
 
 
 class Progress:

@@ -20,7 +20,8 @@ import sys
 from mrobot_common import cliargs
 
 from . import cli_common, tables_energy
-from .experiment import _json_default, clean, run_experiment
+from .experiment import _json_default, run_experiment
+from .jsonsafe import clean
 from .params import START_SIDE, preset
 
 # --- the thesis's numbers ------------------------------------------------------
