@@ -61,6 +61,13 @@ def test_pages_and_static_files_are_served_from_the_package():
             for path in ("/", "/team", "/static/team.js", "/static/console.css"):
                 async with s.get(url + path) as r:
                     assert r.status == 200, path
+            for page in ("/team", "/scanner"):          # every script and sheet a page loads
+                async with s.get(url + page) as r:
+                    refs = re.findall(r'(?:src|href)="(/static/[^"]+)"', await r.text())
+                assert "/static/common.js" in refs and len(refs) >= 3, (page, refs)
+                for path in refs:
+                    async with s.get(url + path) as r:
+                        assert r.status == 200, (page, path)
             for path in ("/static/nope.js", "/static/..%2fcore.py", "/static/.hidden"):
                 async with s.get(url + path) as r:
                     assert r.status == 404, path

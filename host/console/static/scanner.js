@@ -5,62 +5,20 @@
 "use strict";
 
 const st = {
-  ws: null, client: null, hbTimer: null, snap: null, robot: null, layout: null,
+  snap: null, robot: null, layout: null,
   samples: {},          // robot -> [sample], in order
-  events: 0, dirty: true, lastVideo: null,
+  dirty: true, lastVideo: null,
 };
 const stats = window.scannerStats = {
   snapshots: 0, samples: 0, sent: [], lastReply: null, draws: 0, keys: 0, gamepad: null,
 };
-const $ = (id) => document.getElementById(id);
 const LEVELS = ["0.5", "1.5", "2.5", "3.5", "4.5", "5.5", "6.5", "7.5"];
-
-function send(obj) {
-  if (st.ws && st.ws.readyState === WebSocket.OPEN) { st.ws.send(JSON.stringify(obj)); return true; }
-  return false;
-}
 
 function command(cmd) {
   if (st.robot === null) { addEvent("no scanner robot", true); return; }
   const msg = { type: "rmmt", robot: st.robot, cmd };
   if (cmd === "start") msg.argument = $("scan-name").value.trim();
   if (send(msg)) stats.sent.push(cmd);
-}
-
-function connect() {
-  const ws = new WebSocket(`ws://${location.host}/ws`);
-  st.ws = ws;
-  ws.onopen = () => { $("conn-status").textContent = "connected"; $("conn-status").className = "pill up"; };
-  ws.onclose = () => {
-    $("conn-status").textContent = "disconnected"; $("conn-status").className = "pill down";
-    clearInterval(st.hbTimer); st.client = null;
-    st.samples = {};                      // the server sends them all again on reconnect
-    setTimeout(connect, 1000);
-  };
-  ws.onmessage = (ev) => {
-    const m = JSON.parse(ev.data);
-    if (m.type === "snapshot") { st.snap = m; stats.snapshots++; st.dirty = true; }
-    else if (m.type === "samples") {
-      const list = st.samples[m.robot] || (st.samples[m.robot] = []);
-      if (m.from === list.length) { list.push(...m.items); stats.samples += m.items.length; st.dirty = true; }
-    } else if (m.type === "welcome") {
-      st.client = m.client;
-      clearInterval(st.hbTimer);
-      st.hbTimer = setInterval(() => send({ type: "hb" }), m.heartbeat_s * 1000);
-    } else if (m.type === "reply") {
-      stats.lastReply = m;
-      if (!m.ok) addEvent("refused: " + m.text, true);
-    }
-  };
-}
-
-function addEvent(text, local) {
-  const li = document.createElement("li");
-  li.textContent = text;
-  if (local) li.className = "local";
-  const ol = $("events");
-  ol.insertBefore(li, ol.firstChild);
-  while (ol.children.length > 30) ol.removeChild(ol.lastChild);
 }
 
 // ---- layout -------------------------------------------------------------------------
@@ -173,11 +131,8 @@ function drawCart(g, G, c) {
     g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(0, 0); g.lineTo(0.45 * tp, 0); g.stroke();
     g.restore();
   }
-  if (c.truth) {                      // the robot's ground truth (simulation)
-    const x = G.X(c.truth[0] / G.tile_m), y = G.Y(c.truth[1] / G.tile_m);
-    g.strokeStyle = "#2e7d32"; g.lineWidth = 2; g.beginPath();
-    g.moveTo(x - 5, y - 5); g.lineTo(x + 5, y + 5); g.moveTo(x - 5, y + 5); g.lineTo(x + 5, y - 5); g.stroke();
-  }
+  if (c.truth)                        // the robot's ground truth (simulation)
+    markTruth(g, G.X(c.truth[0] / G.tile_m), G.Y(c.truth[1] / G.tile_m));
 }
 
 // ---- status, control ------------------------------------------------------------------
@@ -218,13 +173,7 @@ function renderStatus() {
     tr.cells[1].className = (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "";
   });
   const res = st.robot !== null ? `scanner:R${st.robot}` : null;
-  const holder = res ? snap.control[res] : null;
-  const mine = holder && holder.client === st.client;
-  const cs = $("control-status");
-  cs.textContent = mine ? `you control R${st.robot}` : holder ? `watching (${holder.name} has control)` : "watching";
-  cs.className = mine ? "pill mine" : "pill";
-  $("take-control").disabled = !!mine || st.robot === null;
-  $("release-control").disabled = !mine;
+  const mine = showControl(res ? snap.control[res] : null, `you control R${st.robot}`, st.robot !== null);
   for (const b of document.querySelectorAll("#pad button, .row button[data-cmd]")) b.disabled = !mine;
   const a = c && c.autoscan;
   $("auto-status").textContent = a ? `${a.name}: ${a.phase}, ${a.acquired}/${a.targets ?? "?"} tiles, ${a.obstacles.length} obstacle(s)${a.error ? " - " + a.error : ""}` : "-";
@@ -233,7 +182,7 @@ function renderStatus() {
   const img = $("video");
   if (cam && st.lastVideo !== st.robot) { img.src = `/video/${st.robot}.mjpeg`; st.lastVideo = st.robot; }
   $("video-text").textContent = cam ? `${cam.camera}: ${cam.frames} frames, ${cam.width}x${cam.height}, ${cam.age.toFixed(1)} s ago` : "no camera frames";
-  for (const e of snap.events) if (e.n > st.events) { st.events = e.n; addEvent(e.text, false); }
+  showEvents(snap);
 }
 
 // ---- keys and the gamepad ----------------------------------------------------------------
@@ -306,4 +255,14 @@ function frame() {
 requestAnimationFrame(frame);
 setInterval(renderStatus, 250);
 loadLayout();
-connect();
+connect({
+  stats,
+  onMessage(m) {
+    if (m.type === "snapshot") { st.snap = m; stats.snapshots++; st.dirty = true; }
+    else if (m.type === "samples") {
+      const list = st.samples[m.robot] || (st.samples[m.robot] = []);
+      if (m.from === list.length) { list.push(...m.items); stats.samples += m.items.length; st.dirty = true; }
+    }
+  },
+  onClose() { st.samples = {}; },         // the server sends them all again on reconnect
+});

@@ -3,8 +3,7 @@
 "use strict";
 
 const state = {
-  ws: null, client: null, heartbeatMs: 250, hbTimer: null,
-  snap: null, snapNew: false, events: 0,
+  snap: null, snapNew: false,
   view: null,          // sticky world bounds {x0, y0, x1, y1}
 };
 
@@ -14,44 +13,6 @@ const stats = window.consoleStats = {
   latencyMs: [],       // per drawn snapshot: draw time - snapshot build time
   lastReply: null,
 };
-
-const $ = (id) => document.getElementById(id);
-
-function send(obj) {
-  if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify(obj));
-}
-
-function connect() {
-  const ws = new WebSocket(`ws://${location.host}/ws`);
-  state.ws = ws;
-  ws.onopen = () => { $("conn-status").textContent = "connected"; $("conn-status").className = "pill up"; };
-  ws.onclose = () => {
-    $("conn-status").textContent = "disconnected"; $("conn-status").className = "pill down";
-    clearInterval(state.hbTimer); state.client = null;
-    setTimeout(connect, 1000);
-  };
-  ws.onmessage = (ev) => {
-    const m = JSON.parse(ev.data);
-    if (m.type === "snapshot") { state.snap = m; state.snapNew = true; stats.snapshots++; }
-    else if (m.type === "welcome") {
-      state.client = m.client; state.heartbeatMs = m.heartbeat_s * 1000;
-      clearInterval(state.hbTimer);
-      state.hbTimer = setInterval(() => send({ type: "hb" }), state.heartbeatMs);
-    } else if (m.type === "reply") {
-      stats.lastReply = m;
-      if (!m.ok) addEvent("refused: " + m.text, true);
-    }
-  };
-}
-
-function addEvent(text, local) {
-  const li = document.createElement("li");
-  li.textContent = text;
-  if (local) li.className = "local";
-  const ol = $("events");
-  ol.insertBefore(li, ol.firstChild);
-  while (ol.children.length > 30) ol.removeChild(ol.lastChild);
-}
 
 // ---- drawing ---------------------------------------------------------------
 
@@ -154,12 +115,8 @@ function drawRobot(g, r, X, Y, s) {
   drawTruth(g, r, X, Y);
 }
 
-function drawTruth(g, r, X, Y) {   // ground truth: a green cross on top
-  if (!r.truth) return;
-  const x = X(r.truth[0]), y = Y(r.truth[1]);
-  g.strokeStyle = "#2e7d32"; g.lineWidth = 2; g.beginPath();
-  g.moveTo(x - 5, y - 5); g.lineTo(x + 5, y + 5); g.moveTo(x - 5, y + 5); g.lineTo(x + 5, y - 5);
-  g.stroke(); g.lineWidth = 1;
+function drawTruth(g, r, X, Y) {   // ground truth on top
+  if (r.truth) markTruth(g, X(r.truth[0]), Y(r.truth[1]));
 }
 
 // ---- tables -------------------------------------------------------------------
@@ -222,17 +179,11 @@ function renderTables() {
       .forEach((t, k) => setCell(tr.cells[k], t, k === 2 && p.state !== "running" ? "bad" : (p.stale ? "stale" : "")));
   });
   renderControl(snap);
-  for (const e of snap.events) if (e.n > state.events) { state.events = e.n; addEvent(e.text, false); }
+  showEvents(snap);
 }
 
 function renderControl(snap) {
-  const holder = snap.control.team;
-  const mine = holder && holder.client === state.client;
-  const cs = $("control-status");
-  cs.textContent = mine ? "you control the team" : holder ? `watching (${holder.name} has control)` : "watching";
-  cs.className = mine ? "pill mine" : "pill";
-  $("take-control").disabled = !!mine;
-  $("release-control").disabled = !mine;
+  const mine = showControl(snap.control.team, "you control the team");
   const st = $("stop-status");
   st.textContent = snap.stop_all.engaged ? `STOPPED (${snap.stop_all.by})` : "running";
   st.className = snap.stop_all.engaged ? "pill engaged" : "pill";
@@ -258,4 +209,7 @@ function frame(t) {
 }
 requestAnimationFrame(frame);
 setInterval(renderTables, 250);
-connect();
+connect({
+  stats,
+  onMessage(m) { if (m.type === "snapshot") { state.snap = m; state.snapNew = true; stats.snapshots++; } },
+});
