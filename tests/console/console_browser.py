@@ -1,4 +1,6 @@
-"""Headless Chromium for the browser tests: Debian's ``chromium`` driven by Playwright.
+"""Helpers of the console's browser tests: headless Chromium (Debian's ``chromium``
+driven by Playwright), a page opener that records the page's script errors, the
+simulator's ground truth as an independent observer, and polling waits.
 
 Never ``playwright install``: the browser is the system's (``make sysdeps``
 installs it; CI's ``.ci/run`` does the same). A missing browser fails the test
@@ -9,7 +11,14 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import socket
 import tempfile
+import threading
+import time
+
+import lcm
+
+import lcmtypes
 
 CHROMIUM = os.environ.get("MROBOT_CHROMIUM", "/usr/bin/chromium")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -40,3 +49,82 @@ def chromium(viewport=(1280, 900)):
                 ctx.close()
     finally:
         shutil.rmtree(profile, ignore_errors=True)
+
+
+def open_page(ctx, url, ready: str, timeout_ms: int):
+    """A new page at ``url``, once the JavaScript expression ``ready`` holds; the page's
+    uncaught script errors collect in ``page.errors``."""
+    page = ctx.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(url)
+    page.wait_for_function(ready, timeout=timeout_ms)
+    page.errors = errors
+    return page
+
+
+def require_isolation(what: str) -> None:
+    if os.environ.get("MROBOT_ISOLATION") != "netns":
+        raise AssertionError(f"the browser tests run {what} inside the isolated network: "
+                             "run them through `make test` or `python -m sim.isolate -- pytest`")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(pred, timeout, what, interval=0.1):
+    """``pred()``'s first true value; an OSError (a server not up yet) counts as false."""
+    end = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < end:
+        try:
+            last = pred()
+            if last:
+                return last
+        except OSError:
+            pass
+        time.sleep(interval)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
+
+
+class GroundTruth:
+    """The simulator's SIM_GROUND_TRUTH over LCM, read on a thread of its own: an observer
+    independent of the console and the daemons.  ``speeds`` holds (monotonic time,
+    :meth:`speed`) per message that has robots in it; subclasses keep more in :meth:`record`."""
+
+    def __init__(self, url: str | None = None):
+        self.speeds: list[tuple[float, float]] = []
+        self.lc = lcm.LCM(url or os.environ["LCM_DEFAULT_URL"])
+        self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
+        self.stop = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _on(self, ch, data):
+        m = lcmtypes.sim_ground_truth_t.decode(data)
+        if m.n:
+            self.record(m)
+            self.speeds.append((time.monotonic(), self.speed(m)))
+
+    def record(self, m) -> None:
+        pass
+
+    def speed(self, m) -> float:
+        """The fastest robot's speed (m/s)."""
+        return max(abs(v) for v in m.v_mps)
+
+    def _run(self):
+        while not self.stop:
+            self.lc.handle_timeout(100)
+
+    def max_speed(self, since: float, until: float | None = None) -> float:
+        vals = [v for t, v in self.speeds if t >= since and (until is None or t <= until)]
+        assert vals, "no ground truth in the window"
+        return max(vals)
+
+    def close(self):
+        self.stop = True
+        self.t.join(2)

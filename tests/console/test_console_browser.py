@@ -13,26 +13,18 @@ import socket
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 import urllib.request
 from pathlib import Path
 
-import lcm
 import pytest
 
-import lcmtypes
-from console_browser import chromium
+from console_browser import (GroundTruth, chromium, free_port, open_page, require_isolation,
+                             wait_until)
 
 # compact start (centre distances 0.7-0.8 m): the planner spreads them to 1.3 m
 ROBOTS = [(0, "p3dx-sh", 0.3, (0.0, 0.0, 0.0)), (1, "amigo", 0.1, (0.8, 0.0, 90.0)),
           (2, "p3dx-sh", 0.3, (0.0, 0.8, 180.0)), (3, "amigo", 0.1, (0.8, 0.8, -90.0))]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _free_block(n: int) -> int:
@@ -93,69 +85,24 @@ def team_file(path: Path, console_port: int, arcos_base: int) -> Path:
     return f
 
 
-class Truth:
-    """Independent observer: the simulator's ground truth over LCM."""
-
-    def __init__(self, url: str):
-        self.lc = lcm.LCM(url)
-        self.speeds: list[tuple[float, list[float]]] = []
-        self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
-        self.stop = False
-        self.t = threading.Thread(target=self._run, daemon=True)
-        self.t.start()
-
-    def _on(self, ch, data):
-        m = lcmtypes.sim_ground_truth_t.decode(data)
-        self.speeds.append((time.monotonic(), [abs(v) for v in m.v_mps]))
-
-    def _run(self):
-        while not self.stop:
-            self.lc.handle_timeout(100)
-
-    def max_speed(self, since: float, until: float | None = None) -> float:
-        vals = [max(v) for t, v in self.speeds if t >= since and (until is None or t <= until) and v]
-        assert vals, "no ground truth in the window"
-        return max(vals)
-
-    def close(self):
-        self.stop = True
-        self.t.join(2)
-
-
 def _snapshot(port):
     with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/snapshot", timeout=2) as r:
         return json.loads(r.read())
 
 
-def _wait(pred, timeout, what):
-    t = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < t:
-        try:
-            last = pred()
-            if last:
-                return last
-        except OSError:
-            pass
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
-
-
 @pytest.fixture(scope="module")
 def team(tmp_path_factory):
-    if os.environ.get("MROBOT_ISOLATION") != "netns":
-        raise AssertionError("the browser tests run the team inside the isolated network: "
-                             "run them through `make test` or `python -m sim.isolate -- pytest`")
+    require_isolation("the team")
     d = tmp_path_factory.mktemp("console_team")
     repo = str(Path(__file__).resolve().parents[2])
     py_env = dict(os.environ, PYTHONUNBUFFERED="1",
                   PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    port = _free_port()
+    port = free_port()
     f = team_file(d, port, _free_block(len(ROBOTS)))
     launcher = subprocess.Popen([sys.executable, "-m", "mrobot_launch", str(f), "--log-dir", str(d),
                                  "--duration", "300", "--grace", "3"], env=py_env,
                                 stdout=subprocess.DEVNULL, stderr=open(d / "launcher.err", "w"))
-    truth = Truth(os.environ["LCM_DEFAULT_URL"])
+    truth = GroundTruth()
     try:
         def ready():
             s = _snapshot(port)
@@ -163,7 +110,7 @@ def team(tmp_path_factory):
             ok = (len(rs) == len(ROBOTS) and all(r["odo"] and r["truth"] and "depth" in r
                                                   for r in rs))
             return s if ok else None
-        _wait(ready, 60, "every robot's state, ground truth and layer depth in the console")
+        wait_until(ready, 60, "every robot's state, ground truth and layer depth in the console")
         yield {"port": port, "dir": d, "truth": truth, "url": f"http://127.0.0.1:{port}/team"}
     finally:
         truth.close()
@@ -176,13 +123,7 @@ def team(tmp_path_factory):
 
 
 def _open(ctx, url):
-    page = ctx.new_page()
-    errors = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(url)
-    page.wait_for_function("window.consoleStats && consoleStats.snapshots > 2", timeout=10000)
-    page.errors = errors
-    return page
+    return open_page(ctx, url, "window.consoleStats && consoleStats.snapshots > 2", 10000)
 
 
 def _release_stop(page):
@@ -233,7 +174,7 @@ def test_stop_all_stops_every_robot(team):
     with chromium() as ctx:
         page = _open(ctx, team["url"])
         # the planner is spreading the compact start: someone is moving
-        _wait(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
+        wait_until(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
         page.click("#stop-all")
         page.wait_for_function("document.getElementById('stop-status').textContent.startsWith('STOPPED')",
                                timeout=5000)

@@ -10,20 +10,16 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import socket
 import subprocess
 import sys
-import threading
 import time
 import urllib.request
 from pathlib import Path
 
-import lcm
 import pytest
 
-import lcmtypes
-from console_browser import chromium
+from console_browser import (GroundTruth, chromium, free_port, open_page, require_isolation,
+                             wait_until)
 from mrobot_common import layout as L
 from sim.rmmt.procs import Stack
 
@@ -33,65 +29,28 @@ SCALE = 6.0
 OFFSET = -0.75
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class CartTruth:
-    """The cart's true tile from SIM_GROUND_TRUTH (independent of the console and daemon)."""
+class CartTruth(GroundTruth):
+    """The cart's true tile and speed from SIM_GROUND_TRUTH (robot 0)."""
 
     def __init__(self, lay):
         self.lay = lay
-        self.lc = lcm.LCM(os.environ["LCM_DEFAULT_URL"])
         self.pose = None
-        self.speeds = []
-        self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
-        self.stop = False
-        self.t = threading.Thread(target=self._run, daemon=True)
-        self.t.start()
+        super().__init__()
 
-    def _on(self, ch, data):
-        m = lcmtypes.sim_ground_truth_t.decode(data)
-        if m.n:
-            self.pose = (m.x_m[0], m.y_m[0], m.theta_rad[0])
-            self.speeds.append((time.monotonic(), abs(m.v_mps[0])))
+    def record(self, m):
+        self.pose = (m.x_m[0], m.y_m[0], m.theta_rad[0])
 
-    def _run(self):
-        while not self.stop:
-            self.lc.handle_timeout(100)
+    def speed(self, m):
+        return abs(m.v_mps[0])
 
     def tile(self):
         x, y, th = self.pose
         return self.lay.tile_at(x + OFFSET * math.cos(th), y + OFFSET * math.sin(th))
 
-    def max_speed(self, since):
-        v = [s for t, s in self.speeds if t >= since]
-        assert v, "no ground truth"
-        return max(v)
-
-    def close(self):
-        self.stop = True
-        self.t.join(2)
-
-
-def _wait(pred, timeout, what):
-    end = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < end:
-        last = pred()
-        if last:
-            return last
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what} (last {last!r})")
-
 
 @pytest.fixture(scope="module")
 def scanner(tmp_path_factory):
-    if os.environ.get("MROBOT_ISOLATION") != "netns":
-        raise AssertionError("the browser tests run the stack inside the isolated network: "
-                             "run them through `make test` or `python -m sim.isolate -- pytest`")
+    require_isolation("the stack")
     d = tmp_path_factory.mktemp("scanner")
     lay = L.load(LAB)
     stack = Stack(d, lay, LAB, lay.start, scale=SCALE, seed=1, sim_args=["--open-sensors", "13"])
@@ -100,7 +59,7 @@ def scanner(tmp_path_factory):
     try:
         stack.start_all()
         env = stack.env                      # PYTHONPATH and the time scale
-        port = _free_port()
+        port = free_port()
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "host.console", "--port", str(port), "--layout", str(LAB),
              "--scanner", "0", "--deadman-timeout", "1.0"], env=env, cwd=REPO,
@@ -117,8 +76,8 @@ def scanner(tmp_path_factory):
                 return None
             c = j["carts"].get("0")
             return j if c and c["status"] and c["status"]["ready"] and j["camera"].get("0") else None
-        _wait(ready, 90, "the cart's daemon ready and camera frames in the console")
-        _wait(lambda: truth.pose is not None, 10, "ground truth")
+        wait_until(ready, 90, "the cart's daemon ready and camera frames in the console")
+        wait_until(lambda: truth.pose is not None, 10, "ground truth")
         yield {"url": f"http://127.0.0.1:{port}/scanner", "port": port, "dir": d, "truth": truth,
                "stack": stack}
     finally:
@@ -134,13 +93,8 @@ def scanner(tmp_path_factory):
 
 
 def _open(ctx, url):
-    page = ctx.new_page()
-    errors = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(url)
-    page.wait_for_function("window.scannerStats && scannerStats.snapshots > 2", timeout=15000)
+    page = open_page(ctx, url, "window.scannerStats && scannerStats.snapshots > 2", 15000)
     page.wait_for_function("document.getElementById('robot').value === '0'", timeout=5000)
-    page.errors = errors
     return page
 
 
@@ -200,7 +154,7 @@ def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner):
         # dead-man: the controlling page goes away while the cart moves (b: back to (3, 2);
         # (3, 4) ahead is a rack, which the daemon refuses)
         a.keyboard.press("b")
-        _wait(lambda: truth.max_speed(time.monotonic() - 0.3) > 0.05, 20, "the cart moving")
+        wait_until(lambda: truth.max_speed(time.monotonic() - 0.3) > 0.05, 20, "the cart moving")
         a.close()
         b.wait_for_function("[...document.querySelectorAll('#events li')].some(li => "
                             "li.textContent.includes('dead-man'))", timeout=10000)
