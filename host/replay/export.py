@@ -196,16 +196,20 @@ def export_tables(path, out, fmt="csv", channel_regex=None, start_s=None, end_s=
             "resyncs": stats.resyncs, "truncated": stats.truncated}
 
 
+def check_regex(option: str, text: str) -> None:
+    """UsageError naming ``option`` when ``text`` is not a regular expression."""
+    import re
+    try:
+        re.compile(text)
+    except re.error as e:
+        raise UsageError(f"{option} {text!r}: not a regular expression ({e})") from None
+
+
 def time_window(args):
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise UsageError(f"--end {args.end:g} must be after --start {args.start:g}")
     if args.channels:
-        import re
-        try:
-            re.compile(args.channels)
-        except re.error as e:
-            raise UsageError(f"--channels {args.channels!r}: not a regular expression "
-                             f"({e})") from None
+        check_regex("--channels", args.channels)
     return args.start, args.end
 
 

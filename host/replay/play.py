@@ -137,11 +137,7 @@ def run(args) -> int:
         raise UsageError(f"--speed {args.speed:g}: use 0 (as fast as possible) or at least "
                          f"{MIN_SPEED:g}")
     if args.exclude:
-        try:
-            re.compile(args.exclude)
-        except re.error as e:
-            raise UsageError(f"--exclude {args.exclude!r}: not a regular expression "
-                             f"({e})") from None
+        export.check_regex("--exclude", args.exclude)
     url = resolve_url(args.lcm_url)
     t0 = logread.first_timestamp(args.log) or 0
     keep, start_us, end_us = _selection(args, t0)
