@@ -1,4 +1,4 @@
-// Team page: one WebSocket, the latest snapshot drawn on a canvas every
+// Team page: one WebSocket (common.js), the latest snapshot drawn on a canvas every
 // animation frame, the tables refreshed a few times a second.
 "use strict";
 
