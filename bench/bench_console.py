@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import secrets
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from pathlib import Path
 
+from mrobot_common import auth
 from mrobot_common.subproc import die_with_parent
 
 REPO = Path(__file__).resolve().parent.parent
@@ -119,8 +122,13 @@ def main(argv=None) -> int:
               "sim.isolate -- python -m bench bench_console)", file=sys.stderr)
         return 1
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    base = measure(0, secs, env)
-    load = measure(args.robots, secs, env)
+    with tempfile.TemporaryDirectory() as tmp:
+        if "MROBOT_KEY_FILE" not in env:       # the console signs its commands (docs/safety.md)
+            key = Path(tmp) / "bench.key"
+            auth.write_keyring(key, auth.Keyring(key, {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
+            env["MROBOT_KEY_FILE"] = str(key)
+        base = measure(0, secs, env)
+        load = measure(args.robots, secs, env)
     print(f"{'':22s} {'fps':>6s} {'snapshots drawn/s':>18s} {'latency p50 ms':>15s} {'p95 ms':>8s}")
     for name, r in (("baseline: no robots", base), (f"{args.robots} robots", load)):
         p50 = "-" if r["p50"] is None else f"{r['p50']:.1f}"

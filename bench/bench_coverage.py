@@ -15,7 +15,6 @@ import json
 import sys
 import time
 
-import numpy as np
 
 from host.rmmt import coverage
 from host.rmmt.grid import from_layout, heading_index

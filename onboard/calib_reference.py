@@ -19,7 +19,6 @@ import numpy as np
 
 import lcmtypes
 from mrobot_common import channels
-from mrobot_common.daemon import LinkError
 from onboard.calib_math import Delta, relative
 
 REDO = "redo"

@@ -16,7 +16,7 @@ Checkerboard corner ids: ``1000 + row * n_cols + col`` over the inner corners.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -259,7 +259,7 @@ def _run(a) -> int:
         out.append(rec)
         if not a.json:
             print(f"{path}: {len(det)} blobs, {len(rec['landmarks'])} landmarks identified"
-                  + (f" (ambiguous: the checkerboard does not fix the rotation)"
+                  + (" (ambiguous: the checkerboard does not fix the rotation)"
                      if rec.get("ambiguous") else "")
                   + (f"; {rec['error']}" if "error" in rec else ""))
             for lid, px in sorted(rec["landmarks"].items()):

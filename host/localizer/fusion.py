@@ -31,7 +31,7 @@ import json
 import math
 from bisect import bisect_left
 from collections import deque
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 

@@ -437,7 +437,6 @@ def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: f
     native: let its P3P back end and refinement use their C kernels."""
     world = np.ascontiguousarray(world)
     n, k = pixels.shape[:2]
-    M = _p3p.MAX_ROOTS
     errs = _validate(world, pixels)
     good = np.array([e == "" for e in errs], dtype=bool)
 

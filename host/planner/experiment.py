@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import multiprocessing as mp
 import os
 import sys
@@ -129,7 +128,7 @@ def run_experiment(p: Params, trials=12, robots=50, steps=2000, seed=1, model_na
         with ctx.Pool(len(chunks)) as pool:
             parts = pool.map(_worker, jobs_list)
     wall = time.perf_counter() - t0
-    rows, sides, arrays = {}, {}, {}
+    rows, arrays = {}, {}
     calib = None
     # calibration weight first
     for tr, sd, res in parts:
@@ -256,7 +255,7 @@ def main(argv=None) -> int:
 def write_outputs(a, p, report, arrays, m):
     if a.json:
         with open(a.json, "w") as f:
-            json.dump(clean(report), f, indent=1, default=_json_default, allow_nan=False)
+            json.dump(clean(report), f, indent=1, allow_nan=False)
     if a.csv:
         write_csv(a.csv, report["per_trial"])
     if a.trajectories:
@@ -288,17 +287,6 @@ def write_csv(path, rows):
         w.writerow(keys + ["seed"])
         for r in rows:
             w.writerow([r[k] for k in keys] + [" ".join(map(str, r["seed"]))])
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        v = float(o)
-        return v if math.isfinite(v) else None
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
 
 
 if __name__ == "__main__":

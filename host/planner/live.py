@@ -40,7 +40,7 @@ import logging
 import math
 import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -49,7 +49,7 @@ from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
 
-from . import avoidance, neighbours
+from . import avoidance
 from .controller import control, guard_range, step_accelerations
 from .dynamics import State
 from .params import AVOIDANCE, LAWS, NEIGHBOURHOODS, Params, RobotModel, model, preset

@@ -20,7 +20,7 @@ import sys
 from mrobot_common import cliargs
 
 from . import cli_common, tables_energy
-from .experiment import _json_default, run_experiment
+from .experiment import run_experiment
 from .jsonsafe import clean
 from .params import START_SIDE, preset
 
@@ -416,7 +416,7 @@ def main(argv=None) -> int:
     if a.json:
         try:
             with open(a.json, "w") as f:
-                json.dump(clean(res), f, indent=1, default=_json_default, allow_nan=False)
+                json.dump(clean(res), f, indent=1, allow_nan=False)
         except OSError as e:
             print(f"error: --json {a.json}: {e}", file=sys.stderr)
             return 1

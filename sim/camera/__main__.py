@@ -14,7 +14,6 @@ import json
 import sys
 
 import cv2
-import numpy as np
 
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, run_main
 

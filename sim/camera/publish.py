@@ -14,7 +14,7 @@ import numpy as np
 
 import lcmtypes
 from mrobot_common import channels
-from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
+from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 
 log = logging.getLogger("sim.camera.publish")

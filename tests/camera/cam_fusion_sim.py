@@ -21,7 +21,7 @@ from mrobot_common.daemon import FakeClock  # noqa: E402
 from mrobot_common.lcmbus import Bus  # noqa: E402
 from host.localizer.board import THESIS_BOARD  # noqa: E402
 from host.localizer.daemon import LocalizerCore  # noqa: E402
-from host.localizer.fusion import Rig, compose, relative, wrap  # noqa: E402
+from host.localizer.fusion import Rig, compose, wrap  # noqa: E402
 from host.localizer.intrinsics import THESIS_INTRINSICS  # noqa: E402
 from sim.camera.render import Pose, board_target, render  # noqa: E402
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from host.localizer import intrinsics as im
-from host.localizer.calibrate import calibrate, find_corners, object_points
+from host.localizer.calibrate import calibrate, find_corners
 from sim.camera.render import checkerboard_target, checker_corners, look_at, project_world, render
 
 TRUE = im.Intrinsics(fc=(820.0, 815.0), cc=(328.0, 236.0), kc=(-0.28, 0.12, 0.0008, -0.0011, 0.0),

@@ -12,12 +12,11 @@ import lcmtypes
 from mrobot_common import channels
 from mrobot_common.daemon import FakeClock
 from mrobot_common.lcmbus import Bus
-from host.localizer import thesis_data
 from host.localizer.daemon import LocalizerCore
 from host.localizer.fusion import Rig
 from host.localizer.intrinsics import THESIS_INTRINSICS as I
 from onboard import camerad
-from sim.camera.render import Pose, board_target, pose_from_axis, render
+from sim.camera.render import Pose, board_target, render
 
 
 def test_camerad_folder_to_localizer(tmp_path):

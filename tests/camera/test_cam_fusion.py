@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from host.localizer.fusion import PoseFilter, Rig, compose, relative, wrap
+from host.localizer.fusion import PoseFilter, Rig, compose, wrap
 
 import cam_fusion_sim as fusion_sim
 

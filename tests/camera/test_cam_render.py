@@ -9,7 +9,6 @@ import lcmtypes
 from mrobot_common import channels
 from mrobot_common.lcmbus import Bus
 from host.localizer import error_analysis
-from host.localizer.board import THESIS_BOARD as B
 from host.localizer.detect import detect_markers
 from host.localizer.fusion import Rig
 from host.localizer.intrinsics import THESIS_INTRINSICS as I

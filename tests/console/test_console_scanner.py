@@ -65,6 +65,7 @@ def test_carts_appear_when_heard_and_commands_need_control(rig):
     r = core.on_client_message(a, {"type": "rmmt", "robot": 0, "cmd": "forward"})
     assert r["ok"]
     r2 = core.on_client_message(a, {"type": "rmmt", "robot": 0, "cmd": "start", "argument": "hall"})
+    assert r2["ok"]
     pump()
     (ch, m), (_, m2) = cmds
     assert ch == "R0_RMMT_CMD" and m.command == C.CMD_FORWARD and m.seq == r["seq"]

@@ -2,7 +2,6 @@
 127.0.0.1 (port 0), LCM is memq://. Checks the protocol, the dead-man over a
 real socket, bad input, and that the pages need nothing from the internet."""
 import asyncio
-import json
 import re
 import time
 

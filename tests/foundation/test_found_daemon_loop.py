@@ -1,5 +1,4 @@
 """The select loop of the daemon template."""
-import os
 import signal
 import subprocess
 import sys

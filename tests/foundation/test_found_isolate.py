@@ -5,7 +5,6 @@ import subprocess
 import sys
 import textwrap
 
-import pytest
 
 from mrobot_common.lcmbus import SIM_FALLBACK_URL, TEAM_URL
 from sim import isolate

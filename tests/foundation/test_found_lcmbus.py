@@ -1,5 +1,4 @@
 """LCM helpers on a real memq:// bus."""
-import lcm
 import pytest
 
 import lcmtypes

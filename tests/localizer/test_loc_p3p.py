@@ -1,11 +1,10 @@
 import numpy as np
-import pytest
 
 from host.localizer import p3p
 from host.localizer.board import THESIS_BOARD
 from host.localizer.intrinsics import THESIS_INTRINSICS
 
-from loc_synth import board_view, random_rotation
+from loc_synth import random_rotation
 
 
 def _random_problem(n, seed):

@@ -5,7 +5,7 @@ from host.localizer.board import THESIS_BOARD as B
 from host.localizer.error_analysis import true_pose
 from host.localizer.intrinsics import THESIS_INTRINSICS as I
 from host.localizer.refine import cramer_rao, project_world, rotation_angle
-from host.localizer.solver import solve, solve_batch, SELECT_PRIOR
+from host.localizer.solver import solve, solve_batch
 
 from loc_synth import board_view, visible_markers
 
