@@ -16,86 +16,16 @@ buffer does not take are dropped and counted, as a serial line would lose them.
 """
 from __future__ import annotations
 
-import errno
-import fcntl
 import logging
-import os
 import socket
-import struct
-import termios
-import tty
 
 from sim.arcos.wire import Scanner
+from sim.ptyport import PtyPort
 
 log = logging.getLogger(__name__)
 
 STALE_LIMIT = 2048
-
-
-class PtyPort:
-    def __init__(self, link_name: str | None = None):
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        attrs = termios.tcgetattr(self.slave)
-        attrs[3] &= ~termios.ECHO
-        termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
-        os.set_blocking(self.master, False)
-        self.path = os.ttyname(self.slave)
-        self.link_name = link_name
-        if link_name:
-            try:
-                if os.path.islink(link_name) or os.path.exists(link_name):
-                    os.unlink(link_name)
-                os.symlink(self.path, link_name)
-            except OSError as e:
-                raise OSError(f"cannot create pty symlink {link_name}: {e}") from None
-
-    def fileno(self):
-        return self.master
-
-    def read(self) -> bytes:
-        try:
-            return os.read(self.master, 4096)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except OSError as e:
-            if e.errno == errno.EIO:
-                return b""
-            raise
-
-    def write(self, data: bytes) -> int:
-        """Write without blocking; returns bytes dropped."""
-        try:
-            n = os.write(self.master, data)
-        except (BlockingIOError, InterruptedError):
-            return len(data)
-        except OSError:
-            return len(data)
-        return len(data) - n
-
-    def pending_unread(self) -> int:
-        buf = fcntl.ioctl(self.slave, termios.FIONREAD, struct.pack("i", 0))
-        return struct.unpack("i", buf)[0]
-
-    def flush_stale(self) -> int:
-        n = self.pending_unread()
-        if n > STALE_LIMIT:
-            termios.tcflush(self.slave, termios.TCIFLUSH)
-            return n
-        return 0
-
-    def close(self):
-        if self.link_name:
-            try:
-                if os.path.islink(self.link_name):
-                    os.unlink(self.link_name)
-            except OSError:
-                pass
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+READ_SIZE = 4096        # bytes per pty read (the fault filter delays each chunk read)
 
 
 class TcpPort:

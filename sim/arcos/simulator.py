@@ -28,8 +28,9 @@ from sim.arcos import sipgen
 from sim.arcos.faults import LinkFaults
 from sim.arcos.firmware import Firmware
 from sim.arcos.physics import Fleet
-from sim.arcos.server import PtyPort, RobotLink, TcpPort
+from sim.arcos.server import READ_SIZE, STALE_LIMIT, RobotLink, TcpPort
 from sim.arcos.world import World, sonar_rays
+from sim.ptyport import PtyPort
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +96,7 @@ class Simulator:
                 pty = None
                 if cfg.pty:
                     link_name = (os.path.join(cfg.pty_dir, f"robot{i}") if cfg.pty_dir else None)
-                    pty = PtyPort(link_name)
+                    pty = PtyPort(link_name, read_size=READ_SIZE)
                 tcp = None
                 if cfg.tcp_base is not None:
                     tcp = TcpPort(cfg.tcp_host, 0 if cfg.tcp_base == 0 else cfg.tcp_base + i)
@@ -186,7 +187,7 @@ class Simulator:
             self._next_stale = now + 1.0
             for link in self.links:
                 if link.pty is not None and (link.tcp is None or link.tcp.conn is None):
-                    link.stale_flushed += link.pty.flush_stale()
+                    link.stale_flushed += link.pty.flush_stale(STALE_LIMIT)
         if self.bus is not None and now >= self._next_gt:
             self._next_gt = now + 1.0 / self.cfg.gt_hz
             self.publish_ground_truth()

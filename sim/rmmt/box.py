@@ -38,7 +38,7 @@ import re
 import numpy as np
 
 from sim.rmmt.cart import N_SENSORS
-from sim.rmmt.ptyport import PtyPort
+from sim.ptyport import LinePort
 
 OPEN_CODE = "+9.91000000E+37"
 OVER_CODE = "+9.90000000E+37"
@@ -288,42 +288,24 @@ class InterfaceBox:
         return "".join(chr(int(c)) for c in self.rng.integers(33, 126, 12))
 
 
-class BoxPort:
+class BoxPort(LinePort):
     """The box on a pty: LF-terminated lines in, replies out."""
 
     def __init__(self, box: InterfaceBox, link_name: str | None = None, max_line: int = 4096):
+        super().__init__(link_name, max_line)
         self.box = box
-        self.port = PtyPort(link_name)
-        self.max_line = max_line
-        self._buf = b""
         self.lines_in = 0
         self.overlong = 0
 
-    @property
-    def path(self) -> str:
-        return self.port.path
+    def on_line(self, line: bytes, now: float):
+        self.lines_in += 1
+        text = line.decode("ascii", "replace").strip("\r\x00 ")
+        for reply in self.box.handle_line(text, now):
+            if reply.startswith("\x00NOTERM\x00"):
+                self.port.write(reply[8:].encode("ascii", "replace"))
+            else:
+                self.port.write(reply.encode("ascii", "replace") + b"\n")
 
-    def fileno(self) -> int:
-        return self.port.fileno()
-
-    def on_readable(self, now: float):
-        data = self.port.read()
-        if not data:
-            return
-        self._buf += data
-        while b"\n" in self._buf:
-            raw, self._buf = self._buf.split(b"\n", 1)
-            self.lines_in += 1
-            line = raw.decode("ascii", "replace").strip("\r\x00 ")
-            for reply in self.box.handle_line(line, now):
-                if reply.startswith("\x00NOTERM\x00"):
-                    self.port.write(reply[8:].encode("ascii", "replace"))
-                else:
-                    self.port.write(reply.encode("ascii", "replace") + b"\n")
-        if len(self._buf) > self.max_line:
-            self._buf = b""
-            self.overlong += 1
-            self.box.push_error(-102)
-
-    def close(self):
-        self.port.close()
+    def on_overlong(self):
+        self.overlong += 1
+        self.box.push_error(-102)

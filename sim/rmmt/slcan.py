@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 
-from sim.rmmt.ptyport import PtyPort
+from sim.ptyport import LinePort
 
 log = logging.getLogger(__name__)
 
@@ -46,41 +46,31 @@ def _dlc_len(ch: str, fd: bool) -> int:
     return FD_LEN[code]
 
 
-class SlcanAdapter:
+class SlcanAdapter(LinePort):
+    terminator = b"\r"
+
     def __init__(self, nodes, link_name: str | None = None, clock=None):
+        super().__init__(link_name, max_line=4096)
         self.nodes = list(nodes)
-        self.port = PtyPort(link_name)
         self.clock = clock
         self.open = False
         self.listen_only = False
         self.timestamps = False
         self.bitrate_code = None
-        self._buf = b""
         self.commands = 0
         self.errors = 0
         self.frames_to_bus = 0
         self.frames_to_host = 0
 
-    @property
-    def path(self) -> str:
-        return self.port.path
+    def on_line(self, line: bytes, now: float):
+        line = line.lstrip(b"\n")
+        if line:
+            self.port.write(self._command(line.decode("ascii", "replace"), now))
 
-    def fileno(self) -> int:
-        return self.port.fileno()
+    def on_overlong(self):                          # garbage without a CR
+        self.errors += 1
 
-    def on_readable(self, now: float):
-        data = self.port.read()
-        if not data:
-            return
-        self._buf += data
-        while b"\r" in self._buf:
-            line, self._buf = self._buf.split(b"\r", 1)
-            line = line.lstrip(b"\n")
-            if line:
-                self.port.write(self._command(line.decode("ascii", "replace"), now))
-        if len(self._buf) > 4096:                  # garbage without a CR
-            self._buf = b""
-            self.errors += 1
+    def after_input(self, now: float):
         self.pump(now)
 
     def _command(self, cmd: str, now: float) -> bytes:
@@ -152,9 +142,6 @@ class SlcanAdapter:
                     line += f"{int(now * 1000) % 60000:04X}"
                 self.port.write(line.encode() + b"\r")
                 self.frames_to_host += 1
-
-    def close(self):
-        self.port.close()
 
 
 class VirtualCanPort:
