@@ -30,6 +30,24 @@ def _col(rows, key):
     return np.array([r.get(key, np.nan) if r.get(key, "") != "" else np.nan for r in rows], float)
 
 
+def _style(ax, xlabel, ylabel, title=None):
+    """Axis labels, a light grid and the legend (call after everything is plotted)."""
+    if xlabel:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
+def _save(plt, fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _program_rows(rows):
     n = max(int(r["stage"]) for r in rows)
     return [r for r in rows if int(r["stage"]) < n] or rows
@@ -42,21 +60,12 @@ def velocity_figure(path, rows, axis, title):
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     ax1.plot(t, _col(rows, kc), "k--", lw=1.2, label="setting (commanded)")
     ax1.plot(t, _col(rows, kv), "b-", lw=1.0, label="real (SIP)")
-    ax1.set_ylabel(ylab_v)
-    ax1.legend(loc="best", fontsize=8)
-    ax1.grid(alpha=0.3)
-    ax1.set_title(title)
+    _style(ax1, None, ylab_v, title)
     ax2.plot(t, _col(rows, ka), color="0.6", lw=0.7, label="real, by differences")
     ax2.plot(t, _col(rows, kacc), "r-", lw=1.2, label="accumulated average (Eq. 2.1)")
     ax2.plot(t, _col(rows, kac), "k--", lw=1.2, label="setting")
-    ax2.set_ylabel(ylab_a)
-    ax2.set_xlabel("time [s]")
-    ax2.grid(alpha=0.3)
-    ax2.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _style(ax2, "time [s]", ylab_a)
+    return _save(plt, fig, path)
 
 
 def accumulated_figure(path, rows, axis, title):
@@ -69,15 +78,8 @@ def accumulated_figure(path, rows, axis, title):
     ax.plot(t, acc, "r-", lw=1.2, label="accumulated average (Eq. 2.1)")
     lim = 2.0 * max(1.0, float(np.nanmax(np.abs(cmd))) if np.isfinite(cmd).any() else 1.0)
     ax.set_ylim(-lim, lim)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(ylab_a)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _style(ax, "time [s]", ylab_a, title)
+    return _save(plt, fig, path)
 
 
 def trajectory_figure(path, rows, title):
@@ -93,16 +95,9 @@ def trajectory_figure(path, rows, title):
     tx = _col(rows, "true_x_mm")
     if np.isfinite(tx).any():
         ax.plot(tx, _col(rows, "true_y_mm"), "g-", lw=0.8, alpha=0.7, label="ground truth (simulator)")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _style(ax, "x [mm]", "y [mm]", title)
+    return _save(plt, fig, path)
 
 
 def delay_figure(path, rows, summary):
@@ -127,16 +122,10 @@ def delay_figure(path, rows, summary):
     d0 = summary["startup_delay_without_standing_command_s"]
     d1 = summary["startup_delay_with_standing_command_s"]
     fmt = lambda x: "n/a" if x is None else f"{x:.2f} s"  # noqa: E731
-    ax.set_title(f"Start-up response delay: {fmt(d0)} without, {fmt(d1)} with the standing command")
-    ax.set_xlabel("time since the step command [s]")
-    ax.set_ylabel("velocity [mm/s]")
     ax.set_xlim(left=-0.1)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _style(ax, "time since the step command [s]", "velocity [mm/s]",
+           f"Start-up response delay: {fmt(d0)} without, {fmt(d1)} with the standing command")
+    return _save(plt, fig, path)
 
 
 def figures(out_dir, name, rows, summary) -> list[str]:
