@@ -57,12 +57,26 @@ def write_csv(ds: Dataset, out: str, history: bool = False) -> int:
     return n
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m onboard.rmmt_daq export",
-                                description="Export an RMMT dataset: one CSV row per tile and sensor.",
-                                epilog="columns: " + ", ".join(COLUMNS) + ". exit codes: 0 done, "
-                                       "1 the dataset cannot be read or the file written, 2 usage")
+def _dataset_parser(command: str, description: str, epilog: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m onboard.rmmt_daq {command}",
+                                description=description, epilog=epilog)
     p.add_argument("dataset", metavar="DATASET.sqlite")
+    return p
+
+
+def _open_dataset(path: str) -> Dataset | None:
+    """The existing dataset at ``path``, or None (the error printed) if it cannot be read."""
+    try:
+        return Dataset(path, create=False)
+    except DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _dataset_parser("export", "Export an RMMT dataset: one CSV row per tile and sensor.",
+                        "columns: " + ", ".join(COLUMNS) + ". exit codes: 0 done, "
+                        "1 the dataset cannot be read or the file written, 2 usage")
     p.add_argument("--csv", required=True, metavar="OUT.csv")
     p.add_argument("--history", action="store_true",
                    help="every sample (re-scans too), not only each tile's current value")
@@ -71,10 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        ds = Dataset(args.dataset, create=False)
-    except DatasetError as e:
-        print(f"error: {e}", file=sys.stderr)
+    ds = _open_dataset(args.dataset)
+    if ds is None:
         return 1
     try:
         n = write_csv(ds, args.csv, args.history)
@@ -88,21 +100,17 @@ def main(argv=None) -> int:
 
 
 def info_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m onboard.rmmt_daq info",
-                                description="What an RMMT dataset holds: scans, tiles, samples, "
-                                            "invalid readings, the command pending if any.",
-                                epilog="exit codes: 0, 1 unreadable dataset, 2 usage")
-    p.add_argument("dataset", metavar="DATASET.sqlite")
+    p = _dataset_parser("info", "What an RMMT dataset holds: scans, tiles, samples, "
+                                "invalid readings, the command pending if any.",
+                        "exit codes: 0, 1 unreadable dataset, 2 usage")
     p.add_argument("--json", action="store_true")
     return p
 
 
 def info_main(argv=None) -> int:
     args = info_parser().parse_args(argv)
-    try:
-        ds = Dataset(args.dataset, create=False)
-    except DatasetError as e:
-        print(f"error: {e}", file=sys.stderr)
+    ds = _open_dataset(args.dataset)
+    if ds is None:
         return 1
     try:
         st = ds.state()
