@@ -21,8 +21,9 @@ import select
 from collections import deque
 
 import lcmtypes
-from mrobot_common import channels
+from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import Clock, LinkError
+from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
 
 log = logging.getLogger(__name__)
@@ -53,6 +54,25 @@ def publish_calib_write(bus, channel: str, msg, signer=None) -> None:
 
 def publish_motor_enable(bus, channel: str, msg, signer=None) -> None:
     publish_command(bus, channel, msg, signer)
+
+
+def add_client_args(p) -> None:
+    """The options of a tool that drives one robot through arcosd, after its own (and its
+    ``--robot-id``): ``--connect-timeout``, the LCM bus, command signing."""
+    p.add_argument("--connect-timeout", type=cliargs.positive_float, default=10.0, metavar="S",
+                   help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
+                        "(default %(default)s)")
+    add_lcm_args(p)
+    auth.add_auth_args(p)
+
+
+def client_from_args(args, sender: str) -> "ArcosClient":
+    """The client of ``args.robot_id`` on the bus of :func:`add_client_args`'s options,
+    on the wall clock, signing as ``sender``."""
+    clock = Clock()
+    bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
+    return ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
+                       sender=sender, signer=auth.signer_from_args(args, sender).sign)
 
 
 class RunAborted(Exception):

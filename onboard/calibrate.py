@@ -35,12 +35,11 @@ import math
 import sys
 from dataclasses import dataclass, field
 
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import channels, cliargs
 from mrobot_common.daemon import Clock, ConfigError, LinkError, run_main, setup_logging
-from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from onboard import calib_math as cm
 from onboard import calibration_store as store
-from onboard.arcos_client import ArcosClient, RunAborted
+from onboard.arcos_client import ArcosClient, RunAborted, add_client_args, client_from_args
 from onboard.calib_reference import (REDO, STRAIGHT, TURN, CameraReference, OperatorQuit,
                                      OperatorReference, TruthReference)
 
@@ -342,11 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera: R<id>_CAMERA_POSE through the rig (default) or R<id>_FUSED_POSE")
     g.add_argument("--fixes", type=cliargs.int_range(1, 1000), default=10, metavar="N",
                    help="camera: fixes averaged at rest (default %(default)s)")
-    p.add_argument("--connect-timeout", type=cliargs.positive_float, default=10.0, metavar="S",
-                   help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
-                        "(default %(default)s)")
-    add_lcm_args(p)
-    auth.add_auth_args(p)
+    add_client_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -380,11 +375,7 @@ def main(argv=None) -> int:
         setup_logging(args.verbose, "calibrate")
         opts = options_from_args(args)
         calib_dir = args.calib_dir or store.default_dir()
-        clock = Clock()
-        bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
-                              sender="onboard.calibrate",
-                              signer=auth.signer_from_args(args, "onboard.calibrate").sign)
+        client = client_from_args(args, "onboard.calibrate")
         ref = make_reference(args, client)
         cal = Calibrator(client, ref, opts)
         try:
@@ -395,7 +386,7 @@ def main(argv=None) -> int:
             cal.restore()
             return EXIT_ABORTED
         if not args.no_save:
-            path = store.save(calib_dir, saved_record(client, ref.name, result, clock))
+            path = store.save(calib_dir, saved_record(client, ref.name, result, client.clock))
             print(f"saved {path}: TicksMM {result.values['ticks_mm']}, DriftFactor "
                   f"{result.values['drift_factor']}, RevCount {result.values['rev_count']}; "
                   f"residual per 3 m {result.residual['linear_mm_per_3m']:.1f} mm, per 180 deg "

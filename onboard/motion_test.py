@@ -35,11 +35,10 @@ import sys
 import numpy as np
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs
-from mrobot_common.daemon import Clock, ConfigError, run_main, setup_logging
-from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common import channels, cliargs
+from mrobot_common.daemon import ConfigError, run_main, setup_logging
 from onboard import motion_programs as mp
-from onboard.arcos_client import ArcosClient
+from onboard.arcos_client import ArcosClient, add_client_args, client_from_args
 
 log = logging.getLogger("motion_test")
 
@@ -393,11 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "%(default)s)")
     g.add_argument("--step-timeout", type=cliargs.float_range(1.0, 60.0), default=6.0,
                    metavar="S", help="give up waiting for motion after S (default %(default)s)")
-    p.add_argument("--connect-timeout", type=cliargs.positive_float, default=10.0, metavar="S",
-                   help="wait this long for arcosd's R<id>_STATE and R<id>_FW_CONFIG "
-                        "(default %(default)s)")
-    add_lcm_args(p)
-    auth.add_auth_args(p)
+    add_client_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -428,12 +423,8 @@ def main(argv=None) -> int:
             os.makedirs(args.out, exist_ok=True)
         except OSError as e:
             raise ConfigError(f"--out {args.out}: {e.strerror or e}") from None
-        clock = Clock()
-        bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-        client = ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
-                              sender="onboard.motion_test",
-                              signer=auth.signer_from_args(args, "onboard.motion_test").sign)
-        truth = Truth(bus, args.robot_id if args.sim_index is None else args.sim_index)
+        client = client_from_args(args, "onboard.motion_test")
+        truth = Truth(client.bus, args.robot_id if args.sim_index is None else args.sim_index)
         try:
             summary, files = run_test(client, args.test, args.out, truth=truth,
                                       stage_s=args.stage_seconds, fresh_start=args.fresh_start,
