@@ -305,6 +305,25 @@ def parse_tile_name(name: str) -> tuple[int, int]:
     return x - 1, int(m.group(2)) - 1
 
 
+def tile_heading_arg(text: str) -> tuple[int, int, int]:
+    """``argparse`` type of a tile and heading: ``X,Y,HEADING`` (1,1,90) or
+    ``NAME,HEADING`` (B2,90); the heading 0, 90, 180 or 270."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        if len(parts) == 3:
+            x, y, h = (int(p) for p in parts)
+        elif len(parts) == 2:
+            (x, y), h = parse_tile_name(parts[0]), int(parts[1])
+        else:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y,HEADING (e.g. 1,1,90) or "
+                                         "NAME,HEADING (e.g. B2,90)") from None
+    if h % 90 or not 0 <= h < 360 or x < 0 or y < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: tile >= 0 and heading 0, 90, 180 or 270")
+    return (x, y, h)
+
+
 # ---------------------------------------------------------------------------
 # parsing
 # ---------------------------------------------------------------------------

@@ -36,24 +36,6 @@ examples:
 {EXIT_CODES_HELP}. See docs/rmmt_host.md."""
 
 
-def start_arg(text: str):
-    """``X,Y,HEADING`` or ``NAME,HEADING`` (B2,90)."""
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        if len(parts) == 3:
-            x, y, h = (int(p) for p in parts)
-        elif len(parts) == 2:
-            (x, y), h = layout_mod.parse_tile_name(parts[0]), int(parts[1])
-        else:
-            raise ValueError
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y,HEADING (e.g. 1,1,90) or "
-                                         "NAME,HEADING (e.g. B2,90)") from None
-    if h % 90 or not 0 <= h < 360 or x < 0 or y < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: tile >= 0 and heading 0, 90, 180 or 270")
-    return (x, y, h)
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m host.rmmt", epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -69,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "with its moves and turns beside their lower bounds.")
     q.add_argument("layout", metavar="LAYOUT")
     q.add_argument("--json", required=True, metavar="OUT.json", help="where the plan is written")
-    q.add_argument("--start", type=start_arg, default=None, metavar="X,Y,HEADING",
+    q.add_argument("--start", type=layout_mod.tile_heading_arg, default=None,
+                   metavar="X,Y,HEADING",
                    help="start tile and heading (default: the layout's start)")
     q.add_argument("--bound-time", type=cliargs.float_range(0.05, 120.0), default=2.0, metavar="S",
                    help="time limit of the turn bound's integer programme (default %(default)s s; "

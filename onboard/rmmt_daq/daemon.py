@@ -395,24 +395,6 @@ def _i32(v: int) -> int:
 # command line
 # ---------------------------------------------------------------------------
 
-def _tile_arg(text: str):
-    """``X,Y,HEADING`` (1,1,90) or ``NAME,HEADING`` (B2,90)."""
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        if len(parts) == 3:
-            x, y, h = (int(p) for p in parts)
-        elif len(parts) == 2:
-            (x, y), h = layout_mod.parse_tile_name(parts[0]), int(parts[1])
-        else:
-            raise ValueError
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y,HEADING (e.g. 1,1,90) or "
-                                         "NAME,HEADING (e.g. B2,90)") from None
-    if h % 90 or not 0 <= h < 360 or x < 0 or y < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: tile >= 0 and heading 0, 90, 180 or 270")
-    return (x, y, h)
-
-
 EPILOG = f"""\
 subcommands (instead of the daemon):
   python -m onboard.rmmt_daq export DATASET --csv OUT.csv   one row per tile and sensor
@@ -442,7 +424,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset file (created if missing; an existing one is resumed)")
     p.add_argument("--layout", default=None, metavar="FILE.layout",
                    help="data-centre layout: refuses moves onto racks, counts free tiles")
-    p.add_argument("--start-tile", type=_tile_arg, default=None, metavar="X,Y,HEADING",
+    p.add_argument("--start-tile", type=layout_mod.tile_heading_arg, default=None,
+                   metavar="X,Y,HEADING",
                    help="the cart's tile and heading when the daemon starts (default: the "
                         "layout's start; else send CMD_SET_TILE)")
     p.add_argument("--cart-offset", type=cliargs.float_range(-3.0, 3.0), default=-0.75, metavar="M",
