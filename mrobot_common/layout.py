@@ -55,10 +55,10 @@ import json
 import math
 import re
 import sys
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mrobot_common import tomlfile
 from mrobot_common.daemon import ConfigError
 
 FT_M = 0.3048
@@ -328,31 +328,11 @@ def tile_heading_arg(text: str) -> tuple[int, int, int]:
 # parsing
 # ---------------------------------------------------------------------------
 
-def _key_line(lines: list[str], section: str | None, key: str, nth: int = 0) -> int:
-    """1-based line of ``key = ...`` in a header section (in the ``nth`` table of an
-    array of tables); the section's own line, else 1, when the key is absent."""
-    current, index, section_line = None, -1, 1
-    for i, raw in enumerate(lines):
-        s = raw.strip()
-        m = re.match(r"^(\[\[?)\s*([A-Za-z0-9_.]+)\s*\]", s)
-        if m:
-            current = m.group(2)
-            if current == section:
-                if m.group(1) == "[[":
-                    index += 1
-                if m.group(1) == "[" or index == nth:
-                    section_line = i + 1
-            continue
-        wanted = index in (-1, nth)          # -1: a plain table (or the top level)
-        if current == section and wanted and re.match(rf"^{re.escape(key)}\s*=", s):
-            return i + 1
-    return section_line
-
-
 class _Parser:
     def __init__(self, text: str, path: str):
         self.path = path
         self.lines = text.splitlines()
+        self.header = ""                 # the TOML header's text (before the '---' line)
 
     def err(self, line: int, col: int | None, msg: str) -> LayoutError:
         where = f"{self.path}:{line}" + (f":{col}" if col else "")
@@ -363,30 +343,32 @@ class _Parser:
         if sep is None:
             raise self.err(len(self.lines) or 1, None, f"no '{SEPARATOR}' line between the TOML "
                            "header and the tile grid")
-        header_lines = self.lines[:sep]
-        header = self._toml("\n".join(header_lines))
-        lay = self._header(header, header_lines)
+        self.header = "\n".join(self.lines[:sep])
+        header = self._toml(self.header)
+        lay = self._header(header)
         rows, first = self._grid(sep)
         lay.rows = tuple(rows)
-        self._start(lay, header, header_lines, first)
-        lay.hotspots = tuple(self._hotspots(lay, header, header_lines))
+        self._start(lay, header, first)
+        lay.hotspots = tuple(self._hotspots(lay, header))
         self._check(lay)
         return lay
 
     def _toml(self, text: str) -> dict:
         try:
-            return tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
-            msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(e))
-            if m:
-                raise self.err(int(m.group(1)), int(m.group(2)), f"header: {msg}") from None
-            raise self.err(1, None, f"header: {msg}") from None
+            return tomlfile.loads(text)
+        except tomlfile.TomlSyntaxError as e:
+            raise self.err(e.line or 1, e.column, f"header: {e.message}") from None
 
-    def _header(self, h: dict, lines: list[str]) -> Layout:
+    def _line(self, table: str | None, key: str, index: int | None = None) -> int:
+        """1-based line of ``key = ...`` in a header table (the ``index``-th of an array of
+        tables); the table's own line, else 1, when the key is absent."""
+        return (tomlfile.key_line(self.header, table, key, index)
+                or (tomlfile.key_line(self.header, table, None, index) if table else None) or 1)
+
+    def _header(self, h: dict) -> Layout:
         known = set(HEADER_KEYS) | {"start", "thermal", "hotspot"}
         for key, value in h.items():
-            line = _key_line(lines, None, key)
+            line = self._line(None, key)
             if key not in known:
                 raise self.err(line, None, f"unknown header key '{key}' (known: {', '.join(sorted(known))})")
             want = HEADER_KEYS.get(key)
@@ -398,13 +380,13 @@ class _Parser:
             raise self.err(1, None, "header: 'name' is required")
         tile_ft = float(h.get("tile_ft", DEFAULT_TILE_FT))
         if not (math.isfinite(tile_ft) and 0.5 <= tile_ft <= 10.0):
-            raise self.err(_key_line(lines, None, "tile_ft"), None,
+            raise self.err(self._line(None, "tile_ft"), None,
                            f"'tile_ft' must be between 0.5 and 10 ft, got {tile_ft!r}")
         thermal = h.get("thermal", {})
         if not isinstance(thermal, dict):
-            raise self.err(_key_line(lines, None, "thermal"), None, "'thermal' must be a table")
+            raise self.err(self._line(None, "thermal"), None, "'thermal' must be a table")
         for key, value in thermal.items():
-            line = _key_line(lines, "thermal", key)
+            line = self._line("thermal", key)
             if key not in THERMAL_KEYS:
                 raise self.err(line, None, f"[thermal]: unknown key '{key}' "
                                f"(known: {', '.join(sorted(THERMAL_KEYS))})")
@@ -441,7 +423,7 @@ class _Parser:
             rows.append(row)
         return rows, first
 
-    def _start(self, lay: Layout, h: dict, lines: list[str], first: int):
+    def _start(self, lay: Layout, h: dict, first: int):
         ats = [(i, j) for i, row in enumerate(lay.rows) for j, ch in enumerate(row) if ch == "@"]
         if len(ats) > 1:
             i, j = ats[1]
@@ -454,24 +436,24 @@ class _Parser:
             tile = (j, lay.ny - 1 - i)
         if start is not None:
             if not isinstance(start, dict):
-                raise self.err(_key_line(lines, None, "start"), None, "'start' must be a table")
+                raise self.err(self._line(None, "start"), None, "'start' must be a table")
             for key in start:
                 if key not in ("tile", "heading_deg"):
-                    raise self.err(_key_line(lines, "start", key), None,
+                    raise self.err(self._line("start", key), None,
                                    f"[start]: unknown key '{key}' (known: heading_deg, tile)")
             if "tile" in start:
                 if tile is not None:
-                    raise self.err(_key_line(lines, "start", "tile"), None,
+                    raise self.err(self._line("start", "tile"), None,
                                    "[start] tile given and '@' in the grid: use one")
-                tile = self._tile_value(start["tile"], _key_line(lines, "start", "tile"), "[start] tile")
+                tile = self._tile_value(start["tile"], self._line("start", "tile"), "[start] tile")
             heading = start.get("heading_deg", 0)
-            line = _key_line(lines, "start", "heading_deg")
+            line = self._line("start", "heading_deg")
             if isinstance(heading, bool) or not isinstance(heading, int) or heading % 90:
                 raise self.err(line, None, f"[start] heading_deg must be 0, 90, 180 or 270, got {heading!r}")
             heading %= 360
         if tile is not None:
             if not lay.is_free(*tile):
-                line = _key_line(lines, "start", "tile")
+                line = self._line("start", "tile")
                 raise self.err(line, None, f"start tile {tile_name(*tile)} is a {lay.kind(*tile)}, "
                                "not a free tile")
             lay.start = (tile[0], tile[1], heading)
@@ -487,35 +469,35 @@ class _Parser:
             return (v[0], v[1])
         raise self.err(line, None, f"{what} must be a tile name like \"B7\" or [x, y], got {v!r}")
 
-    def _hotspots(self, lay: Layout, h: dict, lines: list[str]) -> list[Hotspot]:
+    def _hotspots(self, lay: Layout, h: dict) -> list[Hotspot]:
         spots = h.get("hotspot", [])
         if not isinstance(spots, list):
-            raise self.err(_key_line(lines, None, "hotspot"), None, "use [[hotspot]] tables")
+            raise self.err(self._line(None, "hotspot"), None, "use [[hotspot]] tables")
         out = []
         for n, s in enumerate(spots):
             for key in s:
                 if key not in HOTSPOT_KEYS:
-                    raise self.err(_key_line(lines, "hotspot", key, n), None,
+                    raise self.err(self._line("hotspot", key, n), None,
                                    f"[[hotspot]] #{n + 1}: unknown key '{key}' "
                                    f"(known: {', '.join(sorted(HOTSPOT_KEYS))})")
             if "tile" not in s:
-                raise self.err(_key_line(lines, "hotspot", "delta_c", n), None,
+                raise self.err(self._line("hotspot", "delta_c", n), None,
                                f"[[hotspot]] #{n + 1}: 'tile' is required")
-            x, y = self._tile_value(s["tile"], _key_line(lines, "hotspot", "tile", n),
+            x, y = self._tile_value(s["tile"], self._line("hotspot", "tile", n),
                                     f"[[hotspot]] #{n + 1} tile")
             if not lay.in_bounds(x, y):
-                raise self.err(_key_line(lines, "hotspot", "tile", n), None,
+                raise self.err(self._line("hotspot", "tile", n), None,
                                f"[[hotspot]] #{n + 1}: tile {tile_name(x, y)} is outside the grid")
             vals = {}
             for key in ("height_ft", "delta_c", "radius_tiles"):
                 if key in s:
                     v = s[key]
                     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                        raise self.err(_key_line(lines, "hotspot", key, n), None,
+                        raise self.err(self._line("hotspot", key, n), None,
                                        f"[[hotspot]] #{n + 1}: {key} must be a number, got {v!r}")
                     vals[key] = float(v)
             if vals.get("radius_tiles", 1.0) <= 0:
-                raise self.err(_key_line(lines, "hotspot", "radius_tiles", n), None,
+                raise self.err(self._line("hotspot", "radius_tiles", n), None,
                                f"[[hotspot]] #{n + 1}: radius_tiles must be > 0")
             out.append(Hotspot(x, y, **vals))
         return out
@@ -535,12 +517,9 @@ def parse(text: str, path: str = "<string>") -> Layout:
 
 
 def load(path) -> Layout:
+    """Read and parse a layout file (not readable, not UTF-8: :class:`LayoutError`)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise LayoutError(f"{p}: cannot read layout: {e}") from None
-    return parse(text, str(p))
+    return parse(tomlfile.read_text(p, LayoutError, "layout"), str(p))
 
 
 def to_text(lay: Layout) -> str:

@@ -17,6 +17,18 @@ from pathlib import Path
 _HDR = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\" ]+?)\s*\]\]?\s*(#.*)?$")
 _KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+|\"[^\"]*\")\s*=")
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
+_TOML_AT = re.compile(r"\s*\(at line \d+, column \d+\)")
+
+
+class TomlSyntaxError(ValueError):
+    """A TOML syntax error: ``str()`` is tomllib's text, ``message`` the same without its
+    position, ``line`` and ``column`` the position (1-based; None where tomllib gives none)."""
+
+    def __init__(self, text: str):
+        super().__init__(text)
+        m = _TOML_LINE.search(text)
+        self.line, self.column = (int(m.group(1)), int(m.group(2))) if m else (None, None)
+        self.message = _TOML_AT.sub("", text)
 
 
 def read_text(path, error: type[Exception], what: str) -> str:
@@ -39,13 +51,20 @@ def decode(data: bytes, path, error: type[Exception], what: str) -> str:
                     f"at column {col}); save it as UTF-8") from None
 
 
-def parse(text: str, path, error: type[Exception], what: str) -> dict:
-    """TOML of ``text``; a syntax error becomes ``error("path:line: what: TOML syntax error ...")``."""
+def loads(text: str) -> dict:
+    """TOML of ``text``; a syntax error raises :class:`TomlSyntaxError`."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        m = _TOML_LINE.search(str(e))
-        pos = f"{path}:{m.group(1)}" if m else str(path)
+        raise TomlSyntaxError(str(e)) from None
+
+
+def parse(text: str, path, error: type[Exception], what: str) -> dict:
+    """TOML of ``text``; a syntax error becomes ``error("path:line: what: TOML syntax error ...")``."""
+    try:
+        return loads(text)
+    except TomlSyntaxError as e:
+        pos = f"{path}:{e.line}" if e.line else str(path)
         raise error(f"{pos}: {what}: TOML syntax error: {e}") from None
 
 
