@@ -49,10 +49,9 @@ def _dlc_len(ch: str, fd: bool) -> int:
 class SlcanAdapter(LinePort):
     terminator = b"\r"
 
-    def __init__(self, nodes, link_name: str | None = None, clock=None):
+    def __init__(self, nodes, link_name: str | None = None):
         super().__init__(link_name, max_line=4096)
         self.nodes = list(nodes)
-        self.clock = clock
         self.open = False
         self.listen_only = False
         self.timestamps = False
