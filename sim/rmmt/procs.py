@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from mrobot_common import auth
 from mrobot_common.simtime import scaled_env
 from mrobot_common.subproc import die_with_parent
 from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
@@ -96,7 +97,6 @@ class Stack:
         self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq verifies and signs, arcosd verifies
-            from mrobot_common import auth
             key = self.out / "stack.key"
             auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
             self.env["MROBOT_KEY_FILE"] = str(key)
@@ -110,7 +110,6 @@ class Stack:
 
     def signer(self, sender: str, clock):
         """A command signer with the stack's key (operator commands are verified)."""
-        from mrobot_common import auth
         return auth.Signer(sender, auth.KeySource(self.env["MROBOT_KEY_FILE"], clock.monotonic),
                            wall=clock.time, mono=clock.monotonic)
 

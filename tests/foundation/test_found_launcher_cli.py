@@ -3,6 +3,7 @@ and out-of-range durations, an unknown name in --only, team files that are not U
 the auth choices; and a property test of both parsers (tests/cli_props.py)."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -149,6 +150,8 @@ def test_simulated_team_refuses_the_robots_network(tmp_path, capsys, monkeypatch
 def test_simulated_team_inside_the_namespace_says_so(tmp_path, capsys):
     from sim import isolate
     if isolate.check_isolated():
+        if os.environ.get("CI"):
+            pytest.fail(f"CI runs the suite in the namespace of `make test`: {isolate.check_isolated()}")
         pytest.skip("needs the namespace of `make test` (sim.isolate); the fallback cases "
                     "are tested above")
     url, note = isolate.sim_lcm_url(None)

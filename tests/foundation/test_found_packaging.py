@@ -46,6 +46,8 @@ def test_c_sources_and_lcm_types_are_shipped(installed):
 
 def test_installed_copy_builds_the_native_kernel(installed, tmp_path):
     if shutil.which(os.environ.get("CC", "cc")) is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must build the native kernels: no C compiler found")
         pytest.skip("no C compiler: the numpy path is used (tested elsewhere)")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["PYTHONPATH"] = str(installed)
