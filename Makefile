@@ -17,6 +17,7 @@ help:
 	@echo "make setup   - create .venv, install pinned deps, generate LCM bindings"
 	@echo "make sysdeps - Debian packages some tests need (nftables, chromium; as root, CI runs it)"
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
+	@echo "make test-fast - the tests that start no other process (the edit loop)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
 	@echo "make demo    - run the simulated team end to end and record an LCM log"
 	@echo "make demo-rmmt - autonomous thermal scan of the 2000 sq ft room through the real daemons: dataset, maps, report"
@@ -53,8 +54,18 @@ sysdeps:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(SYSDEPS); \
 	else echo "sysdeps: as root, run: apt-get install $(SYSDEPS)"; exit 1; fi
 
+# Tests run side by side on every core (pytest-xdist; each worker has a udpm port of its
+# own inside the namespace) and print the 20 slowest. TEST_JOBS=1 runs them one at a time.
+TEST_JOBS ?= auto
+XDIST = $(if $(filter 1,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist worksteal)
+
 test: setup
-	$(PY) -m sim.isolate -- $(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) --durations=20 $(PYTEST_ARGS)
+
+# The edit loop: every test that starts no other process (no daemons, simulators or
+# browser), in a few minutes.
+test-fast: setup
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not multiprocess" --durations=20 $(PYTEST_ARGS)
 
 bench: setup
 	$(PY) -m sim.isolate -- $(PY) -m bench $(BENCH_ARGS)

@@ -15,7 +15,7 @@ import time
 import traceback
 
 import bench
-from sim import isolate
+from mrobot_common import isolation as isolate
 
 
 def discover() -> list[str]:

@@ -43,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 import lcmtypes  # noqa: E402
 from mrobot_common import auth, cliargs  # noqa: E402
 from mrobot_common.subproc import die_with_parent
-from sim import isolate  # noqa: E402
+from mrobot_common import isolation as isolate  # noqa: E402
 
 SAMPLE_S = 10.0
 BASELINE = "baseline (LCM's 30-message subscription queue, read between cycles)"

@@ -15,7 +15,7 @@ from mrobot_common.daemon import (EXIT_CODES_HELP, EXIT_OK, Clock, ConfigError, 
 from mrobot_launch import team as team_mod
 from mrobot_launch.supervisor import ProcSpec, Supervisor
 from mrobot_launch.table import DAEMONS, Ctx, build_argv
-from sim import isolate
+from mrobot_common import isolation as isolate
 
 EPHEMERAL_KEY = "ephemeral.key"
 

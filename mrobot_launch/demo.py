@@ -19,7 +19,7 @@ from mrobot_common import cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, run_main
 from mrobot_launch import team as team_mod
 from mrobot_launch.table import DAEMONS
-from sim import isolate
+from mrobot_common import isolation as isolate
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_TEAM = REPO / "teams" / "demo.toml"

@@ -8,6 +8,7 @@ so multicast still stays on this host.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -24,14 +25,59 @@ if not os.environ.get("MROBOT_ISOLATION"):
     os.environ["MROBOT_ISOLATION"] = "ttl0"
 
 
+def _worker_url(url: str, worker: str) -> str:
+    """pytest-xdist runs tests side by side in one namespace: each worker (``gw0``,
+    ``gw1``, ...) gets a udpm port of its own, so two simulators running at once never
+    hear each other's ground truth or commands. Same group, same ttl=0."""
+    m = re.fullmatch(r"(udpm://[0-9.]+):(\d+)(\?.*)?", url)
+    n = re.fullmatch(r"gw(\d+)", worker or "")
+    if not (m and n):
+        return url
+    return f"{m.group(1)}:{int(m.group(2)) + 100 + int(n.group(1))}{m.group(3) or ''}"
+
+
+os.environ["LCM_DEFAULT_URL"] = _worker_url(os.environ["LCM_DEFAULT_URL"],
+                                            os.environ.get("PYTEST_XDIST_WORKER", ""))
+
+
 def pytest_addoption(parser):
     parser.addoption("--hardware-port", default=None, metavar="URL",
                      help="run the hardware tier (tests/hardware) against a real robot "
                           "controller on this serial device or pyserial URL")
 
 
+# Fixtures that only a test starting other processes asks for (a child's environment, the
+# namespace's udpm bus), and modules whose tests start processes without them.
+PROCESS_FIXTURES = {"py_env", "udpm_url"}
+PROCESS_MODULES = {
+    "test_found_cli_help.py", "test_found_daemon_loop.py", "test_found_isolate.py",
+    "test_found_packaging.py", "test_found_subproc.py", "test_found_hardware_tier.py",
+    "test_console_browser.py", "test_scanner_browser.py", "test_console_cli.py",
+    "test_demo_deployment.py", "test_rmmt_processes.py", "test_loc_cli.py",
+    "test_loc_cli_input.py", "test_plan_cli.py", "test_plan_study.py",
+    "test_cam_camerad_cli.py", "test_sim_arcos_live.py",
+}
+
+
+def _starts_processes(item) -> bool:
+    if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+        return True
+    return item.path.name in PROCESS_MODULES or item.get_closest_marker("multiprocess") is not None
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "multiprocess: starts other processes (daemons, simulators, a browser); "
+                   "`make test-fast` leaves these out")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Hardware tests are deselected (not skipped) unless --hardware-port is given."""
+    """Tests that start processes get the ``multiprocess`` marker (``make test-fast`` runs
+    ``-m 'not multiprocess'``). Hardware tests are deselected (not skipped) unless
+    --hardware-port is given."""
+    for item in items:
+        if _starts_processes(item) and item.get_closest_marker("multiprocess") is None:
+            item.add_marker(pytest.mark.multiprocess)
     if config.getoption("--hardware-port"):
         return
     keep, drop = [], []

@@ -40,7 +40,7 @@ def isolation(url: str) -> tuple[bool, str]:
     if url.startswith("memq://"):
         return True, "in-process memq://"
     if os.environ.get("MROBOT_ISOLATION") == "netns" and url.startswith("udpm://"):
-        from sim import isolate
+        from mrobot_common import isolation as isolate
         problems = isolate.check_isolated()
         if not problems:
             return True, "isolated network namespace"

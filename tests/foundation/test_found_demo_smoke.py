@@ -5,7 +5,7 @@ import subprocess
 import sys
 import textwrap
 
-from sim import isolate
+from mrobot_common import isolation as isolate
 
 
 def test_launcher_records_ground_truth_log(tmp_path, py_env):

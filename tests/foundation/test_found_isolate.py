@@ -7,7 +7,7 @@ import textwrap
 
 
 from mrobot_common.lcmbus import SIM_FALLBACK_URL, TEAM_URL
-from sim import isolate
+from mrobot_common import isolation as isolate
 
 PUB = textwrap.dedent("""
     import lcm, os, time
@@ -75,7 +75,7 @@ def test_namespace_has_only_loopback_and_the_multicast_route(py_env):
     assert {r.get("dev") for r in state["routes"]} == {"lo"}
     assert any(r.get("dst") == "239.0.0.0/8" for r in state["routes"])
     # no route at all to any non-loopback unicast destination (a lookup; nothing is sent)
-    code = ("from sim import isolate as i; import json; print(json.dumps("
+    code = ("from mrobot_common import isolation as i; import json; print(json.dumps("
             "[i.route_lookup(a) for a in ('10.0.0.1', '192.168.1.10', '8.8.8.8', '127.0.0.1')]))")
     res = _run_isolated(code, py_env, ["--require"])
     assert res.returncode == 0, res.stderr

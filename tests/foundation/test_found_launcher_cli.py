@@ -148,7 +148,7 @@ def test_simulated_team_refuses_the_robots_network(tmp_path, capsys, monkeypatch
 
 
 def test_simulated_team_inside_the_namespace_says_so(tmp_path, capsys):
-    from sim import isolate
+    from mrobot_common import isolation as isolate
     if isolate.check_isolated():
         if os.environ.get("CI"):
             pytest.fail(f"CI runs the suite in the namespace of `make test`: {isolate.check_isolated()}")
@@ -213,7 +213,7 @@ def test_demo_run_directly_still_runs_its_team_isolated(tmp_path, py_env):
                           "--duration", "2", "--out", str(tmp_path / "out")],
                          capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    from sim import isolate
+    from mrobot_common import isolation as isolate
     if isolate.can_isolate()[0]:
         assert "isolation=netns" in res.stdout
         assert "launch: simulated robots: isolated (private network namespace)" in res.stderr

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from sim import isolate
+from mrobot_common import isolation as isolate
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -77,8 +77,12 @@ def _num(text):
     return float(text.replace("\u2212", "-"))
 
 
+@pytest.mark.skipif(not SEED.exists() and not os.environ.get("MROBOT_SEED_TEXT"),
+                    reason=f"the dissertation text is not beside this checkout ({SEED}): "
+                           "put shared/seed/dissertation.txt beside it or set MROBOT_SEED_TEXT")
 def test_thesis_data_transcription():
-    """Every number of thesis_data against the tables parsed from the dissertation text."""
+    """Every number of thesis_data against the tables parsed from the dissertation text
+    (skipped, with the reason, on a clone that has no copy of it; CI has one)."""
     assert SEED.exists(), f"dissertation text not found ({SEED}); set MROBOT_SEED_TEXT"
     for j, d in enumerate(T.DISTANCES):
         rows = _seed_table(1 + j)                                   # Tables 3.1-3.5

@@ -28,7 +28,7 @@ from host.replay import procreplay, rmmt_spec, specs  # noqa: E402
 
 
 def record_inputs(duration: float) -> int:
-    from sim import isolate
+    from mrobot_common import isolation as isolate
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "mrobot_launch.demo", "--team", str(specs.TEAM),
                "--duration", str(duration), "--out", tmp]

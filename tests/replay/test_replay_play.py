@@ -54,7 +54,7 @@ def test_isolation_rules(monkeypatch):
 
 
 def test_isolated_namespace_counts_as_safe_only_when_it_is():
-    from sim import isolate
+    from mrobot_common import isolation as isolate
     safe, why = play.isolation("udpm://239.255.76.67:7667?ttl=0")
     if os.environ.get("MROBOT_ISOLATION") == "netns":
         assert safe == (not isolate.check_isolated()), why

@@ -215,7 +215,7 @@ NFT_TABLE = "mrobot_loss"
 def nft_available() -> str | None:
     """None when datagram loss can be injected here, else why not."""
     import shutil
-    from sim import isolate
+    from mrobot_common import isolation as isolate
     if shutil.which("nft") is None:
         return ("nftables is not installed (`nft` missing): install Debian's nftables "
                 "(`make netfilter` or .ci/run does)")
