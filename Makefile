@@ -63,9 +63,9 @@ test: setup
 	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) --durations=20 $(PYTEST_ARGS)
 
 # The edit loop: every test that starts no other process (no daemons, simulators or
-# browser), in a few minutes.
+# browser) and runs no minutes of simulated scan or deployment (tests/conftest.py).
 test-fast: setup
-	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not multiprocess" --durations=20 $(PYTEST_ARGS)
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not multiprocess and not slow" --durations=20 $(PYTEST_ARGS)
 
 bench: setup
 	$(PY) -m sim.isolate -- $(PY) -m bench $(BENCH_ARGS)

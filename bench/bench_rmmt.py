@@ -67,7 +67,7 @@ def processes(tiles: int, lane_len: int, scale: float):
     from mrobot_common import layout as L
     from mrobot_common.lcmbus import Bus, open_lcm
     from mrobot_common.simtime import ScaledClock
-    from onboard.rmmt_daq.commands import C
+    from mrobot_common.rmmt_commands import C
     from onboard.rmmt_daq.send import Operator
     from sim.rmmt.procs import REPO, Stack
     from sim.rmmt.script import serpentine

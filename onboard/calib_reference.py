@@ -74,7 +74,7 @@ class CameraReference:
         rid = client.robot_id
         if source == "pose":
             if rig is None:
-                from host.localizer.fusion import Rig
+                from mrobot_common.camera_rig import Rig
                 self.rig = Rig()
             client.bus.subscribe(channels.channel("CAMERA_POSE", rid), self._on_pose,
                                  lcmtypes.camera_pose_t)

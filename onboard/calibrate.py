@@ -359,7 +359,7 @@ def make_reference(args, client):
     if args.reference == "camera":
         rig = None
         if args.rig:
-            from host.localizer.fusion import load_rig
+            from mrobot_common.camera_rig import load_rig
             try:
                 rig = load_rig(args.rig)
             except (OSError, ValueError) as e:

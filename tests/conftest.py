@@ -46,38 +46,74 @@ def pytest_addoption(parser):
                           "controller on this serial device or pyserial URL")
 
 
-# Fixtures that only a test starting other processes asks for (a child's environment, the
-# namespace's udpm bus), and modules whose tests start processes without them.
+# What marks a test ``multiprocess``: a fixture that only a test starting other processes
+# asks for (a child's environment, the namespace's udpm bus), or a module whose source
+# starts processes (a subprocess, a browser, the multi-process rigs).
 PROCESS_FIXTURES = {"py_env", "udpm_url"}
-PROCESS_MODULES = {
-    "test_found_cli_help.py", "test_found_daemon_loop.py", "test_found_isolate.py",
-    "test_found_packaging.py", "test_found_subproc.py", "test_found_hardware_tier.py",
-    "test_console_browser.py", "test_scanner_browser.py", "test_console_cli.py",
-    "test_demo_deployment.py", "test_rmmt_processes.py", "test_loc_cli.py",
-    "test_loc_cli_input.py", "test_plan_cli.py", "test_plan_study.py",
-    "test_cam_camerad_cli.py", "test_sim_arcos_live.py",
+_SPAWNS = re.compile(r"\b(subprocess|multiprocessing|playwright|console_browser|team_rig|"
+                     r"os\.fork|LCM_DEFAULT_URL)\b")
+_module_spawns: dict = {}
+
+
+def _module_starts_processes(path) -> bool:
+    if path not in _module_spawns:
+        try:
+            _module_spawns[path] = bool(_SPAWNS.search(Path(path).read_text(encoding="utf-8")))
+        except OSError:
+            _module_spawns[path] = False
+    return _module_spawns[path]
+
+
+# In-process tests that run minutes of simulated scan or deployment (the slowest of a
+# `--durations` run): `make test` runs them, `make test-fast` leaves them out.
+SLOW_TESTS = {
+    "test_rmmt_autoscan.py::test_the_lab_scanned_autonomously_around_two_obstacles",
+    "test_rmmt_scan.py::test_serpentine_every_tile_once_and_the_box_agrees_with_every_sample",
+    "test_rmmt_scan.py::test_a_reading_before_the_settle_time_is_flagged_and_measurably_off",
+    "test_rmmt_scan.py::test_nudges_pause_resume_and_stop",
+    "test_plan_live.py::test_ch433_team_converges_to_13m_without_collisions",
+    "test_plan_live.py::test_message_loss_is_counted_and_tolerated",
+    "test_plan_live.py::test_asynchronous_state_rates",
+    "test_calib_procedure.py::test_thesis_case_from_scripted_operator_answers",
+    "test_calib_procedure.py::test_seeded_robots_from_ground_truth",
+    "test_rmmt_report.py::test_maps_png_and_csv_with_missing_tiles",
+    "test_rmmt_obstacles.py::test_a_blocked_tile_stops_the_move_the_cart_goes_back_and_the_queue_is_dropped",
+    "test_rmmt_obstacles.py::test_a_turn_that_swings_the_cart_into_an_obstacle_is_undone",
+    "test_replay_process.py::test_replay_matches_reference",
+    "test_loc_error_analysis.py::test_tables_and_plots",
+    "test_cam_fusion.py::test_fused_error_bounded_while_odometry_drifts",
 }
+
+
+def _is_slow(item) -> bool:
+    return f"{item.path.name}::{item.originalname}" in SLOW_TESTS
 
 
 def _starts_processes(item) -> bool:
     if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
         return True
-    return item.path.name in PROCESS_MODULES or item.get_closest_marker("multiprocess") is not None
+    return (item.get_closest_marker("multiprocess") is not None
+            or _module_starts_processes(item.path))
 
 
 def pytest_configure(config):
     config.addinivalue_line(
         "markers", "multiprocess: starts other processes (daemons, simulators, a browser); "
                    "`make test-fast` leaves these out")
+    config.addinivalue_line(
+        "markers", "slow: an in-process test of minutes of simulated time; `make test-fast` "
+                   "leaves these out")
 
 
 def pytest_collection_modifyitems(config, items):
-    """Tests that start processes get the ``multiprocess`` marker (``make test-fast`` runs
-    ``-m 'not multiprocess'``). Hardware tests are deselected (not skipped) unless
+    """Tests that start processes get the ``multiprocess`` marker, the slowest in-process
+    ones ``slow`` (``make test-fast`` runs ``-m 'not multiprocess and not slow'``). Hardware tests are deselected (not skipped) unless
     --hardware-port is given."""
     for item in items:
         if _starts_processes(item) and item.get_closest_marker("multiprocess") is None:
             item.add_marker(pytest.mark.multiprocess)
+        if _is_slow(item):
+            item.add_marker(pytest.mark.slow)
     if config.getoption("--hardware-port"):
         return
     keep, drop = [], []

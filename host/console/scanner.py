@@ -16,7 +16,7 @@ import math
 
 import lcmtypes
 from mrobot_common import channels
-from onboard.rmmt_daq import commands as cm
+from mrobot_common import rmmt_commands as cm
 
 C = lcmtypes.rmmt_cmd_t
 S = lcmtypes.rmmt_status_t

@@ -35,7 +35,7 @@ TURN_WEIGHTS = (0.6, 1.5, 4.0)
 RESTARTS = 12                  # perturbed chains after the deterministic ones
 RESTART_NOISE = 0.3
 TIME_TURN_MOVES = 1.5          # a 90 deg turn costs about 1.5 tile moves of time
-#: the acquisition daemon's command word (onboard.rmmt_daq.commands.WORDS) of a step:
+#: the acquisition daemon's command word (mrobot_common.rmmt_commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
 DAEMON_WORDS = {("f", True): "forward", ("b", True): "backward",
                 ("f", False): "move-forward", ("b", False): "move-backward",

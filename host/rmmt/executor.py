@@ -38,7 +38,7 @@ import numpy as np
 import lcmtypes
 from mrobot_common import auth, channels, cliargs
 from mrobot_common.layout import tile_name
-from onboard.rmmt_daq import commands as cm
+from mrobot_common import rmmt_commands as cm
 
 from . import coverage
 from .grid import HEADINGS_DEG, Grid

@@ -1,7 +1,7 @@
 """Thermal scan data on the floor grid, and the per-level maps (Fig. 5.17).
 
 The room comes from a data-centre layout (:mod:`mrobot_common.layout`) and the
-readings from the acquisition daemon's dataset (:mod:`onboard.rmmt_daq.dataset`,
+readings from the acquisition daemon's dataset (:mod:`mrobot_common.rmmt_dataset`,
 read through its own reader):
 
 - a :class:`Room` (:meth:`Room.from_layout`): the tile grid (``free``) and the racks,
@@ -131,7 +131,7 @@ def load_scan(path, room: Room) -> tuple[Scan, dict]:
 
     Returns the scan and what was read: samples, tiles, tiles off the layout's free
     floor (skipped and listed), the dataset's layout name and scan names."""
-    from onboard.rmmt_daq.dataset import N_SENSORS, Dataset, DatasetError
+    from mrobot_common.rmmt_dataset import N_SENSORS, Dataset, DatasetError
     try:
         ds = Dataset(path, create=False)
     except DatasetError as e:

@@ -28,7 +28,7 @@ from onboard.drivers import dio_board
 from onboard.drivers.dio_board import DioError
 from onboard.drivers.mmt_box import BoxError, ScpiBox, open_box_link
 from onboard.rmmt_daq import commands as cm
-from onboard.rmmt_daq.dataset import Dataset, DatasetError
+from mrobot_common.rmmt_dataset import Dataset, DatasetError
 from onboard.rmmt_daq.floor import Geometry
 from onboard.rmmt_daq.motion import MotionController, MotionLimits
 from onboard.rmmt_daq.pulses import PulseOutput, odometry_increment

@@ -22,7 +22,7 @@ import json
 import os
 import sys
 
-from onboard.rmmt_daq.dataset import Dataset, DatasetError
+from mrobot_common.rmmt_dataset import Dataset, DatasetError
 
 COLUMNS = ["tile_x", "tile_y", "heading_deg", "level", "row", "col", "temperature_c", "utime",
            "cycles_left", "cycles_right", "tile_id", "sensor", "height_ft", "status", "settle_s",

@@ -37,7 +37,7 @@ import lcmtypes
 from mrobot_common.layout import tile_name
 from onboard.drivers.mmt_box import BoxError
 from onboard.rmmt_daq import commands as cm
-from onboard.rmmt_daq.dataset import Sample
+from mrobot_common.rmmt_dataset import Sample
 from onboard.rmmt_daq.floor import DIRS, Anchor, Geometry, snap_heading, wrap
 from onboard.rmmt_daq.mimicker import MOVE, TURN_LEFT, TURN_RIGHT
 from onboard.rmmt_daq.tasks import Cancelled, Sleep, Until

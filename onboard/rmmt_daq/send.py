@@ -8,7 +8,7 @@ reuses one. When the daemon comes back from a crash paused with an interrupted
 command (``resumable``), the sender sends CMD_RESUME and keeps waiting.
 
 Script: one command per line (``#`` comments), a word of
-``onboard.rmmt_daq.commands.WORDS`` (f, b, l, r, acquire, nudge-left, ..., start, stop),
+``mrobot_common.rmmt_commands.WORDS`` (f, b, l, r, acquire, nudge-left, ..., start, stop),
 optional arguments (``start NAME``, ``set-tile X Y HEADING``, ``nudge-forward M``,
 ``nudge-left DEG``) and an optional repeat (``f*11``).
 """
@@ -23,7 +23,7 @@ from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, run_main
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.simtime import add_time_args, clock_from_args
-from onboard.rmmt_daq import commands as cm
+from mrobot_common import rmmt_commands as cm
 
 C = lcmtypes.rmmt_cmd_t
 S = lcmtypes.rmmt_status_t

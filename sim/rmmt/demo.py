@@ -34,7 +34,7 @@ from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, EXIT_USAGE
 from mrobot_common.lcmbus import Bus, open_lcm
 from mrobot_common.simtime import ScaledClock
 from mrobot_common.subproc import die_with_parent
-from onboard.rmmt_daq import commands as cm
+from mrobot_common import rmmt_commands as cm
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.obstacles import parse_tile
 from sim.rmmt.procs import REPO, Stack

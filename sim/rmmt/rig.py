@@ -22,7 +22,7 @@ from mrobot_common.daemon import FakeClock, Loop
 from mrobot_common.lcmbus import Bus
 from onboard.arcosd import ArcosDaemon
 from onboard.arcosd import Settings as ArcosSettings
-from onboard.rmmt_daq import commands as cm
+from mrobot_common import rmmt_commands as cm
 from onboard.rmmt_daq.daemon import RmmtDaemon, Settings
 from onboard.rmmt_daq.motion import MotionLimits
 from onboard.rmmt_daq.scanner import ScanSettings

@@ -92,7 +92,7 @@ def test_an_unwritable_dataset_is_an_io_error(tmp_path, capsys):
 
 
 def test_script_parsing(tmp_path):
-    from onboard.rmmt_daq import commands as cm
+    from mrobot_common import rmmt_commands as cm
     from onboard.rmmt_daq.send import parse_script
     C = cm.C
     cmds = parse_script("start southbury\nacquire  # the first tile\nf*3\n\nl\nset-tile 1 2 90\n"

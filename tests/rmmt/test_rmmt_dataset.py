@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from onboard.rmmt_daq.dataset import Dataset, DatasetError, Sample
+from mrobot_common.rmmt_dataset import Dataset, DatasetError, Sample
 from onboard.rmmt_daq.export import COLUMNS
 
 
@@ -135,7 +135,7 @@ def test_export_and_info_errors(tmp_path):
 
 WRITER = r"""
 import sys, time
-from onboard.rmmt_daq.dataset import Dataset, Sample
+from mrobot_common.rmmt_dataset import Dataset, Sample
 ds = Dataset(sys.argv[1])
 scan = ds.open_scan("crash", 1)
 n = ds.counts()["samples"]

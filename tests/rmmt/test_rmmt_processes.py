@@ -16,7 +16,7 @@ from pathlib import Path
 from mrobot_common import layout as L
 from mrobot_common.lcmbus import Bus, open_lcm
 from mrobot_common.simtime import ScaledClock
-from onboard.rmmt_daq.commands import C
+from mrobot_common.rmmt_commands import C
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.procs import Stack
 from sim.rmmt.script import serpentine

@@ -10,7 +10,7 @@ import pytest
 
 import lcmtypes
 from mrobot_common import auth, channels
-from onboard.rmmt_daq import commands as cm
+from mrobot_common import rmmt_commands as cm
 from onboard.rmmt_daq.scanner import ScanSettings
 from sim.rmmt.rig import Rig
 from sim.rmmt.script import serpentine

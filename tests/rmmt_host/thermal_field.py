@@ -1,12 +1,12 @@
 """A small rack-row room (a layout file) and a thermal field with hot spots placed on
 purpose, written as an acquisition dataset in the daemon's own format
-(onboard.rmmt_daq.dataset), for the map and report tests."""
+(mrobot_common.rmmt_dataset), for the map and report tests."""
 from pathlib import Path
 
 import numpy as np
 
 from mrobot_common import layout as L
-from onboard.rmmt_daq.dataset import Dataset, Sample
+from mrobot_common.rmmt_dataset import Dataset, Sample
 
 # picture rows 0-1 aisle (row 1: the cold aisle of row A, whose fronts face north),
 # 2 rack row A, 3-4 hot aisle, 5 rack row B (fronts face south, row 6 its cold aisle),

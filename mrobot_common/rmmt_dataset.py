@@ -1,4 +1,6 @@
-"""The scan dataset on disk: SQLite in WAL mode, one transaction per registered tile.
+"""The scan dataset on disk (written by the acquisition daemon, read by the host's maps and
+reports and the replay tools, so it lives in mrobot_common): SQLite in WAL mode, one
+transaction per registered tile.
 
 Durability: ``journal_mode=WAL`` and ``synchronous=FULL`` (every commit is on disk when
 it returns), so a crash or a power cut loses at most the tile in progress and never
