@@ -62,7 +62,31 @@ def test_two_processes_exchange_udpm_inside_the_namespace(py_env):
     lines = res.stdout.splitlines()
     assert lines[0].startswith("pub got ack ping")
     assert lines[1].startswith("sub got ping")
-    assert lines[2] == f"url {isolate.ISOLATED_URL} netns"
+    # a run nested in the isolated namespace of `make test` keeps the URL it was given (a
+    # test worker's own port); a fresh namespace gets the isolated default
+    nested = os.environ.get("MROBOT_ISOLATION") == "netns" and not isolate.check_isolated()
+    url = os.environ["LCM_DEFAULT_URL"] if nested else isolate.ISOLATED_URL
+    assert lines[2] == f"url {url} netns"
+
+
+def test_a_nested_isolated_run_keeps_its_ttl0_url_and_nothing_else():
+    worker = "udpm://239.255.76.67:7768?ttl=0"
+    kept = isolate.isolation_env("netns", {"MROBOT_ISOLATION": "netns", "LCM_DEFAULT_URL": worker})
+    assert kept["LCM_DEFAULT_URL"] == worker
+    for env in ({"MROBOT_ISOLATION": "netns", "LCM_DEFAULT_URL": "udpm://239.255.76.67:7667?ttl=1"},
+                {"MROBOT_ISOLATION": "ttl0", "LCM_DEFAULT_URL": worker},
+                {"LCM_DEFAULT_URL": worker}):
+        assert isolate.isolation_env("netns", env)["LCM_DEFAULT_URL"] == isolate.ISOLATED_URL
+    assert isolate.isolation_env("ttl0", dict(kept))["LCM_DEFAULT_URL"] == SIM_FALLBACK_URL
+
+
+def test_each_xdist_worker_gets_a_port_of_its_own():
+    from conftest import _worker_url
+    url = "udpm://239.255.76.67:7667?ttl=0"
+    ports = {_worker_url(url, f"gw{i}") for i in range(4)}
+    assert len(ports) == 4 and url not in ports
+    assert all(u.endswith("?ttl=0") and u.startswith("udpm://239.255.76.67:") for u in ports)
+    assert _worker_url(url, "") == url and _worker_url("memq://", "gw1") == "memq://"
 
 
 def test_namespace_has_only_loopback_and_the_multicast_route(py_env):
