@@ -124,11 +124,14 @@ def test_replays_are_rejected_and_a_newer_command_still_accepted(rig):
 
 def test_freshness_does_not_compare_the_two_machines_clocks(tmp_path):
     """The issue's case: a base station 1 s behind (or an hour ahead) of the robot.
-    Every command is accepted; a restarted sender is accepted at once."""
-    for offset in (-1.0, 3600.0, -86400.0):
+    Every command is accepted; a restarted sender is accepted at once. A sender a day
+    behind is accepted once the receiver's first-contact age allows it (by default a
+    first contact is at most 10 s old: see the next test)."""
+    for offset, first in ((-1.0, 10.0), (3600.0, 10.0), (-86400.0, 2 * 86400.0)):
         c = Clocks(sender_offset_s=offset)
         path = keyfile(tmp_path)
-        ver = auth.Verifier(auth.KeySource(path, c.rx.monotonic), clock=c.rx.monotonic)
+        ver = auth.Verifier(auth.KeySource(path, c.rx.monotonic), clock=c.rx.monotonic,
+                            first_contact_s=first)
         for restart in range(3):
             signer = auth.Signer("planner@base", auth.KeySource(path, c.tx.monotonic),
                                  wall=c.tx.time, mono=c.tx.monotonic)
@@ -137,6 +140,26 @@ def test_freshness_does_not_compare_the_two_machines_clocks(tmp_path):
                 c.advance(0.2)
             c.advance(1.5)          # the sender is down for 1.5 s, then restarts
         assert ver.counters["accepted"] == 60 and ver.rejected == 0
+
+
+def test_first_contact_refuses_an_arbitrarily_old_command(tmp_path):
+    """A command withheld for a minute, released to a receiver that has never heard from
+    its sender (a fresh receiver, or one that lost its state), is stale; one a second old
+    is accepted; the limit is the receiver's --first-contact-age."""
+    c = Clocks(sender_offset_s=0.0)
+    path = keyfile(tmp_path)
+    signer = auth.Signer("planner@base", auth.KeySource(path, c.tx.monotonic),
+                         wall=c.tx.time, mono=c.tx.monotonic)
+    old = wire(signer.sign(cmd()))
+    c.advance(60.0)
+    ver = auth.Verifier(auth.KeySource(path, c.rx.monotonic), clock=c.rx.monotonic)
+    assert ver.check(old) == "stale" and "first contact" in ver.last_rejection
+    recent = wire(signer.sign(cmd()))
+    c.advance(1.0)
+    assert ver.check(recent) is None
+    lax = auth.Verifier(auth.KeySource(path, c.rx.monotonic), clock=c.rx.monotonic,
+                        first_contact_s=120.0)
+    assert lax.check(old) is None
 
 
 def test_command_withheld_and_released_late_is_stale_on_the_receivers_clock(rig):
