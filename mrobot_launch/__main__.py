@@ -9,7 +9,7 @@ import secrets
 import sys
 from pathlib import Path
 
-from mrobot_common import auth, cliargs, lcmbus
+from mrobot_common import auth, cliargs, lcmbus, roles
 from mrobot_common.daemon import (EXIT_CODES_HELP, EXIT_OK, Clock, ConfigError, Loop,
                            run_main, setup_logging)
 from mrobot_launch import team as team_mod
@@ -18,6 +18,7 @@ from mrobot_launch.table import DAEMONS, Ctx, build_argv
 from sim import isolate
 
 EPHEMERAL_KEY = "ephemeral.key"
+EPHEMERAL_KEY_DIR = "keys"            # roles = true, ephemeral: every role's key, trust.toml
 
 log = logging.getLogger("launch")
 
@@ -63,11 +64,14 @@ BACKOFF_MAX = cliargs.float_range(0.5)
 
 def auth_args(team: team_mod.Team, spec, robot, name: str, log_dir: Path, host: str,
               key_file: str | None = None, insecure: bool = False) -> list[str]:
-    """--key-file / --insecure / --auth-state for a daemon that signs or verifies commands."""
+    """--key-file / --insecure / --auth-state for a daemon that signs or verifies commands
+    (with per-role keys: its role's --key-file, --trust-file and its --allow lists)."""
     if not spec.auth:
         return []
     a = team.auth
     insecure = insecure or a.insecure
+    if a.roles and key_file is None:
+        return role_auth_args(team, spec, robot, name, log_dir, host, insecure)
     if key_file is None and a.ephemeral:
         if host != "all":
             raise ConfigError(f"{team.path}: auth.ephemeral: a fresh key per start works only "
@@ -87,6 +91,36 @@ def auth_args(team: team_mod.Team, spec, robot, name: str, log_dir: Path, host: 
         out.append("--insecure")
     if spec.auth == "verify":
         out += ["--auth-state", str(log_dir / f"{name.replace('@', '_')}.auth.json")]
+    return out
+
+
+def role_paths(team: team_mod.Team, log_dir: Path, host: str) -> tuple[Path, Path]:
+    """(key_dir, trust_file) of a team with per-role keys."""
+    a = team.auth
+    if a.ephemeral:
+        if host != "all":
+            raise ConfigError(f"{team.path}: auth.ephemeral: fresh keys per start work only "
+                              f"when one launcher runs the whole team (--host all, simulation)")
+        d = log_dir / EPHEMERAL_KEY_DIR
+        return d, d / "trust.toml"
+    return Path(a.key_dir), Path(a.trust_file)
+
+
+def role_auth_args(team, spec, robot, name: str, log_dir: Path, host: str,
+                   insecure: bool) -> list[str]:
+    key_dir, trust = role_paths(team, log_dir, host)
+    out: list[str] = []
+    sender = roles.DAEMON_SENDER.get(spec.name)
+    if sender:                                   # it signs: its own role's key
+        out += ["--key-file", str(roles.key_path(key_dir, sender.format(
+            id=robot.id if robot is not None else "")))]
+    if spec.auth == "verify":
+        table = {**roles.DEFAULT_ALLOW, **{k: tuple(v) for k, v in team.auth.allow.items()}}
+        out += ["--trust-file", str(trust)]
+        out += roles.allow_args(robot.id if robot is not None else 0, table)
+        out += ["--auth-state", str(log_dir / f"{name.replace('@', '_')}.auth.json")]
+    if insecure:
+        out.append("--insecure")
     return out
 
 
@@ -145,16 +179,32 @@ def plan(team: team_mod.Team, host: str, lcm_url: str, log_dir: Path,
         if only and cp.name not in only:
             continue
         if host == "all" or cp.where == host or (want_robot is not None and cp.where == f"robot:{want_robot}"):
-            specs.append(ProcSpec(name=cp.name, argv=[a.replace("{python}", sys.executable) for a in cp.cmd],
+            specs.append(ProcSpec(name=cp.name, argv=[subst(a, team, log_dir, host) for a in cp.cmd],
                                   restart=cp.restart, env=cp.env, start_delay_s=cp.start_delay_s,
                                   log_path=log_dir / f"{cp.name}.log"))
     return specs
+
+
+def subst(arg: str, team: team_mod.Team, log_dir: Path, host: str) -> str:
+    """``{python}``, and with per-role keys ``{key_dir}`` and ``{trust_file}``, in a
+    [[process]] cmd (e.g. the console's ``"--key-file", "{key_dir}/console@base.key"``)."""
+    arg = arg.replace("{python}", sys.executable)
+    if team.auth.roles and ("{key_dir}" in arg or "{trust_file}" in arg):
+        key_dir, trust = role_paths(team, log_dir, host)
+        arg = arg.replace("{key_dir}", str(key_dir)).replace("{trust_file}", str(trust))
+    return arg
 
 
 def prepare_keys(team: team_mod.Team, specs: list[ProcSpec], log_dir: Path, insecure: bool):
     """Make the ephemeral key of a simulation, check every key file this host's daemons
     use (a bad one is one clear error here, not a restart loop), and announce the mode."""
     files = sorted({s.argv[s.argv.index("--key-file") + 1] for s in specs if "--key-file" in s.argv})
+    trusts = sorted({s.argv[s.argv.index("--trust-file") + 1] for s in specs
+                     if "--trust-file" in s.argv})
+    if team.auth.roles and team.auth.ephemeral:
+        roles.make_team_keys(log_dir / EPHEMERAL_KEY_DIR, [r.id for r in team.robots])
+    for f in trusts:
+        auth.load_trust(f)
     for f in files:
         if team.auth.ephemeral and Path(f) == log_dir / EPHEMERAL_KEY:
             log_dir.mkdir(parents=True, exist_ok=True)
@@ -164,6 +214,11 @@ def prepare_keys(team: team_mod.Team, specs: list[ProcSpec], log_dir: Path, inse
         print("launch: " + "!" * 72 + "\nlaunch: " + auth.INSECURE_BANNER.format(
             why="--insecure / [auth] insecure") + "\nlaunch: " + "!" * 72,
             file=sys.stderr, flush=True)
+    elif team.auth.roles and (files or trusts):
+        print(f"launch: commands signed with a key per role, verified against "
+              f"{', '.join(trusts) or '(no receiver here)'} with per-channel allow-lists"
+              + (" (fresh keys for this run)" if team.auth.ephemeral else ""),
+              file=sys.stderr, flush=True)
     elif files:
         print(f"launch: commands signed and verified with {', '.join(files)}"
               + (" (fresh key for this run)" if team.auth.ephemeral else ""),

@@ -28,6 +28,11 @@ Example (see ``teams/demo.toml``)::
     key_file = "/etc/mrobot/team.key"   # every host; [base] / [[robot]] key_file override
     # insecure = true            # unsigned commands (loudly); or --insecure
     # ephemeral = true           # simulation: a fresh key in log_dir at every start
+    # roles = true               # a key per sender role (Ed25519), allow-lists per channel:
+    # key_dir = "/etc/mrobot/keys"        #   <sender>.key of the roles this host runs
+    # trust_file = "/etc/mrobot/trust.toml"   # their public keys (every host)
+    # [auth.allow]               # replaces a channel's default list ({id}: the robot)
+    # "R{id}_MOTION_CMD" = ["planner@base", "console@base", "rmmt_daq@robot{id}"]
 
 Every error names the file, the line and the field.
 """
@@ -64,6 +69,10 @@ class AuthSettings:
     base_key_file: str | None = None
     insecure: bool = False
     ephemeral: bool = False
+    roles: bool = False                  # per-role Ed25519 keys and allow-lists
+    key_dir: str | None = None           # <sender>.key of each role (roles, not ephemeral)
+    trust_file: str | None = None        # the roles' public keys
+    allow: dict = field(default_factory=dict)   # channel template -> sender templates
 
     def key_file_for(self, robot: "Robot | None") -> str | None:
         if robot is not None:
@@ -276,19 +285,25 @@ def load(path: str | Path, known_daemons=None) -> Team:
 SECTIONS = ("team", "base", "sim", "robot", "daemon", "process", "auth")
 
 
+AUTH_FIELDS = ("key_file", "insecure", "ephemeral", "roles", "key_dir", "trust_file", "allow")
+
+
 def auth_settings(raw: dict, err) -> AuthSettings:
     a = raw.get("auth", {})
     if not isinstance(a, dict):
         raise err("auth", "auth", None, None, "must be a table")
     for k in a:
-        if k not in ("key_file", "insecure", "ephemeral"):
+        if k not in AUTH_FIELDS:
             raise err(f"auth.{k}", "auth", None, k,
-                      "unknown field (expected key_file, insecure, ephemeral)")
-    kf = a.get("key_file")
-    if kf is not None and (not isinstance(kf, str) or not kf):
-        raise err("auth.key_file", "auth", None, "key_file", "must be a file path")
+                      f"unknown field (expected {', '.join(AUTH_FIELDS)})")
+    paths = {}
+    for k in ("key_file", "key_dir", "trust_file"):
+        v = paths[k] = a.get(k)
+        if v is not None and (not isinstance(v, str) or not v):
+            raise err(f"auth.{k}", "auth", None, k, "must be a file path")
+    kf = paths["key_file"]
     flags = {}
-    for k in ("insecure", "ephemeral"):
+    for k in ("insecure", "ephemeral", "roles"):
         v = a.get(k, False)
         if not isinstance(v, bool):
             raise err(f"auth.{k}", "auth", None, k, f"must be true or false, got {v!r}")
@@ -296,7 +311,44 @@ def auth_settings(raw: dict, err) -> AuthSettings:
     if flags["ephemeral"] and kf:
         raise err("auth.ephemeral", "auth", None, "ephemeral",
                   "ephemeral makes its own key: remove key_file or ephemeral")
+    _check_roles(flags, paths, err)
     bkf = raw.get("base", {}).get("key_file") if isinstance(raw.get("base"), dict) else None
     if bkf is not None and (not isinstance(bkf, str) or not bkf):
         raise err("base.key_file", "base", None, "key_file", "must be a file path")
-    return AuthSettings(kf, bkf, flags["insecure"], flags["ephemeral"])
+    return AuthSettings(kf, bkf, flags["insecure"], flags["ephemeral"], flags["roles"],
+                        paths["key_dir"], paths["trust_file"], _allow_table(a, err))
+
+
+def _check_roles(flags: dict, paths: dict, err) -> None:
+    if not flags["roles"]:
+        for k in ("key_dir", "trust_file"):
+            if paths[k]:
+                raise err(f"auth.{k}", "auth", None, k, "only with roles = true")
+        return
+    if paths["key_file"]:
+        raise err("auth.key_file", "auth", None, "key_file",
+                  "roles = true signs with a key per role: remove the team key_file")
+    if flags["ephemeral"]:
+        for k in ("key_dir", "trust_file"):
+            if paths[k]:
+                raise err(f"auth.{k}", "auth", None, k, "ephemeral makes its own keys: remove it")
+    elif not (paths["key_dir"] and paths["trust_file"]):
+        missing = "key_dir" if not paths["key_dir"] else "trust_file"
+        raise err(f"auth.{missing}", "auth", None, "roles",
+                  f"roles = true needs key_dir and trust_file (python -m mrobot_common.keytool "
+                  f"team DIR makes them), or ephemeral = true in a simulation")
+
+
+def _allow_table(a: dict, err) -> dict:
+    tbl = a.get("allow", {})
+    if not isinstance(tbl, dict):
+        raise err("auth.allow", "auth", None, "allow", "must be a table CHANNEL = [SENDERS]")
+    for ch, ids in tbl.items():
+        if (not isinstance(ids, list) or not ids
+                or not all(isinstance(i, str) and re.fullmatch(r"[A-Za-z0-9_.@:+{}*-]+", i)
+                           for i in ids)):
+            raise err(f"auth.allow.{ch}", "auth.allow", None, ch,
+                      "must be a list of sender ids ({id}: the receiving robot's id)")
+    if tbl and not a.get("roles"):
+        raise err("auth.allow", "auth", None, "allow", "only with roles = true")
+    return dict(tbl)
