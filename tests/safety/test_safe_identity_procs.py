@@ -1,0 +1,215 @@
+"""Sender identity and replay protection against the real daemon: ``onboard.arcosd`` (a
+process) driving the firmware simulator ``sim.arcos`` (a process) over TCP, in the
+isolated network of `make test`; commands published by this test over udpm; what the
+robot did read from the simulator's ground truth, what arcosd counted from its
+``R0_ARCOS_AUTH`` status.
+
+* kill -9 of arcosd right after it accepted commands: its successor accepts none of
+  them again, nor a command signed before the kill and withheld (team HMAC key, as the
+  launcher's default teams use).
+* per-role keys: a command claiming to be the planner but signed with another robot's
+  key, and another robot's correctly signed motion command, are rejected and counted;
+  the robot does not move; the planner's own command moves it."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import lcm
+import pytest
+
+import lcmtypes
+from mrobot_common import auth, roles
+from team_rig import make_key
+
+MC = lcmtypes.motion_cmd_t
+
+
+class Bus:
+    """This test's LCM: the latest auth status (of the current arcosd pid) and ground truth."""
+
+    def __init__(self, url):
+        self.lc = lcm.LCM(url)
+        self.status: list = []
+        self.truth: list = []           # (wall time, v, omega)
+        self.lc.subscribe("R0_ARCOS_AUTH", lambda c, d: self.status.append(
+            (time.time(), lcmtypes.auth_status_t.decode(d))))
+        self.lc.subscribe("SIM_GROUND_TRUTH", self._truth)
+        self.lc.subscribe("R0_STATE", lambda c, d: setattr(self, "state_t", time.time()))
+        self.state_t = 0.0
+        self._stop = False
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _truth(self, c, d):
+        m = lcmtypes.sim_ground_truth_t.decode(d)
+        if m.n:
+            self.truth.append((time.time(), m.v_mps[0], m.omega_radps[0]))
+
+    def _run(self):
+        while not self._stop:
+            self.lc.handle_timeout(50)
+
+    def publish(self, data: bytes):
+        self.lc.publish("R0_MOTION_CMD", data)
+
+    def status_after(self, t0: float, cond, timeout: float):
+        end = time.time() + timeout
+        while time.time() < end:
+            fresh = [s for t, s in self.status if t > t0]
+            if fresh and cond(fresh[-1]):
+                return fresh[-1]
+            time.sleep(0.05)
+        fresh = [s for t, s in self.status if t > t0]
+        raise AssertionError(f"no such status within {timeout} s; last: "
+                             f"{counts(fresh[-1]) if fresh else None}")
+
+    def moving(self, t0: float, t1: float) -> float:
+        return max((abs(v) for t, v, w in self.truth if t0 <= t <= t1), default=0.0)
+
+    def close(self):
+        self._stop = True
+        self._t.join(2)
+
+
+class Stack:
+    def __init__(self, tmp, env, url, auth_argv):
+        port = random.Random(os.getpid() + time.time_ns()).randint(20000, 40000)
+        self.tmp, self.env, self.url = tmp, env, url
+        self.sim = subprocess.Popen(
+            [sys.executable, "-m", "sim.arcos", "--robots", "1", "--tcp-port", str(port),
+             "--no-pty", "--ideal", "--start", "0,0,0", "--startup-delay", "0",
+             "--gt-rate", "50", "--lcm-url", url],
+            stdout=subprocess.PIPE, stderr=open(tmp / "sim.log", "w"), env=env, text=True)
+        endpoints = []
+        for line in self.sim.stdout:
+            if line.strip() == "ready":
+                break
+            endpoints.append(json.loads(line))
+        assert endpoints, (tmp / "sim.log").read_text()
+        self.argv = [sys.executable, "-m", "onboard.arcosd", "--robot-id", "0",
+                     "--port", endpoints[0]["url"], "--auth-state", str(tmp / "arcosd.auth.json"),
+                     "--lcm-url", url, *auth_argv]
+        self.arcosd = None
+        self.starts = 0
+
+    def start_arcosd(self, bus: Bus):
+        self.starts += 1
+        t0 = time.time()
+        self.arcosd = subprocess.Popen(self.argv, env=self.env, stdout=subprocess.DEVNULL,
+                                       stderr=open(self.tmp / f"arcosd{self.starts}.log", "w"))
+        bus.status_after(t0, lambda s: True, 15)            # subscribed and publishing
+        end = time.time() + 10
+        while bus.state_t < t0 and time.time() < end:       # link up: states flow
+            time.sleep(0.05)
+        assert bus.state_t > t0, (self.tmp / f"arcosd{self.starts}.log").read_text()[-2000:]
+        return t0
+
+    def kill9(self):
+        os.kill(self.arcosd.pid, signal.SIGKILL)
+        self.arcosd.wait(5)
+
+    def close(self):
+        for p in (self.arcosd, self.sim):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
+@pytest.fixture
+def rig(tmp_path, py_env, udpm_url):
+    port = random.Random(os.getpid() * 7 + time.time_ns()).randint(20000, 60000)
+    url = re.sub(r":\d+", f":{port}", udpm_url, count=1)   # our own ground truth
+    env = dict(py_env, LCM_DEFAULT_URL=url)
+    made = []
+
+    def make(auth_argv):
+        bus = Bus(url)
+        st = Stack(tmp_path, env, url, auth_argv)
+        made.append((bus, st))
+        return bus, st
+    yield make
+    for bus, st in made:
+        st.close()
+        bus.close()
+
+
+def counts(s) -> dict:
+    return {k: getattr(s, k) for k in ("accepted", "bad_mac", "unknown_key", "replayed", "stale",
+                                       "unsigned_rejected", "malformed", "last_rejection")}
+
+
+def velocity(signer, v=0.15):
+    m = MC()
+    m.utime, m.robot_id, m.mode, m.v_mps, m.valid_for_s = int(time.time() * 1e6), 0, \
+        MC.MODE_VELOCITY, v, 0.4
+    return signer.sign(m).encode()
+
+
+def test_nothing_is_accepted_twice_across_a_kill9_of_arcosd(rig, tmp_path):
+    key = make_key(tmp_path / "team.key")
+    bus, st = rig(["--key-file", str(key)])
+    st.start_arcosd(bus)
+    planner = auth.Signer("planner@base", auth.KeySource(key))
+    sent = []
+    t_drive = time.time()
+    for _ in range(12):                     # 1.2 s at 10 Hz, as the planner drives
+        sent.append(velocity(planner))
+        bus.publish(sent[-1])
+        time.sleep(0.1)
+    withheld = velocity(planner)            # signed after every accepted one, never sent
+    time.sleep(0.05)
+    st.kill9()                              # no shutdown, no final save of the state
+    assert bus.moving(t_drive, time.time()) > 0.05, "the rig cannot see the robot move"
+    time.sleep(1.0)                         # the robot stops (link closed)
+    t1 = st.start_arcosd(bus)
+    time.sleep(0.5)
+    t_replay = time.time()
+    for data in sent + [withheld]:          # a captured stream, re-sent at its own pace
+        bus.publish(data)
+        time.sleep(0.1)
+    s = counts(bus.status_after(time.time() + 1.05, lambda s: True, 4))   # after all of it
+    assert s["accepted"] == 0, s
+    assert s["replayed"] == len(sent) and s["stale"] == 1, s
+    assert bus.moving(t_replay, time.time()) < 0.02
+    bus.publish(velocity(planner))          # the live sender goes on at once
+    assert bus.status_after(t1, lambda s: s.accepted == 1, 5).accepted == 1
+
+
+def test_forged_sender_and_robot_to_robot_motion_rejected_by_arcosd(rig, tmp_path):
+    keys = tmp_path / "keys"
+    trust = roles.make_team_keys(keys, [0, 1])
+    bus, st = rig(["--trust-file", str(trust), *roles.allow_args(0)])
+    t0 = st.start_arcosd(bus)
+    forged_key = tmp_path / "forged.key"    # robot 1's laptop: rmmt_daq@robot1's key
+    auth.write_keyring(forged_key, auth.load_keyring(roles.key_path(keys, "rmmt_daq@robot1")))
+    forger = auth.Signer("x", auth.KeySource(forged_key))
+    forger.sender_id = "planner@base"       # claims to be the planner
+    robot1 = auth.Signer("x", auth.KeySource(roles.key_path(keys, "rmmt_daq@robot1")))
+    t_bad = time.time()
+    for _ in range(10):
+        bus.publish(velocity(forger, 0.3))
+        bus.publish(velocity(robot1, 0.3))
+        time.sleep(0.1)
+    s = bus.status_after(t_bad + 1.0, lambda s: "wrong_key=10 not_allowed=10" in s.last_rejection, 5)
+    assert s.accepted == 0 and s.bad_mac == 0, counts(s)
+    assert bus.moving(t_bad, time.time()) < 0.02
+    planner = auth.Signer("x", auth.KeySource(roles.key_path(keys, "planner@base")))
+    t_ok = time.time()
+    for _ in range(10):
+        bus.publish(velocity(planner))
+        time.sleep(0.1)
+    assert bus.status_after(t_ok, lambda s: s.accepted >= 8, 5).accepted >= 8
+    assert bus.moving(t_ok, time.time()) > 0.05
+    assert t0 < t_bad
