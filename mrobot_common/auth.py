@@ -69,7 +69,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from mrobot_common import cliargs, tomlfile
+from mrobot_common import cliargs, replay_state, tomlfile
 from mrobot_common.daemon import ConfigError
 
 log = logging.getLogger("auth")
@@ -655,25 +655,24 @@ class Verifier:
         return sum(self.counters[r] for r in REASONS)
 
     # -- replay state across restarts -------------------------------------------
-    # Written on every accepted command, before it acts (write + rename, no fsync: the
-    # page cache survives a kill -9 of the process), and fsync'd at most once a second
-    # by save_state() (power loss). The learned offsets are kept with the boot id: they
-    # are on this machine's monotonic clock, valid until it reboots.
-    def _state_text(self) -> str:
+    # Written on every accepted command, before it acts (mrobot_common.replay_state: one
+    # pwrite, no fsync -- the page cache outlives a kill -9 of the process), and fsync'd
+    # at most once a second by save_state() (power loss). The learned offsets are kept
+    # with the boot id: they are on this machine's monotonic clock, valid until a reboot.
+    def _state(self) -> dict:
         snd = self._senders
-        return json.dumps({"boot_id": self._boot, "last_counter": {s: st.last for s, st in snd.items()},
-                           "offset_us": {s: [st.offset_us, st.t_us] for s, st in snd.items()
-                                         if st.offset_us is not None}})
+        return {"boot_id": self._boot, "last_counter": {s: st.last for s, st in snd.items()},
+                "offset_us": {s: [st.offset_us, st.t_us] for s, st in snd.items()
+                              if st.offset_us is not None}}
 
     def _load_state(self):
         self._boot = boot_id()
+        self._file = replay_state.StateFile(self.state_path)
         try:
-            data = json.loads(self.state_path.read_text())
+            data = self._file.load() or {}
             marks = {str(k): int(v) for k, v in data.get("last_counter", {}).items()}
             offs = data.get("offset_us", {}) if data.get("boot_id") == self._boot else {}
             offs = {str(k): (float(v[0]), float(v[1])) for k, v in offs.items()}
-        except FileNotFoundError:
-            return
         except (OSError, ValueError, AttributeError, TypeError, IndexError) as e:
             log.warning("%s: ignoring unreadable replay state %s: %s", self.name,
                         self.state_path, e)
@@ -686,7 +685,7 @@ class Verifier:
         if not self.state_path:
             return
         try:
-            _write_atomic(self.state_path, self._state_text(), 0o600, sync=False)
+            self._file.write(self._state())
             self._unsynced = True
         except OSError as e:
             self._persist_errors += 1
@@ -695,7 +694,7 @@ class Verifier:
                           self.state_path, self._persist_errors, e)
 
     def save_state(self, force: bool = False) -> None:
-        """Make the replay state durable (fsync, atomically); at most once a second."""
+        """Make the replay state durable (fsync); at most once a second."""
         if not self.state_path or not (self._unsynced or force):
             return
         now = self.clock()
@@ -703,10 +702,16 @@ class Verifier:
             return
         self._next_save = now + 1.0
         try:
-            _write_atomic(self.state_path, self._state_text(), 0o600, sync=True)
+            if force and not self._unsynced:
+                self._file.write(self._state())
+            self._file.sync()
             self._unsynced = False
         except OSError as e:
             log.warning("%s: cannot save replay state %s: %s", self.name, self.state_path, e)
+
+    def read_state(self) -> dict:
+        """The replay state as a successor would load it (for tools and tests)."""
+        return replay_state.StateFile(self.state_path).load() or {}
 
     # -- status -------------------------------------------------------------------
     def status(self, robot_id: int, utime: int = 0):

@@ -331,7 +331,7 @@ def test_replay_state_survives_a_receiver_restart(tmp_path):
         assert ver.check(wire(m)) is None
         clock.advance(0.2)
     ver.save_state(force=True)
-    assert json.loads(state.read_text())["last_counter"]["planner@base"] > 0
+    assert ver.read_state()["last_counter"]["planner@base"] > 0
     # the receiver restarts (new process, new monotonic clock): old commands stay dead
     clock2 = FakeClock()
     ver2 = auth.Verifier(auth.KeySource(path), clock=clock2.monotonic, state_path=state)

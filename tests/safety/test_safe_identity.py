@@ -10,7 +10,7 @@ import os
 import pytest
 
 import lcmtypes
-from mrobot_common import auth, keytool, roles
+from mrobot_common import auth, keytool, replay_state, roles
 from mrobot_common.daemon import ConfigError, FakeClock
 
 MC = lcmtypes.motion_cmd_t
@@ -240,6 +240,35 @@ def test_keytool_team_trust_untrust_list(tmp_path, capsys):
     assert keytool.main(["trust", str(d / "trust.toml"), str(hm)]) == 2  # a secret, never
 
 
+def test_state_file_survives_a_torn_write_and_reads_the_old_format(tmp_path):
+    """A write cut short (a kill -9 inside pwrite) leaves the other slot: the loader takes
+    the newest intact copy. A state file of the older one-document format still loads."""
+    p = tmp_path / "s.auth.json"
+    f = replay_state.StateFile(p)
+    f.write({"last_counter": {"a": 1}})
+    f.write({"last_counter": {"a": 2}})
+    assert replay_state.StateFile(p).load()["last_counter"] == {"a": 2}
+    raw = bytearray(p.read_bytes())
+    raw[replay_state.SLOT + 5] ^= 0xFF          # the newest copy (slot 1) torn
+    p.write_bytes(bytes(raw))
+    assert replay_state.StateFile(p).load()["last_counter"] == {"a": 1}
+    g = replay_state.StateFile(p)
+    g.load()
+    g.write({"last_counter": {"a": 3}})        # goes to the torn slot, not over the good one
+    assert replay_state.StateFile(p).load()["last_counter"] == {"a": 3}
+    old = tmp_path / "old.auth.json"
+    old.write_text(json.dumps({"last_counter": {"planner@base": 42}}))
+    c = FakeClock()
+    v = auth.Verifier(auth.KeySource(_hmac_key(tmp_path)), clock=c.monotonic, state_path=old)
+    assert v._senders["planner@base"].last == 42
+
+
+def _hmac_key(tmp_path):
+    hm = tmp_path / "team.key"
+    auth.write_keyring(hm, auth.Keyring(hm, {1: os.urandom(32)}, 1))
+    return hm
+
+
 def test_replay_state_is_written_on_every_accept_not_once_a_second(team, tmp_path):
     """A receiver killed right after accepting (no save_state call at all): its successor
     rejects every command already accepted, and one withheld before the kill is stale
@@ -265,9 +294,11 @@ def test_replay_state_is_written_on_every_accept_not_once_a_second(team, tmp_pat
     assert v2.check(wire(s.sign(cmd())), "R3_MOTION_CMD") is None
     # another boot: the offsets are on the old boot's monotonic clock, so they are
     # dropped; the counters stay (nothing accepted twice), and first contact rules apply
-    data = json.loads(state.read_text())
+    f = replay_state.StateFile(state)
+    data = f.load()
     data["boot_id"] = "another-boot"
-    state.write_text(json.dumps(data))
+    f.write(data)
+    f.close()
     v3 = arcosd(trust, c, state_path=state)
     assert v3.check(MC.decode(sent[-1]), "R3_MOTION_CMD") == "replayed"
     assert v3._senders["planner@base"].offset_us is None
