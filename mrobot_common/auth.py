@@ -528,7 +528,8 @@ class Verifier:
     trust: KeySource | None = None   # a KeySource(loader=load_trust)
     allow: dict | None = None        # channel -> frozenset of sender ids ("*": any)
     wall: Callable[[], float] | None = None   # for first contact; default: the clock's own
-    first_contact_s: float = 10.0    # a sender never seen: counter at most this old
+    first_contact_s: float = 10.0    # a signed sender never seen: counter at most this old
+    # (not applied to unsigned commands of insecure mode: anyone can forge their counter)
 
     def __post_init__(self):
         if self.keys is None and self.trust is None and not self.insecure:
@@ -619,7 +620,7 @@ class Verifier:
             late_us = offset - (token - now_us)
             if late_us > self.window_s * 1e6:
                 return self._reject("stale", f"{late_us / 1e6:.2f} s late", channel, sender)
-        else:   # first contact: nothing learned yet, so at most first_contact_s old
+        elif verified:  # first contact: nothing learned yet, so at most first_contact_s
             age_s = self.wall() - token / 1e6
             if age_s > self.first_contact_s:
                 return self._reject("stale", f"first contact with a counter {age_s:.1f} s "
