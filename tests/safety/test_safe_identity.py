@@ -302,3 +302,27 @@ def test_replay_state_is_written_on_every_accept_not_once_a_second(team, tmp_pat
     v3 = arcosd(trust, c, state_path=state)
     assert v3.check(MC.decode(sent[-1]), "R3_MOTION_CMD") == "replayed"
     assert v3._senders["planner@base"].offset_us is None
+
+
+def test_rmmt_operator_commands_accept_the_base_roles_only(team):
+    """rmmt_daq's R<id>_RMMT_CMD list: the console, the autonomous scan, the send tool;
+    another robot's rmmt_daq and the planner are not allowed. The command's own seq is
+    signed as it is (sign, not publish) and the sender id is plain after check."""
+    keys, trust = team
+    c = FakeClock()
+    allow = {ch: frozenset(ids) for ch, ids in roles.allow_for(3).items()}
+    v = auth.Verifier(None, clock=c.monotonic, allow=allow, name="rmmt_daq",
+                      trust=auth.KeySource(trust, c.monotonic, loader=auth.load_trust))
+    R = lcmtypes.rmmt_cmd_t
+
+    def op(sender, seq):
+        m = R()
+        m.utime, m.seq, m.robot_id = 1, seq, 3
+        return R.decode(signer(keys, sender, c).sign(m).encode())
+
+    for i, sender in enumerate(("console@base", "rmmt-scan@base", "operator@cli")):
+        m = op(sender, i + 1)
+        assert v.check(m, "R3_RMMT_CMD") is None and m.auth.sender_id == sender and m.seq == i + 1
+    assert v.check(op("rmmt_daq@robot5", 9), "R3_RMMT_CMD") == "not_allowed"
+    assert v.check(op("planner@base", 10), "R3_RMMT_CMD") == "not_allowed"
+    assert v.counters["accepted"] == 3 and v.counters["not_allowed"] == 2
