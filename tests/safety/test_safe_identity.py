@@ -326,3 +326,45 @@ def test_rmmt_operator_commands_accept_the_base_roles_only(team):
     assert v.check(op("rmmt_daq@robot5", 9), "R3_RMMT_CMD") == "not_allowed"
     assert v.check(op("planner@base", 10), "R3_RMMT_CMD") == "not_allowed"
     assert v.counters["accepted"] == 3 and v.counters["not_allowed"] == 2
+
+
+TEAM_HEAD = '[team]\nname = "t"\nlog_dir = "{out}"\n[base]\ndaemons = ["planner"]\n'
+TEAM_ROBOT = ('[[robot]]\nid = 2\nmodel = "p3dx"\ndaemons = ["arcosd"]\n'
+              'links = { arcos = "/dev/ttyUSB0" }\n')
+
+
+def _team(tmp_path, auth_text):
+    p = tmp_path / "team.toml"
+    p.write_text(TEAM_HEAD.format(out=tmp_path / "out") + auth_text + TEAM_ROBOT)
+    return p
+
+
+@pytest.mark.parametrize("auth_text, where", [
+    ('[auth]\nroles = true\ntrust_file = "/k/trust.toml"\n', r"team.toml:7: auth.key_dir: roles = true needs key_dir"),
+    ('[auth]\nroles = true\nkey_file = "/k/team.key"\nephemeral = false\n', r"auth.key_file: roles = true signs with a key per role"),
+    ('[auth]\nkey_dir = "/k"\nkey_file = "/k/team.key"\n', r"auth.key_dir: only with roles = true"),
+    ('[auth]\nroles = "yes"\n', r"auth.roles: must be true or false"),
+    ('[auth]\nroles = true\nephemeral = true\n[auth.allow]\n"R{id}_MOTION_CMD" = "planner@base"\n',
+     r"auth.allow.R\{id\}_MOTION_CMD: must be a list of sender ids"),
+])
+def test_team_file_auth_errors_name_the_field(tmp_path, auth_text, where):
+    from mrobot_launch import team as team_mod
+    from mrobot_launch.table import DAEMONS
+    with pytest.raises(ConfigError, match=where):
+        team_mod.load(_team(tmp_path, auth_text), known_daemons=DAEMONS)
+
+
+def test_launcher_passes_each_daemon_its_role_key_trust_file_and_allow_lists(tmp_path):
+    from mrobot_launch import team as team_mod
+    from mrobot_launch.__main__ import plan
+    from mrobot_launch.table import DAEMONS
+    p = _team(tmp_path, '[auth]\nroles = true\nkey_dir = "/k"\ntrust_file = "/k/trust.toml"\n'
+                        '[auth.allow]\n"R{id}_MOTION_CMD" = ["planner@base", "console@base"]\n')
+    t = team_mod.load(p, known_daemons=DAEMONS)
+    specs = {s.name: s.argv for s in plan(t, "all", "memq://", tmp_path / "out")}
+    a, pl = specs["arcosd@r2"], specs["planner"]
+    assert a[a.index("--trust-file") + 1] == "/k/trust.toml" and "--key-file" not in a
+    allows = [a[i + 1] for i, x in enumerate(a) if x == "--allow"]
+    assert "R2_MOTION_CMD=planner@base,console@base" in allows           # the team's list
+    assert "R2_CALIB_WRITE=calibrate@robot2,motion_test@robot2" in allows  # the default
+    assert pl[pl.index("--key-file") + 1] == "/k/planner@base.key" and "--trust-file" not in pl
