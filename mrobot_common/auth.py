@@ -59,7 +59,6 @@ import base64
 import functools
 import hashlib
 import hmac
-import json
 import logging
 import os
 import re
