@@ -409,6 +409,8 @@ def split_sender(sender_id: str) -> tuple[str, bytes | None]:
         half = base64.urlsafe_b64decode(tail + "=")
     except ValueError:
         return base, None
+    if len(half) != MAC_BYTES or base64.urlsafe_b64encode(half).decode()[:43] != tail:
+        return base, None                  # only the one canonical spelling
     return base, half
 
 

@@ -65,6 +65,9 @@ def test_role_signed_command_is_accepted_and_the_sender_id_is_plain_after_check(
     lambda m: setattr(m.auth, "mac", bytes(32)),
     lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1] + "A"),
     lambda m: setattr(m.auth, "sender_id", "planner@base"),          # signature removed
+    lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1] + "!"),   # not base64url
+    lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1]
+                      + chr(ord(m.auth.sender_id[-1]) ^ 1)),   # other spelling / other bytes
 ])
 def test_altered_role_signed_command_is_bad_mac(team, change):
     keys, trust = team
