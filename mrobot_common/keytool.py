@@ -154,8 +154,11 @@ def run(a) -> int:
         rows = [{"id": k, "fingerprint": ring.fingerprint(k), "active": k == ring.active}
                 for k in sorted(keys)]
         if a.json:
-            print(json.dumps({"file": str(a.file), "active": ring.active, "keys": rows}))
+            print(json.dumps({"file": str(a.file), "active": ring.active, "keys": rows,
+                              **({"sender": ring.sender} if ring.sender else {})}))
         else:
+            if ring.sender:
+                print(f"Ed25519 role key of {ring.sender} (public fingerprints)")
             for r in rows:
                 print(f"{r['id']:>6}  {r['fingerprint']}  {'active' if r['active'] else ''}")
     return 0

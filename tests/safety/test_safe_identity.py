@@ -236,6 +236,11 @@ def test_keytool_team_trust_untrust_list(tmp_path, capsys):
     assert all(r["fingerprint"] not in seeds for r in listed)
     assert keytool.main(["team", str(d), "--robots", "0-2"]) == 2       # no overwrite
     assert keytool.main(["new", str(tmp_path / "c.key"), "--sender", "console@lab"]) == 0
+    capsys.readouterr()
+    assert keytool.main(["list", str(tmp_path / "c.key"), "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)
+    assert listed["sender"] == "console@lab" and listed["keys"][0]["active"]
+    assert keytool.main(["new", str(tmp_path / "d.key"), "--sender", "bad id"]) == 2
     assert keytool.main(["trust", str(d / "trust.toml"), str(tmp_path / "c.key")]) == 0
     assert "console@lab" in {e.sender for e in auth.load_trust(d / "trust.toml").keys.values()}
     hm = tmp_path / "team.key"
