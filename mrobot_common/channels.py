@@ -71,6 +71,8 @@ _TABLE = [
             "motor power on/off, optionally with the empty standing command (Ch. 2.6)"),
     Channel("R{id}_ARCOS_AUTH", "auth_status_t", 1.0, True, "onboard.arcosd",
             "command authentication counters of arcosd (accepted, forged, replayed, ...)"),
+    Channel("R{id}_ARCOS_CMD_CHECK", "cmd_check_status_t", 1.0, True, "onboard.arcosd",
+            "commands arcosd rejected for a field (not finite, out of range, unknown mode), by reason"),
     # per robot, camera and localisation
     Channel("R{id}_CAMERA_FRAME", "camera_frame_t", 10.0, False, "onboard.camerad",
             "compressed camera frame (not logged by default: large)"),
@@ -103,6 +105,8 @@ _TABLE = [
             "pulse mimicker: signed quadrature cycles per cart wheel (Table 5.1)"),
     Channel("R{id}_DAQ_AUTH", "auth_status_t", 1.0, True, "onboard.rmmt_daq",
             "command authentication counters of the acquisition daemon"),
+    Channel("R{id}_DAQ_CMD_CHECK", "cmd_check_status_t", 1.0, True, "onboard.rmmt_daq",
+            "operator commands the acquisition daemon rejected for a field, by reason"),
     # global
     Channel("SIM_GROUND_TRUTH", "sim_ground_truth_t", 10.0, True, "sim",
             "true poses of every simulated robot"),

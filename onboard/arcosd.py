@@ -13,7 +13,9 @@ says so in ``robot_state_t.pose_source``), and bridges LCM:
   (thesis Ch. 2.7), wheel speeds -> VEL2, stop -> STOP, e-stop -> ESTOP;
   latest command wins; every command is verified (mrobot_common.auth: signature,
   replay, freshness on this machine's clock) and rejections are counted and
-  published on ``R<id>_ARCOS_AUTH``; a command watchdog stops the robot when no
+  published on ``R<id>_ARCOS_AUTH``; then every field is checked (finite, in range,
+  known mode: mrobot_common.cmdcheck) and a bad command is rejected whole and counted
+  by reason on ``R<id>_ARCOS_CMD_CHECK``; a command watchdog stops the robot when no
   fresh command arrives in time;
 * writes calibration from ``R<id>_CALIB_WRITE`` (TICKSMM/DRIFTFACTOR/REVCOUNT)
   and re-reads the CONFIGpac;
@@ -38,7 +40,7 @@ import sys
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, LinkError, Loop,
                            run_main, setup_logging)
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
@@ -100,6 +102,8 @@ class ArcosDaemon:
                                               window_s=self.settings.cmd_freshness_s,
                                               name="arcosd")
         self.ch_auth = channels.channel("ARCOS_AUTH", robot_id)
+        self.checks = cmdcheck.Counts("arcosd")         # field checks, by reason
+        self.ch_check = channels.channel("ARCOS_CMD_CHECK", robot_id)
         self.ch_state = channels.channel("STATE", robot_id)
         self.ch_config = channels.channel("FW_CONFIG", robot_id)
         self.ch_link = channels.channel("LINK", robot_id)
@@ -138,7 +142,7 @@ class ArcosDaemon:
         self._watchdog_tid = None
         self._last_integrate = None
         self.counters = dict(cmd_accepted=0, cmd_rejected=0,
-                             cmd_wrong_robot=0, cmd_bad_mode=0, watchdog_stops=0,
+                             cmd_wrong_robot=0, cmd_bad_mode=0, cmd_bad_field=0, watchdog_stops=0,
                              calib_writes=0, calib_rejected=0, calib_reads=0, states=0,
                              standing_commands=0, motor_requests=0, motor_rejected=0)
 
@@ -355,7 +359,20 @@ class ArcosDaemon:
 
     def _publish_auth(self):
         self.bus.publish(self.ch_auth, self.auth.status(self.robot_id, self.clock.utime()))
+        self.bus.publish(self.ch_check, self.checks.status(self.robot_id, self.clock.utime()))
         self.auth.save_state()
+
+    def _bad_fields(self, msg, ch) -> bool:
+        """Check every field of an authenticated command; a bad one is counted by reason
+        and the command rejected whole (the robot keeps its state until its watchdog)."""
+        p = self.checks.check(msg, ch)
+        if p is None:
+            return False
+        n = self.checks.by_reason[p.key]
+        if n in (1, 10, 100) or n % 1000 == 0:
+            log.warning("command rejected on %s from %r: %s (%d so far)", ch, msg.auth.sender_id,
+                        p, n)
+        return True
 
     # -- packets -------------------------------------------------------------
     def _on_encoder(self, lr):
@@ -408,8 +425,8 @@ class ArcosDaemon:
         if self.auth.check(msg, ch) is not None:     # forged, altered, replayed, stale...
             c["cmd_rejected"] += 1
             return
-        if msg.mode not in (MC.MODE_STOP, MC.MODE_VELOCITY, MC.MODE_ACCEL, MC.MODE_WHEEL, MC.MODE_ESTOP):
-            c["cmd_bad_mode"] += 1
+        if self._bad_fields(msg, ch):                  # NaN, inf, out of range, unknown mode
+            c["cmd_bad_mode" if msg.mode not in cmdcheck.MOTION_MODES else "cmd_bad_field"] += 1
             return
         c["cmd_accepted"] += 1
         now = self.clock.monotonic()
@@ -463,12 +480,27 @@ class ArcosDaemon:
             if once:
                 self.link.send(cmds.estop())
             return
-        if self.mode in (MC.MODE_VELOCITY, MC.MODE_ACCEL):
-            v = max(-p.max_vel_mm_s, min(p.max_vel_mm_s, self.sp_v))
-            w = max(-p.max_rvel_deg_s, min(p.max_rvel_deg_s, self.sp_w))
-            self.link.send(cmds.vel(v) + cmds.rvel(w))
-        elif self.mode == MC.MODE_WHEEL:
-            self.link.send(cmds.vel2(self.wheels[0], self.wheels[1], p.vel2_divisor))
+        try:
+            if self.mode in (MC.MODE_VELOCITY, MC.MODE_ACCEL):
+                v = cmdcheck.finite_clamp(self.sp_v, -p.max_vel_mm_s, p.max_vel_mm_s)
+                w = cmdcheck.finite_clamp(self.sp_w, -p.max_rvel_deg_s, p.max_rvel_deg_s)
+                self.link.send(cmds.vel(v) + cmds.rvel(w))
+            elif self.mode == MC.MODE_WHEEL:
+                lim = p.max_vel_mm_s
+                left = cmdcheck.finite_clamp(self.wheels[0], -lim, lim)
+                right = cmdcheck.finite_clamp(self.wheels[1], -lim, lim)
+                self.link.send(cmds.vel2(left, right, p.vel2_divisor))
+        except ValueError as e:
+            self._nonfinite_stop(str(e))
+
+    def _nonfinite_stop(self, why: str):
+        """A set-point that is not finite where it acts (it never comes from an accepted
+        command): stop as the watchdog does instead of sending a bound."""
+        self.checks.internal_stop(why)
+        log.error("%s: stopping", why)
+        self._stop_motion_state()
+        self.mode = MC.MODE_ESTOP if self.settings.watchdog_action == "estop" else MC.MODE_STOP
+        self._send_motion(once=True)
 
     def _on_cycle(self):
         if self.link is not None:
@@ -485,8 +517,12 @@ class ArcosDaemon:
                 dt = now - (self._last_integrate if self._last_integrate is not None else now)
                 self._last_integrate = now
                 a, alpha, max_v, max_w = self.accel
-                self.sp_v = max(-max_v, min(max_v, self.sp_v + a * dt))
-                self.sp_w = max(-max_w, min(max_w, self.sp_w + alpha * dt))
+                try:
+                    self.sp_v = cmdcheck.finite_clamp(self.sp_v + a * dt, -max_v, max_v)
+                    self.sp_w = cmdcheck.finite_clamp(self.sp_w + alpha * dt, -max_w, max_w)
+                except ValueError as e:
+                    self._nonfinite_stop(str(e))
+                    return
             self._send_motion()
 
     def _check_watchdog(self) -> bool:
@@ -507,17 +543,10 @@ class ArcosDaemon:
 
     def _on_calib_write(self, ch, msg):
         c = self.counters
-        if msg.robot_id != self.robot_id or self.auth.check(msg, ch) is not None:
+        if (msg.robot_id != self.robot_id or self.auth.check(msg, ch) is not None
+                or self._bad_fields(msg, ch)):        # a value outside the firmware's range
             c["calib_rejected"] += 1
             return
-        checks = ((msg.set_ticks_mm, "ticks_mm", msg.ticks_mm, 1, 32767),
-                  (msg.set_drift_factor, "drift_factor", msg.drift_factor, -32768, 32767),
-                  (msg.set_rev_count, "rev_count", msg.rev_count, 1, 32767))
-        for flag, name, value, lo, hi in checks:
-            if flag and not lo <= value <= hi:
-                c["calib_rejected"] += 1
-                log.warning("calibration write rejected: %s=%d outside %d..%d", name, value, lo, hi)
-                return
         if self.link is None or not self.link.up:
             c["calib_rejected"] += 1
             log.warning("calibration write rejected: link not up")
@@ -544,7 +573,7 @@ class ArcosDaemon:
     def _on_motor_enable(self, ch, msg):
         c = self.counters
         if (msg.robot_id != self.robot_id or self.auth.check(msg, ch) is not None
-                or self.link is None or not self.link.up):
+                or self._bad_fields(msg, ch) or self.link is None or not self.link.up):
             c["motor_rejected"] += 1
             return
         c["motor_requests"] += 1
