@@ -2,7 +2,10 @@
 
 Every command the daemon receives goes through :meth:`Acceptance.check` (called from
 the daemon's single acceptance function): robot id, authentication and freshness
-(:class:`mrobot_common.auth.Verifier`), known command, duplicate (re-sent seq). Rejections are counted by reason and shown
+(:class:`mrobot_common.auth.Verifier`), every field (known command, finite nudges in
+range, a heading of 0/90/180/270, a tile in range, a printable scan name:
+:mod:`mrobot_common.cmdcheck`, counted by reason in :attr:`Acceptance.fields`),
+duplicate (re-sent seq). Rejections are counted by reason and shown
 in the status (with the refused seq); duplicates are counted apart (re-sending is how
 an operator makes an at-most-once bus reliable). A seq is spent only when the daemon
 takes the command (:meth:`Acceptance.consume`): a refused command may be sent again.
@@ -17,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import auth
+from mrobot_common import auth, cmdcheck
 
 C = lcmtypes.rmmt_cmd_t
 
@@ -89,6 +92,7 @@ class Acceptance:
         self.last_reason = ""
         self.last_seq = -1
         self.last_accepted_seq = -1               # highest seq taken, any sender
+        self.fields = cmdcheck.Counts("rmmt_daq")   # field checks by reason (R<id>_DAQ_CMD_CHECK)
 
     def seed(self, sender_seqs: dict):
         """Seqs already acted on (from the dataset, after a restart)."""
@@ -109,8 +113,11 @@ class Acceptance:
             return self._reject(f"wrong robot: {msg.robot_id}, this is {self.robot_id}", msg.seq)
         if self.verifier.check(msg, self.channel) is not None:   # forged, altered, replayed, stale
             return self._reject(f"authentication: {self.verifier.last_rejection}", msg.seq)
-        if msg.command not in KNOWN:
-            return self._reject(f"unknown command: {msg.command}", msg.seq)
+        p = self.fields.check(msg, self.channel)   # NaN, inf, out of range, unknown values
+        if p is not None:
+            if msg.command not in KNOWN:
+                return self._reject(f"unknown command: {msg.command} ({p.key})", msg.seq)
+            return self._reject(f"bad field: {p}", msg.seq)
         if msg.seq <= self.highest.get(msg.auth.sender_id or "", -1):
             self.duplicates += 1
             return Verdict(False, duplicate=True, reason="duplicate")

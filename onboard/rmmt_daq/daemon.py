@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import (EXIT_CODES_HELP, ConfigError, LinkError, Loop, run_main,
                                   setup_logging)
@@ -109,6 +109,7 @@ class RmmtDaemon:
         self.acceptance = cm.Acceptance(self.robot_id, self.verifier,
                                         channels.channel("RMMT_CMD", self.robot_id))
         self.motion = MotionController(self._send_motion, self._send_stop, limits)
+        self.sent_checks = cmdcheck.Counts("rmmt_daq sender")   # its own motion commands
         self.scanner = Scanner(self, self.geo, scan, lay)
         self.status = StatusPublisher(self)
         self.robot: Robot | None = None
@@ -120,7 +121,8 @@ class RmmtDaemon:
         self.acceptance.seed(self._journal_state.sender_seqs)
         ch = lambda key: channels.channel(key, self.robot_id)  # noqa: E731
         self.ch = {k: ch(k) for k in ("STATE", "RMMT_CMD", "MOTION_CMD", "TILE_SAMPLE", "RMMT_STATUS",
-                                       "DAQ_STATUS", "RMMT_LINK", "QUAD_CYCLES", "DAQ_AUTH")}
+                                       "DAQ_STATUS", "RMMT_LINK", "QUAD_CYCLES", "DAQ_AUTH",
+                                       "DAQ_CMD_CHECK")}
 
     # -- lifecycle ------------------------------------------------------------
     def start(self):
@@ -136,6 +138,8 @@ class RmmtDaemon:
 
     def _publish_auth(self):
         self.bus.publish(self.ch["DAQ_AUTH"], self.verifier.status(self.robot_id, self.clock.utime()))
+        self.bus.publish(self.ch["DAQ_CMD_CHECK"],
+                         self.acceptance.fields.status(self.robot_id, self.clock.utime()))
         self.verifier.save_state()
 
     def shutdown(self):
@@ -356,6 +360,11 @@ class RmmtDaemon:
         m.mode = MC.MODE_VELOCITY
         m.v_mps, m.omega_radps = float(v), float(w)
         m.valid_for_s = self.motion.lim.valid_for_s
+        p = self.sent_checks.check(m, self.ch["MOTION_CMD"])    # what it is about to sign
+        if p is not None:
+            log.error("refusing to send a motion command: %s; stopping instead", p)
+            self._send_stop()
+            return
         self.signer.publish(self.bus, self.ch["MOTION_CMD"], m)
 
     def _send_stop(self):

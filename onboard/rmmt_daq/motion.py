@@ -107,6 +107,7 @@ class MotionController:
         self.last = None                 # (x, y, th, v, w) floor frame
         self.sent = 0
         self.holds = 0                   # goals stopped because robot states stopped coming
+        self.refused = 0                 # non-finite set-points refused (the goal failed)
 
     @property
     def active(self) -> bool:
@@ -223,8 +224,19 @@ class MotionController:
         vc = self._profile(s, v, lim.max_speed_mps, lim.accel_mps2, lim.creep_mps, lim.creep_zone_m)
         wc = lim.heading_gain * psi - lim.track_gain * e * math.copysign(1.0, vc)
         wmax = math.radians(lim.max_track_degps)
+        if self._nonfinite(vc, wc):
+            return
         self.send(vc, max(-wmax, min(wmax, wc)))
         self.sent += 1
+
+    def _nonfinite(self, v, w) -> bool:
+        """A set-point that is not finite (a pose or goal that is not) is never clamped
+        into a bound (``max(-m, min(m, nan))`` is ``m``): the goal fails and the robot stops."""
+        if math.isfinite(v) and math.isfinite(w):
+            return False
+        self.refused += 1
+        self.abort(f"non-finite set-point v={v!r} m/s, omega={w!r} rad/s")
+        return True
 
     def _spin(self, g: Goal, th, w):
         lim = self.lim
@@ -235,5 +247,7 @@ class MotionController:
             return
         wc = self._profile(psi, w, math.radians(lim.max_turn_degps), math.radians(lim.turn_accel_degps2),
                            math.radians(lim.creep_degps), math.radians(lim.creep_zone_deg))
+        if self._nonfinite(0.0, wc):
+            return
         self.send(0.0, wc)
         self.sent += 1
