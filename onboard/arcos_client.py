@@ -5,7 +5,11 @@ motion primitives the Ch. 2 procedures need.
 Every command goes out through one small function per message type
 (:func:`publish_motion_cmd`, :func:`publish_calib_write`, :func:`publish_motor_enable`,
 all through :func:`publish_command`): the one place a signer applies (``signer=`` of
-:class:`ArcosClient`). The auth block carries the sender and a strictly increasing counter.
+:class:`ArcosClient`), after the fields are checked (:mod:`mrobot_common.cmdcheck`: a
+command with a field that is not finite or out of range is never signed; it raises
+:class:`~mrobot_common.cmdcheck.CommandRefused`, counted in ``ArcosClient.refusals``,
+after a motion command a stop goes out instead). The auth block carries the sender and a
+strictly increasing counter.
 
 Waiting is done by :meth:`ArcosClient.pump`: by default a select on the LCM fd; a test
 injects its own (e.g. one that also steps a simulator on a fake clock). Motion is
@@ -21,7 +25,7 @@ import select
 from collections import deque
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.daemon import Clock, LinkError
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
@@ -34,26 +38,28 @@ MC = lcmtypes.motion_cmd_t
 LAG_S = 0.2
 
 
-def publish_command(bus, channel: str, msg, signer=None) -> None:
-    """Sequence, authenticate and publish one command. ``signer`` (a callable setting
-    ``auth.key_id`` and ``auth.mac``) signs the message as it goes on the wire; without
-    one it goes out unsigned (``key_id`` 0), as every sender's do until signing exists."""
+def publish_command(bus, channel: str, msg, signer=None, checks: cmdcheck.Counts | None = None) -> None:
+    """Check, sequence, authenticate and publish one command. A field that is not finite or
+    out of range raises CommandRefused (counted in ``checks``) before anything is signed.
+    ``signer`` (a callable setting ``auth.key_id`` and ``auth.mac``) signs the message as it
+    goes on the wire; without one it goes out unsigned (``key_id`` 0)."""
+    (checks or cmdcheck.Counts("onboard tool")).require(msg, channel)
     msg.seq = bus.next_seq(channel)
     if signer is not None:
         signer(msg)
     bus.publish(channel, msg, stamp=False)
 
 
-def publish_motion_cmd(bus, channel: str, msg, signer=None) -> None:
-    publish_command(bus, channel, msg, signer)
+def publish_motion_cmd(bus, channel: str, msg, signer=None, checks=None) -> None:
+    publish_command(bus, channel, msg, signer, checks)
 
 
-def publish_calib_write(bus, channel: str, msg, signer=None) -> None:
-    publish_command(bus, channel, msg, signer)
+def publish_calib_write(bus, channel: str, msg, signer=None, checks=None) -> None:
+    publish_command(bus, channel, msg, signer, checks)
 
 
-def publish_motor_enable(bus, channel: str, msg, signer=None) -> None:
-    publish_command(bus, channel, msg, signer)
+def publish_motor_enable(bus, channel: str, msg, signer=None, checks=None) -> None:
+    publish_command(bus, channel, msg, signer, checks)
 
 
 def add_client_args(p) -> None:
@@ -90,6 +96,7 @@ class ArcosClient:
         self.state_timeout_s = state_timeout_s
         self.connect_timeout_s = connect_timeout_s
         self.sender, self.signer = sender, signer
+        self.refusals = cmdcheck.Counts(sender)      # commands refused before signing, by reason
         self._auth_counter = 0
         self.ch = {k: channels.channel(k, robot_id) for k in
                    ("STATE", "FW_CONFIG", "LINK", "CALIB_STATUS", "MOTION_CMD", "CALIB_WRITE",
@@ -154,7 +161,7 @@ class ArcosClient:
     def request_config(self):
         """Ask arcosd for a CONFIGpac read-back (published on R<id>_FW_CONFIG)."""
         publish_calib_write(self.bus, self.ch["CALIB_WRITE"], self._stamp(lcmtypes.calibration_write_t()),
-                            self.signer)
+                            self.signer, self.refusals)
 
     def take_states(self) -> list:
         """States received since the last call; waits for at least one."""
@@ -193,14 +200,21 @@ class ArcosClient:
         return msg
 
     def velocity(self, v_mps: float, omega_radps: float):
+        """A velocity set-point; one that is not finite or out of range is refused
+        (CommandRefused) and a stop goes out instead."""
         m = self._stamp(MC())
         m.mode, m.v_mps, m.omega_radps = MC.MODE_VELOCITY, float(v_mps), float(omega_radps)
-        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m, self.signer)
+        try:
+            publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m, self.signer, self.refusals)
+        except cmdcheck.CommandRefused as e:
+            log.error("robot %d: %s; stopping", self.robot_id, e)
+            self.stop()
+            raise
 
     def stop(self):
         m = self._stamp(MC())
         m.mode = MC.MODE_STOP
-        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m, self.signer)
+        publish_motion_cmd(self.bus, self.ch["MOTION_CMD"], m, self.signer, self.refusals)
 
     def calibration_values(self) -> dict:
         c = self.config
@@ -218,7 +232,7 @@ class ArcosClient:
             for k, v in values.items():
                 setattr(m, "set_" + k, True)
                 setattr(m, k, int(v))
-            publish_calib_write(self.bus, self.ch["CALIB_WRITE"], m, self.signer)
+            publish_calib_write(self.bus, self.ch["CALIB_WRITE"], m, self.signer, self.refusals)
             try:
                 self.wait_for(confirmed, timeout / tries, "CONFIGpac read-back of the calibration")
                 return
@@ -232,7 +246,7 @@ class ArcosClient:
         """Switch the motors (ENABLE) through arcosd; wait for the SIP to show it."""
         m = self._stamp(lcmtypes.motor_enable_t())
         m.enable, m.standing_command = bool(enable), bool(standing_command)
-        publish_motor_enable(self.bus, self.ch["MOTOR_ENABLE"], m, self.signer)
+        publish_motor_enable(self.bus, self.ch["MOTOR_ENABLE"], m, self.signer, self.refusals)
         self.discard_states()
         self.wait_for(lambda: bool(self._queue) and self._queue[-1].motors_enabled == bool(enable),
                       timeout, f"motors {'on' if enable else 'off'} in {self.ch['STATE']}")

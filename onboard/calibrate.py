@@ -35,8 +35,8 @@ import math
 import sys
 from dataclasses import dataclass, field
 
-from mrobot_common import channels, cliargs
-from mrobot_common.daemon import Clock, ConfigError, LinkError, run_main, setup_logging
+from mrobot_common import channels, cliargs, cmdcheck
+from mrobot_common.daemon import EXIT_LINK, Clock, ConfigError, LinkError, run_main, setup_logging
 from onboard import calib_math as cm
 from onboard import calibration_store as store
 from onboard.arcos_client import ArcosClient, RunAborted, add_client_args, client_from_args
@@ -300,8 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Calibrate a robot's odometry (DriftFactor, TicksMM, RevCount; thesis Ch. 2.2) "
                     "through onboard.arcosd, and save the result for arcosd to re-apply on "
                     "every connect.",
-        epilog="exit codes: 0 within the bounds and saved, 1 link or I/O error, 2 usage or "
-               "configuration error, 3 outside the bounds (best values saved), 4 aborted "
+        epilog="exit codes: 0 within the bounds and saved, 1 link or I/O error or a command "
+               "refused (a field not finite or out of range), 2 usage or configuration error, 3 outside the bounds (best values saved), 4 aborted "
                "(starting values written back, nothing saved). See docs/calibration.md.")
     p.add_argument("--robot-id", type=cliargs.int_range(0, channels.MAX_ROBOT_ID), required=True,
                    help="robot id (arcosd's channels R<id>_...)")
@@ -385,6 +385,10 @@ def main(argv=None) -> int:
             print(f"aborted: {e or 'interrupted'}", file=sys.stderr)
             cal.restore()
             return EXIT_ABORTED
+        except cmdcheck.CommandRefused as e:      # a computed value no robot can take
+            client.stop()
+            print(f"error: {e}; robot stopped, nothing saved", file=sys.stderr)
+            return EXIT_LINK
         if not args.no_save:
             path = store.save(calib_dir, saved_record(client, ref.name, result, client.clock))
             print(f"saved {path}: TicksMM {result.values['ticks_mm']}, DriftFactor "

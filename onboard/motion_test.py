@@ -35,8 +35,8 @@ import sys
 import numpy as np
 
 import lcmtypes
-from mrobot_common import channels, cliargs
-from mrobot_common.daemon import ConfigError, run_main, setup_logging
+from mrobot_common import channels, cliargs, cmdcheck
+from mrobot_common.daemon import EXIT_LINK, ConfigError, run_main, setup_logging
 from onboard import motion_programs as mp
 from onboard.arcos_client import ArcosClient, add_client_args, client_from_args
 
@@ -367,8 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Motion tests of thesis Ch. 2.3-2.6 through onboard.arcosd: linear, "
                     "rotational and mixed velocity programs, and the start-up delay test.",
         epilog="outputs: TEST.csv, TEST_summary.json/.txt and PNG figures in --out. exit codes: "
-               "0 done, 1 link or I/O error, 2 usage or configuration error. See "
-               "docs/motion_tests.md.")
+               "0 done, 1 link or I/O error or a command refused (a field not finite or out of range), "
+               "2 usage or configuration error. See docs/motion_tests.md.")
     p.add_argument("test", choices=TESTS, help="which test")
     p.add_argument("--robot-id", type=cliargs.int_range(0, channels.MAX_ROBOT_ID), required=True,
                    help="robot id (arcosd's channels R<id>_...)")
@@ -434,6 +434,9 @@ def main(argv=None) -> int:
             client.stop()
             print("interrupted: robot stopped, nothing written", file=sys.stderr)
             return 130
+        except cmdcheck.CommandRefused as e:      # e.g. a --step-speed no robot can drive
+            print(f"error: {e}; robot stopped, nothing written", file=sys.stderr)
+            return EXIT_LINK
         print(summary_text(summary))
         for f in files:
             print(f"wrote {f}")

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
@@ -95,6 +95,7 @@ class Counters:
     stops_sent: int = 0
     commands_sent: int = 0
     commands_resent: int = 0            # repeats within the period (loss tolerance)
+    commands_refused: int = 0           # a field not finite or out of range: a stop sent instead
     cycles: int = 0
     lost_states: int = 0                # sequence gaps on the state channels
     out_of_order: int = 0               # older utime than the one held
@@ -183,6 +184,7 @@ class PlannerCore:
         self.fixed_team = team is not None
         self.tracks: dict[int, Track] = {}
         self.count = Counters()
+        self.refusals = cmdcheck.Counts("planner")       # commands it refused to sign, by reason
         self.sensing_range = sensing_range_m
         # every command is signed (mrobot_common.auth); None: unsigned, for tests
         self.signer = signer or auth.Signer(SENDER, None, wall=clock.time, mono=clock.monotonic)
@@ -375,7 +377,15 @@ class PlannerCore:
         self.count.stops_sent += 1
 
     def _send(self, rid, m):
-        self.signer.publish(self.bus, channels.channel("MOTION_CMD", rid), m)
+        """Check, sign and publish; a command with a field that is not finite or out of
+        range (mrobot_common.cmdcheck) is never signed: the robot gets a stop instead."""
+        ch = channels.channel("MOTION_CMD", rid)
+        p = self.refusals.check(m, ch)
+        if p is not None:
+            self.count.commands_refused += 1
+            log.error("robot %d: refusing to send %s; sending a stop instead", rid, p)
+            m = self._cmd(rid, self._lt.motion_cmd_t.MODE_STOP)
+        self.signer.publish(self.bus, ch, m)
         self._last_sent[rid] = (self.clock.monotonic(), m)
 
     def resend(self, max_age_s: float):

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.layout import tile_name
 from onboard.rmmt_daq import commands as cm
 
@@ -103,6 +103,7 @@ class ScanExecutor:
         self.t_start = self.t_end = None
         self.replan_when_idle = False               # a command was refused: replan from the daemon's pose
         self.refusals = 0
+        self.field_refusals = cmdcheck.Counts("host.rmmt scan")   # commands it would not sign
         self.last_progress_t = clock.monotonic()
         self._last_resume_t = -1e9
 
@@ -121,7 +122,7 @@ class ScanExecutor:
         """Stop now (dead-man, operator): CMD_STOP to the daemon, the scan fails."""
         if self.finished:
             return
-        self.pub.scanner(self.robot_id, C.CMD_STOP, self.pub.next_seq())
+        self._scanner(C.CMD_STOP, self.pub.next_seq())
         self._fail(f"aborted: {reason}")
 
     # -- the state machine ----------------------------------------------------------------
@@ -155,7 +156,7 @@ class ScanExecutor:
     def _session(self, code, st, now, **fields):
         seq, t = self.session
         if t is None or now - t >= self.resend_s:
-            self.pub.scanner(self.robot_id, code, seq, **fields)
+            self._scanner(code, seq, **fields)
             self.commands += t is None
             self.resends += t is not None
             self.session = (seq, now)
@@ -180,7 +181,7 @@ class ScanExecutor:
                 self._last_resume_t = now
                 log.warning("daemon %s (%s): sending RESUME", "error" if st.state == S.STATE_ERROR
                             else "paused", st.last_error)
-                self.pub.scanner(self.robot_id, C.CMD_RESUME, self.pub.next_seq())
+                self._scanner(C.CMD_RESUME, self.pub.next_seq())
             return
         for s in self.sent:          # re-send what is not taken yet (taken: rarely, a safety net)
             if now - s.sent_t >= self.resend_s * (1 if not s.accepted else 10):
@@ -200,8 +201,21 @@ class ScanExecutor:
             self._finish()
 
     def _send(self, s: Step, now):
-        self.pub.scanner(self.robot_id, s.code, s.seq)
+        self._scanner(s.code, s.seq)
         s.sent_t = now
+
+    def _scanner(self, code, seq, **fields):
+        """Every command goes out here: its fields are checked before it is signed (a bad
+        one is counted and fails the scan instead of reaching the robot)."""
+        m = lcmtypes.rmmt_cmd_t()
+        m.robot_id, m.command, m.seq = self.robot_id, code, seq
+        for k, v in fields.items():
+            setattr(m, k, v)
+        p = self.field_refusals.check(m, channels.channel("RMMT_CMD", self.robot_id))
+        if p is not None:
+            log.error("refusing to send %s (seq %d): %s", cm.name(code), seq, p)
+            raise ScanFailed(f"refusing to send {cm.name(code)}: {p}")
+        self.pub.scanner(self.robot_id, code, seq, **fields)
 
     def _account(self, st, now):
         """What the daemon's status says about the commands in flight (oldest first)."""

@@ -19,7 +19,7 @@ import sys
 import time
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs
+from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, run_main
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.simtime import add_time_args, clock_from_args
@@ -59,6 +59,9 @@ def parse_line(line: str, where: str = "") -> list[tuple[int, dict]]:
             fields["nudge_deg"] = cliargs.positive_float(args[0])
         elif args:
             raise ValueError(f"{head} takes no arguments")
+        problem = cmdcheck.check(cm.make(code, 0, 0, **fields))    # what the daemon would refuse
+        if problem is not None:
+            raise ValueError(f"{head}: {problem}")
     except (ValueError, argparse.ArgumentTypeError) as e:
         raise ConfigError(f"{where}{e}") from None
     return [(code, fields)] * n
@@ -92,6 +95,7 @@ class Operator:
         self.status_seen = 0
         self.resumes = 0
         self.errors_retried = 0
+        self.refusals = cmdcheck.Counts(sender)       # commands refused before signing, by reason
         self.ch_cmd = channels.channel("RMMT_CMD", robot_id)
         bus.subscribe(channels.channel("RMMT_STATUS", robot_id), self._on_status, S)
 
@@ -101,6 +105,9 @@ class Operator:
 
     def _publish(self, code, seq, fields):
         m = cm.make(code, self.robot_id, seq, sender=self.sender, utime=self.clock.utime(), **fields)
+        p = self.refusals.check(m, self.ch_cmd)         # never sign a field the daemon refuses
+        if p is not None:
+            raise CommandFailed(f"{cm.name(code)} (seq {seq}): refusing to send: {p}")
         self.signer.sign(m)
         self.bus.publish(self.ch_cmd, m, stamp=False)
 
