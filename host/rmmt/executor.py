@@ -405,11 +405,14 @@ def add_scan_parser(sub):
 
 def cmd_scan(args) -> int:
     from host.console.commands import CommandPublisher
-    from mrobot_common.daemon import LinkError
+    from mrobot_common.daemon import ConfigError, LinkError
     from mrobot_common.layout import load
     from mrobot_common.lcmbus import Bus, open_lcm
     from mrobot_common.simtime import clock_from_args
     lay = load(args.layout)
+    probe = cm.make(C.CMD_START, args.robot_id, 0, argument=args.name or f"{lay.name}-auto")
+    if (p := cmdcheck.check(probe)) is not None:     # the scan's START would be refused
+        raise ConfigError(f"--name: {p}")
     clock = clock_from_args(args)
     signer = auth.signer_from_args(args, args.sender, mono=clock.monotonic, wall=clock.time)
     bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)

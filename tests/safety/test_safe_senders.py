@@ -125,3 +125,10 @@ def test_the_scan_executor_never_signs_a_bad_command():
     ex.on_status("R0_RMMT_STATUS", st)                       # START would carry the name
     assert ex.phase == "failed" and "rmmt_cmd_t.argument" in ex.error
     assert not w.drain() and ex.field_refusals.rejected == 1
+
+
+def test_the_scan_command_line_refuses_a_name_the_daemon_would_not_take(py_env):
+    r = subprocess.run([sys.executable, "-m", "host.rmmt", "scan", str(LAYOUTS / "lab.layout"),
+                        "--robot-id", "0", "--name", "x" * 70, "--insecure", "--lcm-url", "memq://"],
+                       capture_output=True, text=True, env=py_env, timeout=60)
+    assert r.returncode == 2 and "--name: rmmt_cmd_t.argument" in r.stderr, r.stderr
