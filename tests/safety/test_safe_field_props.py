@@ -140,6 +140,22 @@ def test_no_motion_command_with_a_bad_field_moves_a_robot_beyond_the_last_valid_
     assert arcos.d.checks.rejected - rejected0 == 8
 
 
+def test_a_set_point_that_is_not_finite_where_it_acts_stops_the_robot(arcos):
+    """The acceleration integration and _send_motion never clamp a NaN into a bound (which
+    would be full speed): whatever left it there, the robot stops."""
+    assert arcos.at_rest()
+    arcos.send(_motion(MC.MODE_ACCEL, accel_mps2=0.3, valid_for_s=0.5))
+    arcos.run(0.3)
+    v_before = arcos.v
+    assert v_before > 0.03
+    stops0 = arcos.d.checks.internal_stops
+    arcos.d.accel = (math.nan,) + arcos.d.accel[1:]   # what a bug in the integration would leave
+    arcos.peak = [0.0, 0.0]
+    arcos.run(0.5)
+    assert arcos.peak[0] <= v_before + TOL_V and abs(arcos.v) < TOL_V, (arcos.peak, v_before)
+    assert arcos.d.checks.internal_stops == stops0 + 1 and arcos.d.mode == MC.MODE_ESTOP
+
+
 INT32 = st.integers(-2**31, 2**31 - 1)
 
 
