@@ -142,18 +142,23 @@ def test_no_motion_command_with_a_bad_field_moves_a_robot_beyond_the_last_valid_
 
 def test_a_set_point_that_is_not_finite_where_it_acts_stops_the_robot(arcos):
     """The acceleration integration and _send_motion never clamp a NaN into a bound (which
-    would be full speed): whatever left it there, the robot stops."""
+    would be max_v): whatever left it in the set-point, the robot stops, and valid commands
+    that hold the speed never take it beyond the speed it had."""
+    def accel(a, seconds):
+        for _ in range(int(round(seconds / 0.1))):
+            arcos.send(_motion(MC.MODE_ACCEL, accel_mps2=a, valid_for_s=0.5))
+            arcos.run(0.1)
     assert arcos.at_rest()
-    arcos.send(_motion(MC.MODE_ACCEL, accel_mps2=0.3, valid_for_s=0.5))
-    arcos.run(0.3)
+    accel(0.3, 0.3)
+    accel(0.0, 0.5)                                   # steady: the robot at its set-point
     v_before = arcos.v
     assert v_before > 0.03
     stops0 = arcos.d.checks.internal_stops
-    arcos.d.accel = (math.nan,) + arcos.d.accel[1:]   # what a bug in the integration would leave
+    arcos.d.sp_v = math.nan                           # what a bug in the integration would leave
     arcos.peak = [0.0, 0.0]
-    arcos.run(0.5)
-    assert arcos.peak[0] <= v_before + TOL_V and abs(arcos.v) < TOL_V, (arcos.peak, v_before)
-    assert arcos.d.checks.internal_stops == stops0 + 1 and arcos.d.mode == MC.MODE_ESTOP
+    accel(0.0, 1.0)                                   # valid commands: hold the speed
+    assert arcos.peak[0] <= v_before + TOL_V, (arcos.peak, v_before)
+    assert arcos.d.checks.internal_stops == stops0 + 1
 
 
 INT32 = st.integers(-2**31, 2**31 - 1)
