@@ -258,13 +258,15 @@ def test_serial_faults_no_crash_odometry_continuous_bad_packets_counted(tmp_path
     assert final[1].packets_bad >= corrupted[1] and final[1].bytes_skipped > 0, report
     assert final[0].connects == 1 and final[1].connects == 2, report   # only the 3 s drop relinks
     assert t_reup - t_restored < 5.0, report
-    # odometry continuous: no step larger than the motion allows between two states
+    # odometry continuous: no step between two successive states larger than the motion
+    # allows (0.15 m/s at 10 SIPs/s is 15 mm a state; a mis-decoded packet or a reseed would
+    # jump by metres). Counted per state, not per second of arrival: states that reach us
+    # bunched on a busy machine are still one SIP apart.
     for i in (0, 1):
-        seq = [(t, s) for t, s in states[i] if math.isfinite(s.x_m)]
-        steps = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) / max(tb - ta, 0.05)
-                 for (ta, a), (tb, b) in zip(seq, seq[1:])]
-        report[f"odo_max_speed_r{i}_mps"] = round(max(steps), 3)
-        assert max(steps) < 0.5, report
+        seq = [s for _, s in states[i] if math.isfinite(s.x_m)]
+        steps = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) for a, b in zip(seq, seq[1:])]
+        report[f"odo_max_step_r{i}_m"] = round(max(steps), 4)
+        assert max(steps) < 0.05, report
     # against the truth: robot 0 exact; robot 1 lost only what it did while unheard
     x0, y0 = truth[0]["x_m"], truth[0]["y_m"]
     s0 = states[0][-1][1]

@@ -51,6 +51,33 @@ DAEMONS = {
 }
 
 
+def _catches_sigterm(pid: int) -> bool:
+    """The process has installed its SIGTERM handler (its loop is about to run): bit 15-1
+    of SigCgt in /proc/PID/status. A daemon killed before that dies of the signal."""
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+def _wait_started(procs, lc, timeout=60.0):
+    """Every daemon running its loop (however long a loaded machine takes to start it):
+    each has its SIGTERM handler, then arcosd's first auth status shows its loop turning;
+    a second more for the subscriptions made just after the handlers."""
+    seen = []
+    sub = lc.subscribe("R3_ARCOS_AUTH", lambda c, d: seen.append(d))
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not (seen and all(_catches_sigterm(p.pid) for p in procs.values())):
+        lc.handle_timeout(100)
+        assert all(p.poll() is None for p in procs.values()), {n: p.poll() for n, p in procs.items()}
+    lc.unsubscribe(sub)
+    assert seen and all(_catches_sigterm(p.pid) for p in procs.values()), "daemons did not start"
+    time.sleep(1.0)
+
+
 def test_malformed_and_foreign_messages_are_counted_never_fatal(tmp_path, py_env, udpm_url):
     key = make_key(tmp_path / "team.key")
     env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
@@ -65,7 +92,7 @@ def test_malformed_and_foreign_messages_are_counted_never_fatal(tmp_path, py_env
     lc.subscribe("R3_ARCOS_AUTH", lambda c, d: auth_seen.append(lcmtypes.auth_status_t.decode(d)))
     rng = random.Random(5)
     try:
-        time.sleep(4.0)                          # every daemon subscribed
+        _wait_started(procs, lc)
         channels = {}
         for _, chans in DAEMONS.values():
             channels.update(chans)
