@@ -72,8 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ideal", action="store_true",
                    help="no true wheel/tick/track errors unless the world file sets them")
     p.add_argument("--startup-delay", default=None, metavar="S|LO-HI",
-                   help="start-up response delay after ENABLE, seconds or a range drawn "
-                        "per enable (default 0.5; thesis Ch. 2.6 measured 0.48-2.1)")
+                   help="start-up response delay after ENABLE (the first motion command "
+                        "starts it), seconds or a range drawn per enable. Default: the "
+                        "robot model's, 0.5 s (thesis Ch. 2.6 measured 0.48-2.1 s on a "
+                        "Pioneer 3-DX's own controller; MobileSim and AMRISim show none), "
+                        "but 0 for a robot emulating MobileSim (world file mobilesim = true, "
+                        "the default), as MobileSim")
     p.add_argument("--slip-noise", type=cliargs.float_range(0.0, 1.0), default=None, metavar="SD",
                    help="relative wheel-speed noise std-dev (default 0)")
     p.add_argument("--sip-cycle", type=cliargs.float_range(0.01, 10.0), default=0.1, metavar="S",

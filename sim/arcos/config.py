@@ -7,7 +7,8 @@ World file (all sections optional; lengths in metres, angles in degrees)::
 
     [defaults]                 # applies to every robot unless overridden
     model = "p3dx-sh"
-    startup_delay_s = 0.5      # or [0.48, 2.1]: drawn per motor enable
+    startup_delay_s = 0.5      # or [0.48, 2.1]: drawn per motor enable (default: the
+                               # model's 0.5 s; 0 with MobileSim emulation, as MobileSim)
     byte_loss = 0.0
 
     [[robot]]                  # robot 0, 1, ... in order
@@ -206,14 +207,15 @@ def build_config(n_robots=None, models=None, world=None, starts=None, seed=0,
         except (TypeError, ValueError):
             raise ConfigError(f"{where}: start must be [x, y, th_deg]") from None
         faults = {k: e[k] for k in FAULT_KEYS if e.get(k) is not None}
+        mobilesim = bool(e.get("mobilesim", True))
         try:
             spec = RobotSpec(
                 model=model, name=str(e.get("name", f"robot{i}")),
                 serial=None if e.get("serial") is None else str(e["serial"]),
-                mobilesim=bool(e.get("mobilesim", True)), start=start,
+                mobilesim=mobilesim, start=start,
                 radius_m=None if e.get("radius_m") is None else float(e["radius_m"]),
-                startup_delay_s=parse_delay(e.get("startup_delay_s", 0.5),
-                                            f"{where}: startup_delay_s"),
+                startup_delay_s=None if e.get("startup_delay_s") is None else
+                parse_delay(e["startup_delay_s"], f"{where}: startup_delay_s"),
                 motor_tau_s=float(e.get("motor_tau_s", 0.08)),
                 slip_noise=float(e.get("slip_noise", 0.0)),
                 faults=faults,

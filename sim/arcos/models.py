@@ -71,6 +71,12 @@ class RobotModel:
     # (params/p3dx.p 18 mm, p3dx-sh.p 21 mm; UNCONFIRMED for the other models)
     laser_x_mm: float = 21.0
     laser_max_mm: int = 32000
+    # start-up response delay (s) after a motor enable, started by the first motion
+    # command: thesis Ch. 2.6 measured 0.48-2.1 s on its Pioneer 3-DX's controller;
+    # 0.5 s is the first (shortest) of its three runs. UNCONFIRMED for AmigoBot and
+    # PatrolBot (assumed the same). MobileSim and AMRISim have none: with MobileSim
+    # emulation the default is 0 (sim/arcos/config.py).
+    startup_delay_s: float = 0.5
 
     def with_(self, **kw) -> "RobotModel":
         return replace(self, **kw)
@@ -140,10 +146,16 @@ class RobotSpec:
     wheel_imbalance: float = 0.0        # D_left/D_right - 1
     tick_scale_error: float = 0.0       # true ticks per mm / nominal - 1
     track_error: float = 0.0            # true track / nominal - 1
-    startup_delay_s: tuple = (0.5, 0.5)  # uniform range drawn per motor enable
+    startup_delay_s: tuple | None = None  # uniform range (lo, hi) drawn per motor enable;
+                                        # None: the model's, 0 with MobileSim emulation
     motor_tau_s: float = 0.08           # first-order motor response
     slip_noise: float = 0.0             # relative wheel-speed noise (std-dev)
     faults: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.startup_delay_s is None:
+            d = 0.0 if self.mobilesim else float(self.model.startup_delay_s)
+            self.startup_delay_s = (d, d)
 
     @property
     def radius(self) -> float:

@@ -296,3 +296,42 @@ def test_watchdog_resume_option_restores_previous_setpoint():
         assert r.sim.truth(0)["v_mps"] > 0.25
     finally:
         r.close()
+
+
+def first_motion_after_enable(r, limit_s=2.0):
+    """Simulated seconds from ENABLE 1 + VEL 300 to the robot's true speed above 2 cm/s."""
+    r.handshake()
+    t0 = r.clock.monotonic()
+    r.send(VEL, 300)
+    while r.clock.monotonic() - t0 < limit_s:
+        r.run(0.01)
+        if r.sim.truth(0)["v_mps"] > 0.02:
+            return r.clock.monotonic() - t0
+    return None
+
+
+@pytest.mark.parametrize("mobilesim, model, expect_s", [
+    (True, "p3dx-sh", 0.0), (False, "p3dx-sh", 0.5), (False, "p3dx", 0.5)])
+def test_startup_delay_default_per_mode(mobilesim, model, expect_s):
+    """No delay given: a robot emulating MobileSim starts at once, as MobileSim and AMRISim
+    do; without the emulation the model's start-up delay (thesis Ch. 2.6, 0.5 s) holds
+    the first motion after the enable."""
+    r = FakeRig(n=1, defaults={"startup_delay_s": None},
+                world={"robot": [{"mobilesim": mobilesim, "model": model}]})
+    try:
+        assert tuple(r.sim.fleet.specs[0].startup_delay_s) == (expect_s, expect_s)
+        took = first_motion_after_enable(r)
+        assert took is not None
+        # 2 cm/s takes ~0.12 s of 300 mm/s^2 ramp and motor lag after the hold
+        assert expect_s + 0.08 < took < expect_s + 0.18, took
+    finally:
+        r.close()
+
+
+def test_startup_delay_given_overrides_the_mode_default():
+    r = FakeRig(n=1, defaults={"startup_delay_s": (0.8, 0.8)}, world={"robot": [{"mobilesim": True}]})
+    try:
+        took = first_motion_after_enable(r)
+        assert took is not None and 0.88 < took < 0.98, took
+    finally:
+        r.close()
