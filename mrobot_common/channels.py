@@ -67,6 +67,8 @@ _TABLE = [
             "write working calibration values"),
     Channel("R{id}_CALIB_STATUS", "calibration_status_t", 0.0, True, "onboard.arcosd",
             "saved calibration re-applied on connect: values, file, read-back state"),
+    Channel("R{id}_ODO_CALIB", "odometry_calibration_t", 0.0, True, "onboard.arcosd",
+            "calibration the encoder odometry uses, TicksMM with its fraction, on change"),
     Channel("R{id}_MOTOR_ENABLE", "motor_enable_t", 0.0, True, "host",
             "motor power on/off, optionally with the empty standing command (Ch. 2.6)"),
     Channel("R{id}_ARCOS_AUTH", "auth_status_t", 1.0, True, "onboard.arcosd",

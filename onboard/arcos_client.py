@@ -93,11 +93,12 @@ class ArcosClient:
         self._auth_counter = 0
         self.ch = {k: channels.channel(k, robot_id) for k in
                    ("STATE", "FW_CONFIG", "LINK", "CALIB_STATUS", "MOTION_CMD", "CALIB_WRITE",
-                    "MOTOR_ENABLE")}
+                    "MOTOR_ENABLE", "ODO_CALIB")}
         self.state = None
         self.config = None
         self.link = None
         self.calib_status = None
+        self.odo_calib = None            # odometry_calibration_t: what arcosd's odometry uses
         self._heading_prev = None
         self.turned_rad = 0.0
         self._queue: deque = deque(maxlen=200)
@@ -108,6 +109,8 @@ class ArcosClient:
         bus.subscribe(self.ch["LINK"], lambda c, m: setattr(self, "link", m), lcmtypes.link_status_t)
         bus.subscribe(self.ch["CALIB_STATUS"], lambda c, m: setattr(self, "calib_status", m),
                       lcmtypes.calibration_status_t)
+        bus.subscribe(self.ch["ODO_CALIB"], lambda c, m: setattr(self, "odo_calib", m),
+                      lcmtypes.odometry_calibration_t)
 
     # -- receiving -----------------------------------------------------------
     def _on_state(self, ch, m):

@@ -51,7 +51,7 @@ from onboard.arcos_messages import config_key, config_message, state_message
 from onboard.arcos_sources import CalibrationSources, PoseSelector
 from onboard.calibration_store import Reapplier
 from onboard.calibration_store import default_dir as default_calib_dir
-from onboard.odometry import EncoderOdometry, SipPoseUnwrapper
+from onboard.odometry import Calibration, EncoderOdometry, SipPoseUnwrapper
 
 log = logging.getLogger("arcosd")
 
@@ -107,11 +107,14 @@ class ArcosDaemon:
         self.ch_calib = channels.channel("CALIB_WRITE", robot_id)
         self.ch_calib_status = channels.channel("CALIB_STATUS", robot_id)
         self.ch_motors = channels.channel("MOTOR_ENABLE", robot_id)
+        self.ch_odo_calib = channels.channel("ODO_CALIB", robot_id)
         self.reapplier = (Reapplier(self.settings.calib_dir, robot_id)
                           if self.settings.calib_dir else None)
         self.transport = None
         self.link: ArcosLink | None = None
         self.odo = EncoderOdometry()
+        self._odo_fraction = None        # saved fractional TicksMM in use, or None
+        self._odo_resolved = None        # the CalibrationSources result it belongs to
         self.fw_pose = SipPoseUnwrapper()
         self.calib_sources = CalibrationSources(log)
         self.pose = PoseSelector(log, self.settings.encoder_timeout_s, self.settings.encoder_timeout_s)
@@ -371,7 +374,6 @@ class ArcosDaemon:
     def _on_config(self, c):
         """A CONFIGpac (None: none came after the bounded re-requests)."""
         res = self.calib_sources.resolve(c, self.link.params)
-        self.odo.calib = res.calibration
         m = config_message(self.robot_id, c, self.link.identity if self.link else None, res)
         key = config_key(m)
         if c is not None and self.reapplier is not None and self.link is not None:
@@ -381,10 +383,46 @@ class ArcosDaemon:
             if out or self.reapplier.awaiting_readback:
                 self.link.request_config()
             self._publish_calib_status(status)
-        if key != self._last_fw_config:
+        odo_changed = self._set_odometry_calibration(res, c)
+        if key != self._last_fw_config or odo_changed:
             self._last_fw_config = key
+            self._publish_odometry_calibration()
             m.utime = self.clock.utime()
             self.bus.publish(self.ch_config, m)
+
+    def _set_odometry_calibration(self, res, c) -> bool:
+        """The odometry integrates with the calibration in use, but with the saved
+        calibration's fractional TicksMM while the firmware works with its integer (the
+        firmware takes only integers; docs/calibration.md). True when it changed."""
+        calib = res.calibration
+        fraction = None
+        if calib is not None and c is not None and self.reapplier is not None:
+            fraction = self.reapplier.odometry_ticks_mm(c)
+        if fraction is not None:
+            calib = Calibration(fraction, calib.rev_count, calib.drift_factor).validate()
+        changed = calib != self.odo.calib or fraction != self._odo_fraction
+        if changed and (fraction is not None or self._odo_fraction is not None):
+            log.info("odometry TicksMM %s", f"{fraction:.4f} (saved calibration; the firmware "
+                     f"works with {res.values['ticks_mm']})" if fraction is not None
+                     else f"{res.values['ticks_mm']} (the firmware's; no saved fraction for it)")
+        self.odo.calib = calib
+        self._odo_fraction = fraction
+        self._odo_resolved = res
+        return changed
+
+    def _publish_odometry_calibration(self):
+        m = lcmtypes.odometry_calibration_t()
+        m.utime, m.robot_id = self.clock.utime(), self.robot_id
+        res, cal = self._odo_resolved, self.odo.calib
+        m.ticks_mm = float(cal.ticks_mm) if cal is not None else 0.0
+        m.drift_factor = int(cal.drift_factor) if cal is not None else 0
+        m.rev_count = int(cal.rev_count) if cal is not None else 0
+        m.firmware_ticks_mm = int(res.values["ticks_mm"]) if res is not None else 0
+        OC = lcmtypes.odometry_calibration_t
+        m.ticks_mm_source = (OC.SOURCE_NONE if cal is None else OC.SOURCE_SAVED_FRACTION
+                             if self._odo_fraction is not None else OC.SOURCE_INTEGER)
+        m.saved_file = str(self.reapplier.path) if self._odo_fraction is not None else ""
+        self.bus.publish(self.ch_odo_calib, m)
 
     def _on_sip(self, sip):
         self._last_sip = sip

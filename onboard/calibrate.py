@@ -35,6 +35,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 
+import lcmtypes
 from mrobot_common import channels, cliargs
 from mrobot_common.daemon import Clock, ConfigError, LinkError, run_main, setup_logging
 from onboard import calib_math as cm
@@ -74,6 +75,7 @@ class Result:
     residual: dict
     runs: list = field(default_factory=list)
     reason: str = ""
+    odometry_ticks_mm: float | None = None   # fractional TicksMM for arcosd's odometry
 
 
 class Calibrator:
@@ -86,6 +88,9 @@ class Calibrator:
         self.start_values: dict = {}
         self.runs: list = []
         self.limit = ""
+        # the fractional TicksMM for arcosd's encoder odometry (None: the pose is the
+        # firmware's, which only the integer reaches)
+        self.fraction: float | None = None
 
     # -- one run ---------------------------------------------------------------
     def _limits(self):
@@ -155,6 +160,22 @@ class Calibrator:
         self.client.wait_for(lambda: self.client.state is not None, self.o.reconnect_timeout_s,
                              f"{self.client.ch['STATE']} after the run failed")
 
+    def _odometry_ticks_mm(self) -> float:
+        """The TicksMM arcosd's odometry integrates with now (R<id>_ODO_CALIB; an arcosd
+        that does not publish it uses the firmware's integer)."""
+        oc = self.client.odo_calib
+        if oc is not None and oc.ticks_mm > 0:
+            return float(oc.ticks_mm)
+        return float(self.values["ticks_mm"])
+
+    def _in_fraction(self, odo: cm.Delta) -> cm.Delta:
+        """A straight run's odometry as it reads with the fractional TicksMM: its
+        distances scale as 1/TicksMM, its heading does not involve TicksMM."""
+        if self.fraction is None:
+            return odo
+        k = self._odometry_ticks_mm() / self.fraction
+        return cm.Delta(odo.x_mm * k, odo.y_mm * k, odo.th_rad)
+
     def _ensure_values(self):
         """After a reconnect arcosd re-applies the saved calibration: put the trial values back."""
         if self.client.calibration_values() != self.values:
@@ -183,6 +204,7 @@ class Calibrator:
         self.say(label)
         values_before = dict(self.values)
         odo, true = self._measure(STRAIGHT, label)
+        odo = self._in_fraction(odo)
         e = cm.straight_errors(odo, true)
         self.say(f"    odometry {odo.path_mm():.1f} mm, true {true.path_mm():.1f} mm; per 3 m: "
                  f"distance {e.distance_mm_per_3m:+.1f} mm, drift {e.drift_mm_per_3m:+.1f} mm, "
@@ -191,18 +213,23 @@ class Calibrator:
         tol = self.o.margin * self.o.linear_bound_mm
         v = values_before
         if purpose == "DriftFactor" and abs(e.drift_mm_per_3m) > tol:
-            track = cm.track_mm(v["ticks_mm"], v["rev_count"])
+            track = cm.track_mm(self.fraction or v["ticks_mm"], v["rev_count"])
             new = cm.to_int("drift_factor", cm.drift_factor_exact(v["drift_factor"], odo, true, track))
             if new != v["drift_factor"]:
                 side = "right" if e.drift_mm_per_3m < 0 else "left"
                 written = self._write("drift_factor", new, f"drifts {side}")
         elif purpose == "TicksMM" and abs(e.distance_mm_per_3m) > tol:
-            exact = cm.ticks_mm_exact(v["ticks_mm"], odo, true)
+            exact = cm.ticks_mm_exact(self.fraction or v["ticks_mm"], odo, true)
             new = cm.to_int("ticks_mm", exact)
+            how = "falls short" if e.distance_mm_per_3m < 0 else "goes too far"
             if new != v["ticks_mm"]:
-                how = "falls short" if e.distance_mm_per_3m < 0 else "goes too far"
                 written = self._write("ticks_mm", new, how)
-            elif abs(e.distance_mm_per_3m) >= self.o.linear_bound_mm:
+            if self.fraction is not None:
+                text = f"odometry TicksMM {self.fraction:.3f} -> {exact:.3f}"
+                self.fraction = exact
+                self.say(f"    {text} (arcosd's odometry; the firmware keeps the integer {new})")
+                written = f"{written}; {text}" if written else text
+            elif new == v["ticks_mm"] and abs(e.distance_mm_per_3m) >= self.o.linear_bound_mm:
                 self.limit = (f"TicksMM resolution: {new} is the nearest integer to {exact:.2f}, "
                               f"which leaves {cm.ticks_mm_floor(exact):.1f} mm per 3 m")
                 self.say(f"    {self.limit}")
@@ -234,9 +261,16 @@ class Calibrator:
                               f"{self.values['rev_count']}; MobileSim and AMRISim do so): nothing "
                               f"to calibrate")
         self.start_values = dict(self.values)
+        RS = lcmtypes.robot_state_t
+        self.client.wait(lambda: self.client.odo_calib is not None
+                         and self.client.state.pose_source != RS.POSE_NONE, 3.0)
+        encoder = self.client.state.pose_source == RS.POSE_ENCODER
+        self.fraction = self._odometry_ticks_mm() if encoder else None
         self.say(f"robot {self.client.robot_id}: TicksMM {self.values['ticks_mm']}, DriftFactor "
                  f"{self.values['drift_factor']}, RevCount {self.values['rev_count']} "
-                 f"(reference: {self.ref.name})")
+                 f"(reference: {self.ref.name}); " + (
+                     f"arcosd's odometry TicksMM {self.fraction:.3f}" if encoder else
+                     "the pose is the firmware's: TicksMM in whole ticks only"))
         within, reason, it, residual = False, "", 0, {}
         for it in range(1, o.max_iterations + 1):
             e1, w1 = self.straight(it, 1, "DriftFactor")
@@ -267,7 +301,8 @@ class Calibrator:
             reason = f"corrections still needed after {o.max_iterations} iterations"
         self.say(f"{'calibrated' if within else 'NOT within the bounds'} after {it} iteration(s): "
                  f"{reason}")
-        return Result(dict(self.values), self.start_values, within, it, residual, self.runs, reason)
+        return Result(dict(self.values), self.start_values, within, it, residual, self.runs, reason,
+                      self.fraction)
 
     def restore(self):
         """Write the starting working values back (after an abort)."""
@@ -280,6 +315,20 @@ class Calibrator:
                 self.say(f"could not write the starting values back: {e}")
 
 
+def take_fraction(client: ArcosClient, fraction: float, timeout: float = 3.0) -> str:
+    """Ask arcosd for a CONFIGpac read-back, at which it re-reads the saved file and
+    takes its fractional TicksMM; say whether it did."""
+    def taken():
+        oc = client.odo_calib
+        return (oc is not None and abs(oc.ticks_mm - fraction) < 1e-6
+                and oc.ticks_mm_source == lcmtypes.odometry_calibration_t.SOURCE_SAVED_FRACTION)
+    client.request_config()
+    if client.wait(taken, timeout):
+        return f"arcosd's odometry now uses TicksMM {fraction:.3f}"
+    return ("arcosd's odometry did not take the saved TicksMM fraction yet (does it read "
+            "another --calib-dir?); it takes it at its next connect")
+
+
 def saved_record(client: ArcosClient, ref_name: str, result: Result, clock: Clock) -> store.SavedCalibration:
     c = client.config
     when = dt.datetime.fromtimestamp(clock.time(), dt.timezone.utc).replace(microsecond=0)
@@ -287,7 +336,8 @@ def saved_record(client: ArcosClient, ref_name: str, result: Result, clock: Cloc
         robot_id=client.robot_id, reference=ref_name, saved_at=when,
         within_bounds=result.within_bounds, iterations=result.iterations,
         name=c.robot_name or "", subclass=c.robot_subclass or "", serial=c.serial_number or "",
-        residual=result.residual, start=result.start_values, runs=result.runs, **result.values)
+        residual=result.residual, start=result.start_values, runs=result.runs,
+        odometry_ticks_mm=result.odometry_ticks_mm, **result.values)
 
 
 # ---------------------------------------------------------------------------
@@ -387,10 +437,15 @@ def main(argv=None) -> int:
             return EXIT_ABORTED
         if not args.no_save:
             path = store.save(calib_dir, saved_record(client, ref.name, result, client.clock))
-            print(f"saved {path}: TicksMM {result.values['ticks_mm']}, DriftFactor "
-                  f"{result.values['drift_factor']}, RevCount {result.values['rev_count']}; "
-                  f"residual per 3 m {result.residual['linear_mm_per_3m']:.1f} mm, per 180 deg "
+            frac = result.odometry_ticks_mm
+            print(f"saved {path}: TicksMM {result.values['ticks_mm']}"
+                  + (f" (odometry {frac:.3f})" if frac is not None else "") +
+                  f", DriftFactor {result.values['drift_factor']}, RevCount "
+                  f"{result.values['rev_count']}; residual per 3 m "
+                  f"{result.residual['linear_mm_per_3m']:.1f} mm, per 180 deg "
                   f"{abs(result.residual['rotation_deg_per_180']):.2f} deg", flush=True)
+            if frac is not None:
+                print(take_fraction(client, frac), flush=True)
         return 0 if result.within_bounds else EXIT_OUTSIDE_BOUNDS
 
     return run_main(body)

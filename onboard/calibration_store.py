@@ -20,6 +20,8 @@ one TOML file per robot id, ``<dir>/robot<ID>.toml``::
     ticks_mm = 132
     drift_factor = -82
     rev_count = 16901
+    odometry_ticks_mm = 131.62   # optional: the fraction arcosd's odometry uses while
+                                 # the firmware works with ticks_mm (its nearest integer)
 
     [residual]               # errors measured in the last iteration
     linear_mm_per_3m = 2.1
@@ -40,6 +42,12 @@ The directory is ``--calib-dir`` of both tools, else ``$MROBOT_CALIB_DIR``, else
 file, fsync, rename; the previous file is kept as ``robot<ID>.toml.prev``), so a
 crash never leaves a half-written calibration. A malformed file is reported as
 ``file:line: field: problem`` and never applied.
+
+The firmware takes only an integer TicksMM, whose step (1/128 of the distance on a
+P3-DX) can leave 11.7 mm per 3 m. arcosd integrates its own odometry from the encoder
+ticks, so it uses ``odometry_ticks_mm`` instead while the controller's working TicksMM is
+the file's ``ticks_mm`` (:meth:`Reapplier.odometry_ticks_mm`, re-read when the file
+changes, so a calibration just saved applies at the next CONFIGpac).
 """
 from __future__ import annotations
 
@@ -61,6 +69,8 @@ REFERENCES = ("operator", "truth", "camera")
 #: firmware ranges accepted for each value (the ranges arcosd accepts on R<id>_CALIB_WRITE)
 RANGES = {"ticks_mm": (1, 32767), "drift_factor": (-32768, 32767), "rev_count": (1, 32767)}
 VALUE_NAMES = ("ticks_mm", "drift_factor", "rev_count")
+#: how far the odometry's fractional TicksMM may lie from the firmware's integer
+MAX_FRACTION_OFFSET = 0.5
 RESIDUAL_KEYS = ("linear_mm_per_3m", "distance_mm_per_3m", "drift_mm_per_3m",
                  "rotation_deg_per_180")
 
@@ -99,6 +109,7 @@ class SavedCalibration:
     start: dict = field(default_factory=dict)
     runs: list = field(default_factory=list)
     path: str = ""
+    odometry_ticks_mm: float | None = None   # fractional TicksMM for arcosd's odometry
 
     @property
     def values(self) -> dict:
@@ -138,6 +149,16 @@ def load(path, robot_id: int | None = None) -> SavedCalibration:
     if robot_id is not None and rid != robot_id:
         raise bad("robot", "id", f"file is for robot {rid}, not robot {robot_id}")
     values = {k: integer("calibration", cal, k, *RANGES[k]) for k in VALUE_NAMES}
+    fraction = cal.get("odometry_ticks_mm")
+    if fraction is not None:
+        if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) \
+                or not math.isfinite(fraction):
+            raise bad("calibration", "odometry_ticks_mm", f"must be a finite number, got {fraction!r}")
+        if abs(fraction - values["ticks_mm"]) > MAX_FRACTION_OFFSET:
+            raise bad("calibration", "odometry_ticks_mm",
+                      f"{fraction} is not within {MAX_FRACTION_OFFSET} of ticks_mm "
+                      f"{values['ticks_mm']} (its nearest integer)")
+        fraction = float(fraction)
     ref = cal.get("reference")
     if ref not in REFERENCES:
         raise bad("calibration", "reference", f"must be one of {', '.join(REFERENCES)}, got {ref!r}")
@@ -166,7 +187,7 @@ def load(path, robot_id: int | None = None) -> SavedCalibration:
         robot_id=rid, reference=ref, saved_at=when, within_bounds=within,
         iterations=int(cal.get("iterations", 0) or 0), residual=dict(residual),
         start=dict(data.get("start", {})), runs=list(data.get("run", [])), path=str(path),
-        **values, **strings)
+        odometry_ticks_mm=fraction, **values, **strings)
 
 
 # ---------------------------------------------------------------------------
@@ -199,12 +220,13 @@ def _table(lines: list, header: str, items: dict):
 def render(c: SavedCalibration) -> str:
     lines = [f"# Odometry calibration of robot {c.robot_id}, written by python -m onboard.calibrate.",
              "# onboard.arcosd writes these working values (TICKSMM 93, DRIFTFACTOR 89,",
-             "# REVCOUNT 88) on every connect. See docs/calibration.md.", ""]
+             "# REVCOUNT 88) on every connect; its own odometry uses odometry_ticks_mm.",
+             "# See docs/calibration.md.", ""]
     _table(lines, "[robot]", {"id": c.robot_id, "name": c.name, "subclass": c.subclass,
                               "serial": c.serial})
     _table(lines, "[calibration]", {"saved_at": c.saved_at, "reference": c.reference,
                                     "within_bounds": c.within_bounds, "iterations": c.iterations,
-                                    **c.values})
+                                    **c.values, "odometry_ticks_mm": c.odometry_ticks_mm})
     if c.residual:
         _table(lines, "[residual]", c.residual)
     if c.start:
@@ -266,6 +288,7 @@ class Reapplier:
         self.before = None
         self.last_status: CS | None = None
         self.applied_count = 0
+        self._fraction_file = None     # (mtime_ns, size, SavedCalibration or None)
 
     def on_connect(self, connects: int) -> CS | None:
         self.connects = connects
@@ -329,12 +352,33 @@ class Reapplier:
             return b"", None
         return b"", None
 
+    def odometry_ticks_mm(self, c) -> float | None:
+        """The saved fractional TicksMM for the odometry, given a CONFIGpac ``c``: only
+        while its working TicksMM is the saved integer and the file is for this controller.
+        The file is re-read when it changes (a calibration saved during the session)."""
+        try:
+            st = self.path.stat()
+        except OSError:
+            self._fraction_file = None
+            return None
+        key = (st.st_mtime_ns, st.st_size)
+        if self._fraction_file is None or self._fraction_file[0] != key:
+            try:
+                saved = load(self.path, self.robot_id)
+            except CalibrationFileError:
+                saved = None             # on_connect reports it; nothing to use
+            self._fraction_file = (key, saved)
+        s = self._fraction_file[1]
+        if s is None or s.odometry_ticks_mm is None or c.ticks_mm != s.ticks_mm:
+            return None
+        return None if self._identity_problem(c, s) else s.odometry_ticks_mm
+
     @property
     def awaiting_readback(self) -> bool:
         return self.phase == "wait_readback"
 
-    def _identity_problem(self, c) -> str:
-        s = self.saved
+    def _identity_problem(self, c, s: SavedCalibration | None = None) -> str:
+        s = s or self.saved
         serial = (c.serial_number or "").strip()
         if s.serial and serial and s.serial != serial:
             return f"{s.path} is for controller serial {s.serial!r}, this one reports {serial!r}"

@@ -12,7 +12,7 @@ from calib_rig import SimRig
 from onboard import calib_math as cm
 from onboard import calibration_store as store
 from onboard.calib_reference import CameraReference, OperatorQuit, OperatorReference, TruthReference
-from onboard.calibrate import Calibrator, Options, saved_record
+from onboard.calibrate import Calibrator, Options, saved_record, take_fraction
 from sim.arcos import build_config
 
 THESIS_CASE = {"tick_scale_error": 0.03, "wheel_imbalance": 0.01, "track_error": 0.02}
@@ -95,33 +95,88 @@ def test_uncalibrated_robot_is_outside_the_bounds():
 SEEDS = range(1, 7)
 
 
+def save_and_take_fraction(rig, res, calib_dir):
+    """Save as the CLI does and let arcosd take the fractional TicksMM at once."""
+    store.save(calib_dir, saved_record(rig.client, "truth", res, rig.clock))
+    said = take_fraction(rig.client, res.odometry_ticks_mm)
+    assert "now uses" in said, said
+    oc = rig.client.odo_calib
+    assert oc.ticks_mm_source == lcmtypes.odometry_calibration_t.SOURCE_SAVED_FRACTION
+    assert oc.firmware_ticks_mm == res.values["ticks_mm"] == int(rig.fleet.ticks_mm[0])
+
+
 @pytest.mark.parametrize("seed", SEEDS)
-def test_seeded_robots_from_ground_truth(seed):
+def test_seeded_robots_from_ground_truth(seed, tmp_path):
     """Robots with the simulator's seeded true errors (sigma 0.3 % imbalance, 1 % tick scale,
-    1 % track). Integer TicksMM limits the distance error to ticks_mm_floor(true ticks/mm):
-    robots whose floor is under the bound reach the bounds; the others end at that floor and
-    are reported outside the bounds."""
+    1 % track). The firmware gets the nearest integer TicksMM; arcosd's odometry the
+    fraction, so every robot reaches the bounds, also those whose integer floor
+    (ticks_mm_floor of the true ticks/mm: seed 5, 10.9 mm) is above them."""
     spec = build_config(n_robots=1, seed=seed).robots[0]
     errors = {k: getattr(spec, k) for k in THESIS_CASE}
-    rig = SimRig(errors, seed=seed)
+    rig = SimRig(errors, seed=seed, calib_dir=tmp_path)
     try:
         assert rig.up()
         _, res = calibrate(rig, TruthReference(rig.client, 0))
         f = rig.fleet
         floor = cm.ticks_mm_floor(float(f.tpm_left[0]))
+        save_and_take_fraction(rig, res, tmp_path)
         linear, rot, _, _ = check_against_truth(rig)
-        print(f"seed {seed}: {errors} -> {res.values}, {res.iterations} iterations, floor "
-              f"{floor:.1f} mm, check {linear:.1f} mm / {rot:.3f} deg, within {res.within_bounds}")
-        assert rot < 0.9
-        if floor < 8.5:
-            assert res.within_bounds, res.reason
-            assert linear < 10.0
-        elif floor > 10.5:
-            assert not res.within_bounds and "TicksMM resolution" in res.reason
-            assert linear == pytest.approx(floor, abs=1.5)
+        print(f"seed {seed}: {errors} -> {res.values}, odometry TicksMM "
+              f"{res.odometry_ticks_mm:.3f} (true {f.tpm_left[0]:.3f}), {res.iterations} "
+              f"iterations, integer floor {floor:.1f} mm, check {linear:.1f} mm / {rot:.3f} deg")
+        assert res.within_bounds, res.reason
+        assert linear < 10.0 and rot < 0.9
         best = min((math.floor(f.tpm_left[0]), math.ceil(f.tpm_left[0])),
                    key=lambda n: abs(1 - f.tpm_left[0] / n))
         assert res.values["ticks_mm"] == best
+        # corrected while the distance error exceeds the margin (5 mm per 3 m)
+        assert abs(1 - res.odometry_ticks_mm / float(f.tpm_left[0])) * 3000 < 5.0
+    finally:
+        rig.close()
+
+
+def fractional_robot(true_ticks_mm, imbalance=0.003, track_error=0.01):
+    """True errors that give the left wheel ``true_ticks_mm`` ticks per mm (the wheel
+    TicksMM calibrates; a bigger left wheel has fewer)."""
+    return {"tick_scale_error": true_ticks_mm * (1 + imbalance / 2) / 128 - 1,
+            "wheel_imbalance": imbalance, "track_error": track_error}
+
+
+@pytest.mark.parametrize("true_ticks_mm", [128.5, 128.46, 131.55])
+def test_fractional_ticks_mm_within_the_bound_after_calibration(true_ticks_mm, tmp_path):
+    """A robot whose true TicksMM lies between two integers: no integer reaches 1 cm per 3 m
+    (its floor is 10.2-11.6 mm). After calibration the firmware has the nearest integer and
+    arcosd's odometry the fraction: checked from ground truth over 3 m, in the same session
+    and after an arcosd restart that re-applies the saved file."""
+    floor = cm.ticks_mm_floor(true_ticks_mm)
+    assert floor > 10.0                      # the integer alone cannot meet the bound
+    rig = SimRig(fractional_robot(true_ticks_mm), calib_dir=tmp_path)
+    try:
+        assert rig.up()
+        assert float(rig.fleet.tpm_left[0]) == pytest.approx(true_ticks_mm, abs=1e-9)
+        _, res = calibrate(rig, TruthReference(rig.client, 0))
+        assert res.within_bounds, res.reason
+        assert res.values["ticks_mm"] == round(res.odometry_ticks_mm)
+        assert res.odometry_ticks_mm == pytest.approx(true_ticks_mm, abs=0.02)
+        # this session, before arcosd has the fraction: the integer's floor
+        before, _, _, _ = check_against_truth(rig)
+        assert before == pytest.approx(floor, abs=1.5) and before > 10.0
+        save_and_take_fraction(rig, res, tmp_path)
+        after, rot, _, _ = check_against_truth(rig)
+        # a restart: arcosd writes the integer to the firmware, its odometry takes the fraction
+        rig.stop_daemon()
+        rig.start_daemon()
+        rig.client.odo_calib = None
+        saved = store.load(store.path_for(tmp_path, 0), 0).odometry_ticks_mm
+        assert saved == pytest.approx(res.odometry_ticks_mm, abs=1e-6)
+        assert rig.run_until(lambda: rig.client.odo_calib is not None and
+                             rig.client.odo_calib.ticks_mm == saved, 5)
+        assert rig.daemon.odo.calib.ticks_mm == saved
+        restarted, rot2, _, _ = check_against_truth(rig)
+        print(f"true TicksMM {true_ticks_mm}: firmware {res.values['ticks_mm']}, odometry "
+              f"{res.odometry_ticks_mm:.3f}; 3 m check: integer {before:.1f} mm, fraction "
+              f"{after:.1f} mm, after an arcosd restart {restarted:.1f} mm (floor {floor:.1f})")
+        assert after < 10.0 and restarted < 10.0 and rot < 0.9 and rot2 < 0.9
     finally:
         rig.close()
 
