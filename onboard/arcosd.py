@@ -142,6 +142,7 @@ class ArcosDaemon:
         self._last_integrate = None
         self.counters = dict(cmd_accepted=0, cmd_rejected=0,
                              cmd_wrong_robot=0, cmd_bad_mode=0, watchdog_stops=0,
+                             watchdog_after_stop=0,
                              calib_writes=0, calib_rejected=0, calib_reads=0, states=0,
                              standing_commands=0, motor_requests=0, motor_rejected=0)
 
@@ -537,9 +538,21 @@ class ArcosDaemon:
             return False
         self.counters["watchdog_stops"] += 1
         self.watchdog_at = now
-        log.warning("no fresh motion command for %.2f s: stopping", self.settings.cmd_watchdog_s)
+        # a commander that asked for a stop (zero velocities) and then went quiet: the robot
+        # is already decelerating at the configured rate; STOP keeps that rate (an ESTOP
+        # would brake harder than the stop that was asked for)
+        stopping = ((self.mode == MC.MODE_VELOCITY and self.sp_v == 0 and self.sp_w == 0)
+                    or (self.mode == MC.MODE_WHEEL and self.wheels == (0.0, 0.0)))
         self._stop_motion_state()
-        self.mode = MC.MODE_ESTOP if self.settings.watchdog_action == "estop" else MC.MODE_STOP
+        if stopping:
+            self.counters["watchdog_after_stop"] += 1
+            self.mode = MC.MODE_STOP
+            log.info("no fresh motion command for %.2f s after a commanded stop: STOP (the "
+                     "configured deceleration)", self.settings.cmd_watchdog_s)
+        else:
+            self.mode = MC.MODE_ESTOP if self.settings.watchdog_action == "estop" else MC.MODE_STOP
+            log.warning("no fresh motion command for %.2f s: %s", self.settings.cmd_watchdog_s,
+                        self.settings.watchdog_action.upper())
         self._send_motion(once=True)
         return True
 

@@ -69,6 +69,33 @@ def test_bad_files_name_file_line_and_field(tmp_path, edit, where):
         assert edit[1].split(" =")[0] in p.read_text().splitlines()[line - 1]
 
 
+@pytest.mark.parametrize("value,where", [
+    ("131.7", "calibration.odometry_ticks_mm: 131.7 is not within 0.5 of ticks_mm 131"),
+    ("nan", "calibration.odometry_ticks_mm: must be a finite number"),
+    ('"131.2"', "calibration.odometry_ticks_mm: must be a finite number"),
+    ("true", "calibration.odometry_ticks_mm: must be a finite number"),
+])
+def test_bad_odometry_ticks_mm_is_named(tmp_path, value, where):
+    p = store.save(tmp_path, saved(odometry_ticks_mm=131.25))
+    text = p.read_text()
+    assert "odometry_ticks_mm = 131.25" in text
+    p.write_text(text.replace("odometry_ticks_mm = 131.25", f"odometry_ticks_mm = {value}"))
+    with pytest.raises(store.CalibrationFileError) as e:
+        store.load(p, 0)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}:") and where in msg
+    line = int(msg[len(str(p)) + 1:].split(":")[0])
+    assert p.read_text().splitlines()[line - 1].startswith("odometry_ticks_mm")
+
+
+def test_odometry_ticks_mm_round_trip_and_optional(tmp_path):
+    p = store.save(tmp_path, saved(odometry_ticks_mm=131.4638))
+    assert store.load(p, 0).odometry_ticks_mm == pytest.approx(131.4638)
+    p = store.save(tmp_path, saved())
+    assert "odometry_ticks_mm =" not in p.read_text()
+    assert store.load(p, 0).odometry_ticks_mm is None
+
+
 def test_toml_syntax_error_has_line(tmp_path):
     p = tmp_path / "robot0.toml"
     p.write_text("[robot]\nid = 0\n[calibration\nticks_mm = 1\n")
@@ -268,3 +295,73 @@ def test_residual_numbers_survive_nan_free(tmp_path):
     p = store.save(tmp_path, c)
     with pytest.raises(store.CalibrationFileError, match="residual.linear_mm_per_3m"):
         store.load(p)
+
+
+# -- the odometry's fractional TicksMM --------------------------------------------
+
+OC = lcmtypes.odometry_calibration_t
+
+
+def odo_calibs(rig):
+    items = []
+    rig.client.bus.subscribe("R0_ODO_CALIB", lambda c, m: items.append(m), OC)
+    return items
+
+
+def test_odometry_takes_the_saved_fraction_while_the_firmware_has_its_integer(tmp_path):
+    """The firmware runs with the integer, arcosd's odometry with the fraction, and says so
+    on R0_ODO_CALIB; when the working TicksMM is changed to another integer (a calibration
+    writing trial values), the odometry uses that integer."""
+    store.save(tmp_path, saved(odometry_ticks_mm=131.46))
+    rig = SimRig(calib_dir=tmp_path, truth_errors=False)
+    items = odo_calibs(rig)
+    try:
+        assert rig.up()
+        assert rig.run_until(lambda: items and items[-1].ticks_mm == 131.46, 3)
+        m = items[-1]
+        assert m.ticks_mm_source == OC.SOURCE_SAVED_FRACTION and m.firmware_ticks_mm == 131
+        assert (m.drift_factor, m.rev_count) == (-81, 17340) and m.saved_file.endswith("robot0.toml")
+        assert fw(rig) == (131, -81, 17340)
+        assert rig.daemon.odo.calib.ticks_mm == 131.46
+        # the firmware's own pose (integer) and the odometry (fraction) differ by the ratio
+        rig.client.write_calibration({"ticks_mm": 130})
+        assert rig.run_until(lambda: items[-1].ticks_mm == 130, 3)
+        assert items[-1].ticks_mm_source == OC.SOURCE_INTEGER and items[-1].saved_file == ""
+        rig.client.write_calibration({"ticks_mm": 131})
+        assert rig.run_until(lambda: items[-1].ticks_mm == 131.46, 3)
+    finally:
+        rig.close()
+
+
+def test_fraction_saved_during_the_session_is_taken_at_the_next_configpac(tmp_path):
+    rig = SimRig(calib_dir=tmp_path, truth_errors=False)
+    items = odo_calibs(rig)
+    try:
+        assert rig.up() and rig.run_until(lambda: items, 3)
+        assert items[-1].ticks_mm == 128 and items[-1].ticks_mm_source == OC.SOURCE_INTEGER
+        store.save(tmp_path, saved(ticks_mm=128, drift_factor=0, rev_count=16570,
+                                   odometry_ticks_mm=127.8))
+        rig.client.request_config()
+        assert rig.run_until(lambda: items[-1].ticks_mm == 127.8, 3)
+        assert rig.daemon.odo.calib.ticks_mm == 127.8
+    finally:
+        rig.close()
+
+
+def test_fraction_of_another_controller_or_a_bad_file_is_not_used(tmp_path):
+    store.save(tmp_path, saved(odometry_ticks_mm=131.46))           # serial "SIM"
+    rig = SimRig({"serial": "P3DX-0042"}, calib_dir=tmp_path, truth_errors=False)
+    items = odo_calibs(rig)
+    try:
+        assert rig.up() and rig.run_until(lambda: items, 3)
+        rig.client.write_calibration({"ticks_mm": 131})
+        rig.run_for(0.5)
+        assert items[-1].ticks_mm == 131 and items[-1].ticks_mm_source == OC.SOURCE_INTEGER
+        p = store.path_for(tmp_path, 0)
+        p.write_text(p.read_text().replace('serial = "SIM"', 'serial = "P3DX-0042"')
+                     .replace("odometry_ticks_mm = 131.46", "odometry_ticks_mm = 140"))
+        rig.client.request_config()
+        rig.run_for(0.5)
+        assert items[-1].ticks_mm == 131 and rig.daemon.odo.calib.ticks_mm == 131
+    finally:
+        rig.close()
