@@ -633,8 +633,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop when no fresh motion command for S seconds (default %(default)s; "
                         "the firmware's own watchdog is 2 s)")
     p.add_argument("--watchdog-action", choices=("estop", "stop"), default=d.watchdog_action,
-                   help="what the command watchdog sends: ESTOP (stop at once, default) or "
-                        "STOP (decelerate at the working deceleration)")
+                   help="what the command watchdog sends when the commander goes quiet while "
+                        "the robot moves: ESTOP (the firmware's e-stop, default) or STOP "
+                        "(decelerate at the working deceleration); after a commanded stop "
+                        "(velocity 0) it sends STOP either way")
     p.add_argument("--sip-timeout", type=cliargs.float_range(0.0, 600.0, lo_open=True),
                    default=d.sip_timeout_s, metavar="S",
                    help="reconnect when no SIP arrives for S seconds (default %(default)s)")
