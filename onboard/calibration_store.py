@@ -340,8 +340,11 @@ class Reapplier:
                 self.phase = "done"
                 log.info("saved calibration read back: TicksMM %d, DriftFactor %d, RevCount %d",
                          s.ticks_mm, s.drift_factor, s.rev_count)
+                fraction = ("" if s.odometry_ticks_mm is None else
+                            f"; odometry TicksMM {s.odometry_ticks_mm:.3f}")
                 return b"", self._status(CS.STATE_CONFIRMED, "read back from CONFIGpac: " +
-                                         ", ".join(f"{_NAMES[k]} {v}" for k, v in now.items()))
+                                         ", ".join(f"{_NAMES[k]} {v}" for k, v in now.items())
+                                         + fraction)
             self.readbacks += 1
             if self.readbacks >= self.max_readbacks:
                 self.phase = "done"
