@@ -335,3 +335,20 @@ def test_startup_delay_given_overrides_the_mode_default():
         assert took is not None and 0.88 < took < 0.98, took
     finally:
         r.close()
+
+
+def test_cli_startup_delay_defaults_and_help(tmp_path):
+    """The command line: no delay by default (MobileSim emulation on), the model's 0.5 s for
+    a world-file robot with mobilesim = false, --startup-delay for both; --help says which
+    real firmware shows it."""
+    from sim.arcos.cli import build_parser, config_from_args
+    world = tmp_path / "w.toml"
+    world.write_text("[[robot]]\nmobilesim = true\n\n[[robot]]\nmobilesim = false\n")
+    p = build_parser()
+    cfg = config_from_args(p.parse_args(["--robots", "2", "--world", str(world), "--no-pty"]))
+    assert [s.startup_delay_s for s in cfg.robots] == [(0.0, 0.0), (0.5, 0.5)]
+    cfg = config_from_args(p.parse_args(["--robots", "2", "--world", str(world), "--no-pty",
+                                         "--startup-delay", "1.2"]))
+    assert [s.startup_delay_s for s in cfg.robots] == [(1.2, 1.2), (1.2, 1.2)]
+    text = " ".join(p.format_help().split())
+    assert "Pioneer 3-DX" in text and "MobileSim and AMRISim show none" in text
