@@ -352,3 +352,27 @@ def test_cli_startup_delay_defaults_and_help(tmp_path):
     assert [s.startup_delay_s for s in cfg.robots] == [(1.2, 1.2), (1.2, 1.2)]
     text = " ".join(p.format_help().split())
     assert "Pioneer 3-DX" in text and "MobileSim and AMRISim show none" in text
+
+
+@pytest.mark.parametrize("mobilesim, lo, hi", [(True, 870.0, 905.0), (False, 735.0, 765.0)])
+def test_aria_client_3_s_move_per_mode(mobilesim, lo, hi):
+    """An ARIA client's first move (ENABLE, VEL 300 re-sent every 100 ms for 3 s, then VEL 0
+    as ArRobot::stop() sends) with the default delay: on a MobileSim-mode robot it goes the
+    profile's full 900 mm (AMRISim: 870-898 mm measured); on an ARCOS-mode robot the 0.5 s
+    delay takes 150 mm off (750 mm)."""
+    r = FakeRig(n=1, defaults={"startup_delay_s": None}, world={"robot": [{"mobilesim": mobilesim}]})
+    try:
+        r.handshake()
+        x0 = r.sim.truth(0)["x_m"]
+        for _ in range(30):
+            r.send(VEL, 300)
+            r.run(0.1)
+        for _ in range(20):
+            r.send(VEL, 0)
+            r.run(0.1)
+        assert abs(r.sim.truth(0)["v_mps"]) < 0.001
+        dist = (r.sim.truth(0)["x_m"] - x0) * 1000.0
+        print(f"mobilesim={mobilesim}: ARIA-style 3 s move {dist:.0f} mm")
+        assert lo <= dist <= hi
+    finally:
+        r.close()
