@@ -81,6 +81,7 @@ class Settings:
     default_max_omega_radps: float = 1.0
     calib_dir: str | None = None     # saved calibration re-applied on connect (None: off)
     standing_command: bool = True    # VEL 0 + RVEL 0 right after ENABLE 1 (Ch. 2.6)
+    stop_resend_s: float = 10.0      # re-send STOP/ESTOP each cycle until at rest, this long
 
 
 class ArcosDaemon:
@@ -140,9 +141,12 @@ class ArcosDaemon:
         self.watchdog_at = None
         self._watchdog_tid = None
         self._last_integrate = None
+        self._stop_key = None            # which stop is being re-sent, since when, done
+        self._stop_since = 0.0
+        self._stop_done = False
         self.counters = dict(cmd_accepted=0, cmd_rejected=0,
                              cmd_wrong_robot=0, cmd_bad_mode=0, watchdog_stops=0,
-                             watchdog_after_stop=0,
+                             watchdog_after_stop=0, stop_resends=0,
                              calib_writes=0, calib_rejected=0, calib_reads=0, states=0,
                              standing_commands=0, motor_requests=0, motor_rejected=0)
 
@@ -527,6 +531,32 @@ class ArcosDaemon:
                 self.sp_v = max(-max_v, min(max_v, self.sp_v + a * dt))
                 self.sp_w = max(-max_w, min(max_w, self.sp_w + alpha * dt))
             self._send_motion()
+        elif self.mode in (MC.MODE_STOP, MC.MODE_ESTOP):
+            self._resend_stop(now)
+
+    def _resend_stop(self, now: float):
+        """STOP / ESTOP go out again every cycle until a SIP shows both wheels at rest
+        (at most ``stop_resend_s``): one lost packet must not leave the last velocity
+        running, since PULSE keeps the firmware's own watchdog fed."""
+        key = (self.mode, self.cmd_received_at, self.watchdog_at)
+        if key != self._stop_key:
+            self._stop_key, self._stop_since, self._stop_done = key, now, False
+        if self._stop_done:
+            return
+        sip = self._last_sip
+        settled = now - self._stop_since >= self.settings.cycle_s * 1.5   # a SIP after it
+        if settled and sip is not None and sip.l_vel == 0 and sip.r_vel == 0:
+            self._stop_done = True
+            return
+        if now - self._stop_since > self.settings.stop_resend_s:
+            self._stop_done = True
+            log.warning("the robot still reports wheel speeds %d / %d %.0f s after %s; no "
+                        "longer re-sending it", sip.l_vel if sip else 0, sip.r_vel if sip else 0,
+                        self.settings.stop_resend_s,
+                        "ESTOP" if key[0] == MC.MODE_ESTOP else "STOP")
+            return
+        self.counters["stop_resends"] += 1
+        self._send_motion(once=True)
 
     def _check_watchdog(self) -> bool:
         """Stop the robot if the current motion command has expired. Runs from a

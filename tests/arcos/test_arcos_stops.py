@@ -177,3 +177,22 @@ def test_estop_brakes_with_the_stated_time_constant(rig):
     assert at_rest < 0.15
     # far harder than the configured deceleration: 0.6 m/s at 300 mm/s^2 takes 2 s
     assert 0.6 / at_rest > 10 * configured_decel(rig) / 1000.0
+
+
+def test_a_lost_stop_is_sent_again_until_the_robot_is_at_rest(rig):
+    """The link drops for 0.15 s just as MODE_STOP goes out, so that STOP never arrives;
+    PULSE keeps the firmware's watchdog fed afterwards. arcosd sends STOP again every cycle
+    until the SIP shows the wheels at rest, so the robot stops at the configured rate."""
+    cruise(rig, 0.4)
+    rig.sim.drop_link(0, duration=0.15)
+    rig.command(MC.MODE_STOP)
+    tr = trace(rig, 3.0)
+    print(f"lost STOP: re-sent {rig.d.counters.get('stop_resends')} times; final speed "
+          f"{tr[-1][1]:.3f} m/s, below 1 cm/s after "
+          f"{next((t for t, v in tr if v < 0.01), None)} s")
+    assert abs(tr[-1][1]) < 0.001                     # stopped (before: still at 0.4 m/s)
+    assert ramp_decel(tr, 0.4) == pytest.approx(configured_decel(rig), rel=0.05)
+    sent = rig.d.counters["stop_resends"]
+    assert 1 <= sent <= 30
+    rig.run(1.0)
+    assert rig.d.counters["stop_resends"] == sent     # none once at rest
