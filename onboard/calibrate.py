@@ -15,8 +15,9 @@ docs/calibration.md), written with TICKSMM/DRIFTFACTOR/REVCOUNT over
 ``R<id>_CALIB_WRITE`` and confirmed from the CONFIGpac (``R<id>_FW_CONFIG``) before
 the next run. A correction is written only when its error exceeds ``--margin`` of
 the bound. TicksMM is also kept as a fraction for arcosd's encoder odometry (the
-firmware takes only the nearest integer), saved as ``odometry_ticks_mm``. The result is saved per robot (onboard/calibration_store.py);
-``onboard.arcosd`` re-applies it on every connect.
+firmware takes only the nearest integer), saved as ``odometry_ticks_mm``. The result
+is saved per robot (onboard/calibration_store.py); ``onboard.arcosd`` re-applies it on
+every connect.
 
     python -m onboard.calibrate --robot-id 1 --reference operator
     python -m onboard.calibrate --robot-id 0 --reference truth          # simulator

@@ -153,7 +153,8 @@ def load(path, robot_id: int | None = None) -> SavedCalibration:
     if fraction is not None:
         if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) \
                 or not math.isfinite(fraction):
-            raise bad("calibration", "odometry_ticks_mm", f"must be a finite number, got {fraction!r}")
+            raise bad("calibration", "odometry_ticks_mm",
+                      f"must be a finite number, got {fraction!r}")
         if abs(fraction - values["ticks_mm"]) > MAX_FRACTION_OFFSET:
             raise bad("calibration", "odometry_ticks_mm",
                       f"{fraction} is not within {MAX_FRACTION_OFFSET} of ticks_mm "

@@ -320,7 +320,8 @@ def test_odometry_takes_the_saved_fraction_while_the_firmware_has_its_integer(tm
         assert rig.run_until(lambda: items and items[-1].ticks_mm == 131.46, 3)
         m = items[-1]
         assert m.ticks_mm_source == OC.SOURCE_SAVED_FRACTION and m.firmware_ticks_mm == 131
-        assert (m.drift_factor, m.rev_count) == (-81, 17340) and m.saved_file.endswith("robot0.toml")
+        assert (m.drift_factor, m.rev_count) == (-81, 17340)
+        assert m.saved_file.endswith("robot0.toml")
         assert fw(rig) == (131, -81, 17340)
         assert rig.daemon.odo.calib.ticks_mm == 131.46
         # the firmware's own pose (integer) and the odometry (fraction) differ by the ratio

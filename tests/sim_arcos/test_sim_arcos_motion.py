@@ -329,7 +329,8 @@ def test_startup_delay_default_per_mode(mobilesim, model, expect_s):
 
 
 def test_startup_delay_given_overrides_the_mode_default():
-    r = FakeRig(n=1, defaults={"startup_delay_s": (0.8, 0.8)}, world={"robot": [{"mobilesim": True}]})
+    r = FakeRig(n=1, defaults={"startup_delay_s": (0.8, 0.8)},
+                world={"robot": [{"mobilesim": True}]})
     try:
         took = first_motion_after_enable(r)
         assert took is not None and 0.88 < took < 0.98, took
@@ -360,7 +361,8 @@ def test_aria_client_3_s_move_per_mode(mobilesim, lo, hi):
     as ArRobot::stop() sends) with the default delay: on a MobileSim-mode robot it goes the
     profile's full 900 mm (AMRISim: 870-898 mm measured); on an ARCOS-mode robot the 0.5 s
     delay takes 150 mm off (750 mm)."""
-    r = FakeRig(n=1, defaults={"startup_delay_s": None}, world={"robot": [{"mobilesim": mobilesim}]})
+    r = FakeRig(n=1, defaults={"startup_delay_s": None},
+                world={"robot": [{"mobilesim": mobilesim}]})
     try:
         r.handshake()
         x0 = r.sim.truth(0)["x_m"]
