@@ -136,6 +136,9 @@ def test_calibrate_cli_then_reapplied_after_restarts(stack):
     assert abs(c.rev_count - 17340) < 40
     assert c.residual["linear_mm_per_3m"] < 10 and abs(c.residual["rotation_deg_per_180"]) < 0.9
     saved = (c.ticks_mm, c.drift_factor, c.rev_count)
+    # the fraction for arcosd's odometry (true 131.2 ticks/mm), taken by arcosd at once
+    assert c.odometry_ticks_mm is not None and abs(c.odometry_ticks_mm - 131.2) < 0.1
+    assert f"arcosd's odometry now uses TicksMM {c.odometry_ticks_mm:.3f}" in r.stdout
 
     # arcosd restarts: the controller goes back to FLASH values, the new arcosd re-applies
     assert stack.arcosd.stop() == 0
@@ -146,6 +149,7 @@ def test_calibrate_cli_then_reapplied_after_restarts(stack):
     m = [m for m in stack.status if m.state == CS.STATE_CONFIRMED][-1]
     assert (m.ticks_mm, m.drift_factor, m.rev_count) == saved
     assert (m.before_ticks_mm, m.before_drift_factor, m.before_rev_count) == (128, 0, 16570)
+    assert f"odometry TicksMM {c.odometry_ticks_mm:.3f}" in m.message
     assert stack.wait(lambda: stack.configs and (stack.configs[-1].ticks_mm,
                       stack.configs[-1].drift_factor, stack.configs[-1].rev_count) == saved, 5)
 
