@@ -53,7 +53,7 @@ from onboard.arcos_messages import config_key, config_message, state_message
 from onboard.arcos_sources import CalibrationSources, PoseSelector
 from onboard.calibration_store import Reapplier
 from onboard.calibration_store import default_dir as default_calib_dir
-from onboard.odometry import EncoderOdometry, SipPoseUnwrapper
+from onboard.odometry import Calibration, EncoderOdometry, SipPoseUnwrapper
 
 log = logging.getLogger("arcosd")
 
@@ -83,6 +83,7 @@ class Settings:
     default_max_omega_radps: float = 1.0
     calib_dir: str | None = None     # saved calibration re-applied on connect (None: off)
     standing_command: bool = True    # VEL 0 + RVEL 0 right after ENABLE 1 (Ch. 2.6)
+    stop_resend_s: float = 10.0      # re-send STOP/ESTOP each cycle until at rest, this long
 
 
 class ArcosDaemon:
@@ -111,11 +112,14 @@ class ArcosDaemon:
         self.ch_calib = channels.channel("CALIB_WRITE", robot_id)
         self.ch_calib_status = channels.channel("CALIB_STATUS", robot_id)
         self.ch_motors = channels.channel("MOTOR_ENABLE", robot_id)
+        self.ch_odo_calib = channels.channel("ODO_CALIB", robot_id)
         self.reapplier = (Reapplier(self.settings.calib_dir, robot_id)
                           if self.settings.calib_dir else None)
         self.transport = None
         self.link: ArcosLink | None = None
         self.odo = EncoderOdometry()
+        self._odo_fraction = None        # saved fractional TicksMM in use, or None
+        self._odo_resolved = None        # the CalibrationSources result it belongs to
         self.fw_pose = SipPoseUnwrapper()
         self.calib_sources = CalibrationSources(log)
         self.pose = PoseSelector(log, self.settings.encoder_timeout_s, self.settings.encoder_timeout_s)
@@ -141,8 +145,12 @@ class ArcosDaemon:
         self.watchdog_at = None
         self._watchdog_tid = None
         self._last_integrate = None
+        self._stop_key = None            # which stop is being re-sent, since when, done
+        self._stop_since = 0.0
+        self._stop_done = False
         self.counters = dict(cmd_accepted=0, cmd_rejected=0,
                              cmd_wrong_robot=0, cmd_bad_mode=0, cmd_bad_field=0, watchdog_stops=0,
+                             watchdog_after_stop=0, stop_resends=0,
                              calib_writes=0, calib_rejected=0, calib_reads=0, states=0,
                              standing_commands=0, motor_requests=0, motor_rejected=0)
 
@@ -388,7 +396,6 @@ class ArcosDaemon:
     def _on_config(self, c):
         """A CONFIGpac (None: none came after the bounded re-requests)."""
         res = self.calib_sources.resolve(c, self.link.params)
-        self.odo.calib = res.calibration
         m = config_message(self.robot_id, c, self.link.identity if self.link else None, res)
         key = config_key(m)
         if c is not None and self.reapplier is not None and self.link is not None:
@@ -398,10 +405,46 @@ class ArcosDaemon:
             if out or self.reapplier.awaiting_readback:
                 self.link.request_config()
             self._publish_calib_status(status)
-        if key != self._last_fw_config:
+        odo_changed = self._set_odometry_calibration(res, c)
+        if key != self._last_fw_config or odo_changed:
             self._last_fw_config = key
+            self._publish_odometry_calibration()
             m.utime = self.clock.utime()
             self.bus.publish(self.ch_config, m)
+
+    def _set_odometry_calibration(self, res, c) -> bool:
+        """The odometry integrates with the calibration in use, but with the saved
+        calibration's fractional TicksMM while the firmware works with its integer (the
+        firmware takes only integers; docs/calibration.md). True when it changed."""
+        calib = res.calibration
+        fraction = None
+        if calib is not None and c is not None and self.reapplier is not None:
+            fraction = self.reapplier.odometry_ticks_mm(c)
+        if fraction is not None:
+            calib = Calibration(fraction, calib.rev_count, calib.drift_factor).validate()
+        changed = calib != self.odo.calib or fraction != self._odo_fraction
+        if changed and (fraction is not None or self._odo_fraction is not None):
+            log.info("odometry TicksMM %s", f"{fraction:.4f} (saved calibration; the firmware "
+                     f"works with {res.values['ticks_mm']})" if fraction is not None
+                     else f"{res.values['ticks_mm']} (the firmware's; no saved fraction for it)")
+        self.odo.calib = calib
+        self._odo_fraction = fraction
+        self._odo_resolved = res
+        return changed
+
+    def _publish_odometry_calibration(self):
+        m = lcmtypes.odometry_calibration_t()
+        m.utime, m.robot_id = self.clock.utime(), self.robot_id
+        res, cal = self._odo_resolved, self.odo.calib
+        m.ticks_mm = float(cal.ticks_mm) if cal is not None else 0.0
+        m.drift_factor = int(cal.drift_factor) if cal is not None else 0
+        m.rev_count = int(cal.rev_count) if cal is not None else 0
+        m.firmware_ticks_mm = int(res.values["ticks_mm"]) if res is not None else 0
+        OC = lcmtypes.odometry_calibration_t
+        m.ticks_mm_source = (OC.SOURCE_NONE if cal is None else OC.SOURCE_SAVED_FRACTION
+                             if self._odo_fraction is not None else OC.SOURCE_INTEGER)
+        m.saved_file = str(self.reapplier.path) if self._odo_fraction is not None else ""
+        self.bus.publish(self.ch_odo_calib, m)
 
     def _on_sip(self, sip):
         self._last_sip = sip
@@ -524,6 +567,32 @@ class ArcosDaemon:
                     self._nonfinite_stop(str(e))
                     return
             self._send_motion()
+        elif self.mode in (MC.MODE_STOP, MC.MODE_ESTOP):
+            self._resend_stop(now)
+
+    def _resend_stop(self, now: float):
+        """STOP / ESTOP go out again every cycle until a SIP shows both wheels at rest
+        (at most ``stop_resend_s``): one lost packet must not leave the last velocity
+        running, since PULSE keeps the firmware's own watchdog fed."""
+        key = (self.mode, self.cmd_received_at, self.watchdog_at)
+        if key != self._stop_key:
+            self._stop_key, self._stop_since, self._stop_done = key, now, False
+        if self._stop_done:
+            return
+        sip = self._last_sip
+        settled = now - self._stop_since >= self.settings.cycle_s * 1.5   # a SIP after it
+        if settled and sip is not None and sip.l_vel == 0 and sip.r_vel == 0:
+            self._stop_done = True
+            return
+        if now - self._stop_since > self.settings.stop_resend_s:
+            self._stop_done = True
+            log.warning("the robot still reports wheel speeds %d / %d %.0f s after %s; no "
+                        "longer re-sending it", sip.l_vel if sip else 0, sip.r_vel if sip else 0,
+                        self.settings.stop_resend_s,
+                        "ESTOP" if key[0] == MC.MODE_ESTOP else "STOP")
+            return
+        self.counters["stop_resends"] += 1
+        self._send_motion(once=True)
 
     def _check_watchdog(self) -> bool:
         """Stop the robot if the current motion command has expired. Runs from a
@@ -535,9 +604,21 @@ class ArcosDaemon:
             return False
         self.counters["watchdog_stops"] += 1
         self.watchdog_at = now
-        log.warning("no fresh motion command for %.2f s: stopping", self.settings.cmd_watchdog_s)
+        # a commander that asked for a stop (zero velocities) and then went quiet: the robot
+        # is already decelerating at the configured rate; STOP keeps that rate (an ESTOP
+        # would brake harder than the stop that was asked for)
+        stopping = ((self.mode == MC.MODE_VELOCITY and self.sp_v == 0 and self.sp_w == 0)
+                    or (self.mode == MC.MODE_WHEEL and self.wheels == (0.0, 0.0)))
         self._stop_motion_state()
-        self.mode = MC.MODE_ESTOP if self.settings.watchdog_action == "estop" else MC.MODE_STOP
+        if stopping:
+            self.counters["watchdog_after_stop"] += 1
+            self.mode = MC.MODE_STOP
+            log.info("no fresh motion command for %.2f s after a commanded stop: STOP (the "
+                     "configured deceleration)", self.settings.cmd_watchdog_s)
+        else:
+            self.mode = MC.MODE_ESTOP if self.settings.watchdog_action == "estop" else MC.MODE_STOP
+            log.warning("no fresh motion command for %.2f s: %s", self.settings.cmd_watchdog_s,
+                        self.settings.watchdog_action.upper())
         self._send_motion(once=True)
         return True
 
@@ -611,8 +692,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop when no fresh motion command for S seconds (default %(default)s; "
                         "the firmware's own watchdog is 2 s)")
     p.add_argument("--watchdog-action", choices=("estop", "stop"), default=d.watchdog_action,
-                   help="what the command watchdog sends: ESTOP (stop at once, default) or "
-                        "STOP (decelerate at the working deceleration)")
+                   help="what the command watchdog sends when the commander goes quiet while "
+                        "the robot moves: ESTOP (the firmware's e-stop, default) or STOP "
+                        "(decelerate at the working deceleration); after a commanded stop "
+                        "(velocity 0) it sends STOP either way")
     p.add_argument("--sip-timeout", type=cliargs.float_range(0.0, 600.0, lo_open=True),
                    default=d.sip_timeout_s, metavar="S",
                    help="reconnect when no SIP arrives for S seconds (default %(default)s)")

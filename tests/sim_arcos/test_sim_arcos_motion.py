@@ -296,3 +296,85 @@ def test_watchdog_resume_option_restores_previous_setpoint():
         assert r.sim.truth(0)["v_mps"] > 0.25
     finally:
         r.close()
+
+
+def first_motion_after_enable(r, limit_s=2.0):
+    """Simulated seconds from ENABLE 1 + VEL 300 to the robot's true speed above 2 cm/s."""
+    r.handshake()
+    t0 = r.clock.monotonic()
+    r.send(VEL, 300)
+    while r.clock.monotonic() - t0 < limit_s:
+        r.run(0.01)
+        if r.sim.truth(0)["v_mps"] > 0.02:
+            return r.clock.monotonic() - t0
+    return None
+
+
+@pytest.mark.parametrize("mobilesim, model, expect_s", [
+    (True, "p3dx-sh", 0.0), (False, "p3dx-sh", 0.5), (False, "p3dx", 0.5)])
+def test_startup_delay_default_per_mode(mobilesim, model, expect_s):
+    """No delay given: a robot emulating MobileSim starts at once, as MobileSim and AMRISim
+    do; without the emulation the model's start-up delay (thesis Ch. 2.6, 0.5 s) holds
+    the first motion after the enable."""
+    r = FakeRig(n=1, defaults={"startup_delay_s": None},
+                world={"robot": [{"mobilesim": mobilesim, "model": model}]})
+    try:
+        assert tuple(r.sim.fleet.specs[0].startup_delay_s) == (expect_s, expect_s)
+        took = first_motion_after_enable(r)
+        assert took is not None
+        # 2 cm/s takes ~0.12 s of 300 mm/s^2 ramp and motor lag after the hold
+        assert expect_s + 0.08 < took < expect_s + 0.18, took
+    finally:
+        r.close()
+
+
+def test_startup_delay_given_overrides_the_mode_default():
+    r = FakeRig(n=1, defaults={"startup_delay_s": (0.8, 0.8)},
+                world={"robot": [{"mobilesim": True}]})
+    try:
+        took = first_motion_after_enable(r)
+        assert took is not None and 0.88 < took < 0.98, took
+    finally:
+        r.close()
+
+
+def test_cli_startup_delay_defaults_and_help(tmp_path):
+    """The command line: no delay by default (MobileSim emulation on), the model's 0.5 s for
+    a world-file robot with mobilesim = false, --startup-delay for both; --help says which
+    real firmware shows it."""
+    from sim.arcos.cli import build_parser, config_from_args
+    world = tmp_path / "w.toml"
+    world.write_text("[[robot]]\nmobilesim = true\n\n[[robot]]\nmobilesim = false\n")
+    p = build_parser()
+    cfg = config_from_args(p.parse_args(["--robots", "2", "--world", str(world), "--no-pty"]))
+    assert [s.startup_delay_s for s in cfg.robots] == [(0.0, 0.0), (0.5, 0.5)]
+    cfg = config_from_args(p.parse_args(["--robots", "2", "--world", str(world), "--no-pty",
+                                         "--startup-delay", "1.2"]))
+    assert [s.startup_delay_s for s in cfg.robots] == [(1.2, 1.2), (1.2, 1.2)]
+    text = " ".join(p.format_help().split())
+    assert "Pioneer 3-DX" in text and "MobileSim and AMRISim show none" in text
+
+
+@pytest.mark.parametrize("mobilesim, lo, hi", [(True, 870.0, 905.0), (False, 735.0, 765.0)])
+def test_aria_client_3_s_move_per_mode(mobilesim, lo, hi):
+    """An ARIA client's first move (ENABLE, VEL 300 re-sent every 100 ms for 3 s, then VEL 0
+    as ArRobot::stop() sends) with the default delay: on a MobileSim-mode robot it goes the
+    profile's full 900 mm (AMRISim: 870-898 mm measured); on an ARCOS-mode robot the 0.5 s
+    delay takes 150 mm off (750 mm)."""
+    r = FakeRig(n=1, defaults={"startup_delay_s": None},
+                world={"robot": [{"mobilesim": mobilesim}]})
+    try:
+        r.handshake()
+        x0 = r.sim.truth(0)["x_m"]
+        for _ in range(30):
+            r.send(VEL, 300)
+            r.run(0.1)
+        for _ in range(20):
+            r.send(VEL, 0)
+            r.run(0.1)
+        assert abs(r.sim.truth(0)["v_mps"]) < 0.001
+        dist = (r.sim.truth(0)["x_m"] - x0) * 1000.0
+        print(f"mobilesim={mobilesim}: ARIA-style 3 s move {dist:.0f} mm")
+        assert lo <= dist <= hi
+    finally:
+        r.close()
