@@ -259,14 +259,17 @@ def test_serial_faults_no_crash_odometry_continuous_bad_packets_counted(tmp_path
     assert final[0].connects == 1 and final[1].connects == 2, report   # only the 3 s drop relinks
     assert t_reup - t_restored < 5.0, report
     # odometry continuous: no step between two successive states larger than the motion
-    # allows (0.15 m/s at 10 SIPs/s is 15 mm a state; a mis-decoded packet or a reseed would
-    # jump by metres). Counted per state, not per second of arrival: states that reach us
-    # bunched on a busy machine are still one SIP apart.
+    # allows in the time between them on arcosd's own stamps (0.15 m/s driven; a 1 s link
+    # drop within the SIP timeout is one step of the second's motion), with a floor of one
+    # SIP period, so states that arcosd or this test handle bunched on a busy machine still
+    # count as one SIP apart; a mis-decoded packet or a reseed would jump by metres.
     for i in (0, 1):
         seq = [s for _, s in states[i] if math.isfinite(s.x_m)]
-        steps = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) for a, b in zip(seq, seq[1:])]
-        report[f"odo_max_step_r{i}_m"] = round(max(steps), 4)
-        assert max(steps) < 0.05, report
+        excess = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
+                  - (0.02 + 0.2 * max((b.utime - a.utime) / 1e6, 0.1))
+                  for a, b in zip(seq, seq[1:])]
+        report[f"odo_max_step_excess_r{i}_m"] = round(max(excess), 4)
+        assert max(excess) < 0, report
     # against the truth: robot 0 exact; robot 1 lost only what it did while unheard
     x0, y0 = truth[0]["x_m"], truth[0]["y_m"]
     s0 = states[0][-1][1]
