@@ -6,7 +6,8 @@ speed, link and process status, stop-all) and the Scanner page (the RMMT cart: t
 thesis's keys and buttons, the localisation window on the layout, status, the
 camera, a gamepad, the autonomous scan) on http://127.0.0.1:8080/ and bridges LCM to
 the browser over one WebSocket per page. ``--bind 0.0.0.0`` (or an address of the
-team network) opens it to other machines.
+team network) opens it to other machines: then only over HTTPS (``--cert``/``--key``)
+unless ``--insecure``. Control needs the token printed at start (``/team?token=...``).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import asyncio
 import logging
 import signal
 import socket
+import ssl
 import sys
 
 from mrobot_common import auth, channels, cliargs
@@ -22,6 +24,7 @@ from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, run_main, 
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.simtime import add_time_args, clock_from_args
 
+from .access import Access, TokenError, is_loopback, load_or_make_token
 from .commands import CommandPublisher
 from .core import ConsoleCore, Settings
 from .server import ConsoleServer
@@ -42,6 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.0.0.0 opens it to the team network)")
     p.add_argument("--port", type=cliargs.int_range(0, 65535), default=8080,
                    help="TCP port (default %(default)s; 0 = any free port, printed at start)")
+    p.add_argument("--cert", default=None, metavar="FILE.pem",
+                   help="serve HTTPS with this certificate (PEM; with --key)")
+    p.add_argument("--key", default=None, metavar="FILE.pem",
+                   help="the certificate's private key (PEM, with --cert)")
+    p.add_argument("--token-file", default=None, metavar="FILE",
+                   help="control token: read from FILE (one word, mode 0600), or made and "
+                        "written there when FILE does not exist (default: a new token each "
+                        "start); the address to open with it is printed at start")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="another origin (scheme://host:port) whose pages may use the console "
+                        "(repeatable; default: only the console's own pages)")
     p.add_argument("--team", default=None, metavar="TEAM.toml",
                    help="team file: robot ids, models, radii and odometry origins "
                         "(start = [x_m, y_m, theta_deg]); without it robots appear when heard")
@@ -72,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-async def serve(core: ConsoleCore, bind: str, port: int, install_signals: bool = True) -> None:
+async def serve(core: ConsoleCore, bind: str, port: int, access: Access, ssl_context=None,
+                install_signals: bool = True) -> None:
     stopping = asyncio.Event()
     loop = asyncio.get_running_loop()
     if install_signals:
@@ -81,10 +96,41 @@ async def serve(core: ConsoleCore, bind: str, port: int, install_signals: bool =
 
     def ready(bound):
         host = f"[{bind}]" if ":" in bind else bind
-        print(f"host.console: scanner page http://{host}:{bound}/scanner", flush=True)
-        print(f"host.console: serving http://{host}:{bound}/team", flush=True)
+        if bind in ("0.0.0.0", "::"):
+            host = socket.gethostname()
+        print(f"host.console: scanner page {access.scheme}://{host}:{bound}/scanner", flush=True)
+        print(f"host.console: serving {access.scheme}://{host}:{bound}/team", flush=True)
+        print(f"host.console: to control (the pages above only watch), open "
+              f"{access.url(host, bound, '/team')}", flush=True)
 
-    await ConsoleServer(core).run(bind, port, stopping, ready)
+    await ConsoleServer(core, access, ssl_context).run(bind, port, stopping, ready)
+
+
+def tls_context(args):
+    """The HTTPS context of ``--cert``/``--key`` (None without them)."""
+    if bool(args.cert) != bool(args.key):
+        raise ConfigError("--cert and --key go together (HTTPS needs both)")
+    if not args.cert:
+        return None
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    try:
+        ctx.load_cert_chain(args.cert, args.key)
+    except (OSError, ssl.SSLError) as e:
+        raise ConfigError(f"--cert {args.cert} / --key {args.key}: cannot load them: {e}") from None
+    return ctx
+
+
+def access_from_args(args, ssl_context) -> Access:
+    if not is_loopback(args.bind) and ssl_context is None and not args.insecure:
+        raise ConfigError(f"--bind {args.bind} opens the console to the network: give --cert "
+                          f"and --key (HTTPS; the control token then cannot be read on the "
+                          f"wire), or --insecure for a lab that chooses plain HTTP")
+    try:
+        token = load_or_make_token(args.token_file)
+    except TokenError as e:
+        raise ConfigError(str(e)) from None
+    return Access(token, tls=ssl_context is not None, allow_origins=args.allow_origin)
 
 
 class StampClock(Clock):
@@ -104,6 +150,8 @@ def main(argv=None) -> int:
     setup_logging(args.verbose, "host.console")
 
     def body():
+        ssl_context = tls_context(args)
+        access = access_from_args(args, ssl_context)
         team = None
         if args.team:
             from host.planner.live import load_team
@@ -128,7 +176,7 @@ def main(argv=None) -> int:
                            publisher=CommandPublisher(bus, clock, signer=signer),
                            layout=layout, scanners=args.scanner)
         try:
-            asyncio.run(serve(core, args.bind, args.port))
+            asyncio.run(serve(core, args.bind, args.port, access, ssl_context))
         finally:
             bus.close()
         log.info("console stopped; %d command(s) sent", sum(core.commands.sent.values()))

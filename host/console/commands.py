@@ -33,6 +33,11 @@ class CommandPublisher:
         self.sender = self.signer.sender_id
         self.sent: Counter = Counter()
 
+    @property
+    def signed(self) -> bool:
+        """Whether commands go out signed (False: ``--insecure`` without a key)."""
+        return not self.signer.insecure
+
     def publish(self, channel: str, msg, stamp_seq: bool = True) -> None:
         """Stamp, sign and publish one command message (``stamp_seq`` False: the message's
         own ``seq`` is kept)."""

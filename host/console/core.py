@@ -16,6 +16,11 @@ Client -> core messages (``type``):
 - ``autoscan`` ``{robot, action: start|stop, name?}``: the autonomous scan of the
   console's layout run by the console (needs control of ``scanner:R<id>``).
 
+Every message is checked first (:mod:`host.console.messages`: known type, fields,
+types and ranges); only a page that may control (the server saw the console's token or
+a session made from it, :mod:`host.console.access`) may send anything but ``hb``.
+Refusals are counted by reason (``rejects``, in the snapshot) and answered in words.
+
 Core -> client: ``welcome`` (client id, heartbeat period, timeout), ``reply``
 (``ok``, ``text``) and, from the server's broadcast, ``snapshot`` (the team,
 control holders, stop-all state, recent events, the scanner carts, camera frames) and
@@ -24,18 +29,23 @@ control holders, stop-all state, recent events, the scanner carts, camera frames
 from __future__ import annotations
 
 import logging
-from collections import deque
+import secrets
+from collections import Counter, deque
 from dataclasses import dataclass
 
 from .camera import CameraView
 from .commands import CommandPublisher
 from .control import ControlArbiter
+from .messages import Refused, check, decode
 from .scanner import ScannerDesk
+from .stopcheck import StopCheck
 from .teamview import TeamView
 
 log = logging.getLogger("host.console")
 
 TEAM = "team"
+NO_TOKEN = ("watching only: this page has not got the console's token (open the address "
+            "with ?token= that the console printed at start)")
 
 
 @dataclass
@@ -62,11 +72,15 @@ class ConsoleCore:
         self._event_seq = 0
         self._client_seq = 0
         self.bad_client_messages = 0
+        self.rejects: Counter = Counter()          # refused page messages by reason
+        self.may_control: set[str] = set()
+        self.boot = secrets.token_hex(4)           # pages see a restart of the console
         self.layout = layout
         self.scanner = ScannerDesk(self, layout)
         for rid in scanners:
             self.scanner.add_cart(rid)
         self.camera = CameraView(bus, clock)
+        self.stopcheck = StopCheck(bus, clock, self.view, self.commands.sender)
 
     # -- events ----------------------------------------------------------------
     def event(self, text: str) -> None:
@@ -75,34 +89,55 @@ class ConsoleCore:
         log.info("%s", text)
 
     # -- clients ---------------------------------------------------------------
-    def new_client(self, name: str = "") -> str:
+    def new_client(self, name: str = "", may_control: bool = False) -> str:
+        """A page connected; ``may_control``: it showed the console's token."""
         self._client_seq += 1
         cid = f"c{self._client_seq}"
         self.arbiter.connect(cid, f"{name} #{self._client_seq}" if name else cid)
+        if may_control:
+            self.may_control.add(cid)
         return cid
 
     def welcome(self, cid: str) -> dict:
         s = self.settings
         return {"type": "welcome", "client": cid, "heartbeat_s": s.heartbeat_s,
-                "timeout_s": s.heartbeat_timeout_s, "snapshot_hz": s.snapshot_hz}
+                "timeout_s": s.heartbeat_timeout_s, "snapshot_hz": s.snapshot_hz,
+                "stale_s": s.stale_s, "boot": self.boot, "may_control": cid in self.may_control,
+                "name": self._name(cid), "signed": self.commands.signed}
 
     def client_gone(self, cid: str) -> None:
+        self.may_control.discard(cid)
         self.arbiter.disconnect(cid)
+
+    def refuse(self, reason: str, text: str) -> dict:
+        self.bad_client_messages += 1
+        self.rejects[reason] += 1
+        return {"type": "reply", "ok": False, "text": text, "reason": reason}
+
+    def on_client_text(self, cid: str, text) -> dict | None:
+        """One WebSocket frame (``None``: not a text frame); returns the reply."""
+        try:
+            data = decode(text)
+        except Refused as e:
+            return self.refuse(e.reason, e.text)
+        return self.on_client_message(cid, data)
 
     def on_client_message(self, cid: str, data) -> dict | None:
         """Handle one decoded client message; returns the reply (None for heartbeats)."""
-        if not isinstance(data, dict) or not isinstance(data.get("type"), str):
-            self.bad_client_messages += 1
-            return {"type": "reply", "ok": False, "text": "malformed message"}
+        try:
+            check(data)
+        except Refused as e:
+            return self.refuse(e.reason, e.text)
         kind = data["type"]
         self.arbiter.heartbeat(cid)          # any message proves the page is alive
         if kind == "hb":
             return None
+        if cid not in self.may_control:
+            return self.refuse("no token", NO_TOKEN)
         if kind in ("take", "release"):
-            res = data.get("resource")
+            res = data["resource"]
             if res not in self.arbiter.actions:
-                self.bad_client_messages += 1
-                return {"type": "reply", "ok": False, "text": f"unknown resource {res!r}"}
+                return self.refuse("bad field", f"unknown resource {res!r}")
             if kind == "take":
                 ok, holder = self.arbiter.request(cid, res)
                 if ok:
@@ -111,7 +146,9 @@ class ConsoleCore:
                 return {"type": "reply", "ok": False,
                         "text": f"{res} is controlled by {self._name(holder)}; watching"}
             ok = self.arbiter.release(cid, res)
-            if ok:
+            if ok and res.startswith("scanner:"):
+                self.scanner.released(res, cid)           # release means stop
+            elif ok:
                 self.event(f"{self._name(cid)} released {res}")
             return {"type": "reply", "ok": ok,
                     "text": f"released {res}" if ok else f"you do not control {res}"}
@@ -128,8 +165,7 @@ class ConsoleCore:
                         "text": "take control of the team to release stop-all"}
             self.release_stop_all(self._name(cid))
             return {"type": "reply", "ok": True, "text": "stop-all released"}
-        self.bad_client_messages += 1
-        return {"type": "reply", "ok": False, "text": f"unknown message type {kind!r}"}
+        return self.refuse("unknown type", f"unknown message type {kind!r}")
 
     def _name(self, cid: str | None) -> str:
         c = self.arbiter.clients.get(cid) if cid else None
@@ -157,6 +193,16 @@ class ConsoleCore:
         self.stop["rounds"] += 1
         return len(ids)
 
+    def _stop_state(self) -> dict:
+        """Stop-all as sent, and as the robots report it: ``done`` only when every robot
+        known is at rest on its own state (the others listed with the reason)."""
+        st = dict(self.stop)
+        if st["engaged"]:
+            ids = self.view.robot_ids()
+            st.update(self.stopcheck.summary(ids, self.settings.stale_s))
+            st["done"] = bool(ids) and not st["not_stopped"]
+        return st
+
     def _team_lost(self, resource, cid, reason):
         self.event(f"dead-man: {self._name(cid)} lost control of {resource} ({reason})")
         self.engage_stop_all(f"dead-man ({reason})")
@@ -172,9 +218,13 @@ class ConsoleCore:
         snap["type"] = "snapshot"
         snap["control"] = {r: {"client": c, "name": self._name(c)}
                            for r, c in self.arbiter.holders.items()}
-        snap["stop_all"] = dict(self.stop)
+        snap["stop_all"] = self._stop_state()
+        ids = self.view.robot_ids()
+        snap["rejecting"] = {str(r): t for r in ids if (t := self.stopcheck.rejecting(r))}
         snap["events"] = list(self.events)
         snap["commands_sent"] = sum(self.commands.sent.values())
+        snap["rejects"] = dict(self.rejects)
+        snap["signed"] = self.commands.signed
         snap["scanner"] = self.scanner.snapshot()
         snap["camera"] = self.camera.snapshot()
         return snap

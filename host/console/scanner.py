@@ -8,15 +8,27 @@ the page's commands: every one is an ``rmmt_cmd_t`` through the console's one
 publisher (:meth:`host.console.commands.CommandPublisher.scanner`), only from the page
 holding ``scanner:R<id>`` (a stop from any page: stopping never needs control). The
 dead-man of ``scanner:R<id>``: CMD_STOP to the cart, re-sent until its status shows it
-done, and any autonomous scan the page started is aborted.
+done, and any autonomous scan the page started is aborted. Releasing control does the
+same (release means stop: the queue is dropped, nothing runs with nobody in control).
+
+Every command sent waits for the daemon's verdict in its status (``last_reject_seq``,
+``last_accepted_seq``): a refusal becomes an event in words with what to do next
+(:func:`explain`: "no scan open: press Start scan"), and no verdict within
+:data:`VERDICT_WAIT_S` says so too.
 """
 from __future__ import annotations
 
+import logging
 import math
+import sqlite3
 
 import lcmtypes
 from mrobot_common import channels
 from onboard.rmmt_daq import commands as cm
+
+from .history import levels_of, load_samples
+
+log = logging.getLogger("host.console.scanner")
 
 C = lcmtypes.rmmt_cmd_t
 S = lcmtypes.rmmt_status_t
@@ -34,6 +46,29 @@ PAGE_WORDS = {"forward", "backward", "turn-left", "turn-right", "nudge-left", "n
               "start", "pause", "resume", "stop"}
 STOP_RESEND_S = 0.5
 STOP_GIVE_UP_S = 10.0
+VERDICT_WAIT_S = 3.0
+#: the daemon's refusal (a part of it) -> what the operator reads: the state, what to do
+HINTS = [
+    ("no scan open", "no scan open: press Start scan"),
+    ("tile is unknown", "the cart's tile is unknown: start rmmt_daq with --start-tile, or set it"),
+    ("no robot state", "no robot state from onboard.arcosd: check that arcosd runs and the "
+                       "robot's link is up"),
+    ("data board link is down", "the DIO board's link is down: check its cable (rmmt_daq --dio)"),
+    ("interface box link is down", "the interface box's link is down: check its serial cable"),
+    ("not free floor", "{reason}: turn (l, r) or nudge first"),
+    ("queue full", "{reason}: wait for the queued commands to run"),
+    ("a command is running", "{reason}: wait until the cart stands"),
+    ("authentication", "the cart's daemon refuses the console's signature ({reason}): start "
+                       "the console with the team's key file"),
+]
+
+
+def explain(reason: str) -> str:
+    """A daemon's refusal in words, with what to do next."""
+    for key, hint in HINTS:
+        if key in reason:
+            return hint.format(reason=reason)
+    return reason or "no reason given"
 
 
 def resource(robot_id: int) -> str:
@@ -50,6 +85,7 @@ class ScannerView:
         self.carts: dict[int, dict] = {}
         self.samples: dict[int, list] = {}
         self.bad = 0
+        self.reloaded: set[int] = set()     # carts whose samples were replaced (from the dataset)
         sub = bus.subscribe
         sub(channels.get("RMMT_STATUS").regex(), self._on_status)
         sub(channels.get("TILE_SAMPLE").regex(), self._on_sample)
@@ -76,6 +112,8 @@ class ScannerView:
             return
         c["raw"] = m
         c["seen"] = self.clock.monotonic()
+        if "history" not in c and m.dataset_path:
+            self._load_history(c, m.dataset_path)
         c["status"] = {
             "state": STATE_NAMES.get(m.state, str(m.state)), "ready": bool(m.ready),
             "mode": MODE_NAMES.get(m.mode, str(m.mode)), "scan_open": bool(m.scan_open),
@@ -105,14 +143,30 @@ class ScannerView:
         if c is None:
             return
         t = list(m.temperature_c)
-        levels = []
-        for k in range(8):
-            vals = [v for v in t[9 * k:9 * k + 9] if math.isfinite(v)]
-            levels.append(round(sum(vals) / len(vals), 2) if vals else None)
+        levels = levels_of(t)
         self.samples[m.robot_id].append({
             "n": len(self.samples[m.robot_id]), "tile": [m.tile_col, m.tile_row],
             "tile_id": m.tile_id, "heading_deg": round(math.degrees(m.heading_rad)) % 360,
             "levels": levels, "valid": sum(1 for v in t if math.isfinite(v)), "utime": m.utime})
+
+    def _load_history(self, c, path):
+        """The samples registered before this console heard the cart, from its dataset."""
+        rid = c["id"]
+        try:
+            hist = load_samples(path)
+        except (OSError, sqlite3.Error) as e:
+            c["history"] = (f"dataset not readable here ({e}): the map shows the samples "
+                            f"heard since the console started")
+            log.info("R%d: %s", rid, c["history"])
+            return
+        seen = {(h["utime"], tuple(h["tile"])) for h in hist}
+        merged = hist + [x for x in self.samples[rid] if (x["utime"], tuple(x["tile"])) not in seen]
+        for i, x in enumerate(merged):
+            x["n"] = i
+        self.samples[rid] = merged
+        self.reloaded.add(rid)
+        c["history"] = f"{len(hist)} samples from the dataset {path}"
+        log.info("R%d: %s", rid, c["history"])
 
     def _on_link(self, ch, m):
         c = self._cart(ch, m.robot_id)
@@ -125,7 +179,7 @@ class ScannerView:
         out = {}
         for rid, c in sorted(self.carts.items()):
             d = {"id": rid, "status": c["status"], "links": dict(c["links"]),
-                 "samples": len(self.samples[rid]),
+                 "samples": len(self.samples[rid]), "history": c.get("history"),
                  "age": round(now - c["seen"], 2) if c["seen"] is not None else None}
             slot = team.robots.get(rid) if team is not None else None
             if slot is not None:
@@ -149,6 +203,7 @@ class ScannerDesk:
         self.stops: dict[int, dict] = {}          # robot -> pending dead-man stop
         self.scans: dict[int, object] = {}        # robot -> ScanExecutor
         self.scan_results: dict[int, dict] = {}
+        self.waiting: dict[tuple[int, int], dict] = {}   # (robot, seq) -> command sent
         core.bus.subscribe(channels.get("RMMT_STATUS").regex(), self._feed_scan)
 
     def add_cart(self, rid: int):
@@ -178,9 +233,12 @@ class ScannerDesk:
         code = cm.code_of(word)
         seq = self.core.commands.next_seq()
         self.core.commands.scanner(rid, code, seq, **fields)
+        self.waiting[(rid, seq)] = {"word": word, "sent": self.core.clock.monotonic(),
+                                    "by": self.core._name(cid)}
         if word == "stop" and rid in self.scans:
             self.scans[rid].abort("stop from the console")
-        return {"type": "reply", "ok": True, "text": f"{word} sent to R{rid}", "seq": seq}
+        return {"type": "reply", "ok": True, "text": f"{word} sent to R{rid} (waiting for its "
+                                                    f"daemon)", "seq": seq}
 
     def autoscan(self, cid: str, data: dict) -> dict:
         from host.rmmt.executor import ScanExecutor
@@ -215,17 +273,26 @@ class ScannerDesk:
         return {"type": "reply", "ok": True, "text": f"autonomous scan {ex.name} started"}
 
     def _bad(self, text):
-        self.core.bad_client_messages += 1
-        return {"type": "reply", "ok": False, "text": text}
+        return self.core.refuse("bad field", text)
 
-    # -- dead-man ----------------------------------------------------------------------
+    # -- dead-man and release -----------------------------------------------------------
     def _lost(self, res, cid, reason):
-        rid = int(res.split(":R", 1)[1])
         self.core.event(f"dead-man: {self.core._name(cid)} lost control of {res} ({reason}): "
                         f"stopping the cart")
+        self.stop_cart(int(res.split(":R", 1)[1]), f"dead-man ({reason})")
+
+    def released(self, res, cid):
+        """Release means stop: the cart's queue is dropped and the cart stopped."""
+        self.core.event(f"{self.core._name(cid)} released {res}: stopping the cart, its "
+                        f"queued commands dropped")
+        self.stop_cart(int(res.split(":R", 1)[1]), "control released")
+
+    def stop_cart(self, rid: int, why: str):
+        """CMD_STOP now, re-sent until the cart's status shows it done; an autonomous scan
+        is aborted."""
         ex = self.scans.get(rid)
         if ex is not None and not ex.finished:
-            ex.abort(f"dead-man ({reason})")
+            ex.abort(why)
         seq = self.core.commands.next_seq()
         self.core.commands.scanner(rid, C.CMD_STOP, seq)
         now = self.core.clock.monotonic()
@@ -234,6 +301,7 @@ class ScannerDesk:
     # -- periodic ------------------------------------------------------------------------
     def tick(self):
         now = self.core.clock.monotonic()
+        self._no_verdicts(now)
         for rid, p in list(self.stops.items()):
             c = self.view.carts.get(rid, {}).get("raw")
             if c is not None and c.last_done_seq >= p["seq"]:
@@ -254,7 +322,36 @@ class ScannerDesk:
                                 f"{r['acquired']}/{r['targets']} tiles, {len(r['obstacles'])} "
                                 f"obstacle(s){'' if r['ok'] else ': ' + r['error']}")
 
+    def _verdicts(self, m):
+        """The daemon's verdict on the commands sent to it (from its status)."""
+        for (rid, seq), w in list(self.waiting.items()):
+            if rid != m.robot_id:
+                continue
+            if m.last_reject_seq == seq:
+                del self.waiting[(rid, seq)]
+                self.core.event(f"R{rid} refused {w['word']} (from {w['by']}): "
+                                f"{explain(m.last_reject_reason)}")
+            elif max(m.last_accepted_seq, m.last_done_seq, m.last_aborted_seq) >= seq:
+                del self.waiting[(rid, seq)]
+
+    def _no_verdicts(self, now):
+        for (rid, seq), w in list(self.waiting.items()):
+            if now - w["sent"] < VERDICT_WAIT_S:
+                continue
+            del self.waiting[(rid, seq)]
+            c = self.view.carts.get(rid) or {}
+            if c.get("seen") is None or now - c["seen"] > VERDICT_WAIT_S:
+                why = "its status is not arriving: is onboard.rmmt_daq running?"
+            elif not self.core.commands.signed:
+                why = "the console is unsigned: start it with the team's key file"
+            else:
+                why = "the command may not have reached it (see its R<id>_DAQ_AUTH)"
+            self.core.event(f"R{rid}: no answer to {w['word']} from the cart's daemon in "
+                            f"{VERDICT_WAIT_S:g} s: {why}")
+
     def _feed_scan(self, ch, m):
+        if m.robot_id in self.view.carts:
+            self._verdicts(m)
         ex = self.scans.get(m.robot_id)
         if ex is not None and not ex.finished:
             ex.on_status(ch, m)

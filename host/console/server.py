@@ -7,6 +7,11 @@ and each page has its own sender task with a latest-wins slot, so a slow page
 gets fewer snapshots instead of a growing queue. The scanner carts' tile samples go
 to each page in order as direct messages (never dropped: the localisation window
 colours every tile scanned), and each robot's camera as an MJPEG stream.
+
+Access (:mod:`host.console.access`): every request passes :meth:`ConsoleServer.guard`
+(the Origin check on the WebSocket and on every request other than GET/HEAD; the token
+exchanged for a session cookie); each page's socket is a watcher or, with a session, a
+page that may take control.
 """
 from __future__ import annotations
 
@@ -16,6 +21,8 @@ import logging
 from importlib import resources
 
 from aiohttp import WSMsgType, web
+
+from .access import Access
 
 log = logging.getLogger("host.console.server")
 
@@ -89,11 +96,20 @@ async def every(period: float, fn, stopping: asyncio.Event):
             t += period * (int((now - t) / period) + 1)
 
 
+WRONG_TOKEN_PAGE = """<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">
+<title>mrobot console: wrong token</title></head><body>
+<h1>Wrong token</h1><p>This address carries a token the console did not make. Open the
+address the console printed at start (<code>.../team?token=...</code>), or
+<a href="{path}">watch without control</a>.</p></body></html>"""
+
+
 class ConsoleServer:
-    def __init__(self, core):
+    def __init__(self, core, access: Access | None = None, ssl_context=None):
         self.core = core
+        self.access = access or Access(token="")
+        self.ssl_context = ssl_context
         self.pages: dict[str, PageConn] = {}
-        self.app = web.Application()
+        self.app = web.Application(middlewares=[self.guard])
         self.app.router.add_get("/ws", self.ws_handler)
         self.app.router.add_get("/api/snapshot", self.api_snapshot)
         for path in PAGES:
@@ -107,6 +123,29 @@ class ConsoleServer:
         self.snapshots_built = 0
         self.stopping = None
         self.mjpeg_frames = 0
+        self.mjpeg_streams = 0                  # open now
+
+    # -- access --------------------------------------------------------------------
+    @web.middleware
+    async def guard(self, request, handler):
+        acc = self.access
+        if request.method not in ("GET", "HEAD") or request.path == "/ws":
+            why = acc.origin_refusal(request.headers)
+            if why is not None:
+                acc.refused["origin"] += 1
+                log.warning("refused %s %s: %s", request.method, request.path, why)
+                raise web.HTTPForbidden(text=f"refused: {why}")
+        if "token" in request.query and request.path != "/ws":
+            if not (acc.token and acc.token_ok(request.query["token"])):
+                acc.refused["wrong token"] += 1
+                log.warning("refused %s: wrong token", request.path)
+                return web.Response(status=403, content_type="text/html",
+                                    text=WRONG_TOKEN_PAGE.format(path=request.path))
+            query = {k: v for k, v in request.query.items() if k != "token"}
+            resp = web.HTTPSeeOther(request.rel_url.with_query(query))
+            resp.set_cookie(acc.cookie, acc.new_session(), **acc.cookie_args())
+            raise resp
+        return await handler(request)
 
     # -- http --------------------------------------------------------------------
     async def page(self, request):
@@ -144,7 +183,8 @@ class ConsoleServer:
         view = self.core.scanner.view
         return web.json_response({"carts": self.core.scanner.snapshot(),
                                   "samples": {str(r): v for r, v in view.samples.items()},
-                                  "camera": self.core.camera.snapshot()})
+                                  "camera": self.core.camera.snapshot(),
+                                  "mjpeg_streams": self.mjpeg_streams})
 
     async def video_frame(self, request):
         f = self.core.camera.latest(int(request.match_info["rid"]))
@@ -161,6 +201,7 @@ class ConsoleServer:
             "Cache-Control": "no-cache"})
         await resp.prepare(request)
         last = None
+        self.mjpeg_streams += 1
         try:
             while self.stopping is None or not self.stopping.is_set():
                 f = self.core.camera.latest(rid)
@@ -173,30 +214,31 @@ class ConsoleServer:
                 await asyncio.sleep(MJPEG_POLL_S)
         except (ConnectionError, RuntimeError, asyncio.CancelledError):
             pass
+        finally:
+            self.mjpeg_streams -= 1
         return resp
 
     # -- websocket -----------------------------------------------------------------
     async def ws_handler(self, request):
         ws = web.WebSocketResponse(max_msg_size=MAX_CLIENT_MESSAGE)
         await ws.prepare(request)
-        cid = self.core.new_client(request.remote or "page")
+        may = bool(self.access.token) and self.access.may_control(request)
+        if not may and "token" in request.query:
+            self.access.refused["wrong token"] += 1
+        cid = self.core.new_client(request.remote or "page", may_control=may)
         conn = self.pages[cid] = PageConn(ws)
         sender = asyncio.create_task(conn.run())
         conn.send_direct(self.core.welcome(cid))
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT:
-                    try:
-                        data = json.loads(msg.data)
-                    except ValueError:
-                        data = None
-                    reply = self.core.on_client_message(cid, data)
+                    reply = self.core.on_client_text(cid, msg.data)
                     if reply is not None:
                         conn.send_direct(reply)
                 elif msg.type in (WSMsgType.ERROR, WSMsgType.CLOSE):
                     break
                 else:                                         # binary: not part of the protocol
-                    conn.send_direct(self.core.on_client_message(cid, None))
+                    conn.send_direct(self.core.on_client_text(cid, None))
         finally:
             self.pages.pop(cid, None)
             self.core.client_gone(cid)
@@ -209,7 +251,12 @@ class ConsoleServer:
             return
         text = json.dumps(self.core.snapshot(), separators=(",", ":"))
         self.snapshots_built += 1
-        samples = self.core.scanner.view.samples
+        view = self.core.scanner.view
+        samples = view.samples
+        for rid in view.reloaded:               # replaced from the dataset: send them all again
+            for conn in self.pages.values():
+                conn.samples_sent[rid] = 0
+        view.reloaded.clear()
         for conn in list(self.pages.values()):
             for rid, items in samples.items():
                 n = conn.samples_sent.get(rid, 0)
@@ -229,7 +276,7 @@ class ConsoleServer:
         loop.add_reader(fd, core.bus.drain, 0.0)
         runner = web.AppRunner(self.app, handle_signals=False, access_log=None)
         await runner.setup()
-        site = web.TCPSite(runner, host, port, reuse_address=True)
+        site = web.TCPSite(runner, host, port, reuse_address=True, ssl_context=self.ssl_context)
         try:
             await site.start()
         except OSError:
@@ -237,6 +284,7 @@ class ConsoleServer:
             await runner.cleanup()
             raise
         bound = site._server.sockets[0].getsockname()[1] if site._server else port
+        self.access.port = bound
         if ready:
             ready(bound)
         s = core.settings

@@ -21,8 +21,14 @@ import lcm
 import lcmtypes
 
 CHROMIUM = os.environ.get("MROBOT_CHROMIUM", "/usr/bin/chromium")
+#: the control token the tests give the console (``--token-file``)
+TOKEN = "browser-test-token-0123456789abcdef"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         # two pages of one test are both "in front": a background tab's timers run at
+         # 1 Hz, slower than the dead-man allows (docs/console.md)
+         "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+         "--disable-backgrounding-occluded-windows"]
 
 
 def require_chromium() -> str:
@@ -128,3 +134,97 @@ class GroundTruth:
     def close(self):
         self.stop = True
         self.t.join(2)
+
+
+class CommandObserver:
+    """Every robot command on the bus (``R<id>_MOTION_CMD``, ``R<id>_RMMT_CMD``), read on a
+    thread of its own: what actually went out, whatever the console says."""
+
+    def __init__(self, url: str | None = None):
+        self.motion: list[tuple[float, str, int]] = []     # (time, channel, mode)
+        self.scanner: list[tuple[float, str, int]] = []    # (time, channel, command)
+        self.lc = lcm.LCM(url or os.environ["LCM_DEFAULT_URL"])
+        self.lc.subscribe("^R[0-9]+_MOTION_CMD$", self._on_motion)
+        self.lc.subscribe("^R[0-9]+_RMMT_CMD$", self._on_rmmt)
+        self.stop = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _on_motion(self, ch, data):
+        self.motion.append((time.monotonic(), ch, lcmtypes.motion_cmd_t.decode(data).mode))
+
+    def _on_rmmt(self, ch, data):
+        self.scanner.append((time.monotonic(), ch, lcmtypes.rmmt_cmd_t.decode(data).command))
+
+    def _run(self):
+        while not self.stop:
+            self.lc.handle_timeout(100)
+
+    def count(self) -> int:
+        return len(self.motion) + len(self.scanner)
+
+    def rmmt(self) -> int:
+        return len(self.scanner)
+
+    def close(self):
+        self.stop = True
+        self.t.join(2)
+
+
+def publish_robots(ids, url: str | None = None) -> None:
+    """One ``R<id>_STATE`` and ``R<id>_RMMT_STATUS`` (a cart, ready) per robot: the
+    console then knows them."""
+    lc = lcm.LCM(url or os.environ["LCM_DEFAULT_URL"])
+    for rid in ids:
+        m = lcmtypes.robot_state_t()
+        m.robot_id = rid
+        lc.publish(f"R{rid}_STATE", m.encode())
+        s = lcmtypes.rmmt_status_t()
+        s.robot_id, s.ready, s.state = rid, True, s.STATE_READY
+        lc.publish(f"R{rid}_RMMT_STATUS", s.encode())
+
+
+def start_console(d, port: int, extra=(), name: str = "console", key: bool = True):
+    """``python -m host.console`` on 127.0.0.1:``port``, signing with a fresh key in ``d``
+    (``key`` False: no key given)."""
+    import secrets
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from mrobot_common import auth
+    key_args = []
+    if key:
+        kf = Path(d) / "console.key"
+        if not kf.exists():
+            auth.write_keyring(kf, auth.Keyring(kf, {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
+        key_args = ["--key-file", str(kf)]
+    repo = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONUNBUFFERED="1",
+               PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    if not key:
+        env.pop(auth.ENV_KEY_FILE, None)
+    return subprocess.Popen([sys.executable, "-m", "host.console", "--port", str(port),
+                             *key_args, *extra], env=env, cwd=repo,
+                            stdout=open(Path(d) / f"{name}.out", "a"),
+                            stderr=open(Path(d) / f"{name}.log", "a"))
+
+
+def stop_procs(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(10)
+            except Exception:
+                p.kill()
+                p.wait()
+
+
+def write_token(path, token: str = TOKEN):
+    """A ``--token-file`` holding ``token`` (mode 0600); returns the path."""
+    from pathlib import Path
+    p = Path(path)
+    p.write_text(token + "\n")
+    p.chmod(0o600)
+    return p

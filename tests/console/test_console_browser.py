@@ -19,8 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from console_browser import (GroundTruth, chromium, free_port, open_page, require_isolation,
-                             wait_until)
+from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
+                             require_isolation, start_console, stop_procs, wait_until,
+                             write_token)
 
 # compact start (centre distances 0.7-0.8 m): the planner spreads them to 1.3 m
 ROBOTS = [(0, "p3dx-sh", 0.3, (0.0, 0.0, 0.0)), (1, "amigo", 0.1, (0.8, 0.0, 90.0)),
@@ -67,7 +68,7 @@ def team_file(path: Path, console_port: int, arcos_base: int) -> Path:
         name = "console"
         cmd = ["{{python}}", "-m", "host.console", "--team", "{path / 'team.toml'}",
                "--port", "{console_port}", "--deadman-timeout", "1.0",
-               "--key-file", "{path / 'ephemeral.key'}"]
+               "--key-file", "{path / 'ephemeral.key'}", "--token-file", "{path / 'console.token'}"]
         """
     body = textwrap.dedent(body)
     for rid, mdl, rad, (x, y, th) in ROBOTS:
@@ -99,6 +100,7 @@ def team(tmp_path_factory):
                   PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""))
     port = free_port()
     f = team_file(d, port, _free_block(len(ROBOTS)))
+    write_token(d / "console.token")
     launcher = subprocess.Popen([sys.executable, "-m", "mrobot_launch", str(f), "--log-dir", str(d),
                                  "--duration", "300", "--grace", "3"], env=py_env,
                                 stdout=subprocess.DEVNULL, stderr=open(d / "launcher.err", "w"))
@@ -111,7 +113,8 @@ def team(tmp_path_factory):
                                                   for r in rs))
             return s if ok else None
         wait_until(ready, 60, "every robot's state, ground truth and layer depth in the console")
-        yield {"port": port, "dir": d, "truth": truth, "url": f"http://127.0.0.1:{port}/team"}
+        yield {"port": port, "dir": d, "truth": truth, "team_file": f,
+               "url": f"http://127.0.0.1:{port}/team?token={TOKEN}"}
     finally:
         truth.close()
         launcher.send_signal(signal.SIGINT)
@@ -137,6 +140,25 @@ def _release_stop(page):
     page.click("#release-control")
     page.wait_for_function("!document.getElementById('control-status').classList.contains('mine')",
                            timeout=5000)
+
+
+def test_stop_all_stops_every_robot(team):
+    truth = team["truth"]
+    with chromium() as ctx:
+        page = _open(ctx, team["url"])
+        # the planner is spreading the compact start: someone is moving
+        wait_until(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
+        page.click("#stop-all")
+        page.wait_for_function("document.getElementById('stop-status').textContent.startsWith('STOPPED')",
+                               timeout=5000)
+        t0 = time.monotonic()
+        time.sleep(3.0)
+        v = truth.max_speed(t0 + 1.0, t0 + 3.0)
+        print(f"max ground-truth speed 1-3 s after stop-all: {v:.4f} m/s")
+        assert v < 0.02
+        page.screenshot(path=str(team["dir"] / "stop_all.png"), full_page=True)
+        _release_stop(page)
+        assert page.errors == []
 
 
 def test_team_page_shows_every_robot_of_the_running_team(team):
@@ -167,25 +189,6 @@ def test_team_page_shows_every_robot_of_the_running_team(team):
         page.screenshot(path=str(shot), full_page=True)
         assert shot.stat().st_size > 20000
         print(f"screenshot {shot}; {stats}")
-
-
-def test_stop_all_stops_every_robot(team):
-    truth = team["truth"]
-    with chromium() as ctx:
-        page = _open(ctx, team["url"])
-        # the planner is spreading the compact start: someone is moving
-        wait_until(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
-        page.click("#stop-all")
-        page.wait_for_function("document.getElementById('stop-status').textContent.startsWith('STOPPED')",
-                               timeout=5000)
-        t0 = time.monotonic()
-        time.sleep(3.0)
-        v = truth.max_speed(t0 + 1.0, t0 + 3.0)
-        print(f"max ground-truth speed 1-3 s after stop-all: {v:.4f} m/s")
-        assert v < 0.02
-        page.screenshot(path=str(team["dir"] / "stop_all.png"), full_page=True)
-        _release_stop(page)
-        assert page.errors == []
 
 
 def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
@@ -237,3 +240,37 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
                             timeout=5000)
         _release_stop(a)
         assert a.errors == []
+
+
+def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(team):
+    """The console started --insecure (no key) beside a team whose arcosds verify: every
+    stop it sends is refused, and its page says so instead of "STOPPED"."""
+    d, port = team["dir"], free_port()
+    procs = [start_console(d, port, ["--team", str(team["team_file"]), "--insecure",
+                                     "--token-file", str(d / "console.token")],
+                           name="console-unsigned", key=False)]
+    try:
+        wait_until(lambda: len(_snapshot(port)["robots"]) == len(ROBOTS), 30,
+                   "the unsigned console up")
+        with chromium() as ctx:
+            page = _open(ctx, f"http://127.0.0.1:{port}/team?token={TOKEN}")
+            page.wait_for_selector("#sign-status:not([hidden])", timeout=5000)
+            assert "UNSIGNED" in page.inner_text("#sign-status")
+            page.click("#stop-all")
+            page.wait_for_function(
+                f"(document.getElementById('stop-detail').textContent.match(/command rejected/g) "
+                f"|| []).length === {len(ROBOTS)}", timeout=10000)
+            page.wait_for_timeout(1000)
+            text = page.inner_text("#stop-status")
+            assert "STOPPED" not in text and f"{len(ROBOTS)} of {len(ROBOTS)} not at rest" in text, text
+            detail = page.inner_text("#stop-detail")
+            for rid, *_ in ROBOTS:
+                assert f"R{rid}: command rejected" in detail and "unsigned" in detail, detail
+            page.wait_for_function("[...document.querySelectorAll('#robots tbody tr')].every(tr => "
+                                   "tr.cells[10].textContent.includes('rejects this console'))",
+                                   timeout=5000)
+            page.screenshot(path=str(d / "unsigned_stop.png"), full_page=True)
+            _release_stop(page)
+            assert page.errors == []
+    finally:
+        stop_procs(procs)

@@ -76,6 +76,10 @@ def test_real_process_serves_and_stops_cleanly_on_sigterm(py_env):
         url = line.split()[-1]
         with urllib.request.urlopen(url, timeout=5) as r:
             assert b"STOP ALL" in r.read()
+        line = p.stdout.readline()                 # the address with the control token
+        assert "to control" in line and "/team?token=" in line, line
+        with urllib.request.urlopen(line.split()[-1], timeout=5) as r:    # via the redirect
+            assert b"STOP ALL" in r.read() and r.url == url
         t = time.monotonic()
         p.send_signal(signal.SIGTERM)
         assert p.wait(10) == 0
@@ -85,3 +89,27 @@ def test_real_process_serves_and_stops_cleanly_on_sigterm(py_env):
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_a_network_address_needs_https_or_insecure(tmp_path):
+    err = check_usage_error(main, ["--bind", "0.0.0.0", "--lcm-url", "memq://",
+                                   "--key-file", str(tmp_path / "none.key")])
+    assert "--cert" in err and "--insecure" in err
+    err = check_usage_error(main, ["--cert", str(tmp_path / "c.pem"), "--lcm-url", "memq://",
+                                   "--insecure"])
+    assert "--key" in err
+    err = check_usage_error(main, ["--cert", str(tmp_path / "c.pem"), "--key",
+                                   str(tmp_path / "k.pem"), "--lcm-url", "memq://", "--insecure"])
+    assert "cannot load" in err
+
+
+def test_a_bad_token_file_is_named(tmp_path):
+    f = tmp_path / "token"
+    f.write_text("short\n")
+    f.chmod(0o600)
+    assert "--token-file" in check_usage_error(main, ["--token-file", str(f), "--insecure",
+                                                      "--lcm-url", "memq://"])
+    f.write_text("a-long-enough-token-but-world-readable\n")
+    f.chmod(0o644)
+    assert "chmod 600" in check_usage_error(main, ["--token-file", str(f), "--insecure",
+                                                   "--lcm-url", "memq://"])

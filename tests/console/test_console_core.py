@@ -97,7 +97,7 @@ def test_stop_all_goes_to_every_robot_through_the_publisher_and_repeats(rig):
     core, bus, clock, got, pump = rig
     bus.publish("R9_STATE", state(9, 0, 0, 0))     # heard, not in the team file
     pump()
-    a = core.new_client("page")
+    a = core.new_client("page", may_control=True)
     assert core.on_client_message(a, {"type": "stop_all"})["ok"]
     pump()
     assert sorted(ch for ch, _ in got) == ["R1_MOTION_CMD", "R2_MOTION_CMD", "R9_MOTION_CMD"]
@@ -125,7 +125,7 @@ def test_stop_all_goes_to_every_robot_through_the_publisher_and_repeats(rig):
 
 def test_watcher_is_refused_and_dead_man_engages_stop_all(rig):
     core, bus, clock, got, pump = rig
-    a, b = core.new_client("a"), core.new_client("b")
+    a, b = core.new_client("a", may_control=True), core.new_client("b", may_control=True)
     assert core.on_client_message(a, {"type": "take", "resource": "team"})["ok"]
     r = core.on_client_message(b, {"type": "take", "resource": "team"})
     assert not r["ok"] and "watching" in r["text"]
@@ -145,7 +145,7 @@ def test_watcher_is_refused_and_dead_man_engages_stop_all(rig):
 
 def test_page_closing_while_in_control_stops_the_team(rig):
     core, bus, clock, got, pump = rig
-    a = core.new_client("a")
+    a = core.new_client("a", may_control=True)
     core.on_client_message(a, {"type": "take", "resource": "team"})
     core.client_gone(a)
     pump()
@@ -156,8 +156,60 @@ def test_page_closing_while_in_control_stops_the_team(rig):
                                  {"type": "take", "resource": "moon"}])
 def test_malformed_client_messages_are_answered_and_counted(rig, msg):
     core, bus, clock, got, pump = rig
-    a = core.new_client("a")
+    a = core.new_client("a", may_control=True)
     r = core.on_client_message(a, msg)
     assert r["type"] == "reply" and not r["ok"]
     assert core.bad_client_messages == 1
     assert not core.stop["engaged"] and got == []
+
+
+def auth_status(rid, unsigned_rejected=0, last=""):
+    m = lcmtypes.auth_status_t()
+    m.robot_id, m.receiver, m.mode = rid, "arcosd", lcmtypes.auth_status_t.MODE_VERIFY
+    m.unsigned_rejected, m.last_rejection = unsigned_rejected, last
+    return m
+
+
+def test_stop_all_is_done_only_when_every_robot_reports_itself_at_rest(rig):
+    core, bus, clock, got, pump = rig
+    a = core.new_client("page", may_control=True)
+    bus.publish("R1_STATE", state(1, 0, 0, 0, v=0.10))           # moving
+    bus.publish("R2_STATE", state(2, 0, 0, 0))                   # at rest
+    bus.publish("R2_ARCOS_AUTH", auth_status(2))
+    pump()
+    core.on_client_message(a, {"type": "stop_all"})
+    st = core.snapshot()["stop_all"]
+    assert st["engaged"] and not st["done"] and st["at_rest"] == [2]
+    assert st["not_stopped"] == [{"id": 1, "why": "moving (+0.10 m/s, +0.00 rad/s)"}]
+    # R2's arcosd refuses the console's (unsigned) stops
+    bus.publish("R2_ARCOS_AUTH", auth_status(2, 5, "unsigned on R2_MOTION_CMD from console@base: "
+                                                   "unsigned command"))
+    bus.publish("R1_STATE", state(1, 0, 0, 0))
+    pump()
+    snap = core.snapshot()
+    st = snap["stop_all"]
+    assert not st["done"] and [r["id"] for r in st["not_stopped"]] == [2]
+    assert st["not_stopped"][0]["why"].startswith("command rejected (arcosd: unsigned")
+    assert list(snap["rejecting"]) == ["2"]
+    # refusals end, and R1's state goes stale
+    clock.advance(2.5)
+    bus.publish("R2_STATE", state(2, 0, 0, 0))
+    pump()
+    st = core.snapshot()["stop_all"]
+    assert [(r["id"], r["why"]) for r in st["not_stopped"]] == [(1, "state stale (2.5 s old)")]
+    bus.publish("R1_STATE", state(1, 0, 0, 0))
+    pump()
+    assert core.snapshot()["stop_all"]["done"]
+
+
+def test_a_page_without_the_token_only_watches(rig):
+    core, bus, clock, got, pump = rig
+    w = core.new_client("watcher")
+    assert core.welcome(w)["may_control"] is False
+    assert core.on_client_message(w, {"type": "hb"}) is None
+    for msg in ({"type": "take", "resource": "team"}, {"type": "stop_all"}, {"type": "resume_all"},
+                {"type": "rmmt", "robot": 0, "cmd": "stop"}):
+        r = core.on_client_message(w, msg)
+        assert not r["ok"] and "token" in r["text"]
+    pump()
+    assert got == [] and core.rejects["no token"] == 4 and not core.stop["engaged"]

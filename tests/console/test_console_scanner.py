@@ -58,7 +58,7 @@ def test_carts_appear_when_heard_and_commands_need_control(rig):
     bus.publish("R0_RMMT_STATUS", status(0))
     pump()
     assert "scanner:R0" in core.arbiter.actions and core.snapshot()["scanner"]["0"]["status"]["tile_id"] == "C3"
-    a, b = core.new_client("a"), core.new_client("b")
+    a, b = core.new_client("a", may_control=True), core.new_client("b", may_control=True)
     r = core.on_client_message(a, {"type": "rmmt", "robot": 0, "cmd": "forward"})
     assert not r["ok"] and "take control" in r["text"]
     assert core.on_client_message(a, {"type": "take", "resource": "scanner:R0"})["ok"]
@@ -86,7 +86,7 @@ def test_the_dead_man_stops_the_cart_until_the_daemon_confirms(rig):
     core, bus, clock, cmds, pump = rig
     bus.publish("R0_RMMT_STATUS", status(0))
     pump()
-    a = core.new_client("a")
+    a = core.new_client("a", may_control=True)
     core.on_client_message(a, {"type": "take", "resource": "scanner:R0"})
     core.client_gone(a)                                        # the controlling page closed
     pump()
@@ -122,7 +122,7 @@ def test_autonomous_scan_needs_control_and_a_layout(rig):
     core, bus, clock, cmds, pump = rig
     bus.publish("R0_RMMT_STATUS", status(0))
     pump()
-    a = core.new_client("a")
+    a = core.new_client("a", may_control=True)
     assert not core.on_client_message(a, {"type": "autoscan", "robot": 0, "action": "start"})["ok"]
     core.on_client_message(a, {"type": "take", "resource": "scanner:R0"})
     r = core.on_client_message(a, {"type": "autoscan", "robot": 0, "action": "start"})
@@ -136,7 +136,7 @@ def test_autonomous_scan_needs_control_and_a_layout(rig):
     assert core.scanner.scans[0].phase == "failed" and "dead-man" in core.scanner.scans[0].error
     assert cmds[-1][1].command == C.CMD_STOP
     core.layout = core.scanner.layout = None
-    b = core.new_client("b")
+    b = core.new_client("b", may_control=True)
     core.on_client_message(b, {"type": "take", "resource": "scanner:R0"})
     r = core.on_client_message(b, {"type": "autoscan", "robot": 0, "action": "start"})
     assert not r["ok"] and "--layout" in r["text"]
@@ -208,3 +208,33 @@ def test_samples_and_camera_frames_reach_a_page(tmp_path):
             await task
     asyncio.run(asyncio.wait_for(main(), 30))
     assert json.dumps(core.snapshot())                       # the snapshot stays JSON-ready
+
+
+def test_release_means_stop_and_refusals_come_back_in_words(rig):
+    core, bus, clock, cmds, pump = rig
+    bus.publish("R0_RMMT_STATUS", status(0))
+    pump()
+    a = core.new_client("a", may_control=True)
+    core.on_client_message(a, {"type": "take", "resource": "scanner:R0"})
+    r = core.on_client_message(a, {"type": "rmmt", "robot": 0, "cmd": "forward"})
+    assert r["ok"] and "waiting" in r["text"]
+    # the daemon refuses it (no scan open): an event says so, with what to do next
+    bus.publish("R0_RMMT_STATUS", status(0, last_reject_seq=r["seq"], cmds_rejected=1,
+                                          last_reject_reason="no scan open: send CMD_START first"))
+    pump()
+    assert core.events[-1]["text"] == "R0 refused forward (from a #1): no scan open: press Start scan"
+    # a command the daemon never answers
+    r = core.on_client_message(a, {"type": "rmmt", "robot": 0, "cmd": "turn-left"})
+    for _ in range(7):
+        clock.advance(0.5)
+        core.on_client_message(a, {"type": "hb"})
+        core.tick_deadman()
+    assert "no answer to turn-left" in core.events[-1]["text"]
+    # release: the cart is stopped and its queue dropped, resent until done
+    pump()
+    n = len(cmds)
+    assert core.on_client_message(a, {"type": "release", "resource": "scanner:R0"})["ok"]
+    pump()
+    assert [m.command for _, m in cmds[n:]] == [C.CMD_STOP]
+    assert "release" in core.events[-1]["text"] and "stopping the cart" in core.events[-1]["text"]
+    assert 0 in core.scanner.stops

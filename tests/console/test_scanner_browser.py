@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from console_browser import (GroundTruth, chromium, free_port, open_page, require_isolation,
-                             wait_until)
+from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
+                             require_isolation, wait_until, write_token)
 from mrobot_common import layout as L
 from sim.rmmt.procs import Stack
 
@@ -60,10 +60,14 @@ def scanner(tmp_path_factory):
         stack.start_all()
         env = stack.env                      # PYTHONPATH and the time scale
         port = free_port()
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "host.console", "--port", str(port), "--layout", str(LAB),
-             "--scanner", "0", "--deadman-timeout", "1.0"], env=env, cwd=REPO,
-            stdout=subprocess.DEVNULL, stderr=open(d / "console.log", "w")))
+        token = write_token(d / "console.token")
+
+        def start_console():
+            return subprocess.Popen(
+                [sys.executable, "-m", "host.console", "--port", str(port), "--layout", str(LAB),
+                 "--scanner", "0", "--deadman-timeout", "1.0", "--token-file", str(token)],
+                env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "console.log", "a"))
+        procs.append(start_console())
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "sim.camera", "publish", "--robot-id", "0", "--rate", "4"],
             env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "camera.log", "w")))
@@ -78,8 +82,9 @@ def scanner(tmp_path_factory):
             return j if c and c["status"] and c["status"]["ready"] and j["camera"].get("0") else None
         wait_until(ready, 90, "the cart's daemon ready and camera frames in the console")
         wait_until(lambda: truth.pose is not None, 10, "ground truth")
-        yield {"url": f"http://127.0.0.1:{port}/scanner", "port": port, "dir": d, "truth": truth,
-               "stack": stack}
+        yield {"url": f"http://127.0.0.1:{port}/scanner?token={TOKEN}", "port": port, "dir": d,
+               "truth": truth, "stack": stack, "lay": lay, "procs": procs,
+               "start_console": start_console, "api": lambda: _api(port)}
     finally:
         truth.close()
         for p in procs:
@@ -90,6 +95,11 @@ def scanner(tmp_path_factory):
                 p.kill()
                 p.wait()
         stack.stop_all()
+
+
+def _api(port):
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/scanner", timeout=2) as r:
+        return json.loads(r.read())
 
 
 def _open(ctx, url):
@@ -167,3 +177,102 @@ def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner):
         assert v < 0.01
         b.screenshot(path=str(scanner["dir"] / "scanner_dead_man.png"), full_page=True)
         assert a.errors == [] and b.errors == []
+
+
+def _events(page):
+    return page.inner_text("#events")
+
+
+def _free_move(scanner):
+    """The key (f or b) whose tile ahead is free floor from where the cart stands, and the
+    key that comes back."""
+    st = scanner["api"]()["carts"]["0"]["status"]
+    x, y = st["tile"]
+    dx, dy = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}[st["heading_deg"] % 360]
+    if scanner["lay"].is_free(x + dx, y + dy):
+        return "f", "b"
+    assert scanner["lay"].is_free(x - dx, y - dy), st
+    return "b", "f"
+
+
+def test_refusals_in_words_modifier_keys_and_release_means_stop(scanner):
+    """After the first test the scan is closed (the dead-man stopped it)."""
+    truth = scanner["truth"]
+    with chromium() as ctx:
+        a = _open(ctx, scanner["url"])
+        a.click("#take-control")
+        a.wait_for_selector("#control-status.mine", timeout=5000)
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                            ".textContent === '(none open)'", timeout=10000)
+        # a key before a scan is open: the daemon refuses, the page says why and what to do
+        a.keyboard.press("f")
+        a.wait_for_function("document.getElementById('events').textContent"
+                            ".includes('no scan open: press Start scan')", timeout=10000)
+        # keys with Ctrl, Alt or Meta are the browser's, never the cart's
+        sent = a.evaluate("scannerStats.sent.length")
+        tile = truth.tile()
+        for k in ("Control+f", "Control+b", "Alt+l", "Meta+f", "Control+ArrowUp"):
+            a.keyboard.press(k)
+        a.wait_for_timeout(1500)
+        assert a.evaluate("scannerStats.sent.length") == sent, a.evaluate("scannerStats.sent")
+        assert truth.tile() == tile
+        # release means stop: a tile move and a queued one, released mid-move
+        a.fill("#scan-name", "release")
+        a.click("button[data-cmd='start']")
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                            ".textContent === 'release'", timeout=10000)
+        go, back = _free_move(scanner)
+        a.keyboard.press(go)
+        a.keyboard.press(back)                                  # queued behind it
+        wait_until(lambda: truth.max_speed(time.monotonic() - 0.3) > 0.05, 20, "the cart moving")
+        a.click("#release-control")
+        t0 = time.monotonic()
+        time.sleep(4.0)
+        v = truth.max_speed(t0 + 0.7)
+        print(f"max ground-truth speed 0.7-4 s after the release: {v:.4f} m/s")
+        assert v < 0.01
+        st = scanner["api"]()["carts"]["0"]["status"]
+        assert st["queue"] == 0 and st["current"] is None, st
+        assert "released scanner:R0: stopping the cart" in _events(a)
+        a.screenshot(path=str(scanner["dir"] / "scanner_release.png"), full_page=True)
+        assert a.errors == []
+
+
+def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner):
+    procs = scanner["procs"]
+    with chromium() as ctx:
+        a = _open(ctx, scanner["url"])
+        n = len(scanner["api"]()["samples"]["0"])
+        assert n >= 3
+        a.wait_for_function(f"scannerStats.samples >= {n}", timeout=10000)
+        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
+        procs[0].kill()                                         # the console dies
+        procs[0].wait()
+        a.wait_for_function("document.body.classList.contains('offline')", timeout=5000)
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='state'] td:nth-child(2)\")"
+                            ".className === 'stale'", timeout=5000)
+        ctl = a.inner_text("#control-status")
+        assert "disconnected" in ctl and "has control" not in ctl, ctl
+        for sel in ("#stop", "#take-control", "button[data-cmd='forward']", "#auto-start"):
+            assert a.is_disabled(sel), sel
+        assert "stale" in a.eval_on_selector("#vision", "e => e.className")
+        age = _status(a, "status age")
+        a.wait_for_timeout(1200)
+        assert _status(a, "status age") != age                 # the age keeps growing
+        a.screenshot(path=str(scanner["dir"] / "scanner_disconnected.png"), full_page=True)
+        # the console comes back: events (numbered from 1 again), samples, video
+        procs[0] = scanner["start_console"]()
+        a.wait_for_function("!document.body.classList.contains('offline')", timeout=30000)
+        a.wait_for_function("document.getElementById('events').textContent.includes('console restarted')",
+                            timeout=5000)
+        a.click("#take-control")
+        a.wait_for_function("document.getElementById('events').textContent"
+                            ".includes('took control of scanner:R0')", timeout=5000)
+        a.wait_for_function(f"(st.samples[0] || []).length >= {n}", timeout=10000)
+        assert "samples from the dataset" in (scanner["api"]()["carts"]["0"]["history"] or "")
+        wait_until(lambda: scanner["api"]()["mjpeg_streams"] >= 1, 10, "the video stream reopened")
+        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
+        assert not a.is_disabled("#stop")
+        a.click("#release-control")
+        a.screenshot(path=str(scanner["dir"] / "scanner_reconnected.png"), full_page=True)
+        assert a.errors == []

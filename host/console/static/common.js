@@ -1,38 +1,83 @@
 // Shared by the console's pages (team.html, scanner.html), loaded before each page's
 // own script: the WebSocket session (heartbeat, reconnect, replies), the events list,
-// the control pill and the ground-truth mark on the canvas.
+// the control pill, freshness (ages that keep growing while nothing arrives; the whole
+// page greyed and its controls disabled while disconnected) and the ground-truth mark
+// on the canvas.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
 
-const session = { ws: null, client: null, hbTimer: null, events: 0 };
+const session = { ws: null, client: null, hbTimer: null, events: 0, mayControl: false,
+                  connected: false, boot: null, staleS: 1.0, snapAt: null, signed: true };
 
 function send(obj) {
-  if (session.ws && session.ws.readyState === WebSocket.OPEN) { session.ws.send(JSON.stringify(obj)); return true; }
+  if (session.connected && session.ws && session.ws.readyState === WebSocket.OPEN) {
+    session.ws.send(JSON.stringify(obj)); return true;
+  }
+  addEvent("not sent: the console is disconnected", true);
   return false;
+}
+
+// seconds since the newest snapshot arrived (Infinity before the first)
+function sinceSnapshot() { return session.snapAt === null ? Infinity : (performance.now() - session.snapAt) / 1000; }
+// an age the server gave in the newest snapshot, as of now
+function liveAge(age) { return age === null || age === undefined ? null : age + sinceSnapshot(); }
+function isStale(age) { return age === null || !(age <= session.staleS); }
+
+// while disconnected every control is disabled (nothing it sends would arrive); the
+// page's renderers apply their own rules again once connected
+function setOffline(offline) {
+  document.body.classList.toggle("offline", offline);
+  for (const el of document.querySelectorAll("header button, aside button")) {
+    if (offline && !el.disabled) { el.disabled = true; el.dataset.offline = "1"; }
+    else if (!offline && el.dataset.offline) { el.disabled = false; delete el.dataset.offline; }
+  }
+}
+
+function showSigning() {
+  const p = $("sign-status");
+  if (!p) return;
+  p.hidden = session.signed;
+  p.textContent = "UNSIGNED: robots that verify signatures refuse this console's commands";
 }
 
 // page: { stats (gets lastReply), onMessage(m) for the page's own messages, onClose() after a drop }
 function connect(page) {
-  const ws = new WebSocket(`ws://${location.host}/ws`);
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
   session.ws = ws;
   ws.onopen = () => { $("conn-status").textContent = "connected"; $("conn-status").className = "pill up"; };
   ws.onclose = () => {
-    $("conn-status").textContent = "disconnected"; $("conn-status").className = "pill down";
-    clearInterval(session.hbTimer); session.client = null;
+    $("conn-status").textContent = "disconnected: nothing shown is live"; $("conn-status").className = "pill down";
+    clearInterval(session.hbTimer); session.client = null; session.connected = false;
+    setOffline(true);
     if (page.onClose) page.onClose();
     setTimeout(() => connect(page), 1000);
   };
   ws.onmessage = (ev) => {
     const m = JSON.parse(ev.data);
     if (m.type === "welcome") {
+      if (session.boot !== null && m.boot !== session.boot) {   // a new console process
+        session.events = 0;                                     // its event numbers restart
+        addEvent("the console restarted: control was lost, take it again", true);
+        if (page.onRestart) page.onRestart();
+      }
+      session.boot = m.boot;
       session.client = m.client;
+      session.mayControl = !!m.may_control;
+      session.staleS = m.stale_s || session.staleS;
+      session.signed = m.signed !== false;
+      session.connected = true;
+      showSigning();
+      setOffline(false);
       clearInterval(session.hbTimer);
       session.hbTimer = setInterval(() => send({ type: "hb" }), m.heartbeat_s * 1000);
     } else if (m.type === "reply") {
       page.stats.lastReply = m;
       if (!m.ok) addEvent("refused: " + m.text, true);
-    } else page.onMessage(m);
+    } else {
+      if (m.type === "snapshot") session.snapAt = performance.now();
+      page.onMessage(m);
+    }
   };
 }
 
@@ -53,11 +98,19 @@ function showEvents(snap) {
 // The control pill and the take/release buttons for one resource's holder (or none);
 // returns whether this page holds it.
 function showControl(holder, mineText, canTake = true) {
-  const mine = !!holder && holder.client === session.client;
   const cs = $("control-status");
-  cs.textContent = mine ? mineText : holder ? `watching (${holder.name} has control)` : "watching";
+  if (!session.connected) {            // what the console thinks is unknown now
+    cs.textContent = "disconnected: control unknown"; cs.className = "pill down";
+    $("take-control").disabled = true; $("release-control").disabled = true;
+    return false;
+  }
+  const mine = !!holder && holder.client === session.client;
+  const why = session.mayControl ? "" : "no token: watching only";
+  cs.textContent = mine ? mineText : holder ? `watching (${holder.name} has control${why ? "; " + why : ""})`
+    : why ? `watching (${why})` : "watching";
+  cs.title = session.mayControl ? "" : "open the address with ?token= that the console printed at start to control";
   cs.className = mine ? "pill mine" : "pill";
-  $("take-control").disabled = mine || !canTake;
+  $("take-control").disabled = mine || !canTake || !session.mayControl;
   $("release-control").disabled = !mine;
   return mine;
 }

@@ -7,8 +7,9 @@
 const st = {
   snap: null, robot: null, layout: null,
   samples: {},          // robot -> [sample], in order
-  dirty: true, lastVideo: null,
+  dirty: true, lastVideo: null, videoOpened: 0,
 };
+const fmtAge = (a) => a === null ? "never" : `${a.toFixed(1)} s`;
 const stats = window.scannerStats = {
   snapshots: 0, samples: 0, sent: [], lastReply: null, draws: 0, keys: 0, gamepad: null,
 };
@@ -150,6 +151,7 @@ function renderStatus() {
   if (st.robot === null && ids.length) { st.robot = Number(ids[0]); sel.value = ids[0]; st.dirty = true; }
   const c = cartOf(snap), s = c && c.status;
   const rows = [];
+  const age = c ? liveAge(c.age) : null, stale = isStale(age);
   if (s) {
     const ls = s.last_sample;
     rows.push(["state", `${s.state}${s.ready ? "" : " (not ready)"}`], ["mode", s.mode],
@@ -160,7 +162,10 @@ function renderStatus() {
       ["last sample", ls ? `(${ls.tile[0]}, ${ls.tile[1]}): ${ls.valid}/72 valid, mean ${ls.mean_c} °C (${ls.min_c}..${ls.max_c}), settle ${ls.settle_s} s` : "-"],
       ["links", `box ${s.box}, DIO ${s.dio}, ARCOS ${c.arcos || "?"}, robot state ${s.robot_state}`],
       ["battery", c.battery_v !== null && c.battery_v !== undefined ? `${c.battery_v} V` : "-"],
-      ["obstacles", String(s.obstacles)], ["errors", s.errors ? `${s.errors}: ${s.last_error}` : "0"]);
+      ["obstacles", String(s.obstacles)], ["errors", s.errors ? `${s.errors}: ${s.last_error}` : "0"],
+      ["refused", s.rejected ? `${s.rejected}: ${s.last_reject}` : "0"],
+      ["map", c.history || "the samples heard since the console started"],
+      ["status age", `${fmtAge(age)}${stale ? " (stale: nothing from the cart's daemon)" : ""}`]);
   } else rows.push(["state", "no status from the cart's daemon"]);
   const tb = $("status").tBodies[0];
   while (tb.rows.length > rows.length) tb.deleteRow(-1);
@@ -170,7 +175,8 @@ function renderStatus() {
     tr.dataset.key = k;
     if (tr.cells[0].textContent !== k) tr.cells[0].textContent = k;
     if (tr.cells[1].textContent !== v) tr.cells[1].textContent = v;
-    tr.cells[1].className = (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "";
+    tr.cells[1].className = stale ? "stale"
+      : (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "";
   });
   const res = st.robot !== null ? `scanner:R${st.robot}` : null;
   const mine = showControl(res ? snap.control[res] : null, `you control R${st.robot}`, st.robot !== null);
@@ -180,8 +186,12 @@ function renderStatus() {
   // vision window
   const cam = snap.camera[String(st.robot)];
   const img = $("video");
-  if (cam && st.lastVideo !== st.robot) { img.src = `/video/${st.robot}.mjpeg`; st.lastVideo = st.robot; }
-  $("video-text").textContent = cam ? `${cam.camera}: ${cam.frames} frames, ${cam.width}x${cam.height}, ${cam.age.toFixed(1)} s ago` : "no camera frames";
+  if (cam && session.connected && st.lastVideo !== st.robot) {      // (re)open the stream
+    img.src = `/video/${st.robot}.mjpeg?n=${++st.videoOpened}`; st.lastVideo = st.robot;
+  }
+  const camAge = cam ? liveAge(cam.age) : null;
+  $("video-text").textContent = cam ? `${cam.camera}: ${cam.frames} frames, ${cam.width}x${cam.height}, ${fmtAge(camAge)} ago` : "no camera frames";
+  $("vision").classList.toggle("stale", isStale(camAge));
   showEvents(snap);
 }
 
@@ -193,6 +203,7 @@ const KEYS = { f: "forward", b: "backward", l: "turn-left", r: "turn-right",
 
 document.addEventListener("keydown", (e) => {
   if (e.target && (e.target.tagName === "INPUT" || e.target.tagName === "SELECT")) return;
+  if (e.ctrlKey || e.altKey || e.metaKey) return;    // the browser's shortcuts (Ctrl+R, Ctrl+F ...)
   const cmd = KEYS[e.key];
   if (!cmd) return;
   e.preventDefault();
@@ -261,8 +272,10 @@ connect({
     if (m.type === "snapshot") { st.snap = m; stats.snapshots++; st.dirty = true; }
     else if (m.type === "samples") {
       const list = st.samples[m.robot] || (st.samples[m.robot] = []);
+      if (m.from === 0) list.length = 0;          // all of them again (read from the dataset)
       if (m.from === list.length) { list.push(...m.items); stats.samples += m.items.length; st.dirty = true; }
     }
   },
-  onClose() { st.samples = {}; },         // the server sends them all again on reconnect
+  // the server sends every sample again on reconnect; the video stream died with the socket
+  onClose() { st.samples = {}; st.lastVideo = null; st.dirty = true; },
 });

@@ -75,7 +75,8 @@ function draw() {
   for (const r of robots) drawRobot(g, r, X, Y, s);
   if (snap.stop_all.engaged) {
     g.fillStyle = "rgba(198,40,40,0.85)"; g.font = "bold 20px DejaVu Sans, sans-serif";
-    g.fillText("STOP-ALL ENGAGED", 12, 28);
+    g.fillText(snap.stop_all.done ? "STOP-ALL: EVERY ROBOT AT REST"
+      : `STOP-ALL SENT: ${snap.stop_all.not_stopped.length} NOT AT REST`, 12, 28);
   }
   stats.drawn++;
   stats.robots = robots.length;
@@ -154,17 +155,24 @@ function renderTables() {
     }
     rows.delete(String(r.id));
     const err = r.odo && r.truth ? Math.hypot(r.odo[0] - r.truth[0], r.odo[1] - r.truth[1]) : null;
-    const link = r.links ? Object.entries(r.links).map(([k, l]) => `${k} ${l.state}`).join(" ") : "-";
-    const linkBad = r.links && Object.values(r.links).some((l) => l.state !== "up");
-    const age = r.age.state !== undefined ? r.age.state : null;
+    const stale = {};                   // ages as of now: they grow while nothing arrives
+    for (const k of ["state", "fused", "truth", "cmd", "link"]) stale[k] = isStale(liveAge(r.age[k]));
+    const rej = (snap.rejecting || {})[String(r.id)];
+    let link = r.links ? Object.entries(r.links).map(([k, l]) => `${k} ${l.state}`).join(" ") : "-";
+    if (rej) link += " | rejects this console's commands";
+    const linkBad = rej || (r.links && Object.values(r.links).some((l) => l.state !== "up"));
+    const age = liveAge(r.age.state !== undefined ? r.age.state : null);
     const cells = [
       [String(r.id)], [r.model || "-"],
-      [fmtPose(r.odo), r.stale.state ? "stale" : ""], [fmtPose(r.fused), r.stale.fused ? "stale" : ""],
-      [fmtPose(r.truth), r.stale.truth ? "stale" : ""], [fmt(err, 3)],
-      [fmt(r.v)], [fmt(r.v_truth)], [cmdText(r.cmd), r.stale.cmd ? "stale" : ""],
+      [fmtPose(r.odo), stale.state ? "stale" : ""], [fmtPose(r.fused), stale.fused ? "stale" : ""],
+      [fmtPose(r.truth), stale.truth ? "stale" : ""], [fmt(err, 3)],
+      [fmt(r.v), stale.state ? "stale" : ""], [fmt(r.v_truth), stale.truth ? "stale" : ""],
+      [cmdText(r.cmd), stale.cmd ? "stale" : ""],
       [r.depth === undefined ? "-" : `${r.depth}${r.released ? "" : " held"}`],
-      [link, linkBad ? "bad" : ""], [fmt(age, 1), r.stale.state ? "stale" : ""],
+      [link, linkBad ? "bad" : (stale.link ? "stale" : "")],
+      [age === null ? "never" : fmt(age, 1), stale.state ? "stale" : ""],
     ];
+    if (rej) tr.cells[10].title = rej.join("\n");
     cells.forEach(([t, c], i) => setCell(tr.cells[i], t, c));
   }
   for (const tr of rows.values()) tr.remove();
@@ -182,12 +190,24 @@ function renderTables() {
   showEvents(snap);
 }
 
+// Stop-all as the robots report it: "STOPPED" only when every robot's own state is at
+// rest; otherwise the robots that are not, and why.
 function renderControl(snap) {
   const mine = showControl(snap.control.team, "you control the team");
-  const st = $("stop-status");
-  st.textContent = snap.stop_all.engaged ? `STOPPED (${snap.stop_all.by})` : "running";
-  st.className = snap.stop_all.engaged ? "pill engaged" : "pill";
-  $("resume-all").disabled = !(mine && snap.stop_all.engaged);
+  const st = $("stop-status"), sa = snap.stop_all, detail = $("stop-detail");
+  let text = "running", cls = "pill", lines = [];
+  if (!session.connected) { text = "stop-all state unknown (disconnected)"; cls = "pill down"; }
+  else if (sa.engaged && sa.done) { text = `STOPPED (${sa.by})`; cls = "pill engaged"; }
+  else if (sa.engaged) {
+    const n = sa.not_stopped.length, total = n + sa.at_rest.length;
+    text = `STOP SENT, ${n} of ${total} not at rest (${sa.by})`; cls = "pill engaged warn";
+    lines = sa.not_stopped.map((r) => `R${r.id}: ${r.why}`);
+  }
+  st.textContent = text; st.className = cls;
+  const want = lines.join("\n");
+  if (detail.textContent !== want) detail.textContent = want;
+  detail.style.whiteSpace = "pre-line";
+  $("resume-all").disabled = !(mine && sa.engaged);
 }
 
 // ---- wiring ---------------------------------------------------------------------
