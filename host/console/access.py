@@ -3,7 +3,9 @@
 The console makes a secret at start (or reads it from ``--token-file``) and prints the
 URL that carries it (``/team?token=...``, as Jupyter does). The first request with the
 right token gets a session: an ``HttpOnly`` ``SameSite=Strict`` cookie (``Secure`` over
-HTTPS), and the token is dropped from the address bar by a redirect. A page whose
+HTTPS), and the token is dropped from the address bar by a redirect. A session is a
+random nonce with its HMAC-SHA256 under the token, so a console restarted with the same
+``--token-file`` still knows its pages' sessions (a new token ends them all). A page whose
 WebSocket carries a valid session (or, for scripts, ``?token=`` or ``Authorization:
 token ...`` on the socket's request) may take control; any other page only watches.
 
@@ -17,6 +19,7 @@ this machine, or one reached by DNS rebinding, is refused -- or an origin given 
 """
 from __future__ import annotations
 
+import hashlib
 import hmac
 import ipaddress
 import os
@@ -27,7 +30,6 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 MIN_TOKEN_CHARS = 16
-SESSION_MAX = 256               # sessions kept (oldest dropped first)
 
 
 class TokenError(ValueError):
@@ -85,7 +87,6 @@ class Access:
         self.scheme = "https" if tls else "http"
         self.allow_origins = {o.rstrip("/") for o in allow_origins}
         self.names = {"localhost", socket.gethostname().lower(), socket.getfqdn().lower()}
-        self.sessions: dict[str, None] = {}
         self.port = 0
         self.refused: Counter = Counter()
 
@@ -115,15 +116,18 @@ class Access:
     def token_ok(self, given) -> bool:
         return isinstance(given, str) and hmac.compare_digest(given.encode(), self.token.encode())
 
+    def _mac(self, nonce: str) -> str:
+        return hmac.new(self.token.encode(), b"session:" + nonce.encode(), hashlib.sha256).hexdigest()
+
     def new_session(self) -> str:
-        sid = secrets.token_urlsafe(32)
-        self.sessions[sid] = None
-        while len(self.sessions) > SESSION_MAX:
-            self.sessions.pop(next(iter(self.sessions)))
-        return sid
+        nonce = secrets.token_urlsafe(24)
+        return f"{nonce}.{self._mac(nonce)}"
 
     def session_ok(self, sid) -> bool:
-        return isinstance(sid, str) and sid in self.sessions
+        if not (self.token and isinstance(sid, str)) or sid.count(".") != 1:
+            return False
+        nonce, mac = sid.split(".")
+        return hmac.compare_digest(mac.encode(), self._mac(nonce).encode())
 
     def may_control(self, request) -> bool:
         """The request (a WebSocket's) carries a session, or the token itself."""

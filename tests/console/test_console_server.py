@@ -252,3 +252,12 @@ def test_https_with_a_certificate(tmp_path):
             except aiohttp.ClientError:
                 pass
     serve(body, ssl_context=ctx)
+
+
+def test_a_session_survives_a_restart_with_the_same_token_only():
+    sid = Access(TOKEN).new_session()
+    assert Access(TOKEN).session_ok(sid)                       # a restarted console
+    assert not Access("another-token-0123456789").session_ok(sid)
+    nonce, mac = sid.split(".")
+    assert not Access(TOKEN).session_ok(nonce + "x." + mac)
+    assert not Access(TOKEN).session_ok(mac) and not Access("").session_ok(sid)

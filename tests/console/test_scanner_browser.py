@@ -63,9 +63,11 @@ def scanner(tmp_path_factory):
         token = write_token(d / "console.token")
 
         def start_console():
+            # dead-man after 3 s of silence: a page under a loaded machine can stall for 1 s
+            # (the dead-man tested here is the closed page's, immediate)
             return subprocess.Popen(
                 [sys.executable, "-m", "host.console", "--port", str(port), "--layout", str(LAB),
-                 "--scanner", "0", "--deadman-timeout", "1.0", "--token-file", str(token)],
+                 "--scanner", "0", "--deadman-timeout", "3.0", "--token-file", str(token)],
                 env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "console.log", "a"))
         procs.append(start_console())
         procs.append(subprocess.Popen(
@@ -195,20 +197,31 @@ def _free_move(scanner):
     return "b", "f"
 
 
-def test_refusals_in_words_modifier_keys_and_release_means_stop(scanner):
+def _controlling_page(ctx, scanner):
+    a = _open(ctx, scanner["url"])
+    a.click("#take-control")
+    a.wait_for_selector("#control-status.mine", timeout=10000)
+    return a
+
+
+def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner):
     """After the first test the scan is closed (the dead-man stopped it)."""
-    truth = scanner["truth"]
     with chromium() as ctx:
-        a = _open(ctx, scanner["url"])
-        a.click("#take-control")
-        a.wait_for_selector("#control-status.mine", timeout=5000)
+        a = _controlling_page(ctx, scanner)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
                             ".textContent === '(none open)'", timeout=10000)
-        # a key before a scan is open: the daemon refuses, the page says why and what to do
-        a.keyboard.press("f")
+        a.keyboard.press("f")               # before a scan is open: the daemon refuses
         a.wait_for_function("document.getElementById('events').textContent"
                             ".includes('no scan open: press Start scan')", timeout=10000)
-        # keys with Ctrl, Alt or Meta are the browser's, never the cart's
+        assert "R0 refused forward" in _events(a)
+        a.click("#release-control")
+        assert a.errors == []
+
+
+def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner):
+    truth = scanner["truth"]
+    with chromium() as ctx:
+        a = _controlling_page(ctx, scanner)
         sent = a.evaluate("scannerStats.sent.length")
         tile = truth.tile()
         for k in ("Control+f", "Control+b", "Alt+l", "Meta+f", "Control+ArrowUp"):
@@ -216,11 +229,22 @@ def test_refusals_in_words_modifier_keys_and_release_means_stop(scanner):
         a.wait_for_timeout(1500)
         assert a.evaluate("scannerStats.sent.length") == sent, a.evaluate("scannerStats.sent")
         assert truth.tile() == tile
-        # release means stop: a tile move and a queued one, released mid-move
+        a.keyboard.press("ArrowLeft")       # the same page's plain key does send
+        a.wait_for_function(f"scannerStats.sent.length === {sent + 1}", timeout=5000)
+        a.click("#release-control")
+        assert a.errors == []
+
+
+def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner):
+    truth = scanner["truth"]
+    with chromium() as ctx:
+        a = _controlling_page(ctx, scanner)
         a.fill("#scan-name", "release")
         a.click("button[data-cmd='start']")
         a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
                             ".textContent === 'release'", timeout=10000)
+        a.wait_for_function("document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
+                            ".textContent === '-'", timeout=30000)
         go, back = _free_move(scanner)
         a.keyboard.press(go)
         a.keyboard.press(back)                                  # queued behind it
@@ -246,12 +270,14 @@ def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner):
         assert n >= 3
         a.wait_for_function(f"scannerStats.samples >= {n}", timeout=10000)
         a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
-        procs[0].kill()                                         # the console dies
+        a.click("#take-control")                                # the holder's page ...
+        a.wait_for_selector("#control-status.mine", timeout=10000)
+        procs[0].kill()                                         # ... when the console dies
         procs[0].wait()
         a.wait_for_function("document.body.classList.contains('offline')", timeout=5000)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='state'] td:nth-child(2)\")"
                             ".className === 'stale'", timeout=5000)
-        ctl = a.inner_text("#control-status")
+        ctl = a.inner_text("#control-status")            # never "someone else has control"
         assert "disconnected" in ctl and "has control" not in ctl, ctl
         for sel in ("#stop", "#take-control", "button[data-cmd='forward']", "#auto-start"):
             assert a.is_disabled(sel), sel
@@ -265,6 +291,7 @@ def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner):
         a.wait_for_function("!document.body.classList.contains('offline')", timeout=30000)
         a.wait_for_function("document.getElementById('events').textContent.includes('console restarted')",
                             timeout=5000)
+        assert "mine" not in a.eval_on_selector("#control-status", "e => e.className")
         a.click("#take-control")
         a.wait_for_function("document.getElementById('events').textContent"
                             ".includes('took control of scanner:R0')", timeout=5000)
