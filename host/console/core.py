@@ -134,38 +134,45 @@ class ConsoleCore:
             return None
         if cid not in self.may_control:
             return self.refuse("no token", NO_TOKEN)
-        if kind in ("take", "release"):
-            res = data["resource"]
-            if res not in self.arbiter.actions:
-                return self.refuse("bad field", f"unknown resource {res!r}")
-            if kind == "take":
-                ok, holder = self.arbiter.request(cid, res)
-                if ok:
-                    self.event(f"{self._name(cid)} took control of {res}")
-                    return {"type": "reply", "ok": True, "text": f"you control {res}"}
-                return {"type": "reply", "ok": False,
-                        "text": f"{res} is controlled by {self._name(holder)}; watching"}
-            ok = self.arbiter.release(cid, res)
-            if ok and res.startswith("scanner:"):
-                self.scanner.released(res, cid)           # release means stop
-            elif ok:
-                self.event(f"{self._name(cid)} released {res}")
-            return {"type": "reply", "ok": ok,
-                    "text": f"released {res}" if ok else f"you do not control {res}"}
-        if kind == "stop_all":
-            self.engage_stop_all(self._name(cid))
-            return {"type": "reply", "ok": True, "text": "stop-all engaged"}
-        if kind == "rmmt":
-            return self.scanner.command(cid, data)
-        if kind == "autoscan":
-            return self.scanner.autoscan(cid, data)
-        if kind == "resume_all":
-            if not self.arbiter.may_command(cid, TEAM):
-                return {"type": "reply", "ok": False,
-                        "text": "take control of the team to release stop-all"}
-            self.release_stop_all(self._name(cid))
-            return {"type": "reply", "ok": True, "text": "stop-all released"}
-        return self.refuse("unknown type", f"unknown message type {kind!r}")
+        return getattr(self, "_on_" + kind)(cid, data)      # every type of messages.SCHEMA
+
+    def _on_take(self, cid, data):
+        res = data["resource"]
+        if res not in self.arbiter.actions:
+            return self.refuse("bad field", f"unknown resource {res!r}")
+        ok, holder = self.arbiter.request(cid, res)
+        if ok:
+            self.event(f"{self._name(cid)} took control of {res}")
+            return {"type": "reply", "ok": True, "text": f"you control {res}"}
+        return {"type": "reply", "ok": False,
+                "text": f"{res} is controlled by {self._name(holder)}; watching"}
+
+    def _on_release(self, cid, data):
+        res = data["resource"]
+        ok = self.arbiter.release(cid, res)
+        if ok and res.startswith("scanner:"):
+            self.scanner.released(res, cid)           # release means stop
+        elif ok:
+            self.event(f"{self._name(cid)} released {res}")
+        return {"type": "reply", "ok": ok,
+                "text": f"released {res}" if ok else f"you do not control {res}"}
+
+    def _on_stop_all(self, cid, data):
+        self.engage_stop_all(self._name(cid))
+        return {"type": "reply", "ok": True, "text": "stop-all engaged"}
+
+    def _on_resume_all(self, cid, data):
+        if not self.arbiter.may_command(cid, TEAM):
+            return {"type": "reply", "ok": False,
+                    "text": "take control of the team to release stop-all"}
+        self.release_stop_all(self._name(cid))
+        return {"type": "reply", "ok": True, "text": "stop-all released"}
+
+    def _on_rmmt(self, cid, data):
+        return self.scanner.command(cid, data)
+
+    def _on_autoscan(self, cid, data):
+        return self.scanner.autoscan(cid, data)
 
     def _name(self, cid: str | None) -> str:
         c = self.arbiter.clients.get(cid) if cid else None

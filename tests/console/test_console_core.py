@@ -213,3 +213,9 @@ def test_a_page_without_the_token_only_watches(rig):
         assert not r["ok"] and "token" in r["text"]
     pump()
     assert got == [] and core.rejects["no token"] == 4 and not core.stop["engaged"]
+
+
+def test_every_message_type_checked_has_a_handler(rig):
+    from host.console.messages import SCHEMA
+    core = rig[0]
+    assert all(callable(getattr(core, "_on_" + k, None)) for k in SCHEMA if k != "hb")
