@@ -83,6 +83,20 @@ class ControlArbiter:
         c.last_heartbeat = self.clock.monotonic()
         return True, client_id
 
+    def handover(self, client_id: str, resource: str, to: str) -> str | None:
+        """The holder gives ``resource`` to the connected client ``to``, whose heartbeat
+        the dead-man watches from now on. Returns None, or why not."""
+        if self.holders.get(resource) != client_id:
+            return f"you do not control {resource}"
+        target = self.clients.get(to)
+        if target is None or to == client_id:
+            return f"no other page {to!r} is connected"
+        self._drop(client_id, resource)
+        self.holders[resource] = to
+        target.holds.add(resource)
+        target.last_heartbeat = self.clock.monotonic()
+        return None
+
     def release(self, client_id: str, resource: str) -> bool:
         if self.holders.get(resource) != client_id:
             return False

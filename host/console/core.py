@@ -8,7 +8,9 @@ a :class:`~mrobot_common.daemon.FakeClock`.
 Client -> core messages (``type``):
 
 - ``hb``: heartbeat (every ``heartbeat_s``; the dead-man watches it);
-- ``take`` / ``release`` ``{resource}``: ask for or give up control;
+- ``take`` / ``release`` ``{resource}``: ask for or give up control (releasing a cart
+  stops it);
+- ``handover`` ``{resource, to}``: give control to another page with the token;
 - ``stop_all``: engage stop-all (any page may: stopping never needs control);
 - ``resume_all``: release stop-all (only the holder of ``team``);
 - ``rmmt`` ``{robot, cmd, argument?}``: a scanner command (a daemon command word;
@@ -157,6 +159,18 @@ class ConsoleCore:
         return {"type": "reply", "ok": ok,
                 "text": f"released {res}" if ok else f"you do not control {res}"}
 
+    def _on_handover(self, cid, data):
+        """An explicit hand-over to a named operator's page (instead of release = stop)."""
+        res, to = data["resource"], data["to"]
+        if to not in self.may_control:
+            return self.refuse("bad field", f"{self._name(to)} cannot take control (no token)")
+        why = self.arbiter.handover(cid, res, to)
+        if why is not None:
+            return {"type": "reply", "ok": False, "text": why}
+        self.event(f"{self._name(cid)} handed {res} over to {self._name(to)} (whose page now "
+                   f"holds the dead-man)")
+        return {"type": "reply", "ok": True, "text": f"{res} handed over to {self._name(to)}"}
+
     def _on_stop_all(self, cid, data):
         self.engage_stop_all(self._name(cid))
         return {"type": "reply", "ok": True, "text": "stop-all engaged"}
@@ -231,6 +245,7 @@ class ConsoleCore:
         snap["events"] = list(self.events)
         snap["commands_sent"] = sum(self.commands.sent.values())
         snap["rejects"] = dict(self.rejects)
+        snap["pages"] = [{"client": c, "name": self._name(c)} for c in sorted(self.may_control)]
         snap["signed"] = self.commands.signed
         snap["scanner"] = self.scanner.snapshot()
         snap["camera"] = self.camera.snapshot()

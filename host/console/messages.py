@@ -47,6 +47,12 @@ def _resource(v):
     return v
 
 
+def _client(v):
+    if not isinstance(v, str) or not re.fullmatch(r"c[0-9]{1,9}", v):
+        raise Refused("bad field", f"must be a page's client id (c<n>), got {v!r}")
+    return v
+
+
 def _one_of(*names):
     def chk(v):
         if v not in names:
@@ -67,6 +73,7 @@ SCHEMA = {
     "hb": {},
     "take": {"resource": (_resource, True)},
     "release": {"resource": (_resource, True)},
+    "handover": {"resource": (_resource, True), "to": (_client, True)},
     "stop_all": {},
     "resume_all": {},
     "rmmt": {"robot": (_robot, True), "cmd": (_word, True), "argument": (_name, False)},

@@ -254,9 +254,12 @@ def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(te
                    "the unsigned console up")
         with chromium() as ctx:
             page = _open(ctx, f"http://127.0.0.1:{port}/team?token={TOKEN}")
+            page.click("#stop-all")
+            page.wait_for_timeout(3000)
+            text = page.inner_text("#stop-status")
+            assert "STOPPED" not in text, f"stop-all shown done while every stop is refused: {text}"
             page.wait_for_selector("#sign-status:not([hidden])", timeout=5000)
             assert "UNSIGNED" in page.inner_text("#sign-status")
-            page.click("#stop-all")
             page.wait_for_function(
                 f"(document.getElementById('stop-detail').textContent.match(/command rejected/g) "
                 f"|| []).length === {len(ROBOTS)}", timeout=10000)

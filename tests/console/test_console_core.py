@@ -219,3 +219,19 @@ def test_every_message_type_checked_has_a_handler(rig):
     from host.console.messages import SCHEMA
     core = rig[0]
     assert all(callable(getattr(core, "_on_" + k, None)) for k in SCHEMA if k != "hb")
+
+
+def test_hand_over_moves_control_and_the_dead_man_to_the_named_page(rig):
+    core, bus, clock, got, pump = rig
+    a, b = core.new_client("a", may_control=True), core.new_client("b", may_control=True)
+    w = core.new_client("w")
+    assert core.on_client_message(a, {"type": "take", "resource": "team"})["ok"]
+    assert not core.on_client_message(a, {"type": "handover", "resource": "team", "to": w})["ok"]
+    assert not core.on_client_message(b, {"type": "handover", "resource": "team", "to": b})["ok"]
+    assert not core.on_client_message(a, {"type": "handover", "resource": "team", "to": 7})["ok"]
+    r = core.on_client_message(a, {"type": "handover", "resource": "team", "to": b})
+    assert r["ok"] and core.arbiter.holder("team") == b and "handed team over" in core.events[-1]["text"]
+    core.client_gone(a)                                   # the old holder's page: no dead-man
+    assert not core.stop["engaged"]
+    core.client_gone(b)                                   # the new holder's: dead-man
+    assert core.stop["engaged"] and "page closed" in core.stop["by"]

@@ -104,3 +104,29 @@ def test_stale_values_grey_per_robot_and_all_at_once_on_disconnect(console):
         assert "disconnected" in page.inner_text("#conn-status")
         page.screenshot(path=str(console["dir"] / "team_disconnected.png"), full_page=True)
         assert page.errors == []
+
+
+def test_an_explicit_hand_over_gives_control_and_the_dead_man_to_the_named_page(console):
+    port = console["port"]
+    with chromium() as ctx:
+        a = open_page(ctx, console["url"], "window.consoleStats && consoleStats.snapshots > 2",
+                      10000)
+        b = open_page(ctx, console["url"], "window.consoleStats && consoleStats.snapshots > 2",
+                      10000)
+        b_client = b.evaluate("session.client")
+        a.click("#take-control")
+        a.wait_for_selector("#control-status.mine", timeout=10000)
+        a.wait_for_selector("#handover:not([hidden])", timeout=5000)
+        a.select_option("#handover-to", b_client)
+        a.click("#handover")
+        b.wait_for_selector("#control-status.mine", timeout=10000)
+        assert "you control the team" in b.inner_text("#control-status")
+        a.wait_for_function("document.getElementById('control-status').textContent"
+                            ".includes('has control')", timeout=5000)
+        assert "handed team over" in a.inner_text("#events")
+        a.close()                                   # the old holder leaves: nothing stops
+        time.sleep(1.5)
+        assert not _snapshot(port)["stop_all"]["engaged"]
+        b.close()                                   # the new holder's page: the dead-man
+        wait_until(lambda: _snapshot(port)["stop_all"]["engaged"], 5, "the dead-man of b")
+        assert "page closed" in _snapshot(port)["stop_all"]["by"]

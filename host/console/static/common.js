@@ -95,13 +95,14 @@ function showEvents(snap) {
   for (const e of snap.events) if (e.n > session.events) { session.events = e.n; addEvent(e.text, false); }
 }
 
-// The control pill and the take/release buttons for one resource's holder (or none);
-// returns whether this page holds it.
-function showControl(holder, mineText, canTake = true) {
+// The control pill and the take/release buttons for one resource's holder (or none),
+// and the hand-over to another page with the token; returns whether this page holds it.
+function showControl(holder, mineText, canTake = true, pages = [], resource = null) {
   const cs = $("control-status");
   if (!session.connected) {            // what the console thinks is unknown now
     cs.textContent = "disconnected: control unknown"; cs.className = "pill down";
     $("take-control").disabled = true; $("release-control").disabled = true;
+    showHandover([], null);
     return false;
   }
   const mine = !!holder && holder.client === session.client;
@@ -112,7 +113,22 @@ function showControl(holder, mineText, canTake = true) {
   cs.className = mine ? "pill mine" : "pill";
   $("take-control").disabled = mine || !canTake || !session.mayControl;
   $("release-control").disabled = !mine;
+  showHandover(mine ? pages.filter((p) => p.client !== session.client) : [], resource);
   return mine;
+}
+
+function showHandover(others, resource) {
+  const sel = $("handover-to"), btn = $("handover");
+  if (!sel) return;
+  const want = others.map((p) => `${p.client}:${p.name}`).join("|");
+  if (sel.dataset.list !== want) {
+    sel.dataset.list = want; sel.innerHTML = "";
+    for (const p of others) {
+      const o = document.createElement("option"); o.value = p.client; o.textContent = p.name; sel.appendChild(o);
+    }
+  }
+  sel.hidden = btn.hidden = others.length === 0;
+  btn.onclick = () => send({ type: "handover", resource, to: sel.value });
 }
 
 function markTruth(g, x, y) {     // ground truth (simulation): a green cross

@@ -179,7 +179,8 @@ function renderStatus() {
       : (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "";
   });
   const res = st.robot !== null ? `scanner:R${st.robot}` : null;
-  const mine = showControl(res ? snap.control[res] : null, `you control R${st.robot}`, st.robot !== null);
+  const mine = showControl(res ? snap.control[res] : null, `you control R${st.robot}`, st.robot !== null,
+                           snap.pages || [], res);
   for (const b of document.querySelectorAll("#pad button, .row button[data-cmd]")) b.disabled = !mine;
   const a = c && c.autoscan;
   $("auto-status").textContent = a ? `${a.name}: ${a.phase}, ${a.acquired}/${a.targets ?? "?"} tiles, ${a.obstacles.length} obstacle(s)${a.error ? " - " + a.error : ""}` : "-";

@@ -193,7 +193,7 @@ function renderTables() {
 // Stop-all as the robots report it: "STOPPED" only when every robot's own state is at
 // rest; otherwise the robots that are not, and why.
 function renderControl(snap) {
-  const mine = showControl(snap.control.team, "you control the team");
+  const mine = showControl(snap.control.team, "you control the team", true, snap.pages || [], "team");
   const st = $("stop-status"), sa = snap.stop_all, detail = $("stop-detail");
   let text = "running", cls = "pill", lines = [];
   if (!session.connected) { text = "stop-all state unknown (disconnected)"; cls = "pill down"; }
