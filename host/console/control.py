@@ -8,7 +8,9 @@ release, "scanner:R3" for an RMMT cart) held by at most one page at a time.
 Dead-man rule: the holder's page sends a heartbeat every ``heartbeat_s``; when
 its socket closes, or no heartbeat arrives within ``timeout_s``, control is
 taken away and the resource's ``on_lost`` action runs (it stops what the page
-was driving). A voluntary release runs no action: the operator chose to let go.
+was driving). A voluntary release runs no action here (the console's core stops a
+cart its operator releases); :meth:`handover` passes control to another connected page,
+whose heartbeat the dead-man then watches.
 
 Pure logic over an injected clock; the web layer calls :meth:`check` on a timer.
 """
