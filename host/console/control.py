@@ -8,7 +8,9 @@ release, "scanner:R3" for an RMMT cart) held by at most one page at a time.
 Dead-man rule: the holder's page sends a heartbeat every ``heartbeat_s``; when
 its socket closes, or no heartbeat arrives within ``timeout_s``, control is
 taken away and the resource's ``on_lost`` action runs (it stops what the page
-was driving). A voluntary release runs no action: the operator chose to let go.
+was driving). A voluntary release runs no action here (the console's core stops a
+cart its operator releases); :meth:`handover` passes control to another connected page,
+whose heartbeat the dead-man then watches.
 
 Pure logic over an injected clock; the web layer calls :meth:`check` on a timer.
 """
@@ -82,6 +84,20 @@ class ControlArbiter:
         c.holds.add(resource)
         c.last_heartbeat = self.clock.monotonic()
         return True, client_id
+
+    def handover(self, client_id: str, resource: str, to: str) -> str | None:
+        """The holder gives ``resource`` to the connected client ``to``, whose heartbeat
+        the dead-man watches from now on. Returns None, or why not."""
+        if self.holders.get(resource) != client_id:
+            return f"you do not control {resource}"
+        target = self.clients.get(to)
+        if target is None or to == client_id:
+            return f"no other page {to!r} is connected"
+        self._drop(client_id, resource)
+        self.holders[resource] = to
+        target.holds.add(resource)
+        target.last_heartbeat = self.clock.monotonic()
+        return None
 
     def release(self, client_id: str, resource: str) -> bool:
         if self.holders.get(resource) != client_id:
