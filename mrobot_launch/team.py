@@ -335,8 +335,8 @@ def _check_roles(flags: dict, paths: dict, err) -> None:
     elif not (paths["key_dir"] and paths["trust_file"]):
         missing = "key_dir" if not paths["key_dir"] else "trust_file"
         raise err(f"auth.{missing}", "auth", None, "roles",
-                  f"roles = true needs key_dir and trust_file (python -m mrobot_common.keytool "
-                  f"team DIR makes them), or ephemeral = true in a simulation")
+                  "roles = true needs key_dir and trust_file (python -m mrobot_common.keytool "
+                  "team DIR makes them), or ephemeral = true in a simulation")
 
 
 def _allow_table(a: dict, err) -> dict:
