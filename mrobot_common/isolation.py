@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -111,6 +112,17 @@ def isolation_env(mode: str, env: dict | None = None) -> dict:
     if not keep:
         env["LCM_DEFAULT_URL"] = ISOLATED_URL if mode == "netns" else SIM_FALLBACK_URL
     return env
+
+
+def worker_url(url: str, worker: str) -> str:
+    """The udpm URL of one pytest-xdist worker (``gw0``, ``gw1``, ...): the same group and
+    ttl on a port of its own (base + 100 + N), so tests running side by side in one
+    namespace never hear each other's simulators. Anything else is returned as it is."""
+    m = re.fullmatch(r"(udpm://[0-9.]+):(\d+)(\?.*)?", url)
+    n = re.fullmatch(r"gw(\d+)", worker or "")
+    if not (m and n):
+        return url
+    return f"{m.group(1)}:{int(m.group(2)) + 100 + int(n.group(1))}{m.group(3) or ''}"
 
 
 def isolated_command(cmd: list[str], require: bool = False) -> tuple[list[str], dict, str]:

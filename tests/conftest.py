@@ -18,6 +18,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from mrobot_common.isolation import worker_url  # noqa: E402
 from mrobot_common.lcmbus import SIM_FALLBACK_URL  # noqa: E402
 
 if not os.environ.get("MROBOT_ISOLATION"):
@@ -25,19 +26,9 @@ if not os.environ.get("MROBOT_ISOLATION"):
     os.environ["MROBOT_ISOLATION"] = "ttl0"
 
 
-def _worker_url(url: str, worker: str) -> str:
-    """pytest-xdist runs tests side by side in one namespace: each worker (``gw0``,
-    ``gw1``, ...) gets a udpm port of its own, so two simulators running at once never
-    hear each other's ground truth or commands. Same group, same ttl=0."""
-    m = re.fullmatch(r"(udpm://[0-9.]+):(\d+)(\?.*)?", url)
-    n = re.fullmatch(r"gw(\d+)", worker or "")
-    if not (m and n):
-        return url
-    return f"{m.group(1)}:{int(m.group(2)) + 100 + int(n.group(1))}{m.group(3) or ''}"
-
-
-os.environ["LCM_DEFAULT_URL"] = _worker_url(os.environ["LCM_DEFAULT_URL"],
-                                            os.environ.get("PYTEST_XDIST_WORKER", ""))
+# pytest-xdist runs tests side by side in one namespace: each worker its own udpm port
+os.environ["LCM_DEFAULT_URL"] = worker_url(os.environ["LCM_DEFAULT_URL"],
+                                           os.environ.get("PYTEST_XDIST_WORKER", ""))
 
 
 def pytest_addoption(parser):

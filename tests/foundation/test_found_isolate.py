@@ -81,7 +81,7 @@ def test_a_nested_isolated_run_keeps_its_ttl0_url_and_nothing_else():
 
 
 def test_each_xdist_worker_gets_a_port_of_its_own():
-    from conftest import _worker_url
+    _worker_url = isolate.worker_url
     url = "udpm://239.255.76.67:7667?ttl=0"
     ports = {_worker_url(url, f"gw{i}") for i in range(4)}
     assert len(ports) == 4 and url not in ports
