@@ -122,6 +122,9 @@ DAEMONS: dict[str, DaemonSpec] = {d.name: d for d in [
                lambda c: _py("host.localizer", "daemon", "--intrinsics", "thesis"),
                doc="landmark detection, camera pose, odometry fusion (thesis intrinsics unless "
                    "overridden with [daemon.localizer] args)"),
+    DaemonSpec("foxglove", "base", lambda c: _py("host.foxglove", "--team", c.team.path),
+               doc="read-only Foxglove bridge (WebSocket ws://127.0.0.1:8765): every channel, "
+                   "the team scene, poses, camera images, scanner tiles"),
     DaemonSpec("logger", "base", _logger, restart="always", takes_lcm_url=False,
                doc="lcm-logger recording every logged channel to LOG_DIR/run.lcmlog"),
     DaemonSpec("sim_arcos", "sim", _sim_arcos, restart="always",

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from host.replay import logread, schema, series  # noqa: E402
-from host.replay.mcapx import ROBOT_COLORS  # noqa: E402
+from host.replay.foxglove import ROBOT_COLORS  # noqa: E402
 
 STYLE = {"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "font.size": 9,
          "axes.titlesize": 10, "legend.fontsize": 8, "axes.spines.top": False,

@@ -1,163 +1,280 @@
-"""Foxglove's well-known message schemas (JSON encoding) for what the replay tools show:
-``foxglove.PoseInFrame``, ``foxglove.FrameTransform``, ``foxglove.CompressedImage`` and
-``foxglove.SceneUpdate`` (entities of cylinders, arrows, lines and texts).
+"""Foxglove's well-known messages, built with Foxglove's own types (``foxglove-sdk``).
 
-The JSON Schemas are written here from Foxglove's published field lists (the
-``foxglove-sdk`` schema definitions: field names, types and the required fields), for
-the subset of fields these messages use; every message builder below fills every
-required field, and the tests validate each exported message against its schema.
-Time is ``{"sec", "nsec"}``; lengths are metres; orientations are quaternions.
+The MCAP export (:mod:`host.replay.mcapx`) and the live bridge (:mod:`host.foxglove`)
+build their ``foxglove.PoseInFrame``, ``foxglove.FrameTransform``,
+``foxglove.CompressedImage`` and ``foxglove.SceneUpdate`` messages here, as instances of
+``foxglove.messages``: the package's constructors accept only the fields of Foxglove's
+schemas, and the messages are encoded (protobuf) by the package against the schema it
+ships (:func:`schema`: name, encoding ``protobuf``, the serialized ``FileDescriptorSet``).
+Nothing here types a schema by hand. Time is ``Timestamp(sec, nsec)``; lengths are
+metres; orientations are quaternions.
 """
 from __future__ import annotations
 
 import math
 
-# ---------------------------------------------------------------------- schemas
-_NUM = {"type": "number"}
+from foxglove import messages as fm
+
+from mrobot_common.robot_pose import robot_pose
 
 
-def _obj(title, props, required=None):
-    return {"title": title, "type": "object", "properties": props,
-            "required": list(props) if required is None else required}
+def schema(msg_or_cls):
+    """The package's schema of a message (or message class): ``.name .encoding .data``."""
+    cls = msg_or_cls if isinstance(msg_or_cls, type) else type(msg_or_cls)
+    return cls.get_schema()
 
 
-TIME = _obj("time", {"sec": {"type": "integer", "minimum": 0},
-                     "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
-DURATION = _obj("duration", {"sec": {"type": "integer"},
-                             "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
-VECTOR3 = _obj("foxglove.Vector3", {"x": _NUM, "y": _NUM, "z": _NUM})
-POINT3 = _obj("foxglove.Point3", {"x": _NUM, "y": _NUM, "z": _NUM})
-QUATERNION = _obj("foxglove.Quaternion", {"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
-POSE = _obj("foxglove.Pose", {"position": VECTOR3, "orientation": QUATERNION})
-COLOR = _obj("foxglove.Color", {k: {"type": "number", "minimum": 0, "maximum": 1}
-                                for k in "rgba"})
-KEY_VALUE = _obj("foxglove.KeyValuePair", {"key": {"type": "string"}, "value": {"type": "string"}})
-
-
-def _array(item):
-    return {"type": "array", "items": item}
-
-
-ARROW = _obj("foxglove.ArrowPrimitive", {"pose": POSE, "shaft_length": _NUM,
-                                         "shaft_diameter": _NUM, "head_length": _NUM,
-                                         "head_diameter": _NUM, "color": COLOR})
-CYLINDER = _obj("foxglove.CylinderPrimitive", {"pose": POSE, "size": VECTOR3,
-                                               "bottom_scale": _NUM, "top_scale": _NUM,
-                                               "color": COLOR})
-LINE = _obj("foxglove.LinePrimitive", {
-    "type": {"type": "integer", "enum": [0, 1, 2]},      # LINE_STRIP, LINE_LOOP, LINE_LIST
-    "pose": POSE, "thickness": _NUM, "scale_invariant": {"type": "boolean"},
-    "points": _array(POINT3), "color": COLOR, "colors": _array(COLOR),
-    "indices": _array({"type": "integer", "minimum": 0})})
-TEXT = _obj("foxglove.TextPrimitive", {"pose": POSE, "billboard": {"type": "boolean"},
-                                       "font_size": _NUM, "scale_invariant": {"type": "boolean"},
-                                       "color": COLOR, "text": {"type": "string"}})
-_PRIMITIVE_LISTS = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts",
-                    "models")
-ENTITY = _obj("foxglove.SceneEntity", {
-    "timestamp": TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
-    "lifetime": DURATION, "frame_locked": {"type": "boolean"}, "metadata": _array(KEY_VALUE),
-    "arrows": _array(ARROW), "cubes": _array({"type": "object"}),
-    "spheres": _array({"type": "object"}), "cylinders": _array(CYLINDER),
-    "lines": _array(LINE), "triangles": _array({"type": "object"}), "texts": _array(TEXT),
-    "models": _array({"type": "object"})})
-DELETION = _obj("foxglove.SceneEntityDeletion", {
-    "timestamp": TIME, "type": {"type": "integer", "enum": [0, 1]}, "id": {"type": "string"}})
-
-SCHEMAS = {
-    "foxglove.PoseInFrame": _obj("foxglove.PoseInFrame", {
-        "timestamp": TIME, "frame_id": {"type": "string"}, "pose": POSE}),
-    "foxglove.FrameTransform": _obj("foxglove.FrameTransform", {
-        "timestamp": TIME, "parent_frame_id": {"type": "string"},
-        "child_frame_id": {"type": "string"}, "translation": VECTOR3, "rotation": QUATERNION}),
-    "foxglove.CompressedImage": _obj("foxglove.CompressedImage", {
-        "timestamp": TIME, "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string"}}),
-    "foxglove.SceneUpdate": _obj("foxglove.SceneUpdate", {
-        "deletions": _array(DELETION), "entities": _array(ENTITY)}),
-}
-
-
-def schema(name: str) -> dict:
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", **SCHEMAS[name]}
+def schema_name(msg) -> str:
+    return schema(msg).name
 
 
 # ---------------------------------------------------------------------- builders
-def stamp(utime_us: int) -> dict:
+def stamp(utime_us: int) -> fm.Timestamp:
     utime_us = max(int(utime_us), 0)
-    return {"sec": utime_us // 1_000_000, "nsec": (utime_us % 1_000_000) * 1000}
+    return fm.Timestamp(utime_us // 1_000_000, (utime_us % 1_000_000) * 1000)
 
 
-def yaw_quaternion(theta: float) -> dict:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2.0), "w": math.cos(theta / 2.0)}
+def yaw_quaternion(theta: float) -> fm.Quaternion:
+    return fm.Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2.0), w=math.cos(theta / 2.0))
 
 
-def matrix_quaternion(R) -> dict:
-    """Unit quaternion of a 3x3 rotation matrix (rows)."""
-    (a, b, c), (d, e, f), (g, h, i) = R
-    tr = a + e + i
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = ((h - f) / s, (c - g) / s, (d - b) / s, 0.25 * s)
-    elif a > e and a > i:
-        s = 2.0 * math.sqrt(1.0 + a - e - i)
-        q = (0.25 * s, (b + d) / s, (c + g) / s, (h - f) / s)
-    elif e > i:
-        s = 2.0 * math.sqrt(1.0 + e - a - i)
-        q = ((b + d) / s, 0.25 * s, (f + h) / s, (c - g) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + i - a - e)
-        q = ((c + g) / s, (f + h) / s, 0.25 * s, (d - b) / s)
-    return dict(zip("xyzw", q))
+def point(x, y, z=0.0) -> fm.Point3:
+    return fm.Point3(x=float(x), y=float(y), z=float(z))
 
 
-def pose(x, y, z=0.0, q=None) -> dict:
-    return {"position": {"x": float(x), "y": float(y), "z": float(z)},
-            "orientation": q or {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+def pose(x, y, z=0.0, q=None) -> fm.Pose:
+    return fm.Pose(position=fm.Vector3(x=float(x), y=float(y), z=float(z)),
+                   orientation=q or fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
 
 
-def pose_in_frame(utime_us, frame, x, y, theta) -> dict:
-    return {"timestamp": stamp(utime_us), "frame_id": frame,
-            "pose": pose(x, y, 0.0, yaw_quaternion(theta))}
+def pose_in_frame(utime_us, frame, x, y, theta) -> fm.PoseInFrame:
+    return fm.PoseInFrame(timestamp=stamp(utime_us), frame_id=frame,
+                          pose=pose(x, y, 0.0, yaw_quaternion(theta)))
 
 
-def frame_transform(utime_us, parent, child, x, y, theta) -> dict:
-    return {"timestamp": stamp(utime_us), "parent_frame_id": parent, "child_frame_id": child,
-            "translation": {"x": float(x), "y": float(y), "z": 0.0},
-            "rotation": yaw_quaternion(theta)}
+def frame_transform(utime_us, parent, child, x, y, theta) -> fm.FrameTransform:
+    return fm.FrameTransform(timestamp=stamp(utime_us), parent_frame_id=parent,
+                             child_frame_id=child,
+                             translation=fm.Vector3(x=float(x), y=float(y), z=0.0),
+                             rotation=yaw_quaternion(theta))
 
 
-def color(r, g, b, a=1.0) -> dict:
-    return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
+def compressed_image(utime_us, frame, data: bytes, fmt: str) -> fm.CompressedImage:
+    return fm.CompressedImage(timestamp=stamp(utime_us), frame_id=frame, data=bytes(data),
+                              format=fmt or "jpeg")
 
 
-def entity(utime_us, frame, ident, **prims) -> dict:
-    e = {"timestamp": stamp(utime_us), "frame_id": frame, "id": ident,
-         "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": []}
-    for k in _PRIMITIVE_LISTS:
-        e[k] = list(prims.get(k, []))
-    return e
+def color(r, g, b, a=1.0) -> fm.Color:
+    return fm.Color(r=float(r), g=float(g), b=float(b), a=float(a))
 
 
-def disc(x, y, radius, c, height=0.05) -> dict:
-    return {"pose": pose(x, y, height / 2.0), "size": {"x": 2 * radius, "y": 2 * radius,
-                                                        "z": height},
-            "bottom_scale": 1.0, "top_scale": 1.0, "color": c}
+def entity(utime_us, frame, ident, **prims) -> fm.SceneEntity:
+    return fm.SceneEntity(timestamp=stamp(utime_us), frame_id=frame, id=ident,
+                          lifetime=fm.Duration(0, 0), frame_locked=False, **prims)
 
 
-def arrow(x, y, theta, length, c, z=0.06) -> dict:
-    return {"pose": pose(x, y, z, yaw_quaternion(theta)), "shaft_length": 0.7 * length,
-            "shaft_diameter": 0.03, "head_length": 0.3 * length, "head_diameter": 0.08,
-            "color": c}
+def scene_update(entities) -> fm.SceneUpdate:
+    return fm.SceneUpdate(deletions=[], entities=list(entities))
 
 
-def line_list(points, c, thickness=0.02) -> dict:
-    return {"type": 2, "pose": pose(0, 0), "thickness": thickness, "scale_invariant": False,
-            "points": [{"x": float(px), "y": float(py), "z": 0.02} for px, py in points],
-            "color": c, "colors": [], "indices": []}
+def disc(x, y, radius, c, height=0.05) -> fm.CylinderPrimitive:
+    return fm.CylinderPrimitive(pose=pose(x, y, height / 2.0),
+                                size=fm.Vector3(x=2 * radius, y=2 * radius, z=height),
+                                bottom_scale=1.0, top_scale=1.0, color=c)
 
 
-def text(x, y, z, s, c, size=0.15) -> dict:
-    return {"pose": pose(x, y, z), "billboard": True, "font_size": size,
-            "scale_invariant": False, "color": c, "text": s}
+def cube(x, y, z, sx, sy, sz, c) -> fm.CubePrimitive:
+    return fm.CubePrimitive(pose=pose(x, y, z), size=fm.Vector3(x=sx, y=sy, z=sz), color=c)
+
+
+def arrow(x, y, theta, length, c, z=0.06) -> fm.ArrowPrimitive:
+    return fm.ArrowPrimitive(pose=pose(x, y, z, yaw_quaternion(theta)),
+                             shaft_length=0.7 * length, shaft_diameter=0.03,
+                             head_length=0.3 * length, head_diameter=0.08, color=c)
+
+
+def line_list(points, c, thickness=0.02) -> fm.LinePrimitive:
+    return fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, pose=pose(0, 0),
+                            thickness=thickness, scale_invariant=False,
+                            points=[point(px, py, 0.02) for px, py in points], color=c)
+
+
+def text(x, y, z, s, c, size=0.15) -> fm.TextPrimitive:
+    return fm.TextPrimitive(pose=pose(x, y, z), billboard=True, font_size=size,
+                            scale_invariant=False, color=c, text=s)
+
+
+# ---------------------------------------------------------------------- LCM -> Foxglove
+ROBOT_COLORS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
+                (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5),
+                (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
+SCENE_PERIOD_US = 100_000
+TILE_M = 0.6096                         # a 2 ft data-centre floor tile
+TEMP_RANGE_C = (15.0, 40.0)             # blue .. red in the tile colours
+
+
+def robot_color(rid: int, a: float = 0.8) -> fm.Color:
+    return color(*ROBOT_COLORS[rid % len(ROBOT_COLORS)], a)
+
+
+def temperature_color(t_c: float | None) -> fm.Color:
+    """Blue (cold) -> red (hot) over TEMP_RANGE_C; grey when no sensor was valid."""
+    if t_c is None:
+        return color(0.5, 0.5, 0.5, 0.6)
+    lo, hi = TEMP_RANGE_C
+    u = min(max((t_c - lo) / (hi - lo), 0.0), 1.0)
+    return color(u, 0.2 + 0.6 * (1.0 - abs(2.0 * u - 1.0)), 1.0 - u, 0.9)
+
+
+def tile_mean_c(m) -> float | None:
+    """Mean of the valid, finite sensors of a tile sample (None when there is none)."""
+    mask = ((m.valid_mask_hi & 0xFF) << 64) | ((m.valid_mask_mid & 0xFFFFFFFF) << 32) \
+        | (m.valid_mask_lo & 0xFFFFFFFF)
+    vals = [t for i, t in enumerate(m.temperature_c) if mask >> i & 1 and math.isfinite(t)]
+    return sum(vals) / len(vals) if vals else None
+
+
+def _pose_ok(*v) -> bool:
+    return all(isinstance(a, float) and math.isfinite(a) for a in v)
+
+
+class Scene:
+    """Team scene state: latest pose, radius, depth and neighbours of every robot."""
+
+    def __init__(self, source: str):
+        self.source = source            # "truth", "fused" or "odometry"
+        self.pose: dict[int, tuple] = {}
+        self.radius: dict[int, float] = {}
+        self.depth: dict[int, tuple] = {}
+        self.last_us = None
+
+    def update_msg(self, ts) -> fm.SceneUpdate | None:
+        if not self.pose:
+            return None
+        ents = []
+        for rid, (x, y, th) in sorted(self.pose.items()):
+            r = self.radius.get(rid, 0.3)
+            c = robot_color(rid)
+            d = self.depth.get(rid)
+            label = f"R{rid}" + (f" depth {d[0]}{'' if d[1] else ' held'}" if d else "")
+            ents.append(entity(ts, "world", f"robot{rid}", cylinders=[disc(x, y, r, c)],
+                               arrows=[arrow(x, y, th, max(r, 0.15), color(0, 0, 0, 0.9))],
+                               texts=[text(x, y, 0.35, label, c)]))
+        pts = []
+        done = set()
+        for rid, (_, _, nbs) in sorted(self.depth.items()):
+            for j in nbs:
+                key = (min(rid, j), max(rid, j))
+                if key in done or rid not in self.pose or j not in self.pose:
+                    continue
+                done.add(key)
+                pts += [self.pose[rid][:2], self.pose[j][:2]]
+        edges = [line_list(pts, color(0.3, 0.3, 0.3, 0.8))] if pts else []
+        ents.append(entity(ts, "world", "neighbourhood", lines=edges))
+        self.last_us = ts
+        return scene_update(ents)
+
+
+class Converter:
+    """LCM messages -> Foxglove messages, shared by the MCAP export and the live bridge.
+
+    :meth:`convert` takes one decoded LCM message (its receive time ``ts`` in us and the
+    robot id of its channel) and returns ``(topic, message, publish_us)`` tuples.
+    """
+
+    def __init__(self, scene: Scene, tile_m: float = TILE_M):
+        self.scene, self.tile_m = scene, tile_m
+        self.truth: dict[int, tuple] = {}
+        self.tf_done: set[int] = set()
+        self.tiles: dict[int, dict] = {}        # robot -> {(row, col): (x, y, mean_c)}
+
+    def convert(self, m, ts: int, rid: int | None) -> list[tuple]:
+        out: list[tuple] = []
+        kind = type(m).__name__
+        if kind == "sim_ground_truth_t":
+            self._truth(m, ts, out)
+        elif kind == "robot_state_t" and rid is not None:
+            self._state(m, ts, rid, out)
+        elif kind == "fused_pose_t" and rid is not None and _pose_ok(m.x_m, m.y_m, m.theta_rad):
+            out.append((f"/R{rid}/fused",
+                        pose_in_frame(m.utime or ts, "world", m.x_m, m.y_m, m.theta_rad),
+                        m.utime))
+            if self.scene.source == "fused":
+                self.scene.pose[rid] = (m.x_m, m.y_m, m.theta_rad)
+                self._scene(ts, out)
+        elif kind == "camera_frame_t" and rid is not None:
+            out.append((f"/R{rid}/camera", compressed_image(m.utime or ts, f"R{rid}/camera",
+                                                            m.data, m.format), m.utime))
+        elif kind == "layer_depth_t" and rid is not None:
+            self.scene.depth[rid] = (int(m.depth), bool(m.released),
+                                     [int(j) for j in m.neighbour_id])
+        elif kind == "tile_sample_t" and rid is not None and _pose_ok(m.x_m, m.y_m):
+            out.append((f"/R{rid}/tiles", self._tiles(m, ts, rid), m.utime))
+        return out
+
+    def _truth(self, m, ts, out):
+        sc = self.scene
+        for k in range(m.n):
+            i = int(m.robot_id[k])
+            p = (m.x_m[k], m.y_m[k], m.theta_rad[k])
+            if not _pose_ok(*p):
+                continue
+            self.truth[i] = p
+            out.append((f"/R{i}/truth", pose_in_frame(m.utime or ts, "world", *p), m.utime))
+            if sc.source == "truth":
+                sc.pose[i] = p
+                if m.radius_m[k] > 0:
+                    sc.radius[i] = m.radius_m[k]
+        if sc.source == "truth":
+            self._scene(ts, out, force=True)
+
+    def _state(self, m, ts, rid, out):
+        p = robot_pose(m)
+        if p is None:
+            return
+        p = p[:3]                               # the pose the state names (pose_source)
+        self._odometry_tf(rid, ts, p, out)
+        out.append((f"/R{rid}/odometry", pose_in_frame(m.utime or ts, f"R{rid}/odom", *p),
+                    m.utime))
+        if self.scene.source == "odometry":
+            self.scene.pose[rid] = p
+            self._scene(ts, out)
+
+    def _scene(self, ts, out, force=False):
+        sc = self.scene
+        if force or sc.last_us is None or ts - sc.last_us >= SCENE_PERIOD_US:
+            msg = sc.update_msg(ts)
+            if msg is not None:
+                out.append(("/scene", msg, ts))
+
+    def _odometry_tf(self, rid, ts, pose_, out):
+        if rid in self.tf_done:
+            return
+        if rid in self.truth:
+            gx, gy, gth = self.truth[rid]
+            ox, oy, oth = pose_
+            th = gth - oth
+            c, s = math.cos(th), math.sin(th)
+            x, y = gx - (c * ox - s * oy), gy - (s * ox + c * oy)
+        elif self.scene.source == "truth":
+            return                      # wait for this robot's first ground truth
+        else:
+            x = y = th = 0.0
+        self.tf_done.add(rid)
+        out.append(("/tf", frame_transform(ts, "world", f"R{rid}/odom", x, y, th), ts))
+
+    def _tiles(self, m, ts, rid) -> fm.SceneUpdate:
+        """The tiles this robot has sampled, coloured by mean temperature, and its cart."""
+        tiles = self.tiles.setdefault(rid, {})
+        tiles[(m.tile_row, m.tile_col)] = (m.x_m, m.y_m, tile_mean_c(m))
+        s = 0.95 * self.tile_m
+        cubes = [cube(x, y, 0.005, s, s, 0.01, temperature_color(t))
+                 for x, y, t in tiles.values()]
+        labels = [text(x, y, 0.05, f"{t:.1f} C", color(0, 0, 0, 1), 0.08)
+                  for x, y, t in tiles.values() if t is not None]
+        cart = entity(ts, "world", f"cart{rid}",
+                      cubes=[cube(m.x_m, m.y_m, 0.15, 0.5, 0.4, 0.3, robot_color(rid, 0.9))],
+                      arrows=[arrow(m.x_m, m.y_m, m.heading_rad, 0.4, color(0, 0, 0, 0.9),
+                                    0.32)])
+        return scene_update([entity(ts, "world", f"tiles{rid}", cubes=cubes, texts=labels),
+                             cart])

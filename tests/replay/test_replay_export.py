@@ -1,6 +1,7 @@
 """Round trip of the recorded demo run: every message decoded and exported; Parquet read
 back with pyarrow equals the CSV; the MCAP file read back with the mcap reader has every
-message, and every message validates against its schema."""
+message, every JSON message validates against its JSON Schema, and every Foxglove message
+carries foxglove-sdk's own schema and decodes with it (Google's protobuf)."""
 import base64
 import csv
 import json
@@ -12,6 +13,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
+
+import fxproto
 
 from host.replay import export, logread, mcapx, schema
 from mrobot_common import channels
@@ -144,13 +147,9 @@ def test_mcap_has_every_message_and_valid_schemas(mcap_file, counts, demo_log_pa
         for sch, ch, msg in reader.iter_messages():
             topics[ch.topic] += 1
             if sch.id not in validators:
-                assert sch.encoding == "jsonschema" and ch.message_encoding == "json"
-                doc = json.loads(sch.data)
-                jsonschema.Draft202012Validator.check_schema(doc)
-                validators[sch.id] = (sch.name, jsonschema.Draft202012Validator(doc))
-            name, v = validators[sch.id]
-            errors = list(v.iter_errors(json.loads(msg.data)))
-            assert not errors, (ch.topic, name, errors[0].message)
+                validators[sch.id] = (sch.name, _validator(sch, ch))
+            name, check = validators[sch.id]
+            check(ch.topic, msg.data)
         summary = reader.get_summary()
     for ch, n in counts.items():
         assert topics[ch] == n, ch
@@ -169,10 +168,30 @@ def test_mcap_has_every_message_and_valid_schemas(mcap_file, counts, demo_log_pa
     assert summary.statistics.message_count == sum(topics.values())
 
 
+def _validator(sch, ch):
+    if sch.name.startswith("foxglove."):
+        assert sch.encoding == "protobuf" and ch.message_encoding == "protobuf"
+        assert sch.data == fxproto.official_schema(sch.name)     # the package's, unchanged
+        decode = fxproto.decoder(sch.name, sch.data)
+        return lambda topic, data: decode(data)
+    assert sch.encoding == "jsonschema" and ch.message_encoding == "json"
+    doc = json.loads(sch.data)
+    jsonschema.Draft202012Validator.check_schema(doc)
+    v = jsonschema.Draft202012Validator(doc)
+
+    def check(topic, data):
+        errors = list(v.iter_errors(json.loads(data)))
+        assert not errors, (topic, sch.name, errors[0].message)
+    return check
+
+
 def _messages(path, topic):
     with open(path, "rb") as f:
-        for _, ch, msg in make_reader(f).iter_messages(topics=[topic]):
-            yield msg, json.loads(msg.data)
+        for sch, ch, msg in make_reader(f).iter_messages(topics=[topic]):
+            if ch.message_encoding == "protobuf":
+                yield msg, fxproto.decoder(sch.name, sch.data)(msg.data)
+            else:
+                yield msg, json.loads(msg.data)
 
 
 def test_mcap_scene_and_images(mcap_file, demo_log_path):
