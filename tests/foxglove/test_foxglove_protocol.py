@@ -88,7 +88,7 @@ class Team(threading.Thread):
 
 
 @pytest.fixture
-def bridge(udpm_url, py_env, repo_root):
+def bridge(udpm_url, py_env, repo_root, tmp_path):
     assert os.environ.get("MROBOT_ISOLATION") == "netns", \
         "run through `make test` or `python -m sim.isolate -- pytest` (the udpm bus)"
     with socket.socket() as s:
@@ -96,7 +96,8 @@ def bridge(udpm_url, py_env, repo_root):
         port = s.getsockname()[1]
     p = subprocess.Popen([sys.executable, "-m", "host.foxglove", "--port", str(port),
                           "--lcm-url", udpm_url, "--team", str(repo_root / "teams/demo.toml")],
-                         env=py_env, stdout=subprocess.PIPE, text=True)
+                         env=py_env, stdout=subprocess.PIPE, text=True,
+                         stderr=open(tmp_path / "bridge.log", "w"))
     team = Team(udpm_url)
     try:
         line = p.stdout.readline()
@@ -206,3 +207,23 @@ def test_client_decodes_seven_channels_of_a_team_run(bridge):
     cubes = next(e for e in tiles["entities"] if e["id"] == "tiles0")["cubes"]
     assert 1 <= len(cubes) <= 4
     assert cubes[0]["color"]["r"] > 0.8 > cubes[0]["color"]["b"] + 0.6      # 38 C is hot
+
+
+def test_garbage_is_counted_and_the_bridge_goes_on(bridge, udpm_url, tmp_path):
+    """Random bytes, cut messages and foreign types on registry channels: counted per
+    channel in the bridge's log, never fatal; the team's messages still arrive."""
+    import random
+    rng = random.Random(3)
+    lc = lcm.LCM(udpm_url)
+    good = lcmtypes.by_name("robot_state_t")().encode()
+    for k in range(100):
+        lc.publish("R7_STATE", bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 200))))
+        lc.publish("R7_FUSED_POSE", good[:rng.randint(0, 40)])
+        lc.publish("R7_LAYER_DEPTH", good)                      # another type
+        time.sleep(0.002)
+    _, _, got = asyncio.run(_session(bridge, {"/scene", "R1_STATE"}, per_topic=2))
+    assert got["/scene"] and got["R1_STATE"]
+    log = (tmp_path / "bridge.log").read_text()
+    assert "Traceback" not in log, log[-3000:]
+    for ch in ("R7_STATE", "R7_FUSED_POSE", "R7_LAYER_DEPTH"):
+        assert f"{ch}: 100 undecodable message(s)" in log, log[-3000:]
