@@ -97,8 +97,8 @@ def run(args) -> int:
         if desired:
             margs += ["--desired-distance", desired]
         rc = _replay(margs)
-    print(f"demo: Foxglove: `python -m host.replay export {log} --out {out} --format mcap`, "
-          f"or live: team daemon `foxglove` on ws://127.0.0.1:8765 (docs/replay.md)", flush=True)
+    print(f"demo: Foxglove: `python -m host.replay export {log} --out {out} --format mcap`; "
+          f"live: `foxglove` in [base] daemons, ws://127.0.0.1:8765 (docs/replay.md)", flush=True)
     print(f"demo: log and outputs in {out}", flush=True)
     return EXIT_OK if rc == 0 else rc
 
