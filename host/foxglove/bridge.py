@@ -10,8 +10,9 @@ run and a recording look the same in Foxglove.
 The server is read-only: it advertises no capability (no client publishing, services,
 parameters or assets), so a WebSocket client can subscribe and nothing else.
 
-The frame transforms (``/tf``, each robot's odometry origin in the world, set once) are
-sent again every second, so a client that connects later has them too.
+The odometry frames' transforms (``/tf`` world -> ``R<id>/odom``, set once per robot)
+are sent again every second, so a client that connects later has them too; the camera
+transforms (world -> ``R<id>/camera``) come with every camera pose.
 
 The scene's poses: the ground truth once it is heard (simulation), else the fused poses,
 else odometry; a better source replaces a worse one when it appears.
@@ -85,7 +86,7 @@ class Bridge:
         self._upgrade_source(type(msg).__name__)
         for topic, fmsg, _pub in self.conv.convert(msg, ts, rid):
             self._log_typed(topic, fmsg, ts)
-            if topic == "/tf":
+            if topic == "/tf" and type(msg).__name__ == "robot_state_t":   # set once
                 self._tf[rid] = fmsg
                 self._tf_sent_us = ts
         if self._tf and ts - self._tf_sent_us >= TF_REPEAT_US:

@@ -38,6 +38,25 @@ def yaw_quaternion(theta: float) -> fm.Quaternion:
     return fm.Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2.0), w=math.cos(theta / 2.0))
 
 
+def matrix_quaternion(R) -> fm.Quaternion:
+    """Unit quaternion of a 3x3 rotation matrix (rows)."""
+    (a, b, c), (d, e, f), (g, h, i) = R
+    tr = a + e + i
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = ((h - f) / s, (c - g) / s, (d - b) / s, 0.25 * s)
+    elif a > e and a > i:
+        s = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = (0.25 * s, (b + d) / s, (c + g) / s, (h - f) / s)
+    elif e > i:
+        s = 2.0 * math.sqrt(1.0 + e - a - i)
+        q = ((b + d) / s, 0.25 * s, (f + h) / s, (c - g) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + i - a - e)
+        q = ((c + g) / s, (f + h) / s, 0.25 * s, (d - b) / s)
+    return fm.Quaternion(**dict(zip("xyzw", q)))
+
+
 def point(x, y, z=0.0) -> fm.Point3:
     return fm.Point3(x=float(x), y=float(y), z=float(z))
 
@@ -208,6 +227,9 @@ class Converter:
         elif kind == "layer_depth_t" and rid is not None:
             self.scene.depth[rid] = (int(m.depth), bool(m.released),
                                      [int(j) for j in m.neighbour_id])
+        elif kind == "camera_pose_t" and rid is not None and m.ok \
+                and _pose_ok(*m.position_m, *m.rotation):
+            self._camera_pose(m, ts, rid, out)
         elif kind == "tile_sample_t" and rid is not None and _pose_ok(m.x_m, m.y_m):
             out.append((f"/R{rid}/tiles", self._tiles(m, ts, rid), m.utime))
         return out
@@ -227,6 +249,19 @@ class Converter:
                     sc.radius[i] = m.radius_m[k]
         if sc.source == "truth":
             self._scene(ts, out, force=True)
+
+    def _camera_pose(self, m, ts, rid, out):
+        """The localiser's camera pose: ``/R<id>/camera_pose`` in the world and the
+        transform world -> ``R<id>/camera`` (the frame of the camera's images)."""
+        r = m.rotation                          # world -> camera, rows; camera -> world is R^T
+        q = matrix_quaternion(((r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8])))
+        x, y, z = m.position_m
+        stamp_ = stamp(m.utime or ts)
+        out.append((f"/R{rid}/camera_pose", fm.PoseInFrame(
+            timestamp=stamp_, frame_id="world", pose=pose(x, y, z, q)), m.utime))
+        out.append(("/tf", fm.FrameTransform(
+            timestamp=stamp_, parent_frame_id="world", child_frame_id=f"R{rid}/camera",
+            translation=fm.Vector3(x=x, y=y, z=z), rotation=q), m.utime))
 
     def _state(self, m, ts, rid, out):
         p = robot_pose(m)

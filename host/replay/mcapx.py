@@ -14,6 +14,8 @@ Topics:
   odometry origin where the ground truth had the robot at its first state (identity
   without ground truth);
 - ``/R<id>/camera``: ``foxglove.CompressedImage`` of ``R<id>_CAMERA_FRAME``;
+- ``/R<id>/camera_pose`` (``foxglove.PoseInFrame``, frame ``world``) and ``/tf`` world ->
+  ``R<id>/camera`` from the localiser's ``R<id>_CAMERA_POSE`` (solved poses only);
 - ``/scene``: ``foxglove.SceneUpdate`` of the team: one entity per robot (a disc of its
   radius with an arrow for its heading, and its layer depth as text), and one entity of
   neighbourhood edges (from the planner's ``R<id>_LAYER_DEPTH`` neighbour lists). Poses

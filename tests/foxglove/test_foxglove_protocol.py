@@ -2,7 +2,7 @@
 protocol spec (text and binary frames, Advertise / Subscribe / Message Data), not from
 foxglove-sdk: ``python -m host.foxglove`` runs as its own process on the isolated udpm
 bus while a simulated team (three robots driving circles, a camera, a scanning cart)
-publishes; the client subscribes to seven channels and decodes every message with the
+publishes; the client subscribes to eight channels and decodes every message with the
 schema the server advertised (protobuf via Google's protobuf, JSON via jsonschema)."""
 import asyncio
 import base64
@@ -29,7 +29,8 @@ SUBPROTOCOL = "foxglove.websocket.v1"
 # foxglove-sdk 0.30.3's server selects only its successor name of the same protocol; the
 # client offers both, as the spec lets a client list the subprotocols it supports.
 SDK_SUBPROTOCOL = "foxglove.sdk.v1"
-WANTED = {"/scene", "/R0/camera", "/tf", "/R1/truth", "/R2/odometry", "R0_STATE", "/R0/tiles"}
+WANTED = {"/scene", "/R0/camera", "/tf", "/R1/truth", "/R2/odometry", "R0_STATE", "/R0/tiles",
+          "/R0/camera_pose"}
 RADII = (0.25, 0.1, 0.2)
 
 
@@ -77,6 +78,11 @@ class Team(threading.Thread):
             cam.width_px, cam.height_px, cam.data = 640, 480, self.jpeg
             cam.nbytes = len(self.jpeg)
             self.lc.publish("R0_CAMERA_FRAME", cam.encode())
+            cp = m("camera_pose_t")()                    # camera looking along world +x
+            cp.utime, cp.seq, cp.robot_id, cp.ok = ut, seq, 0, True
+            cp.position_m = [1.0, 2.0, 0.5]
+            cp.rotation = [0, -1, 0, 0, 0, -1, 1, 0, 0]  # world -> camera (x right, z ahead)
+            self.lc.publish("R0_CAMERA_POSE", cp.encode())
             ts = m("tile_sample_t")()
             ts.utime, ts.seq, ts.robot_id, ts.tile_id = ut, seq, 0, "AA01"
             ts.tile_row, ts.tile_col, ts.x_m, ts.y_m = 0, seq % 4, 0.3 + 0.6 * (seq % 4), 0.3
@@ -111,9 +117,10 @@ def bridge(udpm_url, py_env, repo_root, tmp_path):
     assert rc == 0
 
 
-async def _session(port, want, per_topic=3, timeout=60.0):
+async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True):
     """Connect, read serverInfo and advertisements, subscribe to ``want``, collect
-    ``per_topic`` decoded messages of each. Returns (serverInfo, channels, messages)."""
+    ``per_topic`` decoded messages of each (and until ``until(messages)``). Returns
+    (serverInfo, channels, messages)."""
     import aiohttp
     channels, subs, got, info = {}, {}, {t: [] for t in want}, None
     async with aiohttp.ClientSession() as s:
@@ -121,7 +128,7 @@ async def _session(port, want, per_topic=3, timeout=60.0):
                                 protocols=[SUBPROTOCOL, SDK_SUBPROTOCOL]) as ws:
             assert ws.protocol in (SUBPROTOCOL, SDK_SUBPROTOCOL)
             end = time.monotonic() + timeout
-            while any(len(v) < per_topic for v in got.values()):
+            while any(len(v) < per_topic for v in got.values()) or not until(got):
                 assert time.monotonic() < end, {t: len(v) for t, v in got.items()}
                 frame = await ws.receive(timeout=end - time.monotonic())
                 if frame.type == aiohttp.WSMsgType.TEXT:
@@ -171,9 +178,11 @@ def _decode(ch, payload):
     return d(payload)
 
 
-def test_client_decodes_seven_channels_of_a_team_run(bridge):
+def test_client_decodes_eight_channels_of_a_team_run(bridge):
     port = bridge
-    info, channels, got = asyncio.run(_session(port, WANTED))
+    frames = {"R0/odom", "R1/odom", "R2/odom", "R0/camera"}
+    info, channels, got = asyncio.run(_session(port, WANTED, until=lambda got: frames <= {
+        m["child_frame_id"] for _, m in got["/tf"]}))
     assert info["op"] == "serverInfo"
     # read-only: nothing a client could send to the robots (no publishing, services, parameters)
     assert not set(info.get("capabilities", [])) & {"clientPublish", "services", "parameters",
@@ -192,8 +201,19 @@ def test_client_decodes_seven_channels_of_a_team_run(bridge):
     assert img["format"] == "jpeg" and pic.shape == (480, 640)
     assert img["frame_id"] == "R0/camera"
     tfs = {m["child_frame_id"]: m for _, m in got["/tf"]}
-    assert set(tfs) == {"R0/odom", "R1/odom", "R2/odom"}
+    assert set(tfs) == frames
+    _, cam_pose = got["/R0/camera_pose"][-1]
+    assert cam_pose["frame_id"] == "world"
+    assert cam_pose["pose"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.5}
+    q = cam_pose["pose"]["orientation"]          # camera z (optical axis) along world +x
+    qx, qy, qz, qw = q["x"], q["y"], q["z"], q["w"]
+    axis = (2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy))
+    assert axis == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
+    assert tfs["R0/camera"]["translation"] == cam_pose["pose"]["position"]
+    assert tfs["R0/camera"]["rotation"] == q
     for fid, tf in tfs.items():                  # odometry frame = world in this team
+        if fid == "R0/camera":
+            continue
         assert tf["parent_frame_id"] == "world"
         assert abs(tf["translation"]["x"]) < 0.2 and abs(tf["translation"]["y"]) < 0.2, fid
     for _, p in got["/R1/truth"] + got["/R2/odometry"]:

@@ -164,7 +164,11 @@ def test_mcap_has_every_message_and_valid_schemas(mcap_file, counts, demo_log_pa
         assert topics[f"/R{r}/truth"] == counts["SIM_GROUND_TRUTH"]
         assert topics[f"/R{r}/odometry"] == posed[f"R{r}_STATE"] > 0.9 * counts[f"R{r}_STATE"]
     assert topics["/R0/fused"] == counts["R0_FUSED_POSE"]
-    assert topics["/R0/camera"] == counts["R0_CAMERA_FRAME"] and topics["/tf"] == 3
+    solved = Counter(e.channel for e in logread.events(demo_log_path, only={"CAMERA_POSE"})
+                     if e.msg.ok)
+    assert topics["/R0/camera"] == counts["R0_CAMERA_FRAME"]
+    assert topics["/R0/camera_pose"] == solved["R0_CAMERA_POSE"] > 0
+    assert topics["/tf"] == 3 + sum(solved.values())        # odometry origins + camera poses
     assert summary.statistics.message_count == sum(topics.values())
 
 
