@@ -59,8 +59,11 @@ class Bridge:
         self._tf: dict[int, object] = {}            # robot -> its odometry FrameTransform
         self._tf_sent_us = 0
         self.stats = BridgeStats()
-        self.server = foxglove.start_server(name=name, host=host, port=port, capabilities=[],
-                                            context=self.ctx)
+        try:
+            self.server = foxglove.start_server(name=name, host=host, port=port,
+                                                capabilities=[], context=self.ctx)
+        except RuntimeError as e:       # the SDK's FoxgloveError: bind failed
+            raise OSError(f"cannot serve on {host}:{port}: {e}") from None
 
     @property
     def port(self) -> int:

@@ -1,7 +1,8 @@
 """The launcher's ``foxglove`` row: a team file that lists it in its base daemons gets
 ``python -m host.foxglove`` with the team file and the team's LCM URL; the daemon's
-usage errors exit 2 naming the option."""
+usage errors exit 2 naming the option, a port it cannot bind exits 1 saying so."""
 import json
+import socket
 import subprocess
 import sys
 
@@ -29,3 +30,16 @@ def test_team_file_lists_the_bridge(tmp_path, repo_root, py_env):
 def test_usage_errors():
     check_usage_error(main, ["--port", "70000"], names=["--port"])
     check_usage_error(main, ["--port", "nan"], names=["--port"])
+
+
+def test_port_in_use_is_a_clear_error(py_env):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "host.foxglove", "--port", str(port),
+                            "--lcm-url", "memq://"], env=py_env, capture_output=True,
+                           text=True, timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert f"cannot serve on 127.0.0.1:{port}" in r.stderr and "in use" in r.stderr
+    assert "Traceback" not in r.stderr
