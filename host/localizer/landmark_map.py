@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -234,9 +235,9 @@ def _robots(d, where, n_ids):
     return out
 
 
-def map_from_dict(d: dict, where_of=None) -> LandmarkMap:
-    """Map from parsed TOML/JSON; ``where_of(table, index, key)`` names positions."""
-    where_of = where_of or (lambda t, i=None, k=None: f"{t}[{i}]" if i is not None else t)
+def map_from_dict(d: dict) -> LandmarkMap:
+    """Map from parsed TOML/JSON; errors start with the field (``board[1].id: ...``)."""
+    where_of = lambda t, i: f"{t}[{i}]"
     _check_keys(d, {"aruco_dict", "tag_mm", "tag_xy_mm", "margin_mm", "board", "robots"}, "")
     name = d.get("aruco_dict", "DICT_4X4_100")
     if name not in ARUCO_DICTS:
@@ -254,7 +255,7 @@ def map_from_dict(d: dict, where_of=None) -> LandmarkMap:
     robots = _robots(d.get("robots", {}), "robots", n_ids)
     clash = [i for i in boards if i >= robots.robot_tag_base]
     if clash:
-        raise MapError(f"board id {clash[0]}: not below robots.robot_tag_base "
+        raise MapError(f"robots.robot_tag_base: board id {clash[0]} is not below it "
                        f"({robots.robot_tag_base}); board and robot tags would clash")
     m = LandmarkMap(boards=boards, robots=robots, aruco_dict=name,
                     tag_mm=_num(d.get("tag_mm", 120.0), "tag_mm", 10.0, 400.0),
@@ -269,6 +270,23 @@ def map_from_dict(d: dict, where_of=None) -> LandmarkMap:
     return m
 
 
+_FIELD = re.compile(r"^([A-Za-z_]+)(?:\[(\d+)\])?(?:\.([A-Za-z_]+))?:")
+
+
+def _toml_line(text, msg):
+    """Line of the field an error message starts with (``board[1].id: ...``), or None."""
+    m = _FIELD.match(msg)
+    if not m:
+        return None
+    name, idx, key = m.group(1), m.group(2), m.group(3)
+    if idx is None and key is None:                  # a top-level key
+        return tomlfile.key_line(text, None, name)
+    if idx is None:                                  # [robots] key
+        return tomlfile.key_line(text, name, key) or tomlfile.key_line(text, name)
+    i = int(idx)
+    return (tomlfile.key_line(text, name, key, i) if key else None) or tomlfile.key_line(text, name, None, i)
+
+
 def load_map(path) -> LandmarkMap:
     """Read a map file (``.toml`` or ``.json``); :class:`MapError` names file, line, field."""
     path = Path(path)
@@ -280,23 +298,13 @@ def load_map(path) -> LandmarkMap:
             raise MapError(f"{path}:{e.lineno}: landmark map: JSON syntax error: {e.msg}") from None
         if not isinstance(data, dict):
             raise MapError(f"{path}: landmark map: expected a JSON object")
-        where = lambda t, i=None, k=None: f"{path}: {t}[{i}]" if i is not None else f"{path}: {t}"
         try:
-            return map_from_dict(data, where)
+            return map_from_dict(data)
         except MapError as e:
-            msg = str(e)
-            raise MapError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+            raise MapError(f"{path}: {e}") from None
     text, data = tomlfile.load(path, MapError, "landmark map")
-
-    def where(t, i=None, k=None):
-        line = tomlfile.key_line(text, t, None, i)
-        return f"{path}:{line}: {t}[{i}]" if line else f"{path}: {t}[{i}]"
     try:
-        return map_from_dict(data, where)
+        return map_from_dict(data)
     except MapError as e:
-        msg = str(e)
-        if msg.startswith(str(path)):
-            raise
-        field_ = msg.split(":", 1)[0].split(".")[0].split("[")[0]
-        line = tomlfile.key_line(text, None, field_) if field_ else None
-        raise MapError(f"{path}:{line}: {msg}" if line else f"{path}: {msg}") from None
+        line = _toml_line(text, str(e))
+        raise MapError(f"{path}:{line}: {e}" if line else f"{path}: {e}") from None
