@@ -80,6 +80,12 @@ _TABLE = [
             "camera pose with covariance from one frame"),
     Channel("R{id}_FUSED_POSE", "fused_pose_t", 10.0, True, "host.localizer",
             "odometry + camera fused planar pose"),
+    Channel("R{id}_BOARD_FIX", "board_fix_t", 10.0, True, "host.localizer",
+            "robot pose in the room frame from one board of the landmark map"),
+    Channel("R{id}_SIGHTING", "robot_sighting_t", 10.0, True, "host.localizer",
+            "another robot seen by robot <id>: its pose in <id>'s frame with covariance"),
+    Channel("R{id}_TEAM_POSE", "team_pose_t", 1.0, True, "host.localizer.teamd",
+            "pose from the team estimate (iSAM2 over every robot) with its covariance"),
     # per robot, planner
     Channel("R{id}_LAYER_DEPTH", "layer_depth_t", 1.0, True, "host.planner",
             "layer depth and release state (collision avoidance II), on change and at 1 Hz"),

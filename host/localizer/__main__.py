@@ -15,12 +15,13 @@ SUBCOMMAND_MODULES = [
     "host.localizer.cli_solve",
     "host.localizer.error_analysis",
     "host.localizer.detect", "host.localizer.calibrate", "host.localizer.daemon",
+    "host.localizer.teamd",
 ]
 # subcommand name -> module, so that a command imports only its own module (the solver's
 # stream starts in a fraction of the time the full set of imports takes)
 SUBCOMMAND_NAMES = {"solve": "host.localizer.cli_solve", "tables": "host.localizer.error_analysis",
                     "detect": "host.localizer.detect", "calibrate": "host.localizer.calibrate",
-                    "daemon": "host.localizer.daemon"}
+                    "daemon": "host.localizer.daemon", "team": "host.localizer.teamd"}
 
 EPILOG = """\
 subcommands: run `python -m host.localizer <subcommand> --help` for details.

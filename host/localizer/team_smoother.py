@@ -181,16 +181,16 @@ class TeamSmoother:
     def tick(self, t_us: int) -> None:
         """Make a node per robot at ``t_us``, add the queued observations that pass the
         gate, update iSAM2 and the estimates."""
-        t0 = time.process_time()
+        cpu0 = time.process_time()
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         pred = {}
         for r in self.robots.values():
             if r.pending_init is not None and r.k < 0:
-                pose, cov, t0 = r.pending_init
-                d = self._carry(r, t0, t_us) if t0 is not None else None
+                pose, cov, t_init = r.pending_init
+                d = self._carry(r, t_init, t_us) if t_init is not None else None
                 if d is not None:
                     pose = compose(pose, d)
-                    cov = cov + self._odom_cov(d, (t_us - t0) * 1e-6)
+                    cov = cov + self._odom_cov(d, (t_us - t_init) * 1e-6)
                 self._start(r, t_us, pose, cov, graph, values, pred)
                 r.pending_init = None
             elif r.k >= 0:
@@ -209,7 +209,7 @@ class TeamSmoother:
                 r.cov = np.asarray(self.isam.marginalCovariance(_key(rid, k)))
         self.t_us = t_us
         self.ticks += 1
-        self.update_s.append(time.process_time() - t0)
+        self.update_s.append(time.process_time() - cpu0)
 
     def _start(self, r, t_us, pose, cov, graph, values, pred):
         r.k = 0
