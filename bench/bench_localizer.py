@@ -15,6 +15,16 @@ solvePnPRefineLM per call, with the batch's accuracy; the batch time per pose <=
 AP3P per call; ``python -m host.localizer solve`` >= 20,000 poses/s on one core (CPU
 time of the process, start-up included), beside the per-line path (json, ``solve()``,
 ``to_dict``) it replaced.
+
+Team smoother (``--team`` runs only this part; the full run ends with it): the 10-robot
+room of ``sim.camera.team_world`` for ``--team-minutes`` simulated minutes, one iSAM2
+update per second (a node per robot, that second's board fixes and sightings, the
+10 marginal covariances published).  CPU time per update (mean, p99, max, and over the
+last minute) against two baselines from the same run: a batch Levenberg-Marquardt
+solution of the whole graph so far plus its marginals (what a non-incremental smoother
+would do every second; warm-started from the iSAM2 estimate, timed at checkpoints), and
+the 10 per-robot EKFs on the same data.  Goal: p99 update <= 100 ms (10 % of the 1 s
+tick: it keeps up in real time) and below the batch solution at the end.
 """
 from __future__ import annotations
 
@@ -219,12 +229,84 @@ def build_parser():
     p.add_argument("--cli-lines", type=cliargs.int_range(100, 10**7), default=None,
                    help="lines streamed through the CLI (default 50000, --quick 20000)")
     p.add_argument("--per-pose", action="store_true", help="print the CRB of every pose")
+    p.add_argument("--team", action="store_true", help="only the team smoother benchmark")
+    p.add_argument("--team-minutes", type=cliargs.positive_float, default=None,
+                   help="simulated minutes of the team benchmark (default 5, --quick 1)")
     return p
+
+
+def team_bench(minutes: float) -> bool:
+    """iSAM2 team smoother vs batch LM + marginals vs 10 EKFs on one simulated run."""
+    import gtsam
+    from host.localizer.fusion import FilterParams, PoseFilter
+    from host.localizer.team_smoother import TeamParams, TeamSmoother
+    from sim.camera.team_world import World, WorldParams
+    world = World(WorldParams(n_robots=10, seed=1))
+    ts = TeamSmoother(TeamParams(), keep_graph=True)
+    ekf = {r.rid: PoseFilter(FilterParams()) for r in world.robots}
+    for r in world.robots:
+        ts.odometry(r.rid, 0, r.odom)
+        ts.add_robot(r.rid, r.truth, t_us=0)
+        ekf[r.rid].initialise(r.truth, (0.02, 0.02, 0.017), 0)
+    n_ticks = int(round(minutes * 60))
+    checkpoints = set(np.linspace(n_ticks / 4, n_ticks, 4).astype(int))
+    ekf_cpu, batch = 0.0, []
+    for k in range(1, n_ticks + 1):
+        for _ in range(10):
+            world.step()
+            t_us = int(round(world.t * 1e6))
+            c0 = time.process_time()
+            for r in world.robots:
+                ekf[r.rid].odometry(t_us, r.odom)
+            ekf_cpu += time.process_time() - c0
+            for r in world.robots:
+                ts.odometry(r.rid, t_us, r.odom)
+        obs = world.observe()
+        for rid, fix, _ in obs.fixes:
+            if fix.ok:
+                c0 = time.process_time()
+                ekf[rid].correct(t_us, fix.pose, fix.cov)
+                ekf_cpu += time.process_time() - c0
+                ts.board_fix(rid, t_us, fix.pose, fix.cov, fix.board_id)
+        for o, sgt, _ in obs.sightings:
+            if sgt.ok:
+                ts.sighting(o, sgt.target_id, t_us, sgt.rel, sgt.cov)
+        ts.tick(t_us)
+        if k in checkpoints:
+            c0 = time.process_time()
+            params = gtsam.LevenbergMarquardtParams()
+            res = gtsam.LevenbergMarquardtOptimizer(ts.graph, ts.isam.calculateEstimate(),
+                                                    params).optimize()
+            marg = gtsam.Marginals(ts.graph, res)
+            for r in ts.robots.values():
+                marg.marginalCovariance(gtsam.symbol("r", r.rid * 10_000_000 + r.k))
+            batch.append((k, ts.graph.size(), time.process_time() - c0))
+    up = np.array(ts.update_s[1:]) * 1e3
+    last = up[-60:]
+    print(f"\nteam smoother: 10 robots, {n_ticks} updates (1 per simulated second), "
+          f"{ts.graph.size()} factors, {sum(r.k + 1 for r in ts.robots.values())} poses; "
+          f"{ts.counters.board_accepted} board fixes, {ts.counters.sighting_accepted} sightings "
+          f"in the graph")
+    print(f"  iSAM2 update (incl. 10 marginals) CPU ms: mean {up.mean():.2f}, p99 "
+          f"{np.percentile(up, 99):.2f}, max {up.max():.2f}; last minute mean {last.mean():.2f}")
+    for k, nf, t in batch:
+        print(f"  baseline batch LM + marginals at update {k} ({nf} factors): {t * 1e3:.1f} ms")
+    print(f"  baseline 10 per-robot EKFs: {ekf_cpu / n_ticks * 1e3:.3f} ms per second of data")
+    ratio = batch[-1][2] * 1e3 / last.mean()
+    ok = np.percentile(up, 99) <= 100.0 and last.mean() < batch[-1][2] * 1e3
+    print(f"  [{'PASS' if ok else 'FAIL'}] p99 update {np.percentile(up, 99):.1f} ms <= 100 ms "
+          f"and the last minute's mean {last.mean():.1f} ms below the batch solution's "
+          f"{batch[-1][2] * 1e3:.1f} ms (x{ratio:.1f})")
+    return ok
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     cv2.setNumThreads(1)
+    team_minutes = args.team_minutes or (1.0 if args.quick else 5.0)
+    if args.team:
+        team_bench(team_minutes)
+        return 0
     global REPEATS
     REPEATS = 1 if args.quick else 3
     n = 300 if args.quick else args.poses
@@ -344,6 +426,7 @@ def main(argv=None) -> int:
         print(f"  [{'PASS' if ok else 'FAIL'}] {text}")
     print(f"ratio batch time / AP3P time: {t_ours / t_ap:.2f}; "
           f"3-landmark batch {t3 * 1e6:.1f} us/pose")
+    team_bench(team_minutes)
     return 0
 
 

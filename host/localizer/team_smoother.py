@@ -99,8 +99,12 @@ class _Robot:
 class TeamSmoother:
     """iSAM2 over every robot's poses. Feed odometry, observations, then :meth:`tick`."""
 
-    def __init__(self, params: TeamParams | None = None):
+    def __init__(self, params: TeamParams | None = None, keep_graph: bool = False):
+        """keep_graph: also collect every factor and initial value in :attr:`graph` and
+        :attr:`values` (for a batch solution of the same problem, e.g. the benchmark)."""
         self.p = params or TeamParams()
+        self.graph = gtsam.NonlinearFactorGraph() if keep_graph else None
+        self.values = gtsam.Values() if keep_graph else None
         ip = gtsam.ISAM2Params()
         ip.setRelinearizeThreshold(self.p.relinearize_threshold)
         ip.relinearizeSkip = 1
@@ -201,6 +205,9 @@ class TeamSmoother:
             accepted = self._observe(obs[:-1], t_us, graph, values, pred)
             self.decisions.append((obs[-1], bool(accepted)))
         if graph.size():
+            if self.graph is not None:
+                self.graph.push_back(graph)
+                self.values.insert(values)
             self.isam.update(graph, values)
             est = self.isam.calculateEstimate()
             for rid, (k, _, _) in pred.items():
