@@ -147,3 +147,52 @@ def _draw_robot(img, zbuf, lmap, rid, op, C, D):
         bits = _tag_bits(lmap, lmap.robots.tag_id(rid, side))
         vals = np.where(in_tag, np.where(_sample_tag(bits, u, v), WHITE, BLACK), vals)
         img[m] = vals
+
+
+def _pose3(text, name):
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise ValueError(f"{name}: expected X,Y,THETA (3 finite numbers), got {text!r}")
+    return np.array(v)
+
+
+def main(argv=None) -> int:
+    """``python -m sim.camera.room_render --map room.toml --pose X,Y,TH [--robot ID:X,Y,TH]
+    --out f.png``: one frame of the room from a robot's forward camera (exit 2: bad input)."""
+    import argparse
+    import sys
+    from host.localizer.landmark_map import MapError, load_map
+    from sim.camera.team_world import FORWARD_INTRINSICS, FORWARD_RIG
+    ap = argparse.ArgumentParser(prog="python -m sim.camera.room_render", description=main.__doc__)
+    ap.add_argument("--map", required=True, help="landmark map (TOML or JSON)")
+    ap.add_argument("--pose", required=True, help="X,Y,THETA of the camera's robot [m, m, rad]")
+    ap.add_argument("--robot", action="append", default=[], help="ID:X,Y,THETA of another robot")
+    ap.add_argument("--noise", type=float, default=2.0, help="grey-level noise sigma")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    try:
+        lmap = load_map(a.map)
+        pose = _pose3(a.pose, "--pose")
+        others = {}
+        for spec in a.robot:
+            rid, _, xyz = spec.partition(":")
+            if not rid.isdigit():
+                raise ValueError(f"--robot: expected ID:X,Y,THETA, got {spec!r}")
+            others[int(rid)] = _pose3(xyz, "--robot")
+        if not (math.isfinite(a.noise) and a.noise >= 0):
+            raise ValueError("--noise: must be a finite number >= 0")
+    except (MapError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    img = render_room(lmap, FORWARD_INTRINSICS, FORWARD_RIG, pose, others, noise_sigma=a.noise, rng=0)
+    if not cv2.imwrite(a.out, img):
+        print(f"error: cannot write {a.out}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -61,3 +61,20 @@ def test_tag_of_a_board_not_in_the_map_is_rejected():
     obs = observe_frame(img, MAP, INTR, CAM)
     assert not obs.fixes and [t for t, _ in obs.rejected] == [7]
     assert "neither a board of the map nor a robot tag" in obs.rejected[0][1]
+
+
+def test_shipped_room_map_is_the_evaluation_room_and_renders(tmp_path):
+    from pathlib import Path
+
+    import cv2
+
+    from host.localizer.landmark_map import load_map
+    from sim.camera import room_render
+    path = Path(room_render.__file__).parent / "maps" / "room_12x10.toml"
+    assert load_map(path) == MAP
+    out = tmp_path / "f.png"
+    assert room_render.main(["--map", str(path), "--pose", "8.6,5.0,0", "--robot",
+                             "3:10.7,4.45,3.0", "--out", str(out)]) == 0
+    obs = observe_frame(cv2.imread(str(out), cv2.IMREAD_GRAYSCALE), MAP, INTR, CAM)
+    assert [f.board_id for f in obs.fixes] == [1] and [s.target_id for s in obs.sightings] == [3]
+    assert room_render.main(["--map", str(path), "--pose", "8.6,nan,0", "--out", str(out)]) == 2
