@@ -25,13 +25,19 @@ import numpy as np
 
 from host.localizer.fusion import FilterParams, PoseFilter, compose, relative, wrap
 from host.localizer.team_smoother import TeamParams, TeamSmoother
+from host.localizer.room_detect import observe_frame
+from sim.camera.room_render import render_room
 from sim.camera.team_world import World, WorldParams
 
 START_SIGMA = (0.02, 0.02, math.radians(1.0))
 
 
-def run(minutes=10.0, params: WorldParams | None = None, tick_s=1.0, progress=False):
-    """Run the scenario; returns a dict of per-robot error series and counters."""
+def run(minutes=10.0, params: WorldParams | None = None, tick_s=1.0, progress=False,
+        render_every_s=0.0):
+    """Run the scenario; returns a dict of per-robot error series and counters.
+    ``render_every_s`` > 0: at that period every robot's frame is rendered through OpenCV
+    (:mod:`sim.camera.room_render`) and detected (:mod:`host.localizer.room_detect`), and
+    those detections replace the synthesised ones of that second."""
     p = params or WorldParams()
     world = World(p)
     ids = [r.rid for r in world.robots]
@@ -63,6 +69,8 @@ def run(minutes=10.0, params: WorldParams | None = None, tick_s=1.0, progress=Fa
                 team.odometry(r.rid, t_us, r.odom)
         t_us = int(round(world.t * 1e6))
         obs = world.observe()
+        if render_every_s > 0 and k % int(round(render_every_s / tick_s)) == 0:
+            _rendered(world, obs, stats)
         seers = len({f[0] for f in obs.fixes})
         seers_sum += seers
         stats["board_seers_max"] = max(stats["board_seers_max"], seers)
@@ -92,6 +100,33 @@ def run(minutes=10.0, params: WorldParams | None = None, tick_s=1.0, progress=Fa
            for name, d in err.items()}
     return {"rms": rms, "err": err, "stats": stats, "truth": truth_log, "est": est_log,
             "ids": ids, "minutes": minutes, "params": p}
+
+
+def _rendered(world, obs, stats):
+    """Replace this second's synthesised detections by those of rendered frames.  Board
+    fixes are kept only for the robots the 30 % cap let see a board this second."""
+    allowed = {rid: true_bid for rid, _, true_bid in obs.fixes}
+    truth = {r.rid: r.truth for r in world.robots}
+    obs.fixes = [f for f in obs.fixes if f[0] not in truth]
+    obs.sightings = []
+    for r in world.robots:
+        others = {q.rid: q.truth for q in world.robots if q is not r}
+        img = render_room(world.map, world.intr, world.camera, r.truth, others,
+                          blur_sigma=0.7, noise_sigma=2.0, rng=world.rng)
+        fo = observe_frame(img, world.map, world.intr, world.camera, world.p.sigma_px)
+        stats["rendered_frames"] = stats.get("rendered_frames", 0) + 1
+        stats["rendered_rejected_tags"] = stats.get("rendered_rejected_tags", 0) + len(fo.rejected)
+        for fix in fo.fixes[:1]:
+            if r.rid in allowed and r.rid not in world.p.blind:
+                obs.fixes.append((r.rid, fix, fix.board_id))
+                stats["rendered_fixes"] = stats.get("rendered_fixes", 0) + 1
+        for sg in fo.sightings:
+            # the true target: the robot whose true relative pose is nearest the sighting
+            near = min(others, key=lambda q: np.hypot(*(relative(r.truth, truth[q]) - sg.rel)[:2]))
+            obs.sightings.append((r.rid, sg, near))
+            stats["rendered_sightings"] = stats.get("rendered_sightings", 0) + 1
+            stats["rendered_sightings_wrong_id"] = (stats.get("rendered_sightings_wrong_id", 0)
+                                                    + (near != sg.target_id))
 
 
 def _feed(obs, t_us, team, ekf, stats):
@@ -168,15 +203,26 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None, help="folder for team_eval.{json,md,png}")
+    ap.add_argument("--render-every", type=float, default=60.0, metavar="S",
+                    help="render every robot's frame through OpenCV every S simulated seconds "
+                         "and use its detections for that second (0: never; default 60)")
     a = ap.parse_args(argv)
     if not (a.minutes > 0 and math.isfinite(a.minutes)) or not 2 <= a.robots <= 21:
         ap.error("--minutes must be > 0 and --robots 2..21")
-    res = run(a.minutes, WorldParams(n_robots=a.robots, seed=a.seed), progress=True)
+    if not (math.isfinite(a.render_every) and a.render_every >= 0):
+        ap.error("--render-every must be a finite number >= 0")
+    res = run(a.minutes, WorldParams(n_robots=a.robots, seed=a.seed), progress=True,
+              render_every_s=a.render_every)
     md = table(res)
     print(md)
     st = res["stats"]
     print(f"board seers per second: mean {st['board_seers_mean']:.2f}, max {st['board_seers_max']} "
           f"(before the cap {st['board_seers_max_before_cap']}) of {a.robots}")
+    if st.get("rendered_frames"):
+        print(f"rendered frames {st['rendered_frames']}: {st.get('rendered_fixes', 0)} board fixes, "
+              f"{st.get('rendered_sightings', 0)} sightings "
+              f"({st.get('rendered_sightings_wrong_id', 0)} with a wrong id), "
+              f"{st.get('rendered_rejected_tags', 0)} tags rejected")
     print(f"team: {st['team']}; update {st['team_update_ms_mean']:.2f} ms mean, "
           f"{st['team_update_ms_max']:.2f} ms max; wall {st['wall_s']:.0f} s")
     if a.out:
