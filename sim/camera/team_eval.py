@@ -107,7 +107,7 @@ def _rendered(world, obs, stats):
     fixes are kept only for the robots the 30 % cap let see a board this second."""
     allowed = {rid: true_bid for rid, _, true_bid in obs.fixes}
     truth = {r.rid: r.truth for r in world.robots}
-    obs.fixes = [f for f in obs.fixes if f[0] not in truth]
+    obs.fixes = []
     obs.sightings = []
     for r in world.robots:
         others = {q.rid: q.truth for q in world.robots if q is not r}
