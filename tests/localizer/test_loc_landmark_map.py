@@ -98,3 +98,21 @@ def test_bad_json_map_names_line(tmp_path):
     j.write_text(json.dumps({"board": []}))
     with pytest.raises(MapError, match="at least one"):
         load_map(j)
+
+
+def test_ceiling_board_is_the_single_board_rig_and_round_trips():
+    from host.localizer.fusion import Rig
+    m = map_from_dict({"board": [{"id": 3, "xyz_m": [0.0, 0.0, 2.2], "facing": "ceiling"}]})
+    up = Rig()                                     # the thesis rig: board above, camera at 45 deg
+    rig = m.rig(3, up)
+    assert np.allclose(rig.R_FW, up.R_FW)
+    pose = np.array([1.4, 0.3, 2.0])
+    for a, b in zip(rig.camera_pose(pose), up.camera_pose(pose)):
+        assert np.allclose(a, b)
+    # a forward camera (elevation 0) on a wall board: camera pose -> robot pose is exact
+    wall = map_from_dict({"board": [{"id": 1, "xyz_m": [5.0, 2.0, 0.7], "yaw_deg": 180.0}]})
+    fwd = wall.rig(1, Rig(mount_xyz_m=(0.15, 0.0, 0.7), mount_yaw_deg=0.0, mount_elevation_deg=0.0))
+    R, C = fwd.camera_pose(pose)
+    back, herr, tilt = fwd.robot_pose(R, C)
+    assert np.allclose(back, pose) and abs(herr) < 1e-12 and tilt < 1e-6
+    assert C[2] > 0                                 # the camera is on the board's front side
