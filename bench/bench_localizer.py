@@ -243,10 +243,14 @@ def team_bench(minutes: float) -> bool:
     from sim.camera.team_world import World, WorldParams
     world = World(WorldParams(n_robots=10, seed=1))
     ts = TeamSmoother(TeamParams(), keep_graph=True)
+    lag = TeamSmoother(TeamParams(lag_s=30.0))
+    err = {"isam2": [], "lag": [], "ekf": []}
     ekf = {r.rid: PoseFilter(FilterParams()) for r in world.robots}
     for r in world.robots:
         ts.odometry(r.rid, 0, r.odom)
         ts.add_robot(r.rid, r.truth, t_us=0)
+        lag.odometry(r.rid, 0, r.odom)
+        lag.add_robot(r.rid, r.truth, t_us=0)
         ekf[r.rid].initialise(r.truth, (0.02, 0.02, 0.017), 0)
     n_ticks = int(round(minutes * 60))
     checkpoints = set(np.linspace(n_ticks / 4, n_ticks, 4).astype(int))
@@ -261,6 +265,7 @@ def team_bench(minutes: float) -> bool:
             ekf_cpu += time.process_time() - c0
             for r in world.robots:
                 ts.odometry(r.rid, t_us, r.odom)
+                lag.odometry(r.rid, t_us, r.odom)
         obs = world.observe()
         for rid, fix, _ in obs.fixes:
             if fix.ok:
@@ -268,10 +273,17 @@ def team_bench(minutes: float) -> bool:
                 ekf[rid].correct(t_us, fix.pose, fix.cov)
                 ekf_cpu += time.process_time() - c0
                 ts.board_fix(rid, t_us, fix.pose, fix.cov, fix.board_id)
+                lag.board_fix(rid, t_us, fix.pose, fix.cov, fix.board_id)
         for o, sgt, _ in obs.sightings:
             if sgt.ok:
                 ts.sighting(o, sgt.target_id, t_us, sgt.rel, sgt.cov)
+                lag.sighting(o, sgt.target_id, t_us, sgt.rel, sgt.cov)
         ts.tick(t_us)
+        lag.tick(t_us)
+        for r in world.robots:
+            for name, est in (("isam2", ts.estimate(r.rid)[0]), ("lag", lag.estimate(r.rid)[0]),
+                              ("ekf", ekf[r.rid].x)):
+                err[name].append(np.hypot(*(est - r.truth)[:2]))
         if k in checkpoints:
             c0 = time.process_time()
             params = gtsam.LevenbergMarquardtParams()
@@ -291,7 +303,13 @@ def team_bench(minutes: float) -> bool:
           f"{np.percentile(up, 99):.2f}, max {up.max():.2f}; last minute mean {last.mean():.2f}")
     for k, nf, t in batch:
         print(f"  baseline batch LM + marginals at update {k} ({nf} factors): {t * 1e3:.1f} ms")
+    ul = np.array(lag.update_s[1:]) * 1e3
+    print(f"  fixed-lag iSAM2 (30 s lag) update CPU ms: mean {ul.mean():.2f}, p99 "
+          f"{np.percentile(ul, 99):.2f}, max {ul.max():.2f}; last minute mean {ul[-60:].mean():.2f}")
     print(f"  baseline 10 per-robot EKFs: {ekf_cpu / n_ticks * 1e3:.3f} ms per second of data")
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
+    print(f"  position RMS over robots and time: iSAM2 {rms['isam2']:.3f} m, fixed-lag "
+          f"{rms['lag']:.3f} m, per-robot EKFs {rms['ekf']:.3f} m")
     ratio = batch[-1][2] * 1e3 / last.mean()
     ok = np.percentile(up, 99) <= 100.0 and last.mean() < batch[-1][2] * 1e3
     print(f"  [{'PASS' if ok else 'FAIL'}] p99 update {np.percentile(up, 99):.1f} ms <= 100 ms "

@@ -4,7 +4,9 @@ robot's planar pose, solved incrementally by gtsam's iSAM2 on the base station.
 Graph
 -----
 One node per robot per :meth:`TeamSmoother.tick` (``X(r, k)``, a ``Pose2`` in the room
-frame).  Factors:
+frame).  ``TeamParams.lag_s`` None keeps every node in iSAM2; a number uses gtsam's
+``IncrementalFixedLagSmoother`` (iSAM2 that marginalises nodes older than lag_s, so the
+cost per update stays bounded on long runs).  Factors:
 
 * **odometry** between a robot's consecutive nodes: the increment of its own odometry
   (``o_{k-1}^-1 (+) o_k``), with the covariance model of the per-robot EKF
@@ -56,6 +58,8 @@ class TeamParams:
     history_s: float = 30.0             # odometry history per robot for carrying observations
     max_obs_age_s: float = 10.0         # older observations are dropped
     relinearize_threshold: float = 0.01
+    lag_s: float | None = None          # None: keep every node (iSAM2); else a fixed-lag
+                                        # smoother marginalising nodes older than lag_s
     join_sigma: tuple = (0.05, 0.05, math.radians(3.0))   # added when a robot joins by a sighting
     sighting_sigma_floor: tuple = (0.01, 0.01, math.radians(1.0))  # tag placement on the body
     min_odom_sigma_m: float = 1e-3      # floor of the odometry factor's position sigma
@@ -108,7 +112,12 @@ class TeamSmoother:
         ip = gtsam.ISAM2Params()
         ip.setRelinearizeThreshold(self.p.relinearize_threshold)
         ip.relinearizeSkip = 1
-        self.isam = gtsam.ISAM2(ip)
+        if self.p.lag_s is None:
+            self.isam = gtsam.ISAM2(ip)
+        else:
+            if not (self.p.lag_s > 0 and math.isfinite(self.p.lag_s)):
+                raise ValueError(f"lag_s: must be a finite number > 0, got {self.p.lag_s!r}")
+            self.isam = gtsam.IncrementalFixedLagSmoother(float(self.p.lag_s), ip)
         self.robots: dict[int, _Robot] = {}
         self.queue: list = []
         self.counters = Counters()
@@ -208,7 +217,13 @@ class TeamSmoother:
             if self.graph is not None:
                 self.graph.push_back(graph)
                 self.values.insert(values)
-            self.isam.update(graph, values)
+            if self.p.lag_s is None:
+                self.isam.update(graph, values)
+            else:
+                stamps = gtsam.FixedLagSmootherKeyTimestampMap()
+                for key in values.keys():
+                    stamps.insert((key, t_us * 1e-6))
+                self.isam.update(graph, values, stamps)
             est = self.isam.calculateEstimate()
             for rid, (k, _, _) in pred.items():
                 r = self.robots[rid]

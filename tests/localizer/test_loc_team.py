@@ -126,3 +126,40 @@ def test_robot_that_never_sees_a_board_is_localised_through_the_others():
     assert rms["team"][1] < 0.1, rms                         # the team keeps it
     assert max(rms["team"].values()) < 0.15, rms             # (3x the evaluation's drift)
     assert st["team_rejected_wrong_sight"] + st["team_rejected_wrong_board"] >= 1
+
+
+def test_fixed_lag_smoother_keeps_a_bounded_window_and_the_accuracy():
+    from host.localizer.team_smoother import TeamParams
+    from sim.camera.team_world import World
+    world = World(WorldParams(n_robots=4, size_m=(8.0, 7.0), seed=2))
+    full, lag = TeamSmoother(), TeamSmoother(TeamParams(lag_s=10.0))
+    for ts in (full, lag):
+        for r in world.robots:
+            ts.odometry(r.rid, 0, r.odom)
+            ts.add_robot(r.rid, r.truth, t_us=0)
+    errs = {"full": [], "lag": []}
+    for _ in range(60):
+        for _ in range(10):
+            world.step()
+            t_us = int(round(world.t * 1e6))
+            for r in world.robots:
+                full.odometry(r.rid, t_us, r.odom)
+                lag.odometry(r.rid, t_us, r.odom)
+        obs = world.observe()
+        for ts in (full, lag):
+            for rid, f, _ in obs.fixes:
+                if f.ok:
+                    ts.board_fix(rid, t_us, f.pose, f.cov, f.board_id)
+            for o, s, _ in obs.sightings:
+                if s.ok:
+                    ts.sighting(o, s.target_id, t_us, s.rel, s.cov)
+            ts.tick(t_us)
+        for r in world.robots:
+            errs["full"].append(np.hypot(*(full.estimate(r.rid)[0] - r.truth)[:2]))
+            errs["lag"].append(np.hypot(*(lag.estimate(r.rid)[0] - r.truth)[:2]))
+    assert full.isam.calculateEstimate().size() == 4 * 60          # one node per robot per tick
+    assert lag.isam.calculateEstimate().size() <= 4 * 13          # 10 s of nodes (+ margin)
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errs.items()}
+    assert rms["lag"] < 0.1 and abs(rms["lag"] - rms["full"]) < 0.02, rms
+    with pytest.raises(ValueError, match="lag_s"):
+        TeamSmoother(TeamParams(lag_s=float("nan")))
