@@ -15,6 +15,7 @@ graph.  Robots enter the graph with ``--initial-pose ID:X,Y,THETA`` (repeatable)
 their first board fix, else at the first sighting of them by a robot in the graph.
 
     python -m host.localizer team --rate 1 --initial-pose 1:1.0,2.0,0 --initial-pose 2:3,2,1.57
+    python -m host.localizer team --lag 120      # bounded cost: nodes older than 120 s marginalised
 """
 from __future__ import annotations
 
@@ -150,6 +151,8 @@ def add_arguments(p: argparse.ArgumentParser):
                    help="known start of robot ID [m, m, rad] (repeatable)")
     p.add_argument("--gate", type=cliargs.positive_float, default=TeamParams.gate,
                    help="Mahalanobis gate (chi-square, 3 dof; default %(default)s)")
+    p.add_argument("--lag", type=cliargs.positive_float, default=None, metavar="S",
+                   help="keep only the last S seconds of nodes (fixed-lag iSAM2; default: all)")
     add_lcm_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
 
@@ -164,13 +167,11 @@ def register(subparsers):
 
 def _body(a, lc=None, clock=None, until=None):
     setup_logging(a.verbose, "teamd")
-    if not (a.rate > 0 and math.isfinite(a.rate)):
-        raise ConfigError("--rate: must be a finite number > 0")
     init = _initial(a.initial_pose)
     lc = lc or open_lcm(a.lcm_url, a.lcm_recv_buf)
     clock = clock or Clock()
     bus = Bus(lc, clock.monotonic, clock.utime)
-    core = TeamCore(bus, clock, TeamSmoother(TeamParams(gate=a.gate)), init)
+    core = TeamCore(bus, clock, TeamSmoother(TeamParams(gate=a.gate, lag_s=a.lag)), init)
     loop = Loop(clock)
     loop.add_reader(bus.fileno(), lambda: bus.drain(0.0))
     loop.call_every(1.0 / a.rate, core.tick)

@@ -100,3 +100,10 @@ def test_malformed_messages_are_dropped_and_counted():
 def test_bad_initial_pose_is_a_usage_error(spec, capsys):
     assert teamd.main(["--initial-pose", spec, "--lcm-url", "memq://"]) == 2
     assert "--initial-pose" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["--lag", "0"], ["--lag", "inf"], ["--rate", "-1"]])
+def test_bad_rate_or_lag_is_a_usage_error(args, capsys):
+    with pytest.raises(SystemExit) as e:                 # refused by the parser
+        teamd.main(args + ["--lcm-url", "memq://"])
+    assert e.value.code == 2 and args[0] in capsys.readouterr().err
