@@ -30,109 +30,23 @@ async function loadLayout() {
   } catch (e) { /* no layout: tiles from the samples only */ }
 }
 
-const KIND = { ".": "floor", "@": "floor", ":": "perf", "C": "crac", "X": "column", "#": "wall",
-               "^": "rack", "v": "rack", ">": "rack", "<": "rack" };
-const FACE = { "^": [0, 1], "v": [0, -1], ">": [1, 0], "<": [-1, 0] };
-
-function jet(t) {           // 0..1 -> rgb, the maps' colour scale
-  const c = (x) => Math.max(0, Math.min(1, x));
-  const r = c(1.5 - Math.abs(4 * t - 3)), g = c(1.5 - Math.abs(4 * t - 2)), b = c(1.5 - Math.abs(4 * t - 1));
-  return `rgb(${Math.round(255 * r)},${Math.round(255 * g)},${Math.round(255 * b)})`;
-}
-
-function geometry(cv) {
-  const L = st.layout;
-  let nx = L ? L.nx : 10, ny = L ? L.ny : 10;
-  const list = st.samples[st.robot] || [];
-  for (const s of list) { nx = Math.max(nx, s.tile[0] + 1); ny = Math.max(ny, s.tile[1] + 1); }
-  const tp = Math.floor(Math.min(cv.width / nx, cv.height / ny));
-  return { nx, ny, tp, tile_m: L ? L.tile_m : 0.6096,
-           X: (x) => x * tp, Y: (y) => (ny - y) * tp };   // tile coords -> px (y up)
-}
-
 function draw() {
-  const cv = $("floor"), g = cv.getContext("2d");
-  g.clearRect(0, 0, cv.width, cv.height);
-  const G = geometry(cv), tp = G.tp, L = st.layout;
-  if (L) {
-    for (let i = 0; i < L.ny; i++) {
-      const row = L.rows[i], y = L.ny - 1 - i;
-      for (let x = 0; x < L.nx; x++) {
-        const ch = row[x], kind = KIND[ch];
-        const px = G.X(x), py = G.Y(y + 1);
-        g.fillStyle = { floor: "#fafafa", perf: "#e3f2fd", crac: "#5d4037", column: "#212121",
-                        wall: "#455a64", rack: "#9e9e9e" }[kind];
-        g.fillRect(px, py, tp, tp);
-        g.strokeStyle = "#cfd8dc"; g.lineWidth = 0.5; g.strokeRect(px, py, tp, tp);
-        if (kind === "crac" || kind === "column") {     // not a temperature: a letter
-          g.fillStyle = "#fff"; g.font = `${Math.round(tp * 0.45)}px DejaVu Sans, sans-serif`;
-          g.textAlign = "center"; g.textBaseline = "middle";
-          g.fillText(kind === "crac" ? "C" : "X", px + tp / 2, py + tp / 2);
-        }
-        if (kind === "rack") {                  // the front (inlet) face in blue
-          const [fx, fy] = FACE[ch];
-          g.strokeStyle = "#1565c0"; g.lineWidth = 2.5; g.beginPath();
-          if (fx !== 0) { const ex = px + (fx > 0 ? tp : 0); g.moveTo(ex, py); g.lineTo(ex, py + tp); }
-          else { const ey = py + (fy > 0 ? 0 : tp); g.moveTo(px, ey); g.lineTo(px + tp, ey); }
-          g.stroke();
-        } else if (kind === "perf") {
-          g.fillStyle = "#90caf9";
-          for (const [a, b] of [[0.3, 0.3], [0.7, 0.3], [0.3, 0.7], [0.7, 0.7]])
-            g.fillRect(px + a * tp - 1, py + b * tp - 1, 2, 2);
-        }
-      }
-    }
-  }
-  // scanned tiles, coloured by the chosen level
-  const level = Number($("level").value || 0);
   const list = st.samples[st.robot] || [];
-  const last = new Map();
-  for (const s of list) last.set(s.tile.join(","), s);           // the current value of each tile
-  let lo = Infinity, hi = -Infinity;
-  for (const s of last.values()) { const v = s.levels[level]; if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); } }
-  if (hi - lo < 1) { lo = Math.floor(lo); hi = lo + 1; }
-  for (const s of last.values()) {
-    const v = s.levels[level], px = G.X(s.tile[0]), py = G.Y(s.tile[1] + 1);
-    g.fillStyle = v === null ? "#bdbdbd" : jet((v - lo) / (hi - lo));
-    g.fillRect(px + 1, py + 1, tp - 2, tp - 2);
-  }
-  drawScale(lo, hi, isFinite(lo));
-  const c = cartOf(st.snap);
-  if (c && c.status) drawCart(g, G, c);
+  const level = Number($("level").value || 0);
+  Heatmap.draw($("floor"), st.layout, list, level, cartOf(st.snap));
+  Heatmap.drawScale($("scale"));
+  $("scale-text").textContent = list.length ? `${list.length} samples` : "no samples yet";
+  if (hover.at) showHover();
   stats.draws++;
 }
 
-function drawScale(lo, hi, ok) {
-  const cv = $("scale"), g = cv.getContext("2d");
-  for (let i = 0; i < cv.width; i++) { g.fillStyle = jet(i / (cv.width - 1)); g.fillRect(i, 0, 1, cv.height); }
-  $("scale-text").textContent = ok ? `${lo.toFixed(1)} .. ${hi.toFixed(1)} °C` : "no samples yet";
-}
-
-function drawCart(g, G, c) {
-  const s = c.status, tp = G.tp;
-  // registered tile
-  g.strokeStyle = "#ef6c00"; g.lineWidth = 3;
-  g.strokeRect(G.X(s.tile[0]) + 1.5, G.Y(s.tile[1] + 1) + 1.5, tp - 3, tp - 3);
-  // obstacles
-  const obs = [];
-  if (s.blocked) obs.push(s.blocked);
-  if (c.autoscan) obs.push(...c.autoscan.obstacles);
-  g.strokeStyle = "#c62828"; g.lineWidth = 3;
-  for (const [x, y] of obs) {
-    const px = G.X(x), py = G.Y(y + 1);
-    g.beginPath(); g.moveTo(px + 4, py + 4); g.lineTo(px + tp - 4, py + tp - 4);
-    g.moveTo(px + tp - 4, py + 4); g.lineTo(px + 4, py + tp - 4); g.stroke();
-  }
-  // the cart at its measured floor pose, with its heading
-  if (s.pose_known && s.cart[0] !== null) {
-    const x = G.X(s.cart[0] / G.tile_m), y = G.Y(s.cart[1] / G.tile_m), th = s.cart[2];
-    g.save(); g.translate(x, y); g.rotate(-th);
-    g.fillStyle = "rgba(21,101,192,0.85)"; g.fillRect(-0.3 * tp, -0.3 * tp, 0.6 * tp, 0.6 * tp);
-    g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(0, 0); g.lineTo(0.45 * tp, 0); g.stroke();
-    g.restore();
-  }
-  if (c.truth)                        // the robot's ground truth (simulation)
-    markTruth(g, G.X(c.truth[0] / G.tile_m), G.Y(c.truth[1] / G.tile_m));
+// the hover read-out: tile name, value at the chosen level, time, sensor status
+const hover = { at: null };
+function showHover() {
+  const [x, y] = hover.at, box = $("hover"), lv = $("level");
+  box.textContent = Heatmap.describe(x, y, st.layout, Number(lv.value || 0), lv.selectedOptions[0].textContent);
+  box.hidden = false;
+  window.heatmapStats.hover = box.textContent;
 }
 
 // ---- status, control ------------------------------------------------------------------
@@ -245,6 +159,29 @@ $("robot").onchange = () => { st.robot = Number($("robot").value); st.dirty = tr
 LEVELS.forEach((h, i) => { const o = document.createElement("option"); o.value = i; o.textContent = `${h} ft`; $("level").appendChild(o); });
 $("level").value = "4";
 $("level").onchange = () => { st.dirty = true; };
+$("scale-min").value = Heatmap.DEFAULT_SCALE[0]; $("scale-max").value = Heatmap.DEFAULT_SCALE[1];
+$("scale-min").onchange = $("scale-max").onchange = () => {
+  if (!Heatmap.setScale(Number($("scale-min").value), Number($("scale-max").value)))
+    addEvent("colour scale: max must exceed min by at least 0.5 °C", true);
+  st.dirty = true;
+};
+$("scale-fit").onclick = () => {
+  if (Heatmap.fit(st.samples[st.robot] || [])) { $("scale-min").value = Heatmap.scale.lo; $("scale-max").value = Heatmap.scale.hi; }
+  st.dirty = true;
+};
+$("scale-reset").onclick = () => {
+  Heatmap.setScale(...Heatmap.DEFAULT_SCALE);
+  $("scale-min").value = Heatmap.DEFAULT_SCALE[0]; $("scale-max").value = Heatmap.DEFAULT_SCALE[1];
+  st.dirty = true;
+};
+$("floor").addEventListener("mousemove", (e) => {
+  const cv = $("floor"), r = cv.getBoundingClientRect();
+  const at = Heatmap.tileAt((e.clientX - r.left) * cv.width / r.width, (e.clientY - r.top) * cv.height / r.height);
+  hover.at = at;
+  if (at) { showHover(); const box = $("hover"); box.style.left = `${e.pageX + 14}px`; box.style.top = `${e.pageY + 14}px`; }
+  else $("hover").hidden = true;
+});
+$("floor").addEventListener("mouseleave", () => { hover.at = null; $("hover").hidden = true; });
 window.addEventListener("gamepadconnected", (e) => addEvent(`gamepad connected: ${e.gamepad.id}`, true));
 
 function frame() {
