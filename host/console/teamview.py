@@ -38,6 +38,7 @@ class RobotSlot:
     fused: dict | None = None
     truth: dict | None = None
     cmd: dict | None = None
+    stop_cmd: dict | None = None                  # the latest stop / e-stop command
     depth: dict | None = None
     links: dict = field(default_factory=dict)
     seen: dict = field(default_factory=dict)     # kind -> monotonic receive time
@@ -45,6 +46,7 @@ class RobotSlot:
 
 MODE_NAMES = {0: "stop", 1: "velocity", 2: "accel", 3: "wheel", 4: "estop"}
 LINK_NAMES = {0: "down", 1: "connecting", 2: "up", 3: "error"}
+STOP_MODES = (0, 4)
 PROC_NAMES = {0: "starting", 1: "running", 2: "backoff", 3: "stopping", 4: "stopped", 5: "failed"}
 
 
@@ -125,6 +127,9 @@ class TeamView:
                  "left": m.left_mps, "right": m.right_mps, "sender": m.auth.sender_id,
                  "utime": m.utime}
         self._seen(s, "cmd")
+        if m.mode in STOP_MODES:
+            s.stop_cmd = s.cmd
+            self._seen(s, "stop")
 
     def _on_depth(self, ch, m):
         s = self._slot(ch, m.robot_id)
@@ -194,6 +199,10 @@ class TeamView:
         def pose(p):
             return None if p is None else [_f(p["x"]), _f(p["y"]), _f(p["th"])]
         st, cmd, dp = s.state, s.cmd, s.depth
+        if s.stop_cmd is not None and not stale.get("stop", True):
+            # a stop heard within --stale-after wins over the commands between its repeats
+            # (stop-all re-sends it; the robot's daemon takes the newest command)
+            cmd = s.stop_cmd
         out = {"id": s.robot_id, "model": s.model, "r": _f(s.radius_m) or 0.3,
                "odo": pose(st), "fused": pose(s.fused), "truth": pose(s.truth),
                "v": _f(st["v"]) if st else None, "w": _f(st["w"]) if st else None,

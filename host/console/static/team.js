@@ -4,7 +4,6 @@
 
 const state = {
   snap: null, snapNew: false,
-  view: null,          // sticky world bounds {x0, y0, x1, y1}
 };
 
 // measured in the page; read by the tests and the benchmark
@@ -14,109 +13,18 @@ const stats = window.consoleStats = {
   lastReply: null,
 };
 
-// ---- drawing ---------------------------------------------------------------
-
-function bestPose(r) { return r.fused && !r.stale.fused ? r.fused : (r.odo || r.truth || r.fused); }
-
-function updateView(robots) {
-  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
-  for (const r of robots) for (const p of [r.odo, r.fused, r.truth]) {
-    if (!p) continue;
-    x0 = Math.min(x0, p[0] - r.r); x1 = Math.max(x1, p[0] + r.r);
-    y0 = Math.min(y0, p[1] - r.r); y1 = Math.max(y1, p[1] + r.r);
-  }
-  if (!isFinite(x0)) return;
-  const m = 0.8;
-  const want = { x0: x0 - m, y0: y0 - m, x1: x1 + m, y1: y1 + m };
-  const v = state.view;
-  if (!v) { state.view = want; return; }
-  // grow at once, shrink slowly: the picture does not jitter
-  const k = 0.02;
-  v.x0 = want.x0 < v.x0 ? want.x0 : v.x0 + k * (want.x0 - v.x0);
-  v.y0 = want.y0 < v.y0 ? want.y0 : v.y0 + k * (want.y0 - v.y0);
-  v.x1 = want.x1 > v.x1 ? want.x1 : v.x1 + k * (want.x1 - v.x1);
-  v.y1 = want.y1 > v.y1 ? want.y1 : v.y1 + k * (want.y1 - v.y1);
-}
-
-const DEPTH_COLOURS = ["#90caf9", "#a5d6a7", "#fff59d", "#ffcc80", "#ef9a9a", "#ce93d8"];
+// ---- drawing (teammap.js, plots.js) -----------------------------------------------
 
 function draw() {
   stats.frames++;
   const snap = state.snap;
   if (!snap || !state.snapNew) return;
   state.snapNew = false;
-  const cv = $("map"), g = cv.getContext("2d");
-  const robots = snap.robots;
-  updateView(robots);
-  g.clearRect(0, 0, cv.width, cv.height);
-  const v = state.view;
-  if (!v) return;
-  const s = Math.min(cv.width / (v.x1 - v.x0), cv.height / (v.y1 - v.y0));
-  const X = (x) => (x - v.x0) * s, Y = (y) => cv.height - (y - v.y0) * s;
-  // 1 m grid
-  g.strokeStyle = "#eceff1"; g.lineWidth = 1; g.beginPath();
-  for (let x = Math.ceil(v.x0); x <= v.x1; x++) { g.moveTo(X(x), 0); g.lineTo(X(x), cv.height); }
-  for (let y = Math.ceil(v.y0); y <= v.y1; y++) { g.moveTo(0, Y(y)); g.lineTo(cv.width, Y(y)); }
-  g.stroke();
-  // neighbourhood edges (each once)
-  const byId = new Map(robots.map((r) => [r.id, r]));
-  g.strokeStyle = "#9e9e9e"; g.beginPath();
-  for (const r of robots) {
-    const p = bestPose(r);
-    if (!p || !r.nbrs) continue;
-    for (const j of r.nbrs) {
-      const q = byId.get(j);
-      if (!q || (j < r.id && q.nbrs && q.nbrs.includes(r.id))) continue;
-      const pq = bestPose(q);
-      if (pq) { g.moveTo(X(p[0]), Y(p[1])); g.lineTo(X(pq[0]), Y(pq[1])); }
-    }
-  }
-  g.stroke();
-  for (const r of robots) drawRobot(g, r, X, Y, s);
-  if (snap.stop_all.engaged) {
-    g.fillStyle = "rgba(198,40,40,0.85)"; g.font = "bold 20px DejaVu Sans, sans-serif";
-    g.fillText("STOP-ALL ENGAGED", 12, 28);
-  }
+  if (!TeamMap.draw($("map"), snap)) return;
   stats.drawn++;
-  stats.robots = robots.length;
+  stats.robots = snap.robots.length;
   stats.latencyMs.push(Date.now() - snap.utime / 1000);
   if (stats.latencyMs.length > 600) stats.latencyMs.splice(0, stats.latencyMs.length - 600);
-}
-
-function arrow(g, x, y, th, len, dashed, colour) {
-  if (!isFinite(len) || Math.abs(len) < 1) return;
-  const ex = x + len * Math.cos(th), ey = y - len * Math.sin(th);
-  g.strokeStyle = colour; g.setLineDash(dashed ? [4, 3] : []); g.lineWidth = 2;
-  g.beginPath(); g.moveTo(x, y); g.lineTo(ex, ey); g.stroke(); g.setLineDash([]); g.lineWidth = 1;
-}
-
-function drawRobot(g, r, X, Y, s) {
-  const rad = Math.max(3, r.r * s);
-  if (r.fused) {   // fused: dashed orange outline
-    g.strokeStyle = "#ef6c00"; g.setLineDash([3, 3]);
-    g.beginPath(); g.arc(X(r.fused[0]), Y(r.fused[1]), rad, 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
-  }
-  const p = r.odo || r.truth;
-  if (!p) { drawTruth(g, r, X, Y); return; }
-  const x = X(p[0]), y = Y(p[1]);
-  g.fillStyle = r.depth === undefined ? "#e0e0e0" : DEPTH_COLOURS[Math.min(r.depth, DEPTH_COLOURS.length - 1)];
-  g.globalAlpha = r.stale.state ? 0.35 : 1.0;
-  g.beginPath(); g.arc(x, y, rad, 0, 2 * Math.PI); g.fill();
-  g.strokeStyle = r.odo ? "#1565c0" : "#2e7d32"; g.stroke();
-  g.beginPath(); g.moveTo(x, y); g.lineTo(x + rad * Math.cos(p[2]), y - rad * Math.sin(p[2])); g.stroke();
-  g.globalAlpha = 1.0;
-  const scale = 2.5 * s;      // arrow length: 2.5 s of travel
-  arrow(g, x, y, p[2], (r.v || 0) * scale, false, "#37474f");
-  const c = r.cmd;
-  if (c && c.mode === "velocity") arrow(g, x, y, p[2], c.v * scale, true, "#c62828");
-  else if (c && c.mode === "wheel") arrow(g, x, y, p[2], 0.5 * (c.left + c.right) * scale, true, "#c62828");
-  g.fillStyle = "#000"; g.font = "11px DejaVu Sans, sans-serif";
-  g.fillText(String(r.id) + (r.depth !== undefined ? ":" + r.depth : ""), x + rad + 2, y - 2);
-  drawTruth(g, r, X, Y);
-}
-
-function drawTruth(g, r, X, Y) {   // ground truth on top
-  if (r.truth) markTruth(g, X(r.truth[0]), Y(r.truth[1]));
 }
 
 // ---- tables -------------------------------------------------------------------
@@ -130,6 +38,8 @@ function cmdText(c) {
     case "velocity": return `vel ${fmt(c.v)} m/s`;
     case "accel": return `acc ${fmt(c.a)} m/s² ≤${fmt(c.vmax)}`;
     case "wheel": return `wheel ${fmt(c.left)}/${fmt(c.right)}`;
+    case "estop": return `E-STOP${c.sender ? " (" + c.sender + ")" : ""}`;
+    case "stop": return `STOP${c.sender ? " (" + c.sender + ")" : ""}`;
     default: return c.mode;
   }
 }
@@ -209,7 +119,13 @@ function frame(t) {
 }
 requestAnimationFrame(frame);
 setInterval(renderTables, 250);
+TeamMap.attach($("map"), () => { state.snapNew = true; });
+TeamMap.legend($("depth-key"));
+$("map-fit").onclick = () => { TeamMap.fit(); state.snapNew = true; };
+setInterval(Plots.draw, 500);
 connect({
   stats,
-  onMessage(m) { if (m.type === "snapshot") { state.snap = m; state.snapNew = true; stats.snapshots++; } },
+  onMessage(m) {
+    if (m.type === "snapshot") { state.snap = m; state.snapNew = true; stats.snapshots++; Plots.add(m); }
+  },
 });
