@@ -156,6 +156,8 @@ class ConsoleServer:
     async def video_stream(self, request):
         """``multipart/x-mixed-replace``: every new frame of the robot's camera."""
         rid = int(request.match_info["rid"])
+        if self.core.camera.latest(rid) is None:          # nothing to stream: say so, do not hang
+            raise web.HTTPNotFound(text="no frame from this robot's camera yet")
         resp = web.StreamResponse(headers={
             "Content-Type": f"multipart/x-mixed-replace; boundary={MJPEG_BOUNDARY}",
             "Cache-Control": "no-cache"})

@@ -3,11 +3,15 @@
 Follows ``SIM_GROUND_TRUTH`` (or a fixed ``--robot-pose``) for robot ``--robot-id``,
 renders the landmark board through the rig at ``--rate`` Hz and publishes
 ``R<id>_CAMERA_FRAME`` (camera_frame_t, JPEG or PNG), stamped with the ground-truth time.
+With ``--layout`` it renders instead what the RMMT cart's camera sees in that data centre
+(floor tiles, racks, walls, the ceiling board; :mod:`sim.camera.cartview`) from the cart
+towed ``--cart-offset`` m along the robot's heading.
 """
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 
 import cv2
 import numpy as np
@@ -22,7 +26,8 @@ log = logging.getLogger("sim.camera.publish")
 
 class CameraSim:
     def __init__(self, bus: Bus, robot_id: int, intr, rig, fmt="jpeg", quality=90, blur=0.7,
-                 noise=2.0, seed=None, fixed_pose=None, clock: Clock | None = None):
+                 noise=2.0, seed=None, fixed_pose=None, clock: Clock | None = None,
+                 cartview=None, cart_offset_m: float = -0.75):
         from sim.camera.render import board_target
         self.bus, self.robot_id, self.intr, self.rig = bus, robot_id, intr, rig
         self.fmt, self.quality, self.blur, self.noise = fmt, quality, blur, noise
@@ -31,6 +36,7 @@ class CameraSim:
         self.clock = clock or Clock()
         self.pose, self.pose_utime = fixed_pose, None
         self.published = 0
+        self.cartview, self.cart_offset_m = cartview, cart_offset_m
         if fixed_pose is None:
             bus.subscribe(channels.channel("SIM_GROUND_TRUTH"), self.on_truth,
                           lcmtypes.sim_ground_truth_t)
@@ -46,14 +52,20 @@ class CameraSim:
         from sim.camera.render import Pose, render
         if self.pose is None:
             return None
-        R, C = self.rig.camera_pose(self.pose)
-        img = render(self.target, self.intr, Pose(R, C), blur_sigma=self.blur,
-                     noise_sigma=self.noise, rng=self.rng)
+        if self.cartview is not None:
+            x, y, th = self.pose
+            d = self.cart_offset_m
+            img = self.cartview.render((x + d * math.cos(th), y + d * math.sin(th), th))
+        else:
+            R, C = self.rig.camera_pose(self.pose)
+            img = render(self.target, self.intr, Pose(R, C), blur_sigma=self.blur,
+                         noise_sigma=self.noise, rng=self.rng)
         ext, params = (".png", []) if self.fmt == "png" else (".jpg", [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         ok, buf = cv2.imencode(ext, img, params)
         m = lcmtypes.camera_frame_t()
         m.utime = self.pose_utime or self.clock.utime()
-        m.robot_id, m.camera_id, m.intrinsics_id = self.robot_id, "sim0", self.intr.id
+        m.robot_id, m.intrinsics_id = self.robot_id, self.intr.id
+        m.camera_id = "cart0" if self.cartview is not None else "sim0"
         m.format, m.width_px, m.height_px = self.fmt, img.shape[1], img.shape[0]
         m.data = buf.tobytes()
         m.nbytes = len(m.data)
@@ -80,6 +92,12 @@ def register(sub):
     p.add_argument("--blur", type=float, default=0.7)
     p.add_argument("--noise", type=float, default=2.0)
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--layout", default=None, metavar="FILE.layout",
+                   help="render what the RMMT cart's camera sees in this data centre instead of "
+                        "the landmark board")
+    p.add_argument("--cart-offset", type=float, default=-0.75, metavar="M",
+                   help="--layout: the cart's centre along the robot's heading (default "
+                        "%(default)s: towed behind, as rmmt_daq's --cart-offset)")
     p.add_argument("--count", type=int, default=0, help="stop after this many frames (0 = run)")
     add_lcm_args(p)
     p.add_argument("-v", "--verbose", action="count", default=0)
@@ -95,7 +113,16 @@ def _body(a):
     fixed = _floats(a.robot_pose, "--robot-pose", 3) if a.robot_pose else None
     channels.check_robot_id(a.robot_id)
     bus = Bus(open_lcm(a.lcm_url, a.lcm_recv_buf))
-    cam = CameraSim(bus, a.robot_id, intr, rig, a.format, a.quality, a.blur, a.noise, a.seed, fixed)
+    view = None
+    if a.layout:
+        from mrobot_common import layout as layout_mod
+        from sim.camera.cartview import CartView
+        try:
+            view = CartView(layout_mod.load(a.layout), board_xyz=rig.board_xyz_m)
+        except (OSError, ValueError) as e:
+            raise ConfigError(f"--layout: {e}") from None
+    cam = CameraSim(bus, a.robot_id, intr, rig, a.format, a.quality, a.blur, a.noise, a.seed, fixed,
+                    cartview=view, cart_offset_m=a.cart_offset)
     loop = Loop()
     loop.add_reader(bus.fileno(), lambda: bus.drain(0.0))
 
