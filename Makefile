@@ -18,8 +18,9 @@ help:
 	@echo "make sysdeps - Debian packages some tests need (nftables, chromium; as root, CI runs it)"
 	@echo "make test    - run the whole test suite (inside an isolated network namespace)"
 	@echo "make bench   - run every benchmark and print figures against baselines"
-	@echo "make demo    - run the simulated team end to end and record an LCM log"
-	@echo "make demo-rmmt - autonomous thermal scan of the 2000 sq ft room through the real daemons: dataset, maps, report"
+	@echo "make demo    - run the simulated team end to end and record an LCM log; prints the console's URL"
+	@echo "make demo-rmmt - autonomous thermal scan of the 2000 sq ft room through the real daemons: dataset, maps, report; prints the console's URL"
+	@echo "               (CONSOLE_PORT=8080; DEMO_ARGS=--no-console: no console)"
 	@echo "make replay-refs - re-record the process-replay logs in tests/data/replay"
 	@echo "               (REPLAY_ARGS=--references: only the reference outputs)"
 	@echo "make clean   - remove build output (keeps .venv)"
@@ -59,11 +60,15 @@ test: setup
 bench: setup
 	$(PY) -m sim.isolate -- $(PY) -m bench $(BENCH_ARGS)
 
+# the console of a demo listens inside the isolated network; --forward makes it
+# reachable at http://127.0.0.1:$(CONSOLE_PORT) of this machine (DEMO_ARGS=--no-console: none)
+CONSOLE_PORT ?= 8080
+
 demo: setup
-	$(PY) -m sim.isolate -- $(PY) -m mrobot_launch.demo $(DEMO_ARGS)
+	$(PY) -m sim.isolate --forward $(CONSOLE_PORT) -- $(PY) -m mrobot_launch.demo --console-port $(CONSOLE_PORT) $(DEMO_ARGS)
 
 demo-rmmt: setup
-	$(PY) -m sim.isolate -- $(PY) -m sim.rmmt.demo $(DEMO_ARGS)
+	$(PY) -m sim.isolate --forward $(CONSOLE_PORT) -- $(PY) -m sim.rmmt.demo --console-port $(CONSOLE_PORT) $(DEMO_ARGS)
 
 replay-refs: setup
 	$(PY) -m sim.isolate -- $(PY) tests/replay/rerecord.py $(REPLAY_ARGS)

@@ -6,6 +6,12 @@ an isolated network (``sim.isolate``: a private network namespace, or where none
 be made the ttl=0 fallback on its own port, said on stderr), then run the replay tools
 on ``OUT/run.lcmlog``: ``info`` always, ``metrics`` (with figures) when the team
 runs the deployment planner.
+
+The web console runs beside the team (a ``[[process]]`` added to a copy of the team
+file, ``OUT/team+console.toml``, with the base station's key) on ``--console-port``;
+the URL it prints goes to stdout. The port is forwarded out of the namespace
+(``sim.isolate --forward``), so it opens in a browser on this machine. ``--no-console``
+runs the team alone.
 """
 from __future__ import annotations
 
@@ -17,7 +23,9 @@ from pathlib import Path
 
 from mrobot_common import cliargs
 from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, run_main
+from mrobot_launch import console_proc
 from mrobot_launch import team as team_mod
+from mrobot_launch.__main__ import EPHEMERAL_KEY
 from mrobot_launch.table import DAEMONS
 from sim import isolate
 
@@ -36,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--require-netns", action="store_true",
                    help="fail (exit 3) instead of using the ttl=0 fallback when no private "
                         "network namespace can be made")
+    p.add_argument("--no-console", action="store_true", help="do not start the web console")
+    p.add_argument("--console-port", type=cliargs.int_range(1, 65535), default=8080, metavar="PORT",
+                   help="the console's port (default %(default)s)")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo",
                    help="output folder for the log, process output and figures (default %(default)s)")
     return p
@@ -51,6 +62,17 @@ def planner_arg(team, flag: str) -> str | None:
         if a.startswith(flag + "="):
             return a.split("=", 1)[1]
     return None
+
+
+def with_console(team, args, out: Path) -> Path:
+    """A copy of the team file with the console as one more ``[[process]]``."""
+    if any(p.name == "console" for p in team.processes):
+        return args.team                         # the team runs its own
+    key = console_proc.key_file_for(team, out, EPHEMERAL_KEY)
+    path = out / "team+console.toml"
+    path.write_text(args.team.read_text() + console_proc.console_process(
+        team, path, key, args.console_port))
+    return path
 
 
 def _replay(args: list[str]) -> int:
@@ -73,7 +95,8 @@ def run(args) -> int:
     log = out / "run.lcmlog"
     if log.exists():
         log.unlink()
-    cmd = [sys.executable, "-m", "mrobot_launch", str(args.team), "--duration", str(duration),
+    team_path = args.team if args.no_console else with_console(team, args, out)
+    cmd = [sys.executable, "-m", "mrobot_launch", str(team_path), "--duration", str(duration),
            "--log-dir", str(out), "-v"]
     try:       # the launcher runs isolated whether or not the demo was started that way
         argv, env, mode = isolate.isolated_command(cmd, require=args.require_netns)
@@ -83,7 +106,18 @@ def run(args) -> int:
     print(f"demo: team {team.name} ({len(team.robots)} robots), {duration:g} s, "
           f"isolation={mode}, output {out}", flush=True)
     t0 = time.monotonic()
-    rc = subprocess.run(argv, env=env).returncode
+    if args.no_console:
+        rc = subprocess.run(argv, env=env).returncode
+    else:
+        (out / "console.log").unlink(missing_ok=True)
+        console_proc.follow_urls(console_proc.file_lines(out / "console.log"), "demo",
+                                 args.console_port, timeout_s=min(60.0, duration))
+        try:      # a new namespace gets the console's port forwarded to this machine
+            rc = isolate.run_forwarding(cmd, args.console_port, require=args.require_netns)
+        except OSError as e:
+            print(f"demo: --console-port {args.console_port}: {e} (choose another port, or "
+                  f"--no-console)", file=sys.stderr)
+            return EXIT_LINK
     print(f"demo: launcher exited {rc} after {time.monotonic() - t0:.1f} s", flush=True)
     if rc != 0:
         return rc

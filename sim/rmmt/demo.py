@@ -14,6 +14,11 @@ manual cart of the thesis (about 60 minutes for 2000 sq ft), the tile IBM's soft
 reconstructs from the pulses against the registered one, phase error, invalid
 readings. ``--scripted`` runs the earlier operator script (a serpentine of ``--tiles``)
 instead. Run it in the isolated network: ``make demo-rmmt``.
+
+The web console runs beside it (``python -m host.console --layout ... --scanner 0`` with
+the stack's key, and ``sim.camera publish --layout`` for the cart's camera) on
+``--console-port``; the URL it prints goes to stdout (``make demo-rmmt`` forwards the
+port out of the namespace). ``--no-console`` runs without.
 """
 from __future__ import annotations
 
@@ -34,6 +39,7 @@ from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, EXIT_USAGE
 from mrobot_common.lcmbus import Bus, open_lcm
 from mrobot_common.simtime import ScaledClock
 from mrobot_common.subproc import die_with_parent
+from mrobot_launch import console_proc
 from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.obstacles import parse_tile
@@ -76,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garble", type=cliargs.fraction, default=0.01,
                    help="chance of a malformed box reply (default %(default)s)")
     p.add_argument("--no-maps", action="store_true", help="skip the maps and the report")
+    p.add_argument("--no-console", action="store_true",
+                   help="do not start the web console and the simulated camera")
+    p.add_argument("--console-port", type=cliargs.int_range(1, 65535), default=8080, metavar="PORT",
+                   help="the console's port (default %(default)s)")
     return p
 
 
@@ -109,8 +119,11 @@ def run(args) -> int:
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
                   blocked=args.block)
     t_wall = time.monotonic()
+    watchers = []
     try:
         stack.start_all()
+        if not args.no_console:
+            watchers = start_console(args, stack, out)
         if args.scripted:
             res = scripted(args, stack, lay)
         else:
@@ -119,12 +132,43 @@ def run(args) -> int:
         print(f"demo-rmmt: {e}", file=sys.stderr)
         res = None
     finally:
+        for w in watchers:
+            w.terminate()
+        for w in watchers:
+            try:
+                w.wait(5)
+            except subprocess.TimeoutExpired:
+                w.kill()
         codes = stack.stop_all()
     if res is None:
         return EXIT_LINK
     res["wall_s"] = round(time.monotonic() - t_wall, 1)
     res["exit_codes"] = codes
     return finish(out, stack, lay, res, args)
+
+
+def start_console(args, stack, out: Path) -> list:
+    """The console on the layout for robot 0 and the cart's simulated camera; the console's
+    URL lines go to stdout as it prints them (its log: OUT/console.log)."""
+    env = stack.env                   # the stack's key ($MROBOT_KEY_FILE) and time scale
+    log = open(out / "console.log", "w")
+    con = subprocess.Popen([sys.executable, "-m", "host.console", "--port", str(args.console_port),
+                            "--layout", str(args.layout), "--scanner", "0"], env=env, cwd=REPO,
+                           stdout=subprocess.PIPE, stderr=log, text=True, preexec_fn=die_with_parent)
+
+    def read_line():
+        line = con.stdout.readline()
+        if not line:
+            return None
+        log.write(line)
+        log.flush()
+        return line
+    console_proc.follow_urls(read_line, "demo-rmmt", args.console_port)
+    cam = subprocess.Popen([sys.executable, "-m", "sim.camera", "publish", "--robot-id", "0",
+                            "--rate", "2", "--layout", str(args.layout)], env=env, cwd=REPO,
+                           stdout=subprocess.DEVNULL, stderr=open(out / "camera.log", "w"),
+                           preexec_fn=die_with_parent)
+    return [con, cam]
 
 
 def scripted(args, stack, lay) -> dict:
