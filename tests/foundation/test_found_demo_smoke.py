@@ -31,7 +31,7 @@ def test_launcher_records_ground_truth_log(tmp_path, py_env):
     """))
     argv, env, mode = isolate.isolated_command(
         [sys.executable, "-m", "mrobot_launch.demo", "--team", str(team), "--duration", "4",
-         "--out", str(tmp_path / "out")], require=True)
+         "--out", str(tmp_path / "out"), "--no-console"], require=True)
     env.update({k: v for k, v in py_env.items() if k == "PYTHONPATH"})
     res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

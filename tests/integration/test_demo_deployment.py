@@ -16,7 +16,7 @@ def test_demo_team_deploys_without_collisions(tmp_path, py_env):
     out = tmp_path / "demo"
     argv, env, mode = isolate.isolated_command(
         [sys.executable, "-m", "mrobot_launch.demo", "--team", str(REPO / "teams" / "demo.toml"),
-         "--duration", "60", "--out", str(out)], require=True)
+         "--duration", "60", "--out", str(out), "--no-console"], require=True)
     env["PYTHONPATH"] = py_env["PYTHONPATH"]
     res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=400)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]

@@ -103,7 +103,7 @@ def test_demo_autonomous_scan_of_the_lab_end_to_end(tmp_path, udpm_url, py_env):
     then the maps and the report."""
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(LAB),
-                          "--block", "6,3", "--out", str(out), "--time-scale", "12"],
+                          "--block", "6,3", "--out", str(out), "--time-scale", "12", "--no-console"],
                          capture_output=True, text=True, env=py_env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
@@ -132,7 +132,7 @@ def test_demo_scripted_serpentine(tmp_path, udpm_url, py_env):
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--scripted", "--tiles", "6",
                           "--lane-length", "3", "--layout", str(LAB), "--out", str(out),
-                          "--time-scale", "10", "--no-maps"],
+                          "--time-scale", "10", "--no-maps", "--no-console"],
                          capture_output=True, text=True, env=py_env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
