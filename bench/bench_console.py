@@ -1,15 +1,17 @@
-"""Team page benchmark: frames per second and update latency in headless Chromium
-with 50 simulated robots publishing at the registry's nominal rates (state, fused
-pose and ground truth 10 Hz, commands and layer depths 5 Hz, links 1 Hz, process
-status), beside the same page with no robot (the baseline, same run).
+"""Team page benchmark: frames per second, update latency and the console's CPU in
+headless Chromium with 50 simulated robots publishing at the registry's nominal rates
+(state, fused pose and ground truth 10 Hz, commands and layer depths 5 Hz, links 1 Hz,
+process status), beside the same page with no robot (the baseline, same run).
 
     python -m bench.bench_console [--quick] [--robots N] [--seconds S]
 
 Runs inside the isolated network (``make bench``): a publisher process and the
 console process talk udpm; the browser measures in the page (requestAnimationFrame
 count; latency = draw time - time the console built the snapshot, and the age of
-the newest robot state at draw time). Goals: >= 90 % of the baseline frame rate
-and a 95th-percentile snapshot latency <= 100 ms with 50 robots.
+the newest robot state at draw time); the console process's CPU time (user + system,
+/proc/PID/stat) over the same window, as a share of one core. Goals: >= 90 % of the
+baseline frame rate, a 95th-percentile snapshot latency <= 100 ms and the console under
+10 % of a core with 50 robots and the page open.
 """
 from __future__ import annotations
 
@@ -65,6 +67,13 @@ while True:
 '''
 
 
+def cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a process has used so far."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def measure(n: int, seconds: float, env: dict) -> dict:
     import socket
 
@@ -96,13 +105,16 @@ def measure(n: int, seconds: float, env: dict) -> dict:
             page.wait_for_timeout(1000)
             page.evaluate("consoleStats.latencyMs = []; window.__f0 = consoleStats.frames; "
                           "window.__d0 = consoleStats.drawn; window.__t0 = performance.now()")
+            c0, w0 = cpu_s(procs[0].pid), time.monotonic()
             page.wait_for_timeout(int(seconds * 1000))
+            cpu = (cpu_s(procs[0].pid) - c0) / (time.monotonic() - w0)
             r = page.evaluate("""() => { const dt = (performance.now() - window.__t0) / 1000;
                 const l = consoleStats.latencyMs.slice().sort((a, b) => a - b);
                 return {fps: (consoleStats.frames - window.__f0) / dt,
                         draws: (consoleStats.drawn - window.__d0) / dt,
                         p50: l[Math.floor(l.length * 0.5)], p95: l[Math.floor(l.length * 0.95)],
                         robots: consoleStats.robots}; }""")
+            r["cpu"] = cpu
             return r
     finally:
         for p in procs:
@@ -129,17 +141,23 @@ def main(argv=None) -> int:
             env["MROBOT_KEY_FILE"] = str(key)
         base = measure(0, secs, env)
         load = measure(args.robots, secs, env)
-    print(f"{'':22s} {'fps':>6s} {'snapshots drawn/s':>18s} {'latency p50 ms':>15s} {'p95 ms':>8s}")
+    print(f"{'':22s} {'fps':>6s} {'snapshots drawn/s':>18s} {'latency p50 ms':>15s} {'p95 ms':>8s} "
+          f"{'console CPU % of a core':>24s}")
     for name, r in (("baseline: no robots", base), (f"{args.robots} robots", load)):
         p50 = "-" if r["p50"] is None else f"{r['p50']:.1f}"
         p95 = "-" if r["p95"] is None else f"{r['p95']:.1f}"
-        print(f"{name:22s} {r['fps']:6.1f} {r['draws']:18.1f} {p50:>15s} {p95:>8s}")
+        print(f"{name:22s} {r['fps']:6.1f} {r['draws']:18.1f} {p50:>15s} {p95:>8s} "
+              f"{100 * r['cpu']:24.1f}")
     ratio = load["fps"] / base["fps"]
     fps_ok = ratio >= 0.9
     lat_ok = load["p95"] is not None and load["p95"] <= 100.0
     print(f"frame rate with {args.robots} robots: x{ratio:.2f} of the baseline (goal >= 0.90): "
           f"{'PASS' if fps_ok else 'FAIL'}")
     print(f"p95 snapshot latency {load['p95']:.1f} ms (goal <= 100 ms): {'PASS' if lat_ok else 'FAIL'}")
+    cpu_ok = load["cpu"] < 0.10
+    print(f"console CPU with {args.robots} robots and the page open: {100 * load['cpu']:.1f} % of a "
+          f"core, x{load['cpu'] / max(base['cpu'], 1e-6):.1f} of the baseline's "
+          f"{100 * base['cpu']:.1f} % (goal < 10 %): {'PASS' if cpu_ok else 'FAIL'}")
     return 0
 
 

@@ -24,6 +24,10 @@ def _f(v):
     return round(v, _R) if v is not None and math.isfinite(v) else None
 
 
+def _pose(p):
+    return [_f(p["x"]), _f(p["y"]), _f(p["th"])]
+
+
 def _wrap(a):
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -38,10 +42,10 @@ class RobotSlot:
     fused: dict | None = None
     truth: dict | None = None
     cmd: dict | None = None
-    stop_cmd: dict | None = None                  # the latest stop / e-stop command
     depth: dict | None = None
     links: dict = field(default_factory=dict)
     seen: dict = field(default_factory=dict)     # kind -> monotonic receive time
+    js: dict = field(default_factory=dict)       # kind -> its snapshot part, made on receipt
 
 
 MODE_NAMES = {0: "stop", 1: "velocity", 2: "accel", 3: "wheel", 4: "estop"}
@@ -68,19 +72,26 @@ class TeamView:
         for e in team or []:
             self.robots[e.robot_id] = RobotSlot(e.robot_id, e.model.name, e.model.radius_m,
                                                 tuple(e.origin))
+        self._ids: dict[str, int | None] = {}    # channel name -> robot id (None: not a robot's)
+
+        def sub(key, cb):     # the type given: no registry look-up per message (50 robots: ~1700/s)
+            c = channels.get(key)
+            bus.subscribe(c.regex(), cb, msg_type=c.type)
+        sub("STATE", self._on_state)
+        sub("FUSED_POSE", self._on_fused)
+        sub("MOTION_CMD", self._on_cmd)
+        sub("LAYER_DEPTH", self._on_depth)
+        sub("LINK", self._on_link)
         sub = bus.subscribe
-        sub(channels.get("STATE").regex(), self._on_state)
-        sub(channels.get("FUSED_POSE").regex(), self._on_fused)
-        sub(channels.get("MOTION_CMD").regex(), self._on_cmd)
-        sub(channels.get("LAYER_DEPTH").regex(), self._on_depth)
-        sub(channels.get("LINK").regex(), self._on_link)
         sub(channels.channel("SIM_GROUND_TRUTH"), self._on_truth)
         sub(channels.channel("PROCESS_STATUS"), self._on_process)
 
     # -- input -----------------------------------------------------------------
     def _slot(self, ch: str, msg_id: int | None) -> RobotSlot | None:
-        entry = channels.lookup(ch)
-        rid = entry[1] if entry else None
+        rid = self._ids.get(ch, -1)
+        if rid == -1:
+            entry = channels.lookup(ch)
+            rid = self._ids[ch] = entry[1] if entry else None
         if rid is None or (msg_id is not None and msg_id != rid):
             self.bad += 1
             return None
@@ -108,6 +119,9 @@ class TeamView:
                    "battery_v": m.battery_v, "stall": bool(m.stall_left or m.stall_right),
                    "bumpers": bool(m.front_bumpers or m.rear_bumpers),
                    "motors": bool(m.motors_enabled), "link": m.link_state, "utime": m.utime}
+        st = s.state
+        s.js["state"] = {"odo": _pose(st), "v": _f(st["v"]), "w": _f(st["w"]),
+                         "battery_v": _f(st["battery_v"]), "stall": st["stall"]}
         self._seen(s, "state")
 
     def _on_fused(self, ch, m):
@@ -116,6 +130,7 @@ class TeamView:
             return
         s.fused = {"x": m.x_m, "y": m.y_m, "th": m.theta_rad, "v": m.v_mps,
                    "camera_updates": m.camera_updates, "utime": m.utime}
+        s.js["fused"] = _pose(s.fused)
         self._seen(s, "fused")
 
     def _on_cmd(self, ch, m):
@@ -126,9 +141,11 @@ class TeamView:
                  "a": m.accel_mps2, "alpha": m.alpha_radps2, "vmax": m.max_v_mps,
                  "left": m.left_mps, "right": m.right_mps, "sender": m.auth.sender_id,
                  "utime": m.utime}
+        s.js["cmd"] = {k: (_f(v) if isinstance(v, float) else v) for k, v in s.cmd.items()
+                       if k != "utime"}
         self._seen(s, "cmd")
         if m.mode in STOP_MODES:
-            s.stop_cmd = s.cmd
+            s.js["stop"] = s.js["cmd"]
             self._seen(s, "stop")
 
     def _on_depth(self, ch, m):
@@ -146,6 +163,7 @@ class TeamView:
         s.links[m.link_name or "link"] = {
             "state": LINK_NAMES.get(m.state, str(m.state)), "ok": m.packets_ok,
             "bad": m.packets_bad, "age": m.last_packet_age_s, "error": m.last_error}
+        s.js["links"] = {k: {**v, "age": _f(v["age"])} for k, v in s.links.items()}
         self._seen(s, "link")
 
     def _on_truth(self, ch, m):
@@ -163,6 +181,7 @@ class TeamView:
             if s is None:
                 s = self.robots[rid] = RobotSlot(rid)
             s.truth = {"x": m.x_m[i], "y": m.y_m[i], "th": m.theta_rad[i], "v": m.v_mps[i]}
+            s.js["truth"] = (_pose(s.truth), _f(s.truth["v"]))
             if s.radius_m is None and m.radius_m[i] > 0:
                 s.radius_m = m.radius_m[i]
             s.seen["truth"] = now
@@ -195,25 +214,22 @@ class TeamView:
     def _robot_json(self, s: RobotSlot, now: float) -> dict:
         age = {k: round(now - t, 2) for k, t in s.seen.items()}
         stale = {k: a > self.stale_s for k, a in age.items()}
-
-        def pose(p):
-            return None if p is None else [_f(p["x"]), _f(p["y"]), _f(p["th"])]
-        st, cmd, dp = s.state, s.cmd, s.depth
-        if s.stop_cmd is not None and not stale.get("stop", True):
-            # a stop heard within --stale-after wins over the commands between its repeats
-            # (stop-all re-sends it; the robot's daemon takes the newest command)
-            cmd = s.stop_cmd
+        js = s.js
+        st = js.get("state")
+        truth, v_truth = js.get("truth", (None, None))
         out = {"id": s.robot_id, "model": s.model, "r": _f(s.radius_m) or 0.3,
-               "odo": pose(st), "fused": pose(s.fused), "truth": pose(s.truth),
-               "v": _f(st["v"]) if st else None, "w": _f(st["w"]) if st else None,
-               "v_truth": _f(s.truth["v"]) if s.truth else None,
-               "battery_v": _f(st["battery_v"]) if st else None,
+               "odo": st["odo"] if st else None, "fused": js.get("fused"), "truth": truth,
+               "v": st["v"] if st else None, "w": st["w"] if st else None, "v_truth": v_truth,
+               "battery_v": st["battery_v"] if st else None,
                "stall": st["stall"] if st else False, "age": age, "stale": stale}
+        # a stop heard within --stale-after wins over the commands between its repeats
+        # (stop-all re-sends it; the robot's daemon takes the newest command)
+        cmd = js["stop"] if "stop" in js and not stale.get("stop", True) else js.get("cmd")
         if cmd is not None:
-            out["cmd"] = {k: (_f(v) if isinstance(v, float) else v) for k, v in cmd.items()
-                          if k != "utime"}
+            out["cmd"] = cmd
+        dp = s.depth
         if dp is not None:
             out["depth"], out["released"], out["nbrs"] = dp["depth"], dp["released"], dp["nbrs"]
         if s.links:
-            out["links"] = {k: {**v, "age": _f(v["age"])} for k, v in s.links.items()}
+            out["links"] = js["links"]
         return out

@@ -9,7 +9,7 @@
 const TeamMap = (() => {
   const DEPTH_COLOURS = ["#90caf9", "#a5d6a7", "#fff59d", "#ffcc80", "#ef9a9a", "#ce93d8"];
   const M = { left: 46, bottom: 30, top: 8, right: 8 };   // axes margins (CSS px)
-  const TRAIL_S = 60, FONT = "12px DejaVu Sans, sans-serif";
+  const TRAIL_S = 60, TRAIL_DT = 0.5, TRAIL_DS = 0.05, FONT = "12px DejaVu Sans, sans-serif";
   const st = { auto: null, manual: null, trails: new Map(), drag: null, cv: null, css: [0, 0] };
   const stats = window.teamMapStats = { ticksX: [], ticksY: [], scaleBar: null, accelArrows: 0,
                                         velArrows: 0, stops: 0, trails: 0, pxPerM: 0, fontPx: 12,
@@ -51,8 +51,13 @@ const TeamMap = (() => {
   }
   const fmtM = (v, step) => (step < 1 ? v.toFixed(step < 0.1 ? 2 : 1) : v.toFixed(0));
 
+  let box = null;                // the canvas's size on screen, kept by a ResizeObserver
   function resize(cv) {          // backing store = size on screen x devicePixelRatio
-    const r = cv.getBoundingClientRect(), dpr = window.devicePixelRatio || 1;
+    if (!box) {
+      box = cv.getBoundingClientRect();
+      new ResizeObserver(() => { box = cv.getBoundingClientRect(); }).observe(cv);
+    }
+    const r = box, dpr = window.devicePixelRatio || 1;
     const w = Math.max(200, Math.round(r.width)), h = Math.max(160, Math.round(r.height));
     if (cv.width !== Math.round(w * dpr) || cv.height !== Math.round(h * dpr)) {
       cv.width = Math.round(w * dpr); cv.height = Math.round(h * dpr);
@@ -125,7 +130,9 @@ const TeamMap = (() => {
     let tr = st.trails.get(r.id);
     if (!tr) st.trails.set(r.id, tr = []);
     const last = tr[tr.length - 1];
-    if (!last || Math.hypot(p[0] - last[1], p[1] - last[2]) > 0.02) tr.push([t, p[0], p[1]]);
+    // a point every 0.5 s at most, once moved 5 cm: <= 120 points per robot and minute
+    if (!last || (t - last[0] >= TRAIL_DT && Math.hypot(p[0] - last[1], p[1] - last[2]) > TRAIL_DS))
+      tr.push([t, p[0], p[1]]);
     while (tr.length && t - tr[0][0] > TRAIL_S) tr.shift();
   }
 
@@ -175,12 +182,14 @@ const TeamMap = (() => {
     drawAxes(g, T, X, Y, w, h);
     g.save(); g.beginPath(); g.rect(M.left, M.top, T.pw, T.ph); g.clip();
     g.strokeStyle = "rgba(96,125,139,0.45)"; g.lineWidth = 1.5; stats.trails = 0;   // trails
+    g.beginPath();
     for (const tr of st.trails.values()) {
       if (tr.length < 2) continue;
-      g.beginPath(); g.moveTo(X(tr[0][1]), Y(tr[0][2]));
+      g.moveTo(X(tr[0][1]), Y(tr[0][2]));
       for (const q of tr) g.lineTo(X(q[1]), Y(q[2]));
-      g.stroke(); stats.trails++;
+      stats.trails++;
     }
+    g.stroke();
     const byId = new Map(robots.map((r) => [r.id, r]));     // neighbour edges, each once
     g.strokeStyle = "#9e9e9e"; g.lineWidth = 1; g.beginPath();
     for (const r of robots) {
