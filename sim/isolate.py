@@ -234,7 +234,8 @@ def main(argv=None) -> int:
             return EXIT_CANNOT_ISOLATE
         except OSError as e:
             print(f"sim.isolate: --forward {args.forward}: cannot listen on 127.0.0.1:"
-                  f"{args.forward} here: {e}", file=sys.stderr)
+                  f"{args.forward} here: {e} (another port: --forward N; make: "
+                  f"CONSOLE_PORT=N)", file=sys.stderr)
             return 1
     try:
         argv2, env, mode = isolated_command(cmd, args.require)
