@@ -60,15 +60,15 @@ test: setup
 bench: setup
 	$(PY) -m sim.isolate -- $(PY) -m bench $(BENCH_ARGS)
 
-# the console of a demo listens inside the isolated network; --forward makes it
+# the console of a demo listens inside the isolated network; sim.forward makes it
 # reachable at http://127.0.0.1:$(CONSOLE_PORT) of this machine (DEMO_ARGS=--no-console: none)
 CONSOLE_PORT ?= 8080
 
 demo: setup
-	$(PY) -m sim.isolate --forward $(CONSOLE_PORT) -- $(PY) -m mrobot_launch.demo --console-port $(CONSOLE_PORT) $(DEMO_ARGS)
+	$(PY) -m sim.forward $(CONSOLE_PORT) -- $(PY) -m mrobot_launch.demo --console-port $(CONSOLE_PORT) $(DEMO_ARGS)
 
 demo-rmmt: setup
-	$(PY) -m sim.isolate --forward $(CONSOLE_PORT) -- $(PY) -m sim.rmmt.demo --console-port $(CONSOLE_PORT) $(DEMO_ARGS)
+	$(PY) -m sim.forward $(CONSOLE_PORT) -- $(PY) -m sim.rmmt.demo --console-port $(CONSOLE_PORT) $(DEMO_ARGS)
 
 replay-refs: setup
 	$(PY) -m sim.isolate -- $(PY) tests/replay/rerecord.py $(REPLAY_ARGS)

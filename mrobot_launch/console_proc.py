@@ -8,7 +8,7 @@ import threading
 import time
 from pathlib import Path
 
-ENV_FORWARD = "MROBOT_FORWARD_PORT"          # sim.isolate: the port reachable from this machine
+from mrobot_common.portforward import ENV_FORWARD
 
 
 def reach_note(port: int) -> str:
@@ -16,7 +16,7 @@ def reach_note(port: int) -> str:
     inside = os.environ.get("MROBOT_ISOLATION") == "netns"
     if inside and os.environ.get(ENV_FORWARD) != str(port):
         return (f"the console listens inside the isolated network only; to open it from this "
-                f"machine run the demo through `python -m sim.isolate --forward {port} -- ...` "
+                f"machine run the demo through `python -m sim.forward {port} -- ...` "
                 f"(as `make` does)")
     return "open it in a browser on this machine"
 

@@ -10,7 +10,7 @@ runs the deployment planner.
 The web console runs beside the team (a ``[[process]]`` added to a copy of the team
 file, ``OUT/team+console.toml``, with the base station's key) on ``--console-port``;
 the URL it prints goes to stdout. The port is forwarded out of the namespace
-(``sim.isolate --forward``), so it opens in a browser on this machine. ``--no-console``
+(:mod:`mrobot_common.portforward`), so it opens in a browser on this machine. ``--no-console``
 runs the team alone.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from mrobot_common import cliargs
+from mrobot_common import cliargs, portforward
 from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, run_main
 from mrobot_launch import console_proc
 from mrobot_launch import team as team_mod
@@ -113,7 +113,8 @@ def run(args) -> int:
         console_proc.follow_urls(console_proc.file_lines(out / "console.log"), "demo",
                                  args.console_port, timeout_s=min(60.0, duration))
         try:      # a new namespace gets the console's port forwarded to this machine
-            rc = isolate.run_forwarding(cmd, args.console_port, require=args.require_netns)
+            rc = portforward.run_forwarding(cmd, args.console_port, isolate.isolated_command,
+                                            require=args.require_netns)
         except OSError as e:
             print(f"demo: --console-port {args.console_port}: {e} (choose another port, or "
                   f"--no-console)", file=sys.stderr)

@@ -10,16 +10,9 @@ When no namespace can be made (not root and no user namespaces, no
 :data:`mrobot_common.lcmbus.SIM_FALLBACK_URL` (``ttl=0``, a port distinct from the
 robots' default) with ``MROBOT_ISOLATION=ttl0``. ``--require`` makes that an error.
 
-``--forward PORT`` makes TCP port PORT of the namespace's loopback reachable at
-``127.0.0.1:PORT`` of this machine (:mod:`sim.portforward`: the two sides meet at a
-Unix socket), so a browser outside opens the console that runs inside. The command sees
-``MROBOT_FORWARD_PORT=PORT`` whenever that port is reachable from this machine (also
-in the ttl=0 fallback, which shares the machine's network; not when the command is
-already inside a namespace, where nothing can be forwarded).
-
 CLI::
 
-    python -m sim.isolate [--require] [--check] [--forward PORT] -- CMD [ARGS...]
+    python -m sim.isolate [--require] [--check] -- CMD [ARGS...]
 
 Library: :func:`isolated_command` builds the argv that runs a command isolated;
 :func:`run` runs it; :func:`check_isolated` verifies the current namespace.
@@ -40,7 +33,6 @@ from mrobot_common.lcmbus import SIM_FALLBACK_URL, TEAM_URL
 
 ISOLATED_URL = "udpm://239.255.76.67:7667?ttl=0"
 ENV_FLAG = "MROBOT_ISOLATION"
-ENV_FORWARD = "MROBOT_FORWARD_PORT"
 MCAST_ROUTE = "239.0.0.0/8"
 
 EXIT_CANNOT_ISOLATE = 3
@@ -134,40 +126,6 @@ def run(cmd: list[str], require: bool = False, **kw) -> int:
     return subprocess.run(argv, env=env, **kw).returncode
 
 
-def _run_child(argv: list[str], env: dict) -> int:
-    """Run ``argv`` to its end, passing SIGINT/SIGTERM on; its exit code."""
-    import signal
-    child = subprocess.Popen(argv, env=env)
-    old = {s: signal.signal(s, lambda n, f: child.send_signal(n)) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        return child.wait()
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-def run_forwarding(cmd: list[str], port: int, require: bool = False) -> int:
-    """Run ``cmd`` isolated with ``port`` of its namespace reachable on this machine's
-    127.0.0.1:``port``. Raises RuntimeError (no namespace and ``require``) or OSError
-    (the port is taken here)."""
-    import tempfile
-    from sim import portforward
-    argv, env, mode = isolated_command(cmd, require)
-    if "--inside" not in argv:                   # no new namespace: nothing to forward
-        if mode == "ttl0":                       # the machine's own network: reachable as it is
-            env[ENV_FORWARD] = str(port)
-        return _run_child(argv, env)
-    with tempfile.TemporaryDirectory(prefix="mrobot-fwd-") as d:
-        sock = os.path.join(d, "port.sock")
-        i = argv.index("--inside")
-        argv[i + 1:i + 1] = ["--forward", str(port), "--forward-sock", sock]
-        listener = portforward.serve_tcp(port, sock)
-        try:
-            return _run_child(argv, env)
-        finally:
-            listener.close()
-
-
 def _exec(cmd: list[str], env: dict) -> None:
     try:
         os.execvpe(cmd[0], cmd, env)
@@ -191,10 +149,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true",
                    help="print the isolation state of the current namespace as JSON and exit "
                         "(0 isolated, 1 not)")
-    p.add_argument("--forward", type=int, default=None, metavar="PORT",
-                   help="make TCP port PORT inside the namespace reachable at 127.0.0.1:PORT "
-                        "of this machine (e.g. the console of a demo)")
-    p.add_argument("--forward-sock", default=None, help=argparse.SUPPRESS)
     p.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("cmd", nargs=argparse.REMAINDER, help="-- CMD [ARGS...]")
     return p
@@ -217,26 +171,7 @@ def main(argv=None) -> int:
         except (subprocess.CalledProcessError, RuntimeError, OSError) as e:
             print(f"sim.isolate: namespace set-up failed: {e}", file=sys.stderr)
             return EXIT_CANNOT_ISOLATE
-        env = isolation_env("netns")
-        if args.forward is not None and args.forward_sock:
-            from sim import portforward
-            portforward.serve_unix(args.forward_sock, args.forward)
-            env[ENV_FORWARD] = str(args.forward)
-            return _run_child(cmd, env)
-        _exec(cmd, env)
-    if args.forward is not None:
-        if not 1 <= args.forward <= 65535:
-            build_parser().error(f"--forward: a TCP port 1..65535, got {args.forward}")
-        try:
-            return run_forwarding(cmd, args.forward, args.require)
-        except RuntimeError as e:
-            print(f"sim.isolate: {e}", file=sys.stderr)
-            return EXIT_CANNOT_ISOLATE
-        except OSError as e:
-            print(f"sim.isolate: --forward {args.forward}: cannot listen on 127.0.0.1:"
-                  f"{args.forward} here: {e} (another port: --forward N; make: "
-                  f"CONSOLE_PORT=N)", file=sys.stderr)
-            return 1
+        _exec(cmd, isolation_env("netns"))
     try:
         argv2, env, mode = isolated_command(cmd, args.require)
     except RuntimeError as e:

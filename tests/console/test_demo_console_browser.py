@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from console_browser import chromium, free_port, open_page, require_isolation
-from sim import portforward
+from mrobot_common import portforward
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -84,8 +84,8 @@ def test_demo_prints_the_console_url_that_opens_the_team_page(tmp_path):
         assert f":{port}/" in url
         text = "".join(lines)
         assert "demo: console (" in text and "/scanner" in text, text
-        # inside a namespace without --forward the demo says where the URL opens
-        assert "inside the isolated network only" in text and "--forward" in text, text
+        # inside a namespace without forwarding the demo says where the URL opens
+        assert "inside the isolated network only" in text and "sim.forward" in text, text
         with chromium(viewport=(1280, 800)) as ctx:
             page = open_page(ctx, url, "window.consoleStats && window.consoleStats.robots === 2", 30000)
             page.click("a.nav[href='/scanner']")
@@ -112,7 +112,7 @@ def test_demo_no_console_starts_none(tmp_path):
 
 
 def test_port_forward_carries_http_and_streams_both_ways(tmp_path):
-    """TCP a -> Unix socket -> TCP b: the two halves sim.isolate --forward runs."""
+    """TCP a -> Unix socket -> TCP b: the two halves of mrobot_common.portforward."""
     b = socket.socket()
     b.bind(("127.0.0.1", 0))
     b.listen(4)
