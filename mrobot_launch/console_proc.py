@@ -26,7 +26,9 @@ def console_process(team, team_path: Path, key_file: str | None, port: int,
     """A ``[[process]]`` table (TOML) that runs the console on ``team_path``."""
     args = ["{python}", "-m", "host.console", "--team", str(team_path), "--port", str(port)]
     a = team.auth
-    if key_file:
+    if getattr(a, "roles", False):               # per-role keys: the launcher fills {key_dir}
+        args += ["--key-file", "{key_dir}/console@base.key"]
+    elif key_file:
         args += ["--key-file", key_file]
     elif a.insecure:
         args += ["--insecure"]
