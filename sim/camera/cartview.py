@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mrobot_common import layout as L
 
 BOX = {"rack": 2.0, "wall": 2.6, "crac": 1.9, "column": 2.6}
 COLOUR = {"floor": (200, 204, 208), "perf": (226, 214, 190), "grout": (150, 154, 158),

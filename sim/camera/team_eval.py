@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from host.localizer.fusion import FilterParams, PoseFilter, compose, relative, wrap
+from host.localizer.fusion import FilterParams, PoseFilter, compose, relative
 from host.localizer.team_smoother import TeamParams, TeamSmoother
 from host.localizer.room_detect import observe_frame
 from sim.camera.room_render import render_room

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from host.localizer.fusion import relative, wrap
 from host.localizer.landmark_map import map_from_dict
