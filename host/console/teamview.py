@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mrobot_common import channels
+from mrobot_common import auth, channels
 from mrobot_common.robot_pose import robot_pose
 
 _R = 3  # decimals in snapshots (mm, mrad)
@@ -139,7 +139,8 @@ class TeamView:
             return
         s.cmd = {"mode": MODE_NAMES.get(m.mode, str(m.mode)), "v": m.v_mps, "w": m.omega_radps,
                  "a": m.accel_mps2, "alpha": m.alpha_radps2, "vmax": m.max_v_mps,
-                 "left": m.left_mps, "right": m.right_mps, "sender": m.auth.sender_id,
+                 "left": m.left_mps, "right": m.right_mps,
+                 "sender": auth.split_sender(m.auth.sender_id)[0],   # without an Ed25519 half
                  "utime": m.utime}
         s.js["cmd"] = {k: (_f(v) if isinstance(v, float) else v) for k, v in s.cmd.items()
                        if k != "utime"}
