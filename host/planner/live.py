@@ -1,8 +1,9 @@
 """The live planner daemon: ``python -m host.planner --lcm-url URL [--team TEAM.toml]``.
 
 Every control cycle (default 0.2 s) the planner takes the latest pose of every
-robot (``R<id>_STATE`` robot_state_t, or ``R<id>_FUSED_POSE`` with
-``--source fused``) and computes each robot's command *from what that robot
+robot (``R<id>_STATE`` robot_state_t, ``R<id>_FUSED_POSE`` with
+``--source fused``, or odometry corrected by the team estimate with ``--source team``)
+and computes each robot's command *from what that robot
 could sense*: only the robots within its communication range enter its
 neighbourhood (one-hop Gabriel graph computed on that local view), only the
 robots within its sensing range enter its collision avoidance, and its layer
@@ -31,6 +32,16 @@ entry gives the pose of that
 origin in the common frame (``start = [x_m, y_m, theta_deg]`` as in the
 launcher's team file, or ``x_m``/``y_m``/``theta_rad``); without it the identity
 is assumed (the robots' poses already share one frame, e.g. fused poses).
+
+``--source team``: each robot's ``R<id>_TEAM_POSE`` (the team localiser, about 1 Hz)
+corrects its odometry as a map->odom transform does
+(:mod:`mrobot_common.team_correction`): the pose used is the latest correction composed
+with the latest ``R<id>_STATE`` odometry, the velocities are the state's, and the team
+file's origins are not used. Until its first team pose matches its odometry a robot is
+treated as never heard from (dropped from every neighbourhood and sent ``MODE_STOP``,
+counted in ``awaiting_team``); a correction older than ``--team-stale-after`` (default
+5 s) is still used and each such robot-cycle is counted in ``team_stale``; a restarted
+state stream (seq back) drops the robot's correction until the next team pose.
 """
 from __future__ import annotations
 
@@ -48,6 +59,7 @@ from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
+from mrobot_common.team_correction import TeamCorrection
 
 from . import avoidance
 from .controller import control, guard_range, step_accelerations
@@ -82,6 +94,8 @@ class Track:
     commands: int = 0
     seq: int | None = None              # seq of the last accepted state
     fw: tuple = (math.nan, math.nan, math.nan)   # its firmware pose (robot_state_t fw_*)
+    odo: tuple | None = None            # --source team: latest odometry pose, its receive time
+    odo_at: float | None = None
 
 
 @dataclass
@@ -103,6 +117,12 @@ class Counters:
                                         # (a restarted robot or two using one id)
     reanchors: int = 0                  # odometry origins re-anchored after a daemon restart
     reanchors_blind: int = 0            # ... without a usable firmware pose (no motion assumed)
+    team_poses: int = 0                 # --source team: team poses turned into a correction
+    team_unmatched: int = 0             # ... with no odometry held at their utime
+    bad_team_poses: int = 0             # ... non-finite, wrong id or not in the team file
+    awaiting_team: int = 0              # robot-cycles of robots heard but without a correction
+    team_stale: int = 0                 # robot-cycles run on a correction older than the limit
+    team_resets: int = 0                # corrections dropped: the state stream restarted
 
     def as_dict(self):
         return dict(self.__dict__)
@@ -167,7 +187,7 @@ class PlannerCore:
                  source: str = "state", stale_s: float = 1.0, valid_for_s: float = 0.4,
                  default_model: str = "p3dx", sensing_range_m: float | None = None,
                  signer: auth.Signer | None = None, drain_every: int = 8,
-                 state_queue: int = 2000):
+                 state_queue: int = 2000, team_stale_s: float = 5.0):
         import lcmtypes
         self._lt = lcmtypes
         self.bus = bus
@@ -190,11 +210,16 @@ class PlannerCore:
         self.signer = signer or auth.Signer(SENDER, None, wall=clock.time, mono=clock.monotonic)
         for e in team or []:
             self.tracks[e.robot_id] = Track(e)
-        key = "STATE" if source == "state" else "FUSED_POSE"
+        key = "FUSED_POSE" if source == "fused" else "STATE"
         self.source = source
         # one subscription carries every robot's states: LCM's default queue (30 messages)
         # overflows during one control cycle of a large team
         self.bus.subscribe(channels.get(key).regex(), self._on_pose, queue_capacity=state_queue)
+        self.team = None
+        if source == "team":
+            self.team = TeamCorrection(stale_s=team_stale_s)
+            self.bus.subscribe(channels.get("TEAM_POSE").regex(), self._on_team_pose,
+                               msg_type=self._lt.team_pose_t)
 
     # -- input ---------------------------------------------------------------
     def _on_pose(self, ch, msg):
@@ -221,16 +246,49 @@ class PlannerCore:
         if (self.source == "state" and tr.seq is not None and msg.seq < tr.seq
                 and math.isfinite(tr.x)):
             self._reanchor(tr, msg, px, py, pth)
+        if self.team is not None and tr.seq is not None and msg.seq < tr.seq:
+            self.team.reset(cid)                 # a new odometry frame: the correction is void
+            tr.received_at = None
+            self.count.team_resets += 1
         tr.seq = msg.seq
         tr.fw = (getattr(msg, "fw_x_m", math.nan), getattr(msg, "fw_y_m", math.nan),
                  getattr(msg, "fw_theta_rad", math.nan))
+        tr.v, tr.om, tr.utime = msg.v_mps, msg.omega_radps, msg.utime
+        if self.team is not None:
+            self.team.odometry(cid, msg.utime, (px, py, pth))
+            tr.odo, tr.odo_at = (px, py, pth), self.clock.monotonic()
+            self._apply_team(tr)
+            return
         ox, oy, oth = tr.entry.origin
         c, s = math.cos(oth), math.sin(oth)
         tr.x = ox + c * px - s * py
         tr.y = oy + s * px + c * py
         tr.th = math.atan2(math.sin(pth + oth), math.cos(pth + oth))
-        tr.v, tr.om, tr.utime = msg.v_mps, msg.omega_radps, msg.utime
         tr.received_at = self.clock.monotonic()
+
+    def _on_team_pose(self, ch, msg):
+        m = _ID_RE.match(ch)
+        cid = int(m.group(1)) if m else -1
+        pose = (msg.x_m, msg.y_m, msg.theta_rad)
+        tr = self.tracks.get(cid)
+        if msg.robot_id != cid or not all(math.isfinite(v) for v in pose) or (
+                tr is None and self.fixed_team):
+            self.count.bad_team_poses += 1
+            return
+        if not self.team.team(cid, msg.utime, pose, self.clock.monotonic()):
+            self.count.team_unmatched += 1
+            return
+        self.count.team_poses += 1
+        if tr is not None:
+            self._apply_team(tr)
+
+    def _apply_team(self, tr: Track):
+        """The track's pose: its latest odometry moved by the team correction (the state's
+        receive time stays its age); no correction yet: the robot stays unheard."""
+        p = self.team.pose(tr.entry.robot_id, tr.odo) if tr.odo is not None else None
+        if p is not None:
+            tr.x, tr.y, tr.th = p
+            tr.received_at = tr.odo_at
 
     def _reanchor(self, tr: Track, msg, px: float, py: float, pth: float):
         """The robot's daemon restarted (its state seq went back): its own odometry starts
@@ -266,6 +324,8 @@ class PlannerCore:
         for rid, tr in sorted(self.tracks.items()):
             if tr.received_at is None:
                 missing.append(rid)
+                if tr.odo is not None:
+                    self.count.awaiting_team += 1
             elif now - tr.received_at > self.stale_s:
                 stale.append(rid)
             else:
@@ -281,6 +341,9 @@ class PlannerCore:
             self._publish_stop(rid)
             tr = self.tracks[rid]
             tr.depth = 0
+        if self.team is not None:
+            now = self.clock.monotonic()
+            self.count.team_stale += sum(self.team.stale(rid, now) for rid in fresh)
         if fresh:
             self._control(fresh)
         mine = [st for ch, st in self.bus.seq.stats.items()
@@ -462,8 +525,14 @@ def build_parser():
     add_lcm_args(ap)
     ap.add_argument("--team", metavar="TEAM.toml",
                     help="[[robot]] id=.. model=.. list (default: discover robots from R*_STATE)")
-    ap.add_argument("--source", choices=["state", "fused"], default="state",
-                    help="pose source: R*_STATE (odometry) or R*_FUSED_POSE")
+    ap.add_argument("--source", choices=["state", "fused", "team"], default="state",
+                    help="pose source: R*_STATE (odometry), R*_FUSED_POSE, or team: R*_STATE "
+                         "odometry corrected by the team localiser's R*_TEAM_POSE (a robot "
+                         "without a team pose yet is stopped as if unheard)")
+    ap.add_argument("--team-stale-after", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
+                    default=5.0, metavar="S",
+                    help="--source team: a team correction older than this (s) is still used "
+                         "but counted in team_stale (default %(default)s)")
     ap.add_argument("--law", choices=LAWS, default="4.7")
     ap.add_argument("--neighbourhood", choices=NEIGHBOURHOODS, default="gabriel")
     ap.add_argument("--avoidance", choices=AVOIDANCE, default="slowdown")
@@ -535,7 +604,8 @@ def main(argv=None) -> int:
         core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
                                      valid_for_s=a.valid_for, default_model=a.model,
                                      signer=signer, drain_every=a.drain_every,
-                                     state_queue=a.state_queue), a.period,
+                                     state_queue=a.state_queue,
+                                     team_stale_s=a.team_stale_after), a.period,
                    repeat=a.cmd_repeat)
         print("planner stopped; " + ", ".join(f"{k} {v}" for k, v in core.count.as_dict().items()),
               file=sys.stderr, flush=True)
