@@ -8,6 +8,9 @@ the registry's nominal rates; the browser gets ~30 snapshots/s).
 Frames: ``R<id>_STATE`` poses are each robot's own odometry; with a team file the
 odometry origin (``start = [x_m, y_m, theta_deg]``, as the planner reads it) maps
 them into the common frame of the fused poses and the simulator's ground truth.
+``R<id>_TEAM_POSE`` (the team localiser's estimate, in the common frame, about 1 Hz) is
+shown as it is, with its position standard deviation; it is stale after
+``TEAM_STALE_S`` (it comes ten times less often than a state).
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ from mrobot_common import auth, channels
 from mrobot_common.robot_pose import robot_pose
 
 _R = 3  # decimals in snapshots (mm, mrad)
+TEAM_STALE_S = 5.0
 
 
 def _f(v):
@@ -40,6 +44,7 @@ class RobotSlot:
     origin: tuple = (0.0, 0.0, 0.0)
     state: dict | None = None
     fused: dict | None = None
+    team: dict | None = None
     truth: dict | None = None
     cmd: dict | None = None
     depth: dict | None = None
@@ -79,6 +84,7 @@ class TeamView:
             bus.subscribe(c.regex(), cb, msg_type=c.type)
         sub("STATE", self._on_state)
         sub("FUSED_POSE", self._on_fused)
+        sub("TEAM_POSE", self._on_team)
         sub("MOTION_CMD", self._on_cmd)
         sub("LAYER_DEPTH", self._on_depth)
         sub("LINK", self._on_link)
@@ -132,6 +138,17 @@ class TeamView:
                    "camera_updates": m.camera_updates, "utime": m.utime}
         s.js["fused"] = _pose(s.fused)
         self._seen(s, "fused")
+
+    def _on_team(self, ch, m):
+        s = self._slot(ch, m.robot_id)
+        if s is None:
+            return
+        var = m.covariance[0] + m.covariance[4]          # x and y variances
+        s.team = {"x": m.x_m, "y": m.y_m, "th": m.theta_rad, "utime": m.utime,
+                  "sd": math.sqrt(var) if math.isfinite(var) and var >= 0 else math.nan}
+        s.js["team"] = _pose(s.team)
+        s.js["team_sd"] = _f(s.team["sd"])
+        self._seen(s, "team")
 
     def _on_cmd(self, ch, m):
         s = self._slot(ch, m.robot_id)
@@ -214,12 +231,13 @@ class TeamView:
 
     def _robot_json(self, s: RobotSlot, now: float) -> dict:
         age = {k: round(now - t, 2) for k, t in s.seen.items()}
-        stale = {k: a > self.stale_s for k, a in age.items()}
+        stale = {k: a > (TEAM_STALE_S if k == "team" else self.stale_s) for k, a in age.items()}
         js = s.js
         st = js.get("state")
         truth, v_truth = js.get("truth", (None, None))
         out = {"id": s.robot_id, "model": s.model, "r": _f(s.radius_m) or 0.3,
                "odo": st["odo"] if st else None, "fused": js.get("fused"), "truth": truth,
+               "team": js.get("team"), "team_sd": js.get("team_sd"),
                "v": st["v"] if st else None, "w": st["w"] if st else None, "v_truth": v_truth,
                "battery_v": st["battery_v"] if st else None,
                "stall": st["stall"] if st else False, "age": age, "stale": stale}

@@ -83,6 +83,27 @@ def test_every_source_lands_in_its_robot(rig):
     assert r["stale"]["fused"] and r["age"]["fused"] == pytest.approx(1.5)
 
 
+def test_team_pose_shown_with_its_spread_and_stale_after_five_seconds(rig):
+    core, bus, clock, _, pump = rig
+    t = lcmtypes.team_pose_t()
+    t.robot_id, t.x_m, t.y_m, t.theta_rad = 2, 1.25, -0.5, 0.75
+    t.covariance = [0.0009, 0, 0, 0, 0.0016, 0, 0, 0, 0.01]      # sd 3 cm and 4 cm: 5 cm
+    bus.publish("R2_TEAM_POSE", t)
+    bad = lcmtypes.team_pose_t(); bad.robot_id = 1
+    bus.publish("R2_TEAM_POSE", bad)                               # id contradicts the channel
+    pump()
+    snap = core.snapshot()
+    r = {x["id"]: x for x in snap["robots"]}
+    assert r[2]["team"] == pytest.approx([1.25, -0.5, 0.75]) and r[2]["team_sd"] == pytest.approx(0.05)
+    assert r[1]["team"] is None and snap["bad"] == 1
+    clock.advance(4.0)                     # 1 Hz: not stale after a state's 1 s
+    r = {x["id"]: x for x in core.snapshot()["robots"]}[2]
+    assert not r["stale"]["team"]
+    clock.advance(1.5)
+    r = {x["id"]: x for x in core.snapshot()["robots"]}[2]
+    assert r["stale"]["team"] and r["age"]["team"] == pytest.approx(5.5)
+
+
 def test_robot_id_that_contradicts_its_channel_is_dropped_and_counted(rig):
     core, bus, clock, _, pump = rig
     bus.publish("R1_STATE", state(5, 9.0, 9.0, 0.0))

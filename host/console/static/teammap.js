@@ -2,7 +2,8 @@
 // a scale bar, pan (drag) and zoom (wheel; double-click fits the team again), each
 // robot's trail, the layer depth as the disc's fill (keyed in the legend), neighbour
 // edges, the measured speed and the commanded motion (velocity set-point, or the
-// planner's acceleration), a stop marked on the robot it holds. The canvas's pixels
+// planner's acceleration), a stop marked on the robot it holds, the team localiser's
+// estimate as a teal ring with its heading (faded when stale). The canvas's pixels
 // follow its size on screen, so labels stay 12 px at 800x600 as at 1920x1080.
 "use strict";
 
@@ -13,13 +14,13 @@ const TeamMap = (() => {
   const st = { auto: null, manual: null, trails: new Map(), drag: null, cv: null, css: [0, 0] };
   const stats = window.teamMapStats = { ticksX: [], ticksY: [], scaleBar: null, accelArrows: 0,
                                         velArrows: 0, stops: 0, trails: 0, pxPerM: 0, fontPx: 12,
-                                        manual: false };
+                                        manual: false, teamMarks: 0 };
 
   function bestPose(r) { return r.fused && !r.stale.fused ? r.fused : (r.odo || r.truth || r.fused); }
 
   function fitBounds(robots) {
     let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
-    for (const r of robots) for (const p of [r.odo, r.fused, r.truth]) {
+    for (const r of robots) for (const p of [r.odo, r.fused, r.truth, r.team]) {
       if (!p) continue;
       x0 = Math.min(x0, p[0] - r.r); x1 = Math.max(x1, p[0] + r.r);
       y0 = Math.min(y0, p[1] - r.r); y1 = Math.max(y1, p[1] + r.r);
@@ -138,6 +139,15 @@ const TeamMap = (() => {
 
   function drawRobot(g, r, X, Y, s) {
     const rad = Math.max(3, r.r * s);
+    if (r.team) {    // team estimate: solid teal ring and heading, faded when stale
+      const tx = X(r.team[0]), ty = Y(r.team[1]);
+      g.strokeStyle = "#00897b"; g.lineWidth = 2; g.globalAlpha = r.stale.team ? 0.35 : 1.0;
+      g.beginPath(); g.arc(tx, ty, rad + 2, 0, 2 * Math.PI); g.stroke();
+      g.beginPath(); g.moveTo(tx, ty);
+      g.lineTo(tx + (rad + 2) * Math.cos(r.team[2]), ty - (rad + 2) * Math.sin(r.team[2])); g.stroke();
+      g.globalAlpha = 1.0; g.lineWidth = 1;
+      stats.teamMarks++;
+    }
     if (r.fused) {   // fused: dashed orange outline
       g.strokeStyle = "#ef6c00"; g.setLineDash([3, 3]);
       g.beginPath(); g.arc(X(r.fused[0]), Y(r.fused[1]), rad, 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
@@ -203,7 +213,7 @@ const TeamMap = (() => {
       }
     }
     g.stroke();
-    stats.accelArrows = 0; stats.velArrows = 0; stats.stops = 0;
+    stats.accelArrows = 0; stats.velArrows = 0; stats.stops = 0; stats.teamMarks = 0;
     for (const r of robots) drawRobot(g, r, X, Y, T.s);
     g.restore();
     drawScaleBar(g, T, w, h);
