@@ -94,6 +94,13 @@ class Feed:
         m.pose_source = lcmtypes.robot_state_t.POSE_ENCODER
         self._pub(f"R{robot}_STATE", m)
 
+    def team_pose(self, robot, x, y, th, sd=0.05):
+        m = lcmtypes.team_pose_t()
+        m.utime = int(time.time() * 1e6)
+        m.robot_id, m.x_m, m.y_m, m.theta_rad = robot, x, y, th
+        m.covariance = [sd * sd / 2, 0, 0, 0, sd * sd / 2, 0, 0, 0, 0.01]
+        self._pub(f"R{robot}_TEAM_POSE", m)
+
     def cmd(self, robot, mode, a=0.0, vmax=0.0, v=0.0):
         m = lcmtypes.motion_cmd_t()
         m.utime = int(time.time() * 1e6)

@@ -1,6 +1,7 @@
 """The Team page's map and plots in a real browser (headless Chromium at 800x600): a
 console is fed three robots moving in a line (states, ground truth, layer depths, the
-planner's acceleration commands) over LCM; the test reads what the page drew.
+planner's acceleration commands, the team localiser's pose of robots 1 and 2) over LCM;
+the test reads what the page drew.
 
 Axes in metres and a scale bar, labels drawn at their size on screen, a depth key that
 explains "4:1", trails, the commanded acceleration drawn, a stop shown as the command
@@ -36,6 +37,8 @@ class Team(threading.Thread):
             f.truth({i: (x + dx, y, 0.0, r) for i, (x, y, r) in ROBOTS.items()}, v={i: V for i in ROBOTS})
             for i, (x, y, r) in ROBOTS.items():
                 f.state(i, x + dx, y, 0.0, V)
+                if i:
+                    f.team_pose(i, x + dx + 0.05, y, 0.0)
                 f.depth(i, i, nbrs=[j for j in ROBOTS if j != i])
                 if self.estop and i == 0:
                     f.cmd(0, MC.MODE_ESTOP)
@@ -68,6 +71,8 @@ def test_team_map_axes_depth_key_accel_stop_pan_zoom_and_plots(tmp_path):
             assert m["scaleBar"]["label"].endswith("m") and 60 <= m["scaleBar"]["px"] <= 260, m["scaleBar"]
             # trails (the robots move), the planner's accelerations drawn, no stop yet
             assert m["trails"] == 3 and m["accelArrows"] == 3 and m["stops"] == 0, m
+            assert m["teamMarks"] == 2, m                 # robots 1 and 2 have a team pose
+            assert "team estimate" in page.inner_text("#legend")
             # the depth key and what "4:1" means
             key = page.inner_text("#depth-key")
             assert "0 (outer layer)" in key and "1" in key and "2" in key, key
