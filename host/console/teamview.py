@@ -143,6 +143,9 @@ class TeamView:
         s = self._slot(ch, m.robot_id)
         if s is None:
             return
+        if not all(math.isfinite(v) for v in (m.x_m, m.y_m, m.theta_rad)):
+            self.bad += 1                                  # no pose to draw: dropped, counted
+            return
         var = m.covariance[0] + m.covariance[4]          # x and y variances
         s.team = {"x": m.x_m, "y": m.y_m, "th": m.theta_rad, "utime": m.utime,
                   "sd": math.sqrt(var) if math.isfinite(var) and var >= 0 else math.nan}

@@ -91,11 +91,13 @@ def test_team_pose_shown_with_its_spread_and_stale_after_five_seconds(rig):
     bus.publish("R2_TEAM_POSE", t)
     bad = lcmtypes.team_pose_t(); bad.robot_id = 1
     bus.publish("R2_TEAM_POSE", bad)                               # id contradicts the channel
+    nan = lcmtypes.team_pose_t(); nan.robot_id, nan.x_m = 1, math.nan
+    bus.publish("R1_TEAM_POSE", nan)                               # no pose: dropped
     pump()
     snap = core.snapshot()
     r = {x["id"]: x for x in snap["robots"]}
     assert r[2]["team"] == pytest.approx([1.25, -0.5, 0.75]) and r[2]["team_sd"] == pytest.approx(0.05)
-    assert r[1]["team"] is None and snap["bad"] == 1
+    assert r[1]["team"] is None and snap["bad"] == 2
     clock.advance(4.0)                     # 1 Hz: not stale after a state's 1 s
     r = {x["id"]: x for x in core.snapshot()["robots"]}[2]
     assert not r["stale"]["team"]

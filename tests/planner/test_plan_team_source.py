@@ -80,7 +80,7 @@ def test_team_source_commands_equal_those_from_the_true_poses():
     clock, bus, c, cmds, nbrs = core("team")
     publish_states(bus, clock, true, DRIFTS, 1_000_000)
     c.tick(); bus.drain(0)
-    assert set(m.mode for m in cmds.values()) == {MC.MODE_STOP}     # no team pose yet
+    assert {m.mode for m in cmds.values()} == {MC.MODE_STOP}     # no team pose yet
     assert c.count.awaiting_team == N and c.count.missing_drops == N
     publish_team(bus, true, 1_000_000)
     assert c.count.team_poses == N
