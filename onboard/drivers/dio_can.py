@@ -7,104 +7,100 @@ Frame layout (11-bit identifiers in CANopen's style: function base + node id ``N
 COB-ID     dir     payload
 =========  ======  =====================================================================
 0x200+N    to      OUTPUT: byte0 line levels (bit0 = trigger); bytes1-2 pulse length in
-                   ms (0 = hold the level; else the node raises the lines and drops them
+                   ms (0 = hold the level; else the node raises the line and drops it
                    after that time by its own clock)
-0x300+N    to      WAVE: byte0 bit7 END (last frame of a stream), bit6 HOLD, bits0-5
-                   sequence number (mod 64); byte1 number of line words n; then n line
-                   words packed two per byte, first word in the low nibble. Played one per
-                   output step from the node's FIFO. Classic frames carry up to 12 words,
-                   CAN FD frames up to 124. With HOLD, bytes 2-3 are a number of steps to
-                   keep the lines as they are (a delay inside a stream; n = 0).
-0x400+N    to      CONFIG: byte0 opcode: 1 = set output step (bytes1-2, microseconds),
-                   2 = reset (clear FIFO, lines low, counters zero), 3 = status request
-0x180+N    from    STATUS: byte0 report seq (mod 256); bytes1-2 FIFO free (words);
-                   byte3 lines (bits0-3 quadrature word, bit4 trigger); byte4 underruns
-                   (mod 256); byte5 WAVE sequence errors (mod 256); byte6 flags (bit0
-                   playing, bit1 trigger pulse running, bit2 FIFO overflowed); byte7 last
-                   WAVE sequence number received. Sent on request, when a stream has
-                   played out, on an underrun or overflow and when a trigger pulse ends.
+0x300+N    to      MOVE: byte0 bits0-5 sequence number (mod 64), bit6 MORE (the next
+                   segment continues this one without a gap); bytes1-2 left wheel
+                   quarter edges, int16 (CW +); bytes3-4 right wheel, int16; bytes5-6
+                   duration in ms (1..65535); byte7 0. The node places each wheel's
+                   edges evenly over the duration by its own timer (edge k of n at
+                   (k + 1/2) D / n) and plays segments one after another.
+0x400+N    to      CONFIG: byte0 opcode: 2 = reset (clear the queue and counters,
+                   trigger low; the quadrature lines keep their state), 3 = status
+                   request
+0x180+N    from    STATUS: byte0 report seq (mod 256); byte1 segments queued (the one
+                   playing included); byte2 lines (bits0-3 quadrature word, bit4
+                   trigger); byte3 underruns (mod 256); byte4 MOVE sequence errors
+                   (mod 256); byte5 flags (bit0 playing, bit1 trigger pulse running,
+                   bit2 queue overflowed, bit3 a segment was refused); byte6 last MOVE
+                   seq received; byte7 last MOVE seq played out. Sent on request, when
+                   a movement has played out, on an underrun, overflow or refusal and
+                   when a trigger pulse ends.
 0x700+N    from    HEARTBEAT: byte0 = 0x05 (operational), once a second
 =========  ======  =====================================================================
 """
 from __future__ import annotations
 
 import logging
+import math
 import select
 
-import numpy as np
-
-from onboard.drivers.dio_board import DioBoard, DioError
+from onboard.drivers.dio_board import DioBoard, DioError, check_segment
 
 log = logging.getLogger(__name__)
 
-OUTPUT, WAVE, CONFIG, STATUS, HEARTBEAT = 0x200, 0x300, 0x400, 0x180, 0x700
-OP_STEP, OP_RESET, OP_STATUS = 1, 2, 3
-END_FLAG = 0x80
-HOLD_FLAG = 0x40
+OUTPUT, MOVE, CONFIG, STATUS, HEARTBEAT = 0x200, 0x300, 0x400, 0x180, 0x700
+OP_RESET, OP_STATUS = 2, 3
+MORE_FLAG = 0x40
 SEQ_MOD = 64
-WORDS_CLASSIC = 12
-WORDS_FD = 124
-FIFO_WORDS = 8192            # the node's buffer (documented figure of the node)
+QUEUE_SEGMENTS = 16          # the node's segment queue (documented figure of the node)
 DEFAULT_NODE = 16
 DEFAULT_BITRATE = 500_000
-FD_SIZES = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+DEFAULT_RATE_HZ = 400.0      # cycles/s per wheel: quarter edges 625 us apart
+TIMER_S = 1e-6               # the node's edge timer resolution
 
 
 def _u16(v: int) -> bytes:
     return int(v).to_bytes(2, "little")
 
 
-def pack_wave(seq: int, words: np.ndarray, end: bool) -> bytes:
-    w = np.asarray(words, dtype=np.uint8) & 0x0F
-    n = len(w)
-    if len(w) % 2:
-        w = np.concatenate((w, np.zeros(1, np.uint8)))
-    packed = (w[0::2] | (w[1::2] << 4)).astype(np.uint8).tobytes()
-    return bytes([(seq % SEQ_MOD) | (END_FLAG if end else 0), n]) + packed
+def pack_move(seq: int, left_q: int, right_q: int, duration_ms: int, more: bool) -> bytes:
+    return (bytes([(seq % SEQ_MOD) | (MORE_FLAG if more else 0)])
+            + int(left_q).to_bytes(2, "little", signed=True)
+            + int(right_q).to_bytes(2, "little", signed=True) + _u16(duration_ms) + b"\x00")
 
 
 def parse_status(data: bytes) -> dict:
     if len(data) < 8:
         raise ValueError(f"STATUS frame of {len(data)} bytes, expected 8")
-    return {"seq": data[0], "fifo_free": int.from_bytes(data[1:3], "little"),
-            "lines": data[3] & 0x0F, "trigger": bool(data[3] & 0x10),
-            "underruns": data[4], "seq_errors": data[5], "playing": bool(data[6] & 1),
-            "pulse": bool(data[6] & 2), "overflow": bool(data[6] & 4), "last_wave_seq": data[7]}
+    return {"seq": data[0], "queued": data[1], "lines": data[2] & 0x0F, "trigger": bool(data[2] & 0x10),
+            "underruns": data[3], "seq_errors": data[4], "playing": bool(data[5] & 1),
+            "pulse": bool(data[5] & 2), "overflow": bool(data[5] & 4), "refused": bool(data[5] & 8),
+            "last_seq": data[6], "done_seq": data[7]}
 
 
 class CanDioBoard(DioBoard):
     """The CAN digital-I/O node behind any python-can bus."""
 
     kind = "can"
+    edge_resolution_s = TIMER_S
 
-    def __init__(self, bus, node: int = DEFAULT_NODE, fd: bool = False, step_s: float = 250e-6,
+    def __init__(self, bus, node: int = DEFAULT_NODE, fd: bool = False, rate_hz: float = DEFAULT_RATE_HZ,
                  url: str = "", clock=None):
         super().__init__()
         if not 1 <= node <= 127:
             raise DioError(f"CAN node id must be 1..127, got {node}")
+        if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 2000.0):
+            raise DioError(f"data board URL {url!r}: rate {rate_hz!r} outside 1..2000 cycles/s")
         self.bus = bus
         self.node = node
-        self.fd = bool(fd)
-        self.step_s = float(step_s)
-        self.fifo_size = FIFO_WORDS
+        self.fd = bool(fd)                # accepted for the adapter; MOVE frames fit classic CAN
+        self.max_rate_hz = float(rate_hz)
+        self.queue_size = QUEUE_SEGMENTS
         self.url = url
         self.clock = clock
         self._seq = 0
+        self._last_sent = None            # seq of the last MOVE sent
         self._underruns_raw = None
         self.last_status = None
         self.seq_errors = 0
         self.rx_frames = 0
         self.rx_bad = 0
-        self.words_per_frame = WORDS_FD if self.fd else WORDS_CLASSIC
         self._configure()
 
-    def _send(self, base: int, data: bytes, fd: bool = False):
+    def _send(self, base: int, data: bytes):
         import can
-        if fd:                                   # CAN FD lengths: 0-8, 12, 16, 20, 24, 32, 48, 64
-            size = next(n for n in FD_SIZES if n >= len(data))
-            data = data + bytes(size - len(data))
-        msg = can.Message(arbitration_id=base + self.node, data=data, is_extended_id=False,
-                          is_fd=fd, bitrate_switch=False)
+        msg = can.Message(arbitration_id=base + self.node, data=data, is_extended_id=False)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as e:
@@ -115,46 +111,32 @@ class CanDioBoard(DioBoard):
 
     def _configure(self):
         self.reset()
-        us = int(round(self.step_s * 1e6))
-        if not 10 <= us <= 65535:
-            raise DioError(f"output step {self.step_s * 1e6:g} us outside 10..65535 us")
-        self._send(CONFIG, bytes([OP_STEP]) + _u16(us))
         self.set_trigger(False)
         self.request_status()
 
     def reset(self):
         self._send(CONFIG, bytes([OP_RESET]))
-        self._seq = 0
-        self.playing = False
+        self._seq = 1                     # a fresh node reports seq 0: never taken for ours
+        self._last_sent = None
+        self.playing = self.pending = False
 
     def request_status(self):
         self._send(CONFIG, bytes([OP_STATUS]))
 
-    def write_states(self, states, end: bool = False):
-        w = np.asarray(states, dtype=np.uint8)
-        per = self.words_per_frame
-        if len(w) == 0:
-            if end:
-                self._send(WAVE, pack_wave(self._seq, w, True), fd=False)
-                self._seq += 1
-            return
-        for i in range(0, len(w), per):
-            chunk = w[i:i + per]
-            last = end and i + per >= len(w)
-            self._send(WAVE, pack_wave(self._seq, chunk, last), fd=self.fd and len(chunk) > WORDS_CLASSIC)
-            self._seq += 1
-        self.states_sent += len(w)
-        self.last_word = int(w[-1])
-        self.playing = not end
-
-    def write_hold(self, steps: int):
-        steps = int(steps)
-        while steps > 0:
-            n = min(steps, 65535)
-            self._send(WAVE, bytes([(self._seq % SEQ_MOD) | HOLD_FLAG, 0]) + _u16(n))
-            self._seq += 1
-            steps -= n
-        self.playing = True
+    def move(self, left_q: int, right_q: int, duration_s: float, more: bool = False):
+        try:
+            left_q, right_q, duration_s = check_segment(left_q, right_q, duration_s)
+        except ValueError as e:
+            raise DioError(str(e)) from None
+        ms = max(1, int(math.ceil(duration_s * 1000 - 1e-9)))
+        seq = self._seq % SEQ_MOD
+        self._send(MOVE, pack_move(seq, left_q, right_q, ms, more))
+        self._seq += 1
+        self._last_sent = seq
+        self.segments_sent += 1
+        self.edges_sent += abs(left_q) + abs(right_q)
+        self.pending = True
+        self._bound_phase(left_q, right_q, ms / 1000.0)
 
     def pulse_trigger(self, seconds: float):
         ms = int(round(seconds * 1000))
@@ -229,11 +211,13 @@ class CanDioBoard(DioBoard):
             self.underruns += (st["underruns"] - self._underruns_raw) % 256
         self._underruns_raw = st["underruns"]
         self.seq_errors = st["seq_errors"]
-        self.fifo_free = st["fifo_free"]
         self.playing = st["playing"]
+        self.last_word = st["lines"]
         self.trigger_active = st["trigger"] or st["pulse"]
-        if st["overflow"]:
+        if st["overflow"] or st["refused"]:
             self.overflows += 1
+        if self._last_sent is None or (st["queued"] == 0 and st["last_seq"] == st["done_seq"] == self._last_sent):
+            self.pending = False
         self.last_status = st
 
     def close(self):
@@ -250,12 +234,15 @@ def _bool(v) -> bool:
 def open_can_board(interface: str, channel: str, opts: dict, url: str = "", clock=None) -> CanDioBoard:
     import can
     opts = dict(opts)
+    name = "node"
     try:
         node = int(str(opts.pop("node", DEFAULT_NODE)), 0)
+        name = "fd"
         fd = _bool(opts.pop("fd", "0"))
-        step_s = float(opts.pop("step_us", "250")) * 1e-6
+        name = "rate"
+        rate = float(opts.pop("rate", DEFAULT_RATE_HZ))
     except ValueError as e:
-        raise DioError(f"data board URL {url!r}: {e}") from None
+        raise DioError(f"data board URL {url!r}: option {name!r}: {e}") from None
     kwargs = {}
     for k, v in opts.items():
         kwargs[k] = int(v) if v.isdigit() else v
@@ -269,7 +256,7 @@ def open_can_board(interface: str, channel: str, opts: dict, url: str = "", cloc
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as e:
         raise DioError(f"cannot open CAN bus {interface}:{channel}: {e}") from None
     try:
-        return CanDioBoard(bus, node=node, fd=fd, step_s=step_s, url=url, clock=clock)
+        return CanDioBoard(bus, node=node, fd=fd, rate_hz=rate, url=url, clock=clock)
     except DioError:
         bus.shutdown()
         raise

@@ -68,7 +68,7 @@ class Settings:
     reconnect_s: float = 2.0
     robot_timeout_s: float = 1.0      # no R<id>_STATE for this long: stop and wait
     robot_lost_s: float = 15.0        # ... for this long: the running command fails
-    pulse_lead_s: float = 1.5          # waveform queued ahead on the board (its FIFO holds 2 s)
+    pulse_rate_hz: float | None = None  # cycles/s on the lines (None: the board's limit)
 
 
 class RmmtDaemon:
@@ -256,7 +256,7 @@ class RmmtDaemon:
         self.dio_connects += 1
         self.dio_state = LS.STATE_UP
         self.dio_error = ""
-        self.pulses = PulseOutput(self.board, self.cfg.pulse_lead_s)
+        self.pulses = PulseOutput(self.board, self.cfg.pulse_rate_hz)
         fd = self.board.fileno()
         if fd is not None:
             self.loop.add_reader(fd, self._guard(self._poll_board))

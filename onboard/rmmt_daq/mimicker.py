@@ -35,19 +35,14 @@ robot's stop error) and makes that the new base.
 is always ``round(target) - already_sent``, so rounding never accumulates: after any
 number of increments the cycles sent are within half a cycle of the exact total.
 
-**Waveform.** :class:`WaveGenerator` turns the cycle targets into line states on
-the board's fixed output step (250 us on the CAN board): each wheel's quarter-cycle
-position follows its target with a rate limit (at least 2.5 steps per quarter, so a
-quantised edge is never more than 36 degrees off its ideal place), an acceleration
-limit and a minimum running rate; the state of each wheel is its position's Gray code
-(A leads B for CW), so every edge changes one line: a legal quadrature transition.
+**Output.** :mod:`onboard.rmmt_daq.pulses` hands each movement's cycles to the data
+board as one command; the board places the edges by its own clock
+(:mod:`onboard.drivers.dio_board`).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-import numpy as np
 
 TILE_MM = 609.6
 CYCLES_PER_TILE = 582
@@ -57,10 +52,6 @@ TRACK_MM = CYCLES_PER_QUARTER_TURN / (K_CYCLES_PER_MM * math.pi / 2)   # 540.1
 
 MOVE, TURN_LEFT, TURN_RIGHT = "move", "turn_left", "turn_right"
 KINDS = (MOVE, TURN_LEFT, TURN_RIGHT)
-
-#: Gray sequence of one wheel's (A, B) lines by quarter position mod 4: increasing
-#: position = A leads B = CW.
-GRAY_AB = ((0, 0), (1, 0), (1, 1), (0, 1))
 
 
 def table_cycles(tiles: int = 0, quarters: int = 0) -> tuple[int, int]:
@@ -165,148 +156,3 @@ class CycleAccount:
             self.win_trans, self.win_rot = d[1], [d[0] - d[1], 0.0]
         else:
             self.win_trans, self.win_rot = d[0], [0.0, d[1] - d[0]]
-
-
-# ---------------------------------------------------------------------------
-# waveform
-# ---------------------------------------------------------------------------
-
-@dataclass
-class WaveLimits:
-    step_s: float = 250e-6              # the board's output step
-    min_steps_per_quarter: float = 2.5  # rate cap: edge quantisation <= 36 degrees
-    min_rate_hz: float = 50.0           # cycles/s: a running wheel never crawls
-    accel_hz_s: float = 600.0           # cycles/s^2
-    min_rest_s: float = 0.03            # a wheel that stopped stays stopped this long
-
-    @property
-    def max_rate_hz(self) -> float:
-        return 1.0 / (4.0 * self.min_steps_per_quarter * self.step_s)
-
-
-class _Follower:
-    """One wheel's quarter position following an integer quarter target."""
-
-    def __init__(self, lim: WaveLimits, p0: int = 0):
-        self.lim = lim
-        self.p = float(p0)
-        self.r = 0.0                    # quarters per second, signed
-        self.target = int(p0)
-        self.rest_s = math.inf          # time since the wheel last stopped
-
-    @property
-    def idle(self) -> bool:
-        return self.r == 0.0 and self.p == self.target
-
-    def block(self, n: int) -> np.ndarray:
-        """Quarter positions (int) at the end of each of the next ``n`` steps."""
-        lim = self.lim
-        dt = lim.step_s
-        e = self.target - self.p
-        if self.r == 0.0 and (e == 0.0 or self.rest_s < lim.min_rest_s):
-            self.rest_s += n * dt          # at rest (a short stop is made a real stop)
-            return np.full(n, math.floor(self.p + 1e-9), dtype=np.int64)
-        qmax = 4.0 * lim.max_rate_hz
-        qmin = 4.0 * lim.min_rate_hz
-        acc = 4.0 * lim.accel_hz_s
-        want = math.copysign(min(qmax, max(qmin, math.sqrt(2.0 * acc * abs(e)))), e)
-        limit = acc * dt * n
-        if self.r == 0.0:
-            r = math.copysign(qmin, e)                  # start at the running minimum
-        elif (self.r > 0) == (want > 0):
-            r = max(self.r - limit, min(self.r + limit, want))
-            r = math.copysign(max(abs(r), qmin), r)
-        elif abs(self.r) > qmin:                        # target behind: slow down first
-            r = math.copysign(max(qmin, abs(self.r) - limit), self.r)
-        else:
-            r = math.copysign(qmin, e)                  # reverse at the running minimum
-        ps = self.p + r * dt * np.arange(1, n + 1)
-        reaches = (r > 0 and self.p <= self.target <= ps[-1]) or (r < 0 and self.p >= self.target >= ps[-1])
-        if reaches:                                     # arrives in this block: stop on the target
-            ps = np.minimum(ps, self.target) if r > 0 else np.maximum(ps, self.target)
-            self.p, self.r = float(self.target), 0.0
-            self.rest_s = 0.0
-        else:
-            self.p, self.r = float(ps[-1]), r
-        return np.floor(ps + 1e-9).astype(np.int64)
-
-
-def gray_states(left_q: np.ndarray, right_q: np.ndarray) -> np.ndarray:
-    """Line-state nibbles from quarter positions: bit0 A_left, bit1 B_left,
-    bit2 A_right, bit3 B_right."""
-    lut = np.array([a | (b << 1) for a, b in GRAY_AB], dtype=np.uint8)
-    return (lut[np.mod(left_q, 4)] | (lut[np.mod(right_q, 4)] << 2)).astype(np.uint8)
-
-
-class WaveGenerator:
-    """Both wheels' followers, producing line states block by block.
-
-    Targets are CW-positive cycle counts; positions are quarter cycles (x4 counts).
-    """
-
-    BLOCK_STEPS = 40
-
-    def __init__(self, limits: WaveLimits | None = None, start_counts=(0, 0)):
-        self.lim = limits or WaveLimits()
-        self.wheels = [_Follower(self.lim, 4 * int(c)) for c in start_counts]
-        self.states_made = 0
-        self._edges = [None, None]          # per wheel: last position, last edges (step, dir)
-        self.max_phase_error_deg = 0.0
-
-    def set_target_cycles(self, left_cw: int, right_cw: int):
-        self.set_target_quarters(4 * int(left_cw), 4 * int(right_cw))
-
-    def set_target_quarters(self, left_q: float, right_q: float):
-        """Targets in quarter cycles (x4 counts); may be fractional while moving."""
-        if not (math.isfinite(left_q) and math.isfinite(right_q)):
-            raise ValueError(f"waveform target is not finite: {left_q!r}, {right_q!r}")
-        self.wheels[0].target = left_q
-        self.wheels[1].target = right_q
-
-    @property
-    def idle(self) -> bool:
-        return all(w.idle for w in self.wheels)
-
-    def positions_cycles(self) -> tuple[float, float]:
-        return (self.wheels[0].p / 4.0, self.wheels[1].p / 4.0)
-
-    def rates_hz(self) -> tuple[float, float]:
-        return (self.wheels[0].r / 4.0, self.wheels[1].r / 4.0)
-
-    def next_block(self) -> np.ndarray:
-        return self.next_blocks(1)
-
-    def next_blocks(self, count: int) -> np.ndarray:
-        """Line states of up to ``count`` blocks (fewer when both wheels come to rest)."""
-        n = self.BLOCK_STEPS
-        ql, qr = [], []
-        for _ in range(max(1, count)):
-            ql.append(self.wheels[0].block(n))
-            qr.append(self.wheels[1].block(n))
-            if self.idle:
-                break
-        ql, qr = np.concatenate(ql), np.concatenate(qr)
-        self._track_phase(0, ql)
-        self._track_phase(1, qr)
-        self.states_made += len(ql)
-        return gray_states(ql, qr)
-
-    def _track_phase(self, k: int, q: np.ndarray):
-        """Worst edge-separation error of the generated waveform (90 degrees ideal),
-        over every run of four edges in one direction without a stop."""
-        last_q, et, ed = self._edges[k] if self._edges[k] else (q[0], np.zeros(0, np.int64), np.zeros(0, np.int64))
-        full = np.concatenate(([last_q], q))
-        d = np.diff(full)
-        idx = np.nonzero(d)[0]
-        t = np.concatenate((et, self.states_made + idx))
-        dirs = np.concatenate((ed, np.sign(d[idx])))
-        if len(t) >= 5:
-            w = np.lib.stride_tricks.sliding_window_view(t, 5)
-            wd = np.lib.stride_tricks.sliding_window_view(dirs, 5)
-            seps = np.diff(w, axis=1)
-            ok = np.all(wd[:, 1:] == wd[:, 1:2], axis=1) & (seps.max(axis=1) * self.lim.step_s < 0.02)
-            if ok.any():
-                per = seps[ok].sum(axis=1)
-                err = np.abs(360.0 * seps[ok] / per[:, None] - 90.0).max()
-                self.max_phase_error_deg = max(self.max_phase_error_deg, float(err))
-        self._edges[k] = (int(full[-1]), t[-4:], dirs[-4:])

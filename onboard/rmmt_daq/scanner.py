@@ -69,7 +69,8 @@ class ScanSettings:
     queue_len: int = 8
     snap_tolerance_m: float = 0.2      # cart this close to the target tile's centre
     scan_wait_s: float = 4.0           # trigger to a new box scan
-    drain_timeout_s: float = 20.0
+    drain_timeout_s: float = 30.0     # the board plays a movement's pulses (NI: 50 cycles/s)
+    count_wait_s: float = 2.0         # then the box's counts must equal the target
     auto_resume: bool = False
 
 
@@ -550,6 +551,7 @@ class Scanner:
             left = c == C.CMD_NUDGE_LEFT
             self.d.pulses.begin(TURN_LEFT if left else TURN_RIGHT)
             yield from self._drive(lambda: m.spin(wrap(p[2] + (ang if left else -ang)), now()), "nudge")
+        self.d.pulses.end(now())
 
     def _done(self, msg, pose, snapped: bool):
         data = {"seq": msg.seq, "sender": msg.auth.sender_id, "cmd": msg.command, "pose": list(pose),
@@ -567,16 +569,8 @@ class Scanner:
         if self.motion_end_t is None:
             self.motion_end_t = clock.monotonic()
         settle_end = self.motion_end_t + self.set.settle_s
-        pulses = self.d.pulses
-        ok = yield Until(lambda: pulses.drained(clock.monotonic()), self.set.drain_timeout_s)
-        if not ok:
-            raise StepFailed("pulses did not play out")
+        yield from self._pulses_out()
         board = self.d.board
-        seen = board.status_seq
-        board.request_status()
-        ok = yield Until(lambda: board.status_seq > seen and not board.playing, 2.0)
-        if not ok:
-            raise StepFailed("data board does not report its waveform played out")
         before = yield from box.scan_info()
         wait = settle_end - clock.monotonic()
         if wait > 0:
@@ -604,6 +598,27 @@ class Scanner:
         if errs:
             log.warning("box reported: %s", errs)
         self._register(msg, target, scan, readings)
+
+    def _pulses_out(self):
+        """Never trigger before the pulses are out: the board reports the movements
+        played, then the box's live counts must equal the movement's target."""
+        clock, pulses = self.d.clock, self.d.pulses
+        ok = yield Until(lambda: pulses.drained(clock.monotonic()), self.set.drain_timeout_s)
+        if not ok:
+            raise StepFailed(f"the data board has not played the pulses out within "
+                             f"{self.set.drain_timeout_s:g} s; not triggering")
+        want = pulses.expected_counts()
+        t0 = clock.monotonic()
+        while True:
+            counts = yield from self.d.box.live_counts()
+            if tuple(counts) == want:
+                return
+            if clock.monotonic() - t0 >= self.set.count_wait_s:
+                self.pulse_mismatches += 1
+                raise StepFailed(f"the box counts {counts[0]},{counts[1]} but the movement's target "
+                                 f"is {want[0]},{want[1]} (x4, CW) after {self.set.count_wait_s:g} s: "
+                                 "the pulses are not out; not triggering")
+            yield Sleep(0.05)
 
     def _register(self, msg, target, scan, readings):
         tx, ty, h = target

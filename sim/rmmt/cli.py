@@ -18,6 +18,7 @@ from mrobot_common import cliargs
 from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import EXIT_CODES_HELP, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.simtime import add_time_args, clock_from_args
+from sim.rmmt.requirements import EXIT_REQUIREMENT
 
 log = logging.getLogger("sim.rmmt")
 
@@ -29,11 +30,16 @@ With --report FILE every scan the box latches is written as a JSON line (box cou
 the tile IBM's software reconstructs from the pulses, the cart's true tile, decoder
 statistics); --summary FILE gets the totals at exit.
 
+The pulse requirements are checked on every scan (sim/rmmt/requirements.py): an A/B
+phase error of 45 deg or more, counts that are not whole Table 5.1 movements, an
+illegal transition or a board underrun is logged when it first happens, and the
+simulator then exits 3 naming it.
+
 example:
   python -m sim.rmmt --layout layouts/southbury.layout --pty-dir /tmp/rmmt \\
       --open-sensors 7,40 --garble 0.02 --time-scale 20 --time-anchor $(date +%s)
 
-{EXIT_CODES_HELP}"""
+{EXIT_CODES_HELP}; 3 a pulse requirement broke (above)"""
 
 
 def _sensor_list(text: str) -> set[int]:
@@ -132,12 +138,15 @@ def main(argv=None) -> int:
             loop.run(max_wait=0.05)
             log.info("stopping: %s", loop.stop_reason)
         finally:
+            summary = world.summary()
             if args.summary:
                 with open(args.summary, "w") as f:
-                    json.dump(world.summary(), f)
+                    json.dump(summary, f)
             world.close()
             loop.close()
-        return 0
+        for text in summary["requirements_broken"]:
+            print(f"sim.rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr)
+        return EXIT_REQUIREMENT if summary["requirements_broken"] else 0
 
     return run_main(body)
 

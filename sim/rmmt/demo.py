@@ -38,6 +38,7 @@ from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.obstacles import parse_tile
 from sim.rmmt.procs import REPO, Stack
+from sim.rmmt.requirements import EXIT_REQUIREMENT, failures
 from sim.rmmt.script import lane_intervals, move_floor_s, path_floor_s, serpentine
 
 DEFAULT_LAYOUT = REPO / "layouts" / "southbury.layout"
@@ -57,7 +58,9 @@ def _tile(text: str):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim.rmmt.demo", description=__doc__.splitlines()[0],
-                                epilog=EXIT_CODES_HELP + ".")
+                                epilog=EXIT_CODES_HELP + "; 3 a pulse requirement broke: A/B phase "
+                                "error >= 45 deg, a count mismatch, an illegal transition or a "
+                                "board underrun (each named on stderr).")
     p.add_argument("--layout", type=Path, default=DEFAULT_LAYOUT)
     p.add_argument("--scripted", action="store_true",
                    help="the operator script (a serpentine of --tiles) instead of the autonomous scan")
@@ -121,10 +124,21 @@ def run(args) -> int:
     finally:
         codes = stack.stop_all()
     if res is None:
-        return EXIT_LINK
+        broken = _sim_requirements(out)
+        for text in broken:
+            print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
+        return EXIT_REQUIREMENT if broken else EXIT_LINK
     res["wall_s"] = round(time.monotonic() - t_wall, 1)
     res["exit_codes"] = codes
     return finish(out, stack, lay, res, args)
+
+
+def _sim_requirements(out: Path) -> list[str]:
+    """What the simulator found broken (its summary at exit), when the run broke off."""
+    try:
+        return json.loads((out / "sim_summary.json").read_text()).get("requirements_broken", [])
+    except (OSError, ValueError):
+        return []
 
 
 def scripted(args, stack, lay) -> dict:
@@ -198,6 +212,9 @@ def dataset_checks(out: Path, stack) -> dict:
                 and reports[s[0]]["tmapr_heading_deg"] == s[3])
     truth = sum(1 for s in reg if s[0] in reports and reports[s[0]]["true_tile"] == [s[1], s[2]])
     sim = json.loads((out / "sim_summary.json").read_text())
+    dataset_mismatches = int(db.execute(
+        "SELECT COUNT(*) FROM samples WHERE counts_left != generated_left "
+        "OR counts_right != generated_right").fetchone()[0])
     lane, turn = lane_intervals([(u / 1e6, (x, y, h)) for _, x, y, h, u in reg])
     return {
         "samples": len(reg), "distinct_tiles": len({(s[1], s[2]) for s in reg}),
@@ -208,7 +225,9 @@ def dataset_checks(out: Path, stack) -> dict:
                                    sim["decoder"]["right"]["max_phase_error_deg"]),
         "illegal_transitions": sim["decoder"]["left"]["illegal"] + sim["decoder"]["right"]["illegal"],
         "board_underruns": sim["underruns"], "box_replies_garbled": sim["garbled"],
+        "count_mismatches": len(sim.get("count_mismatches", [])) + dataset_mismatches,
         "integrity": db.execute("PRAGMA integrity_check").fetchone()[0],
+        "requirements_broken": failures(sim, dataset_mismatches),
     }
 
 
@@ -247,20 +266,26 @@ def finish(out, stack, lay, res, args) -> int:
                          "--out", str(out / "maps")], env, "maps")
         maps_ok &= _tool(["host.rmmt", "report", str(stack.dataset), "--layout", str(args.layout),
                           "--out", str(out / "report")], env, "report")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary, indent=2))
     want = res.get("acquired", res.get("tiles_planned"))
+    broken = checks["requirements_broken"]
     good = (checks["samples"] == want and checks["distinct_tiles"] == want
             and checks["box_tile_agrees"] == checks["samples"] and checks["illegal_transitions"] == 0
             and checks["integrity"] == "ok" and maps_ok
-            and (not res.get("skipped_names") or bool(args.block)))
+            and (not res.get("skipped_names") or bool(args.block))) and not broken
+    summary["ok"] = good
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
     if res["mode"] == "autonomous":
         print(f"demo-rmmt: {checks['samples']} tiles in {summary['simulated_min']} simulated min "
               f"({summary['wall_s']:.0f} s wall): floor {summary['floor_min']} min "
               f"(x{summary['ratio_to_floor']}); the manual cart of the thesis: about "
               f"{MANUAL_CART_MIN:g} min for 2000 sq ft", flush=True)
+    for text in broken:
+        print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
     print(f"demo-rmmt: {'OK' if good else 'PROBLEMS'}: dataset {stack.dataset}, CSV {out / 'scan.csv'}"
           + ("" if args.no_maps else f", maps {out / 'maps'}, report {out / 'report'}"))
+    if broken:
+        return EXIT_REQUIREMENT
     return EXIT_OK if good else EXIT_LINK
 
 

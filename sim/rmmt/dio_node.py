@@ -1,16 +1,21 @@
 """Simulated CAN digital-I/O node: the data board's lines into the interface box.
 
-Implements the node side of the frame layout documented in docs/rmmt.md ("Data board
-frames"), independently of the driver: OUTPUT (trigger line, node-timed pulses), WAVE
-(line words, or a HOLD of some steps, into a FIFO played one per output step), CONFIG (step, reset, status
-request), STATUS reports and a heartbeat.
+Implements the node side of the frame layout documented in docs/rmmt.md ("CAN frame
+layout"), independently of the driver: OUTPUT (trigger line, node-timed pulses), MOVE
+(a segment: signed quarter edges per wheel over a duration, played by the node's own
+timer), CONFIG (reset, status request), STATUS reports and a heartbeat.
 
-Reset clears the FIFO and the counters and drops the trigger; the quadrature lines keep
-their state (a jump to 0 would be a count on the box). Playback: words are played at ``t0 + i * step`` from the moment a stream starts (the
-first word arriving at an empty FIFO); if the FIFO runs dry before a frame marked END
-the lines hold, an underrun is counted and the next word restarts the clock when it
-arrives. The node hands every played word, with its time, to ``on_words`` and every
-trigger change to ``on_trigger``.
+**A hardware timer.** Every edge has its scheduled time, fixed when its segment starts:
+wheel edge ``k`` of ``n`` at ``start + (k + 1/2) D / n``, rounded to the timer's 1 us
+tick. However late :meth:`advance` is called (a starved simulator process), the edges it
+hands to ``on_words`` carry those times, so the decoder measures the waveform the node
+made, not the simulator's scheduling. A segment starts when it arrives at an idle node,
+or when the one before it ends; a segment flagged MORE that ends with nothing queued
+behind it is an **underrun** (the host fed late): counted, reported, the lines hold and
+the continuation starts when it arrives.
+
+Reset clears the queue and the counters and drops the trigger; the quadrature lines keep
+their state (a jump to 0 would be a count on the box).
 """
 from __future__ import annotations
 
@@ -19,17 +24,49 @@ import math
 
 import numpy as np
 
-FIFO_WORDS = 8192
-F_OUTPUT, F_WAVE, F_CONFIG, F_STATUS, F_HEARTBEAT = 0x200, 0x300, 0x400, 0x180, 0x700
+QUEUE_SEGMENTS = 16
+TIMER_S = 1e-6
+F_OUTPUT, F_MOVE, F_CONFIG, F_STATUS, F_HEARTBEAT = 0x200, 0x300, 0x400, 0x180, 0x700
+# one wheel's lines by quarter position mod 4 (A bit0, B bit1): A leads B going CW
+GRAY = (0b00, 0b01, 0b11, 0b10)
+
+
+class Segment:
+    """One MOVE frame: its edges' times and directions, per wheel."""
+
+    def __init__(self, seq: int, left: int, right: int, duration_s: float, more: bool):
+        self.seq, self.left, self.right, self.more = seq, left, right, more
+        self.duration_s = duration_s
+        self.start = None
+        self.end = None
+        self.edges = None          # (times, wheel 0/1, step +-1) sorted by time
+        self.next_edge = 0
+
+    def schedule(self, start: float):
+        self.start, self.end = start, start + self.duration_s
+        times, wheel, step = [], [], []
+        for w, n in ((0, self.left), (1, self.right)):
+            if n:
+                k = np.arange(abs(n))
+                t = start + np.round((k + 0.5) * self.duration_s / abs(n) / TIMER_S) * TIMER_S
+                times.append(t)
+                wheel.append(np.full(abs(n), w))
+                step.append(np.full(abs(n), 1 if n > 0 else -1))
+        if times:
+            t = np.concatenate(times)
+            order = np.argsort(t, kind="stable")
+            self.edges = (t[order], np.concatenate(wheel)[order], np.concatenate(step)[order])
+        else:
+            self.edges = (np.zeros(0), np.zeros(0, int), np.zeros(0, int))
 
 
 class DioNode:
-    def __init__(self, node: int = 16, on_words=None, on_trigger=None, fifo_words: int = FIFO_WORDS):
+    def __init__(self, node: int = 16, on_words=None, on_trigger=None, queue_segments: int = QUEUE_SEGMENTS):
         self.node = node
         self.on_words = on_words or (lambda words, times: None)
         self.on_trigger = on_trigger or (lambda level, t: None)
-        self.fifo_words = fifo_words
-        self.step_s = 250e-6
+        self.queue_segments = queue_segments
+        self.q = [0, 0]                  # each wheel's quarter position (the lines are its Gray code)
         self.reset_state()
         self.outbox: list[tuple[int, bytes]] = []      # frames to send (id, data)
         self.next_heartbeat = 0.0
@@ -37,20 +74,23 @@ class DioNode:
         self.frames_bad = 0
 
     def reset_state(self):
-        self.fifo = collections.deque()   # [words, ends_stream] chunks
-        self.fifo_len = 0
-        self.play_t = None            # time of the next word to play (None: not playing)
-        self.last_end = True          # the last chunk played closed its stream
-        self.lines = 0
+        self.queue = collections.deque()   # Segments; queue[0] plays when its start is set
         self.trigger = False
         self.pulse_end = None
         self.underruns = 0
+        self.underrun_at: list[float] = []
         self.seq_errors = 0
         self.overflowed = False
+        self.refused = False
         self.last_seq = None
+        self.done_seq = 0
         self.status_seq = 0
-        self.words_played = 0
-        self.streams = 0
+        self.edges_played = 0
+        self.segments_played = 0
+
+    @property
+    def lines(self) -> int:
+        return GRAY[self.q[0] % 4] | (GRAY[self.q[1] % 4] << 2)
 
     # -- frames in --------------------------------------------------------
     def handle(self, cid: int, data: bytes, now: float):
@@ -62,61 +102,44 @@ class DioNode:
             ms = data[1] | (data[2] << 8)
             self._set_trigger(level, now)
             self.pulse_end = now + ms / 1000.0 if (level and ms) else None
-        elif base == F_WAVE and len(data) >= 2:
-            self._wave(data, now)
+        elif base == F_MOVE and len(data) >= 7:
+            self._move(data, now)
         elif base == F_CONFIG and len(data) >= 1:
-            op = data[0]
-            if op == 1 and len(data) >= 3:
-                self.step_s = (data[1] | (data[2] << 8)) * 1e-6
-            elif op == 2:                     # reset: buffer and counters; the lines hold
-                lines = self.lines
+            if data[0] == 2:                  # reset: queue and counters; the lines hold
                 self.reset_state()
-                self.lines = lines
                 self.on_trigger(False, now)
-            elif op == 3:
+            elif data[0] == 3:
                 self._status()
             else:
                 self.frames_bad += 1
         else:
             self.frames_bad += 1
 
-    def _wave(self, data: bytes, now: float):
+    def _move(self, data: bytes, now: float):
         seq = data[0] & 0x3F
-        end = bool(data[0] & 0x80)
-        n = data[1]
         if self.last_seq is not None and seq != (self.last_seq + 1) % 64:
             self.seq_errors += 1
         self.last_seq = seq
-        if data[0] & 0x40:                      # HOLD: keep the lines for bytes 2-3 steps
-            if len(data) < 4:
-                self.frames_bad += 1
-                return
-            self._queue(int(data[2] | (data[3] << 8)), end, now, hold=True)
-            return
-        packed = np.frombuffer(bytes(data[2:]), dtype=np.uint8)
-        words = np.empty(2 * len(packed), np.uint8)
-        words[0::2] = packed & 0x0F
-        words[1::2] = packed >> 4
-        if n > len(words):
+        left = int.from_bytes(data[1:3], "little", signed=True)
+        right = int.from_bytes(data[3:5], "little", signed=True)
+        ms = data[5] | (data[6] << 8)
+        if ms == 0:
+            self.refused = True
             self.frames_bad += 1
+            self._status()
             return
-        self._queue(words[:n], end, now)
-
-    def _queue(self, words, end: bool, now: float, hold: bool = False):
-        n = words if hold else len(words)
-        if self.fifo_len + n > self.fifo_words:
+        if len(self.queue) >= self.queue_segments:
             self.overflowed = True
             self._status()
             return
-        if self.play_t is None:
-            self.play_t = now
-            self.streams += 1
-        self.fifo.append([n if hold else words, end])      # an int: that many held steps
-        self.fifo_len += n
+        seg = Segment(seq, left, right, ms / 1000.0, bool(data[0] & 0x40))
+        if not self.queue:                    # idle: it starts now
+            seg.schedule(now)
+        self.queue.append(seg)
 
     # -- time ---------------------------------------------------------------
     def advance(self, now: float):
-        """Play every word due by ``now``; end pulses; heartbeat."""
+        """Play every edge due before ``now``; end pulses; heartbeat."""
         if self.pulse_end is not None and now >= self.pulse_end:
             t = self.pulse_end
             self.pulse_end = None
@@ -130,34 +153,36 @@ class DioNode:
 
     def _play_until(self, now: float):
         words, times = [], []
-        # words due strictly before ``now``: a frame arriving at ``now`` is queued first
-        while self.play_t is not None and self.fifo and self.play_t < now - 1e-12:
-            chunk, ends = self.fifo[0]
-            size = chunk if isinstance(chunk, int) else len(chunk)
-            due = max(1, int(math.ceil((now - self.play_t) / self.step_s - 1e-9)))
-            k = min(due, size)
-            if k and not isinstance(chunk, int):
-                words.append(chunk[:k])
-                times.append(self.play_t + self.step_s * np.arange(k))
-                self.lines = int(chunk[k - 1])
-            self.words_played += k
-            self.play_t += self.step_s * k
-            self.fifo_len -= k
-            if k == size:
-                self.fifo.popleft()
-                self.last_end = ends
-                if ends and not self.fifo:    # the stream has played out: report it
-                    self.play_t = None
-                    self._status()
-            else:
-                self.fifo[0][0] = (chunk - k) if isinstance(chunk, int) else chunk[k:]
-        if words:
-            self.on_words(np.concatenate(words), np.concatenate(times))
-        if self.play_t is not None and not self.fifo and self.play_t < now - 1e-12:
-            if not self.last_end:
+        while self.queue and self.queue[0].start is not None:
+            seg = self.queue[0]
+            t, wheel, step = seg.edges
+            j = int(np.searchsorted(t, now, side="left"))     # edges strictly before now
+            if j > seg.next_edge:
+                for i in range(seg.next_edge, j):
+                    self.q[wheel[i]] += int(step[i])
+                    words.append(self.lines)
+                    times.append(float(t[i]))
+                self.edges_played += j - seg.next_edge
+                seg.next_edge = j
+            if seg.end > now or seg.next_edge < len(t):
+                break
+            self.queue.popleft()                  # the segment has played out
+            self.segments_played += 1
+            self.done_seq = seg.seq
+            if self.queue:
+                self.queue[0].schedule(seg.end)
+            elif seg.more:                        # its continuation has not come: the host is late
                 self.underruns += 1
+                self.underrun_at.append(round(seg.end, 6))
                 self._status()
-            self.play_t = None
+            else:
+                self._status()                    # a movement has played out: report it
+        if words:
+            self.on_words(np.array(words, np.uint8), np.array(times))
+
+    @property
+    def playing(self) -> bool:
+        return bool(self.queue)
 
     def _set_trigger(self, level: bool, t: float):
         if level != self.trigger:
@@ -167,13 +192,12 @@ class DioNode:
     # -- frames out -----------------------------------------------------------
     def _status(self):
         self.status_seq = (self.status_seq + 1) % 256
-        free = max(0, self.fifo_words - self.fifo_len)
-        flags = (1 if self.play_t is not None else 0) | (2 if self.pulse_end is not None else 0) \
-            | (4 if self.overflowed else 0)
-        data = bytes([self.status_seq, free & 0xFF, free >> 8,
+        flags = (1 if self.queue else 0) | (2 if self.pulse_end is not None else 0) \
+            | (4 if self.overflowed else 0) | (8 if self.refused else 0)
+        data = bytes([self.status_seq, min(255, len(self.queue)),
                       (self.lines & 0x0F) | (0x10 if self.trigger else 0),
                       self.underruns % 256, self.seq_errors % 256, flags,
-                      self.last_seq if self.last_seq is not None else 0])
+                      self.last_seq if self.last_seq is not None else 0, self.done_seq])
         self.outbox.append((F_STATUS + self.node, data))
 
     def take_outbox(self) -> list[tuple[int, bytes]]:

@@ -23,6 +23,7 @@ from sim.rmmt.cart import CartSensors
 from sim.rmmt.dio_node import DioNode
 from sim.rmmt.field import ThermalField
 from sim.rmmt.quadrature import QuadratureDecoder
+from sim.rmmt.requirements import count_mismatches, failures
 from sim.rmmt.slcan import SlcanAdapter, VirtualCanPort
 from sim.rmmt.tmapr import TmaprModel
 
@@ -58,6 +59,7 @@ class SimRmmt:
         self._report_file = open(report_path, "a", buffering=1) if report_path else None
         self.gt_received = 0
         self.bus = None
+        self.broken: list[str] = []         # requirements broken so far (logged when first seen)
 
     # -- wiring ------------------------------------------------------------
     def endpoints(self) -> dict:
@@ -117,16 +119,30 @@ class SimRmmt:
                "decoder": self.decoder.stats(), "underruns": self.node.underruns,
                "seq_errors": self.node.seq_errors, "glitches": self.box.glitches}
         self.reports.append(rep)
+        self._check()
         if self._report_file:
             self._report_file.write(json.dumps(rep) + "\n")
         if self.on_report:
             self.on_report(rep)
 
-    def summary(self) -> dict:
-        return {"scans": len(self.reports), "decoder": self.decoder.stats(),
-                "underruns": self.node.underruns, "seq_errors": self.node.seq_errors,
-                "words_played": self.node.words_played, "garbled": self.box.garbled,
-                "box_commands": self.box.commands, "gt_received": self.gt_received}
+    def _check(self):
+        """Log a requirement the first time it breaks (the exit code says it at the end)."""
+        for text in failures(self.summary(with_requirements=False)):
+            what = text.split(":")[-1]
+            if all(what != b.split(":")[-1] for b in self.broken):
+                self.broken.append(text)
+                log.error("REQUIREMENT BROKEN: %s", text)
+
+    def summary(self, with_requirements: bool = True) -> dict:
+        out = {"scans": len(self.reports), "decoder": self.decoder.stats(),
+               "underruns": self.node.underruns, "underrun_at": self.node.underrun_at[:20],
+               "seq_errors": self.node.seq_errors, "edges_played": self.node.edges_played,
+               "segments_played": self.node.segments_played, "garbled": self.box.garbled,
+               "box_commands": self.box.commands, "gt_received": self.gt_received,
+               "count_mismatches": count_mismatches(self.reports)[:20]}
+        if with_requirements:
+            out["requirements_broken"] = failures(out)
+        return out
 
     def close(self):
         self.box_port.close()

@@ -1,6 +1,7 @@
 """The data board: the documented CAN frame layout, the driver against the simulated I/O
-node through python-can's virtual bus and through its real slcan driver on a pty, and
-the NI back end's error when nidaqmx is missing."""
+node through python-can's virtual bus and through its real slcan driver on a pty, the
+node's timer (edges at their scheduled times however late the simulator runs, underruns
+when the host feeds late), and the NI back end's error when nidaqmx is missing."""
 from __future__ import annotations
 
 import importlib.util
@@ -15,41 +16,48 @@ import pytest
 
 from onboard.drivers import dio_board, dio_can
 from onboard.drivers.dio_board import DioError
-from onboard.rmmt_daq.mimicker import WaveGenerator
 from sim.rmmt.dio_node import DioNode
 from sim.rmmt.quadrature import QuadratureDecoder
 from sim.rmmt.slcan import SlcanAdapter, VirtualCanPort
 
 
-def test_wave_frame_layout_by_hand():
-    # seq 5, END, three words 0x1 0x3 0x2: two per byte, first in the low nibble
-    assert dio_can.pack_wave(5, np.array([1, 3, 2]), True) == bytes([0x85, 3, 0x31, 0x02])
-    assert dio_can.pack_wave(70, np.array([0xF]), False) == bytes([6, 1, 0x0F])
-    st = dio_can.parse_status(bytes([7, 0x00, 0x20, 0x13, 2, 0, 0x03, 9]))
-    assert st == {"seq": 7, "fifo_free": 8192, "lines": 3, "trigger": True, "underruns": 2,
+def _move(seq, left, right, ms, more=False):
+    """A MOVE frame written by hand from docs/rmmt.md (not with the driver's packer)."""
+    return bytes([seq | (0x40 if more else 0)]) + left.to_bytes(2, "little", signed=True) \
+        + right.to_bytes(2, "little", signed=True) + ms.to_bytes(2, "little") + b"\x00"
+
+
+def test_move_frame_layout_by_hand():
+    # seq 5, MORE, left +2328 (0x0918), right -2328 (0xF6E8), 1455 ms (0x05AF)
+    assert dio_can.pack_move(5, 2328, -2328, 1455, True) == bytes(
+        [0x45, 0x18, 0x09, 0xE8, 0xF6, 0xAF, 0x05, 0x00])
+    assert dio_can.pack_move(70, 0, -3240, 2025, False) == _move(6, 0, -3240, 2025)
+    st = dio_can.parse_status(bytes([7, 2, 0x13, 2, 0, 0x0B, 9, 8]))
+    assert st == {"seq": 7, "queued": 2, "lines": 3, "trigger": True, "underruns": 2,
                   "seq_errors": 0, "playing": True, "pulse": True, "overflow": False,
-                  "last_wave_seq": 9}
+                  "refused": True, "last_seq": 9, "done_seq": 8}
     with pytest.raises(ValueError):
         dio_can.parse_status(bytes(5))
 
 
-def _node_and_decoder():
-    dec = QuadratureDecoder()
+def _node_and_decoder(keep_phases=False):
+    dec = QuadratureDecoder(keep_phases=keep_phases)
     trig = []
     node = DioNode(16, on_words=dec.feed, on_trigger=lambda level, t: trig.append((level, t)))
     return node, dec, trig
 
 
-def test_node_plays_words_on_its_clock_and_times_the_trigger():
+def test_node_places_edges_on_its_timer_and_times_the_trigger():
     node, dec, trig = _node_and_decoder()
-    node.handle(0x410, bytes([1]) + (500).to_bytes(2, "little"), 0.0)   # step 500 us
-    words = np.array([0b01, 0b11, 0b10, 0b00] * 5, np.uint8)           # A (bit0) leads B: 5 CW cycles
-    node.handle(0x310, dio_can.pack_wave(0, words[:12], False), 1.0)
-    node.handle(0x310, dio_can.pack_wave(1, words[12:], True), 1.001)
-    node.advance(1.0 + 19 * 0.0005 - 1e-9)                             # words 0..18 played
+    times = []
+    node.on_words = lambda w, t: (dec.feed(w, t), times.extend(t))
+    node.handle(0x310, _move(1, 20, 0, 10), 1.0)             # 20 CW edges in 10 ms: 0.5 ms apart
+    node.advance(1.0 + 0.00975 - 1e-9)                        # edges k at 1 + (k + 1/2) 0.5 ms
     assert dec.counts == (19, 0)
     node.advance(2.0)
-    assert dec.counts == (20, 0) and node.words_played == 20 and node.underruns == 0
+    assert dec.counts == (20, 0) and node.edges_played == 20 and node.underruns == 0
+    assert np.allclose(np.diff(times), 0.0005) and times[0] == pytest.approx(1.00025)
+    assert dec.left.illegal == 0 and dec.left.max_phase_error_deg < 0.5
     node.handle(0x210, bytes([1]) + (2000).to_bytes(2, "little"), 3.0)   # a 2 s pulse
     node.advance(4.999)
     assert node.trigger
@@ -57,44 +65,71 @@ def test_node_plays_words_on_its_clock_and_times_the_trigger():
     assert trig == [(True, 3.0), (False, 5.0)]
     frames = dict(node.take_outbox())
     status = dio_can.parse_status(frames[0x190])
-    assert status["fifo_free"] == 8192 and not status["trigger"]
+    assert status["queued"] == 0 and not status["trigger"] and status["done_seq"] == 1
 
 
-def test_node_counts_underruns_and_lost_frames_but_not_a_closed_stream():
+def _one_tile(advance_every):
+    """A tile forward, then a left turn, with the simulator advancing the node every
+    ``advance_every`` seconds (a starved process: rarely)."""
+    node, dec, _ = _node_and_decoder(keep_phases=True)
+    node.handle(0x310, _move(1, 2328, -2328, 1455), 0.0)
+    node.handle(0x310, _move(2, 0, -3240, 2025), 0.0)
+    t = 0.0
+    while t < 4.0:
+        t += advance_every
+        node.advance(t)
+    return node, dec
+
+
+def test_a_starved_simulator_does_not_change_what_the_decoder_measures():
+    quick, dq = _one_tile(0.001)
+    starved, ds = _one_tile(1.7)                    # the process ran every 1.7 s
+    assert dq.counts == ds.counts == (2328, -2328 - 3240)
+    assert dq.stats() == ds.stats()
+    assert dq.left.phase_errors == ds.left.phase_errors
+    assert max(ds.left.max_phase_error_deg, ds.right.max_phase_error_deg) < 1.0
+    assert starved.underruns == quick.underruns == 0
+
+
+def test_a_host_that_feeds_late_is_an_underrun():
     node, dec, _ = _node_and_decoder()
-    node.handle(0x310, dio_can.pack_wave(0, np.array([1, 3]), False), 0.0)
+    node.handle(0x310, _move(1, 40, 0, 20, more=True), 0.0)       # a continuation is promised
+    node.handle(0x310, _move(2, 40, 0, 20, more=False), 0.019)    # ... and comes in time
     node.advance(1.0)
-    assert node.underruns == 1                  # no END: the stream ran dry
-    node.handle(0x310, dio_can.pack_wave(2, np.array([2, 0]), True), 2.0)   # seq 1 lost
-    node.advance(3.0)
-    assert node.seq_errors == 1 and node.underruns == 1
-    node.handle(0x310, bytes([0x43, 0]) + (400).to_bytes(2, "little"), 3.0)  # HOLD 400 steps
-    node.handle(0x310, dio_can.pack_wave(4, np.array([1]), True), 3.0)
-    node.advance(3.0 + 400 * 250e-6)                                   # the hold, not the word after
-    assert dec.counts == (4, 0)
-    node.advance(3.2)
-    assert dec.counts == (5, 0) and node.underruns == 1
+    assert node.underruns == 0 and dec.counts == (80, 0)
+    node.handle(0x310, _move(3, 40, 0, 20, more=True), 1.0)
+    node.advance(1.5)
+    node.handle(0x310, _move(4, -40, 0, 20), 1.5)                  # 480 ms late
+    node.advance(2.0)
+    assert node.underruns == 1 and node.underrun_at == [1.02] and dec.counts == (80, 0)
+    node.handle(0x310, _move(5, 8, 0, 4), 3.0)                     # a new movement later: fine
+    node.advance(4.0)
+    assert node.underruns == 1 and node.seq_errors == 0
 
 
-def test_node_overflow_drops_the_frame_and_reports_it():
+def test_node_queue_overflow_lost_frames_and_refusals_are_reported():
     node, dec, _ = _node_and_decoder()
-    node.handle(0x310, bytes([0x40, 0]) + (8192).to_bytes(2, "little"), 0.0)
-    node.handle(0x310, dio_can.pack_wave(1, np.array([1, 3, 2]), False), 0.0)
-    assert node.overflowed and node.fifo_len == 8192
-    assert any(cid == 0x190 for cid, _ in node.take_outbox())
+    for i in range(16):
+        node.handle(0x310, _move(i + 1, 4, 0, 1000), 0.0)
+    node.handle(0x310, _move(17, 4, 0, 1000), 0.0)
+    assert node.overflowed and len(node.queue) == 16
+    node.handle(0x310, _move(19, 4, 0, 0), 0.0)                    # seq 18 lost; 0 ms refused
+    assert node.seq_errors == 1 and node.refused
+    st = [dio_can.parse_status(d) for cid, d in node.take_outbox() if cid == 0x190]
+    assert st[0]["overflow"] and st[-1]["refused"] and st[-1]["queued"] == 16
 
 
-def _stream(board, targets, pump):
-    """Send the waveform as fast as the node plays it, one block ahead."""
-    g = WaveGenerator()
-    for tgt in targets:
-        g.set_target_cycles(*tgt)
-        ahead = 0.0
-        while not g.idle:
-            blk = g.next_blocks(4)
-            board.write_states(blk, end=g.idle)
-            pump(ahead)
-            ahead = len(blk) * 250e-6
+def test_reset_keeps_the_lines():
+    node, dec, _ = _node_and_decoder()
+    node.handle(0x310, _move(1, 3, 0, 3), 0.0)
+    node.advance(1.0)
+    lines = node.lines
+    node.handle(0x310, _move(2, 400, 0, 1000), 1.0)
+    node.handle(0x410, bytes([2]), 1.5)
+    node.advance(3.0)
+    node.handle(0x310, _move(1, -203, 0, 100), 3.0)
+    node.advance(4.0)
+    assert lines != 0 and dec.counts == (0, 0) and dec.left.illegal == 0
 
 
 def test_driver_and_node_over_the_virtual_bus():
@@ -107,19 +142,30 @@ def test_driver_and_node_over_the_virtual_bus():
         def pump(dt):
             clock[0] += dt
             port.poll(clock[0])
+            board.poll()
         pump(0.0)
-        _stream(board, [(582, -582), (0, -810)], pump)
-        pump(3.0)
-        assert dec.counts == (0, -3240) and dec.left.illegal == dec.right.illegal == 0
+        board.move(2328, -2328, 1.455)
+        board.move(0, -3240, 2.025)
+        assert board.busy and board.edges_sent == 2 * 2328 + 3240
+        pump(0.01)
+        assert board.busy
+        pump(3.4)                                    # both end at 0.01 + 1.455 + 2.025
+        pump(0.01)
+        assert board.busy, "the second movement is still playing"
+        pump(0.2)
+        pump(0.01)
+        assert not board.busy
+        assert dec.counts == (2328, -5568) and dec.left.illegal == dec.right.illegal == 0
+        assert board.max_phase_error_deg < 1.0 and board.last_word == node.lines
         board.pulse_trigger(2.0)
         pump(0.5)
         assert trig[-1][0] is True
         pump(2.0)
         assert trig[-1][0] is False
-        board.request_status()
-        pump(0.01)
-        board.poll()
-        assert board.status_seq > 0 and board.fifo_free == 8192 and not board.playing
+        with pytest.raises(DioError, match="32767"):
+            board.move(40000, 0, 10.0)
+        with pytest.raises(DioError, match="duration"):
+            board.move(4, 0, float("nan"))
         assert board.underruns == 0
     finally:
         board.close()
@@ -161,16 +207,8 @@ def test_driver_through_python_can_slcan_on_a_pty(fd):
         while not sim.ad.open and time.monotonic() < end:
             time.sleep(0.01)
         assert sim.ad.open and sim.ad.bitrate_code == "6"              # python-can sent S6 and O
-        # real time here: keep the FIFO ahead of the node's playback
-        g = WaveGenerator()
-        g.set_target_cycles(100, -100)
-        t_next = time.monotonic() - sim.t0
-        while not g.idle:
-            blk = g.next_blocks(20)
-            board.write_states(blk, end=g.idle)
-            t_next += len(blk) * 250e-6
-            time.sleep(max(0.0, t_next - (time.monotonic() - sim.t0) - 0.1))
-        time.sleep(0.4)
+        board.move(400, -400, 0.25)                   # the node times it: nothing to keep fed
+        time.sleep(0.6)
         assert sim.dec.counts == (400, -400)
         assert sim.dec.left.illegal == 0 and sim.node.seq_errors == 0
         board.pulse_trigger(0.2)
@@ -214,6 +252,8 @@ def test_nidaq_back_end_says_what_to_install():
 @pytest.mark.parametrize("url,needle", [("nocolon", "INTERFACE:CHANNEL"),
                                         ("notabus:x", "cannot open CAN bus"),
                                         ("virtual:x?node=200", "1..127"),
+                                        ("virtual:x?rate=fast", "'rate'"),
+                                        ("virtual:x?rate=0", "rate"),
                                         ("slcan:/nonexistent/tty", "cannot open CAN bus")])
 def test_bad_board_urls(url, needle):
     with pytest.raises(DioError, match=needle.replace(".", r"\.")):

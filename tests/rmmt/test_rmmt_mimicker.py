@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard.rmmt_daq import mimicker as M
+from sim.rmmt.dio_node import DioNode
 from sim.rmmt.quadrature import QuadratureDecoder
 from sim.rmmt.tmapr import TmaprModel
 
@@ -96,47 +97,46 @@ def test_rounding_each_increment_would_drift_but_the_account_does_not():
     assert acc.sent == [3000, 3000]
 
 
-def _play(targets, limits=None, gap_s=0.5):
-    """Generate the waveform for successive targets; returns words and their times."""
-    g = M.WaveGenerator(limits or M.WaveLimits())
-    words, times, t = [], [], 0.0
-    for left, right in targets:
-        g.set_target_cycles(left, right)
-        while not g.idle:
-            b = g.next_blocks(3)
-            words.append(b)
-            times.append(t + STEP * np.arange(len(b)))
-            t += STEP * len(b)
-        t += gap_s
-    return g, np.concatenate(words), np.concatenate(times)
+def _move(seq, left, right, ms):
+    return bytes([seq % 64]) + int(left).to_bytes(2, "little", signed=True) \
+        + int(right).to_bytes(2, "little", signed=True) + int(ms).to_bytes(2, "little") + b"\x00"
+
+
+def _play(targets, rate_hz=400.0, gap_s=0.5):
+    """Movements to successive CW cycle targets, each played by the simulated node at
+    ``rate_hz`` (both wheels over the same time); returns the words and their times."""
+    words, times = [np.zeros(1, np.uint8)], [np.zeros(1)]        # the lines at rest, then edges
+    node = DioNode(16, on_words=lambda w, t: (words.append(w), times.append(t)))
+    t, prev = 0.0, (0, 0)
+    for i, (left, right) in enumerate(targets):
+        dl, dr = 4 * (left - prev[0]), 4 * (right - prev[1])
+        ms = max(1, math.ceil(max(abs(dl), abs(dr)) / (4 * rate_hz) * 1000))
+        node.handle(0x310, _move(i + 1, dl, dr, ms), t)
+        t += ms / 1000 + gap_s
+        node.advance(t)
+        prev = (left, right)
+    return node, np.concatenate(words), np.concatenate(times)
 
 
 def test_waveform_decodes_to_the_targets_with_legal_transitions_and_phase_under_45():
     targets = [(582, -582), (582, -1392), (1392, -1392), (810, -810), (0, 0), (-3, 5)]
-    g, w, t = _play(targets)
+    node, w, t = _play(targets)
     dec = QuadratureDecoder(keep_phases=True)
     dec.feed(w, t)
     assert dec.counts == (4 * -3, 4 * 5)
     assert dec.left.illegal == 0 and dec.right.illegal == 0
     for wheel in (dec.left, dec.right):
         assert wheel.cycles_measured > 300
-        assert wheel.max_phase_error_deg < 45.0
-    assert max(dec.left.max_phase_error_deg, dec.right.max_phase_error_deg) == pytest.approx(
-        g.max_phase_error_deg, abs=1e-6)
+        assert wheel.max_phase_error_deg < 1.0          # 1 us timer on 625 us quarters
     # every line change is one bit of one wheel's pair (Gray order)
     d = w[1:] ^ w[:-1]
     assert np.all(((d & 3) != 3) & (((d >> 2) & 3) != 3))
 
 
-def test_rate_cap_keeps_quantised_edges_within_the_bound():
-    lim = M.WaveLimits()
-    assert lim.max_rate_hz == pytest.approx(400.0)
-    g, w, t = _play([(4000, -4000)])
-    edges = np.nonzero(np.diff(w & 3))[0]
-    assert np.diff(edges).min() >= 2                    # at least 2 steps between edges
-    dec = QuadratureDecoder()
-    dec.feed(w, t)
-    assert dec.left.max_phase_error_deg <= 36.0 + 1e-9   # one step of 2.5 per quarter
+def test_edges_are_evenly_spaced_at_the_rate():
+    node, w, t = _play([(4000, -4000)])
+    left = t[np.nonzero(np.diff(np.concatenate(([0], w & 3))))[0]]
+    assert np.diff(left) == pytest.approx(np.full(len(left) - 1, 1 / 1600), abs=1.01e-6)
 
 
 def test_decoder_catches_a_waveform_without_gray_order():
@@ -161,7 +161,7 @@ def test_decoder_measures_a_known_phase_error():
 
 
 def test_decoder_direction_and_stop_classification():
-    g, w, t = _play([(10, 0)])
+    _, w, t = _play([(10, 0)])
     back = w[::-1].copy()                              # the same edges in reverse order
     dec = QuadratureDecoder()
     dec.feed(w, t)
@@ -189,22 +189,21 @@ def test_ibm_software_view_follows_table_5_1_moves():
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.lists(st.integers(-3000, 3000), min_size=2, max_size=12), st.integers(1, 40))
-def test_a_moving_target_that_turns_back_never_makes_the_lines_jump(targets, blocks_between):
-    """Targets that change while the wheel runs (also behind it): every line change is
-    one Gray step, and the wheel ends on the last target."""
-    g = M.WaveGenerator()
+@given(st.lists(st.tuples(st.integers(-3000, 3000), st.integers(-3000, 3000), st.integers(1, 3000),
+                          st.floats(0.0, 1.0)), min_size=1, max_size=12))
+def test_any_sequence_of_movements_keeps_every_transition_legal(moves):
+    """Segments of any size and direction, back to back or overlapping in arrival:
+    every line change is one Gray step per wheel, and the counts are their sum."""
     words = []
-    for q in targets:
-        g.set_target_quarters(float(q), float(-q) / 2)
-        words.append(g.next_blocks(blocks_between))
-    g.set_target_quarters(float(targets[-1]), float(-targets[-1] // 2))
-    while not g.idle:
-        words.append(g.next_blocks(5))
-    w = np.concatenate(words)
-    d = np.concatenate(([0], w))
-    ch = d[1:] ^ d[:-1]
+    node = DioNode(16, on_words=lambda w, t: words.append(w))
+    t = 0.0
+    for i, (dl, dr, ms, gap) in enumerate(moves):
+        node.handle(0x310, _move(i + 1, dl, dr, ms), t)
+        t += gap
+    node.advance(t + 3000 * 12)
+    w = np.concatenate([np.zeros(1, np.uint8)] + words)
+    ch = w[1:] ^ w[:-1]
     assert np.all(((ch & 3) != 3) & (((ch >> 2) & 3) != 3))
     dec = QuadratureDecoder()
-    dec.feed(w, STEP * np.arange(len(w)))
-    assert dec.counts == (targets[-1], -targets[-1] // 2)
+    dec.feed(w, np.arange(len(w), dtype=float))
+    assert dec.counts == (sum(m[0] for m in moves), sum(m[1] for m in moves))
