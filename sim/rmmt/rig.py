@@ -44,7 +44,8 @@ def robot_start(layout, tile, heading_deg, offset_m):
 class Rig:
     def __init__(self, workdir, layout="lab.layout", start=None, offset_m=-0.75, via="virtual",
                  scan: ScanSettings | None = None, seed=0, sim_kw=None, truth_errors=False,
-                 dataset=None, key_file=None, robot_id=0, settings_kw=None, blocked=()):
+                 dataset=None, key_file=None, robot_id=0, settings_kw=None, blocked=(),
+                 dio_query="fd=1"):
         self.clock = FakeClock()
         self.loop = Loop(self.clock)
         self.lc = lcm.LCM("memq://")
@@ -70,7 +71,7 @@ class Rig:
                              slcan=(via == "slcan"), virtual_channel=chan if via == "virtual" else None,
                              **(sim_kw or {}))
         self.world.attach(self.loop, self._bus())
-        dio = f"virtual:{chan}?fd=1" if via == "virtual" else f"slcan:{self.world.adapter.path}?fd=1"
+        dio = (f"virtual:{chan}" if via == "virtual" else f"slcan:{self.world.adapter.path}") + f"?{dio_query}"
         self.dataset_path = str(dataset or (Path(workdir) / "scan.sqlite"))
         self.settings = Settings(robot_id=robot_id, box_url=self.world.box_port.path, dio_url=dio,
                                  dataset=self.dataset_path, layout=self.layout, start_tile=start,

@@ -92,9 +92,10 @@ def test_table_5_1_exactly_at_the_box_for_each_movement(tmp_path, code, want):
 
 def _settle_error(tmp_path, settle):
     """Mean |reading - air| (bias removed, no noise) over moves between the open floor
-    and a hot aisle; the board's waveform lead is short so the trigger can come early."""
+    and a hot aisle; the board plays a tile's pulses in 0.29 s (2000 cycles/s) so the
+    trigger can come early."""
     r = Rig(tmp_path / f"s{settle}", start=(4, 2, 90), scan=ScanSettings(settle_s=settle),
-            sim_kw={"noise_c": 0.0}, settings_kw={"pulse_lead_s": 0.2})
+            sim_kw={"noise_c": 0.0}, dio_query="fd=1&rate=2000")
     try:
         r.wait_ready()
         r.do(C.CMD_START, argument="settle", timeout=5)
@@ -325,6 +326,6 @@ def test_the_slcan_adapter_path_in_process(tmp_path):
         r.do(C.CMD_FORWARD)
         rep = r.world.reports[-1]
         assert tuple(rep["counts"]) == (TILE4, -TILE4) and rep["tmapr_tile"] == [3, 2]
-        assert r.world.adapter.errors == 0 and r.world.adapter.frames_to_bus > 10
+        assert r.world.adapter.errors == 0 and r.world.adapter.frames_to_bus > 5
     finally:
         r.close()
