@@ -19,7 +19,7 @@ come. Its limits:
 * the player measures what it wrote: an edge written more than half a quarter after its
   time is counted as an **underrun** (the box may see an illegal phase), and the phase
   error of the written edge times is ``max_phase_error_deg``; the USB latency after the
-  write is not seen;
+  write is not seen (one underrun per segment with late edges; ``late_edges`` counts them);
 * the trigger pulse is timed by the same thread (``pulse_trigger``), to within the same
   few ms.
 
@@ -87,6 +87,7 @@ class _Playing:
     def __init__(self, left: int, right: int, duration_s: float, more: bool, start: float):
         self.more, self.end = more, start + duration_s
         self.sep = duration_s / max(1, abs(left), abs(right))     # a wheel's quarter, at most
+        self.late = False
         t, d = [], []
         for w, n in ((0, left), (1, right)):
             t.append(start + edge_offsets(n, duration_s))
@@ -125,9 +126,9 @@ class NiDaqBoard(DioBoard):
         self._stop = False
         self._written = None                      # the word on the port
         self._hist = ([], [])                     # per wheel: (time, direction) of recent edges
+        self.late_edges = 0
         self._thread = threading.Thread(target=self._player, name="nidaq-player", daemon=True)
-        self._write(word_of(0, 0))
-        self._thread.start()
+        self._thread.start()                      # its first write sets the lines low
 
     # -- the one writer ------------------------------------------------------------
     def _write(self, word: int):
@@ -185,8 +186,11 @@ class NiDaqBoard(DioBoard):
     def _edge(self, wheel: int, up: bool, scheduled: float, now: float):
         """Check an edge written at ``now`` against its schedule and its neighbours."""
         hist = self._hist[wheel]
-        if now - scheduled > 0.5 * self._cur.sep:
-            self.underruns += 1                          # written too late: the phase broke
+        if now - scheduled > 0.5 * self._cur.sep:       # written too late: the phase broke
+            self.late_edges += 1
+            if not self._cur.late:
+                self._cur.late = True
+                self.underruns += 1                      # one per segment
         hist.append((now, up))
         del hist[:-5]
         if len(hist) == 5 and all(u == up for _, u in hist):
