@@ -51,6 +51,7 @@ class CartSensors:
         self.temp = None            # lagged sensor temperatures (no bias, no noise)
         self.pose = None
         self.t = None
+        self.rest_pose = None       # where the cart stands before any pose is known
 
     def air(self, pose=None) -> np.ndarray:
         x, y, th = pose or self.pose
@@ -74,5 +75,7 @@ class CartSensors:
 
     def read(self, t: float) -> np.ndarray:
         """What the thermocouples read at ``t`` (lag, bias, noise)."""
+        if self.pose is None and self.rest_pose is not None:
+            self.set_pose(self.rest_pose, t)    # no robot yet: the cart stands where it starts
         self.advance(t)
         return self.temp + self.bias + self.rng.normal(0.0, self.noise_c, N_SENSORS)

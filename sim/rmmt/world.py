@@ -49,6 +49,7 @@ class SimRmmt:
         self.box.on_scan = self._on_scan
         self.node = DioNode(node_id, on_words=self._on_words, on_trigger=self.box.on_trigger)
         start = start or layout.start or (0, 0, 0)
+        self.sensors.rest_pose = (*layout.tile_center(*start[:2]), math.radians(start[2]))
         self.tmapr = TmaprModel(start[:2], start[2])
         self.box_port = BoxPort(self.box, f"{pty_dir}/box" if pty_dir else None)
         self.adapter = SlcanAdapter([self.node], f"{pty_dir}/dio" if pty_dir else None) if slcan else None
@@ -60,6 +61,7 @@ class SimRmmt:
         self.gt_received = 0
         self.bus = None
         self.broken: list[str] = []         # requirements broken so far (logged when first seen)
+        self._checked = (0, 0, 0, False)
 
     # -- wiring ------------------------------------------------------------
     def endpoints(self) -> dict:
@@ -88,6 +90,12 @@ class SimRmmt:
         if self.vcan is not None:
             self.vcan.poll(now)
         self.box.advance(now)
+        d = self.decoder
+        key = (self.node.underruns, d.left.illegal, d.right.illegal,
+               max(d.left.max_phase_error_deg, d.right.max_phase_error_deg) >= 45.0)
+        if key != self._checked:
+            self._checked = key
+            self._check()
 
     def _on_truth(self, ch, m):
         i = self.sim_robot
