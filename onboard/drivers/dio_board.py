@@ -47,11 +47,6 @@ def edge_offsets(n: int, duration_s: float) -> np.ndarray:
     return (k + 0.5) * (duration_s / max(1, abs(int(n))))
 
 
-def quarter_of_lines(bits: int) -> int:
-    """A wheel's quarter position mod 4 from its two line bits (A bit0, B bit1)."""
-    return GRAY_BITS.index(bits & 3)
-
-
 def word_of(qleft: int, qright: int, trigger_bit: int = 0) -> int:
     """Line word of both wheels' quarter positions (plus the trigger bit, if any)."""
     return GRAY_BITS[qleft % 4] | (GRAY_BITS[qright % 4] << 2) | trigger_bit

@@ -99,7 +99,6 @@ class _Playing:
 
 class NiDaqBoard(DioBoard):
     kind = "nidaq"
-    edge_resolution_s = 1e-3            # a USB write
 
     def __init__(self, device: str, url: str = "", clock=None, trigger_line: int = 4,
                  rate_hz: float = 50.0):
