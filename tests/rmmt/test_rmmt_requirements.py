@@ -1,8 +1,11 @@
-"""The pulse requirements fail a run loudly: the checks one by one, and ``python -m
+"""The pulse requirements fail a run loudly: the checks one by one; ``python -m
 sim.rmmt`` as a process, driven through its SLCAN pty by python-can and its box pty by
-pyserial, exiting 3 and naming each requirement a host broke (0 when none was)."""
+pyserial, exiting 3 and naming each requirement a host broke (0 when none was); the
+demo's verdict on what its run left behind (exit 3, ``ok: false``, the requirement
+named)."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
@@ -15,6 +18,9 @@ import can
 import pytest
 import serial
 
+from mrobot_common import layout as L
+from onboard.rmmt_daq.dataset import Dataset, Sample
+from sim.rmmt import demo
 from sim.rmmt import requirements as R
 
 REPO = Path(__file__).resolve().parents[2]
@@ -145,3 +151,52 @@ def test_the_simulator_exits_3_naming_each_requirement_broken(tmp_path):
                    "phase error must be less than 45 deg"):
         assert needle in err, err
     assert len(json.loads(sim.summary.read_text())["requirements_broken"]) == 3
+
+
+# -- the demo's verdict ---------------------------------------------------------------
+
+def _demo_out(tmp_path, summary, generated_left=2328):
+    """What a scripted demo leaves behind: the daemon's dataset (one tile forward from
+    C3), the simulator's report and summary."""
+    out = tmp_path / "demo"
+    out.mkdir()
+    ds = Dataset(out / "scan.sqlite", layout="lab")
+    scan = ds.open_scan("demo", 1)
+    for seq, (tile, counts, gen) in enumerate([((2, 2), (0, 0), (0, 0)),
+                                               ((3, 2), (2328, -2328), (generated_left, -2328))]):
+        ds.add_sample(scan["id"], Sample(
+            tile=tile, tile_id="C3", heading_deg=0, utime=1_000_000 * (1 + 9 * seq), cart_pose=(0, 0, 0),
+            box_scan=seq + 1, counts=counts, generated=gen, settle_s=3.0, premature=False,
+            values=[20.0] * 72, status=["ok"] * 72, cmd_sender="t", cmd_seq=seq + 1), {"seq": seq + 1})
+    ds.db.close()
+    reports = [{"scan": 1, "counts": [0, 0], "tmapr_tile": [2, 2], "tmapr_heading_deg": 0, "true_tile": [2, 2]},
+               {"scan": 2, "counts": [2328, -2328], "tmapr_tile": [3, 2], "tmapr_heading_deg": 0,
+                "true_tile": [3, 2]}]
+    (out / "sim_report.jsonl").write_text("".join(json.dumps(r) + "\n" for r in reports))
+    full = dict(_summary(), garbled=0, scans=2)
+    full.update(summary)
+    (out / "sim_summary.json").write_text(json.dumps(full))
+    return out
+
+
+@pytest.mark.parametrize("summary,generated_left,needle", [
+    ({}, 2328, None),
+    ({"decoder": _summary(phase=(45.2, 1.0))["decoder"]}, 2328, "phase error 45.2 deg"),
+    ({}, 2324, "the box's counts differ from the cycles the mimicker generated"),
+    ({"decoder": _summary(illegal=(1, 0))["decoder"]}, 2328, "1 illegal quadrature transition"),
+    ({"underruns": 1, "underrun_at": [4.2]}, 2328, "1 data-board underrun(s) during movements"),
+])
+def test_the_demo_exits_3_naming_a_broken_requirement(tmp_path, capsys, summary, generated_left, needle):
+    out = _demo_out(tmp_path, summary, generated_left)
+    lay = L.load(REPO / "layouts" / "lab.layout")
+    stack = argparse.Namespace(dataset=out / "scan.sqlite", env=dict(os.environ, PYTHONPATH=str(REPO)),
+                               offset_m=-0.75)
+    res = {"mode": "scripted", "tiles_planned": 2, "simulated_s": 10.0, "wall_s": 1.0, "ok": True}
+    rc = demo.finish(out, stack, lay, res, argparse.Namespace(no_maps=True, block=[]))
+    err = capsys.readouterr().err
+    saved = json.loads((out / "summary.json").read_text())
+    if needle is None:
+        assert rc == 0 and saved["ok"] is True and "REQUIREMENT" not in err
+    else:
+        assert rc == R.EXIT_REQUIREMENT and saved["ok"] is False
+        assert "demo-rmmt: REQUIREMENT FAILED:" in err and needle in err, err
