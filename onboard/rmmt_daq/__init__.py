@@ -7,7 +7,7 @@ tile in a durable dataset. Subcommands ``export``, ``send`` and ``info``.
 
 Modules: ``daemon`` (links, LCM, command line), ``scanner`` (the two modes, one command
 at a time), ``motion`` (straight runs and spins on odometry), ``mimicker`` and
-``pulses`` (cycles and the waveform), ``floor`` (tiles, anchor, the cart's offset),
+``pulses`` (cycles, one board command per movement), ``floor`` (tiles, anchor, the cart's offset),
 ``commands`` (operator commands and their acceptance), ``dataset`` (SQLite),
 ``status``, ``tasks`` (generator tasks on the select loop), ``export``, ``send``.
 Drivers: ``onboard.drivers.mmt_box``, ``onboard.drivers.dio_board`` (+ ``dio_can``,

@@ -72,7 +72,7 @@ def table_cycles(tiles: int = 0, quarters: int = 0) -> tuple[int, int]:
 class CycleAccount:
     """Exact cycle targets per wheel in forward space (+ = the wheel's forward).
 
-    ``sent`` are the integer cycles already handed to the waveform; :meth:`due`
+    ``sent`` are the integer cycles already handed to the board; :meth:`due`
     gives what to send next. ``to_cw`` converts to the box's CW-positive counts.
     """
 
