@@ -23,7 +23,7 @@ from sim.rmmt.cart import CartSensors
 from sim.rmmt.dio_node import DioNode
 from sim.rmmt.field import ThermalField
 from sim.rmmt.quadrature import QuadratureDecoder
-from sim.rmmt.requirements import count_mismatches, failures
+from sim.rmmt.requirements import PHASE_LIMIT_DEG, count_mismatches, failures
 from sim.rmmt.slcan import SlcanAdapter, VirtualCanPort
 from sim.rmmt.tmapr import TmaprModel
 
@@ -92,7 +92,7 @@ class SimRmmt:
         self.box.advance(now)
         d = self.decoder
         key = (self.node.underruns, d.left.illegal, d.right.illegal,
-               max(d.left.max_phase_error_deg, d.right.max_phase_error_deg) >= 45.0)
+               max(d.left.max_phase_error_deg, d.right.max_phase_error_deg) >= PHASE_LIMIT_DEG)
         if key != self._checked:
             self._checked = key
             self._check()
