@@ -165,6 +165,9 @@ def check_url(url: str) -> None:
         if scheme == "nidaq":
             from onboard.drivers.dio_nidaq import parse_options
             parse_options(opts, url)
+        else:
+            from onboard.drivers.dio_can import parse_options
+            parse_options(opts, url)
     except DioError as e:
         raise ValueError(str(e)) from None
     if not scheme or not chan:

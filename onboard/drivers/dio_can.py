@@ -231,8 +231,9 @@ def _bool(v) -> bool:
     return str(v).strip().lower() in ("1", "true", "yes", "on")
 
 
-def open_can_board(interface: str, channel: str, opts: dict, url: str = "", clock=None) -> CanDioBoard:
-    import can
+def parse_options(opts: dict, url: str = "") -> tuple[int, bool, float, dict]:
+    """The node's own URL options, checked (``node``, ``fd``, ``rate``); the rest go to
+    python-can."""
     opts = dict(opts)
     name = "node"
     try:
@@ -243,6 +244,16 @@ def open_can_board(interface: str, channel: str, opts: dict, url: str = "", cloc
         rate = float(opts.pop("rate", DEFAULT_RATE_HZ))
     except ValueError as e:
         raise DioError(f"data board URL {url!r}: option {name!r}: {e}") from None
+    if not 1 <= node <= 127:
+        raise DioError(f"data board URL {url!r}: option 'node': CAN node id must be 1..127, got {node}")
+    if not (math.isfinite(rate) and 1.0 <= rate <= 2000.0):
+        raise DioError(f"data board URL {url!r}: option 'rate': {rate!r} outside 1..2000 cycles/s")
+    return node, fd, rate, opts
+
+
+def open_can_board(interface: str, channel: str, opts: dict, url: str = "", clock=None) -> CanDioBoard:
+    import can
+    node, fd, rate, opts = parse_options(opts, url)
     kwargs = {}
     for k, v in opts.items():
         kwargs[k] = int(v) if v.isdigit() else v

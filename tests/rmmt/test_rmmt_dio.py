@@ -258,3 +258,6 @@ def test_nidaq_back_end_says_what_to_install():
 def test_bad_board_urls(url, needle):
     with pytest.raises(DioError, match=needle.replace(".", r"\.")):
         dio_board.open_dio(url)
+    if "?" in url:                                   # the daemon's --dio check names it too
+        with pytest.raises(ValueError, match=needle.replace(".", r"\.")):
+            dio_board.check_url(url)
