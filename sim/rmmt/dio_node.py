@@ -152,16 +152,18 @@ class DioNode:
             self.outbox.append((F_HEARTBEAT + self.node, bytes([0x05])))
 
     def _play_until(self, now: float):
-        words, times = [], []
+        """Hands the edges due to ``on_words`` one movement (segment) at a time, so a
+        listener never sees the end of one and the start of the next as one change."""
         while self.queue and self.queue[0].start is not None:
             seg = self.queue[0]
             t, wheel, step = seg.edges
             j = int(np.searchsorted(t, now, side="left"))     # edges strictly before now
             if j > seg.next_edge:
+                words = []
                 for i in range(seg.next_edge, j):
                     self.q[wheel[i]] += int(step[i])
                     words.append(self.lines)
-                    times.append(float(t[i]))
+                self.on_words(np.array(words, np.uint8), t[seg.next_edge:j].copy())
                 self.edges_played += j - seg.next_edge
                 seg.next_edge = j
             if seg.end > now or seg.next_edge < len(t):
@@ -177,8 +179,6 @@ class DioNode:
                 self._status()
             else:
                 self._status()                    # a movement has played out: report it
-        if words:
-            self.on_words(np.array(words, np.uint8), np.array(times))
 
     @property
     def playing(self) -> bool:

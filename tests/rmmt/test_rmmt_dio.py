@@ -5,6 +5,7 @@ when the host feeds late), and the NI back end's error when nidaqmx is missing."
 from __future__ import annotations
 
 import importlib.util
+import math
 import select
 import threading
 import time
@@ -19,6 +20,7 @@ from onboard.drivers.dio_board import DioError
 from sim.rmmt.dio_node import DioNode
 from sim.rmmt.quadrature import QuadratureDecoder
 from sim.rmmt.slcan import SlcanAdapter, VirtualCanPort
+from sim.rmmt.tmapr import TmaprModel
 
 
 def _move(seq, left, right, ms, more=False):
@@ -69,23 +71,29 @@ def test_node_places_edges_on_its_timer_and_times_the_trigger():
 
 
 def _one_tile(advance_every):
-    """A tile forward, then a left turn, with the simulator advancing the node every
+    """A tile forward, a left turn, a tile forward, with the simulator advancing the node every
     ``advance_every`` seconds (a starved process: rarely)."""
     node, dec, _ = _node_and_decoder(keep_phases=True)
+    tm = TmaprModel((2, 2), 0)
+    node.on_words = lambda w, t: (dec.feed(w, t), tm.update(dec.counts))
     node.handle(0x310, _move(1, 2328, -2328, 1455), 0.0)
     node.handle(0x310, _move(2, 0, -3240, 2025), 0.0)
+    node.handle(0x310, _move(3, 2328, -2328, 1455), 0.0)
     t = 0.0
-    while t < 4.0:
+    while t < 6.0:
         t += advance_every
         node.advance(t)
-    return node, dec
+    return node, dec, (tm.x, tm.y, tm.th)
 
 
 def test_a_starved_simulator_does_not_change_what_the_decoder_measures():
-    quick, dq = _one_tile(0.001)
-    starved, ds = _one_tile(1.7)                    # the process ran every 1.7 s
-    assert dq.counts == ds.counts == (2328, -2328 - 3240)
+    quick, dq, pq = _one_tile(0.001)
+    starved, ds, ps = _one_tile(1.7)                # the process ran every 1.7 s
+    assert dq.counts == ds.counts == (4656, -2 * 2328 - 3240)
     assert dq.stats() == ds.stats()
+    # IBM's software sees one movement at a time however late: the same pose, a tile's
+    # centre (the end of a tile and the start of a turn never arrive as one change)
+    assert ps == pytest.approx(pq, abs=1e-9) and ps == pytest.approx((3.5 * 609.6, 3.5 * 609.6, math.pi / 2))
     assert dq.left.phase_errors == ds.left.phase_errors
     assert max(ds.left.max_phase_error_deg, ds.right.max_phase_error_deg) < 1.0
     assert starved.underruns == quick.underruns == 0

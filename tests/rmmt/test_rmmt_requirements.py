@@ -69,6 +69,8 @@ def test_count_mismatches_are_per_scan_since_the_one_before():
     reps = [{"scan": 1, "counts": [0, 0]}, {"scan": 2, "counts": [2328, -2328]},
             {"scan": 3, "counts": [2328 + 2324, -2328 - 2328]}, {"scan": 4, "counts": [2328 * 3 - 4, -2328 * 3]}]
     assert [m["scan"] for m in R.count_mismatches(reps)] == [3]
+    # a few cycles short or over on both wheels is no combination of tiles and turns
+    assert [v for v in range(560, 605) if R.table_movements(4 * v, -4 * v)] == [582]
 
 
 # -- the simulator as a process ------------------------------------------------------
