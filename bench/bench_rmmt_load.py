@@ -16,7 +16,8 @@ Baseline in the same run: the same stack without the load for ``--baseline-tiles
 tiles (default 10); its simulated seconds per tile against the loaded run's give the
 load's cost. ``--quick``: 20 loaded tiles, no baseline.
 
-    python -m bench bench_rmmt_load [--quick] [--tiles N] [--time-scale K]
+    python -m bench bench_rmmt_load [--quick]
+    python -m sim.isolate -- python -m bench.bench_rmmt_load [--tiles N] [--time-scale K]
 """
 from __future__ import annotations
 
@@ -104,7 +105,9 @@ def build_parser():
     p.add_argument("--quick", action="store_true", help="20 loaded tiles, no baseline")
     p.add_argument("--tiles", type=cliargs.int_range(2, 1000), default=None, help="default 100")
     p.add_argument("--lane-length", type=cliargs.int_range(2, 100), default=20)
-    p.add_argument("--time-scale", type=cliargs.float_range(0.5, 50.0), default=5.0, metavar="K")
+    p.add_argument("--time-scale", type=cliargs.float_range(0.5, 50.0), default=3.0, metavar="K",
+                   help="simulated s per wall s (default %(default)s: the robot's motion watchdog, "
+                        "0.5 simulated s, is then 170 ms of wall time)")
     p.add_argument("--burners", type=cliargs.int_range(0, 8), default=2,
                    help="CPU-bound processes beside the stack (default 2)")
     p.add_argument("--baseline-tiles", type=cliargs.int_range(0, 1000), default=10)
