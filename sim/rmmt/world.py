@@ -23,6 +23,7 @@ from sim.rmmt.cart import CartSensors
 from sim.rmmt.dio_node import DioNode
 from sim.rmmt.field import ThermalField
 from sim.rmmt.quadrature import QuadratureDecoder
+from sim.rmmt.requirements import PHASE_LIMIT_DEG, count_mismatches, failures
 from sim.rmmt.slcan import SlcanAdapter, VirtualCanPort
 from sim.rmmt.tmapr import TmaprModel
 
@@ -48,6 +49,7 @@ class SimRmmt:
         self.box.on_scan = self._on_scan
         self.node = DioNode(node_id, on_words=self._on_words, on_trigger=self.box.on_trigger)
         start = start or layout.start or (0, 0, 0)
+        self.sensors.rest_pose = (*layout.tile_center(*start[:2]), math.radians(start[2]))
         self.tmapr = TmaprModel(start[:2], start[2])
         self.box_port = BoxPort(self.box, f"{pty_dir}/box" if pty_dir else None)
         self.adapter = SlcanAdapter([self.node], f"{pty_dir}/dio" if pty_dir else None) if slcan else None
@@ -58,6 +60,8 @@ class SimRmmt:
         self._report_file = open(report_path, "a", buffering=1) if report_path else None
         self.gt_received = 0
         self.bus = None
+        self.broken: list[str] = []         # requirements broken so far (logged when first seen)
+        self._checked = (0, 0, 0, False)
 
     # -- wiring ------------------------------------------------------------
     def endpoints(self) -> dict:
@@ -86,6 +90,12 @@ class SimRmmt:
         if self.vcan is not None:
             self.vcan.poll(now)
         self.box.advance(now)
+        d = self.decoder
+        key = (self.node.underruns, d.left.illegal, d.right.illegal,
+               max(d.left.max_phase_error_deg, d.right.max_phase_error_deg) >= PHASE_LIMIT_DEG)
+        if key != self._checked:
+            self._checked = key
+            self._check()
 
     def _on_truth(self, ch, m):
         i = self.sim_robot
@@ -117,16 +127,30 @@ class SimRmmt:
                "decoder": self.decoder.stats(), "underruns": self.node.underruns,
                "seq_errors": self.node.seq_errors, "glitches": self.box.glitches}
         self.reports.append(rep)
+        self._check()
         if self._report_file:
             self._report_file.write(json.dumps(rep) + "\n")
         if self.on_report:
             self.on_report(rep)
 
-    def summary(self) -> dict:
-        return {"scans": len(self.reports), "decoder": self.decoder.stats(),
-                "underruns": self.node.underruns, "seq_errors": self.node.seq_errors,
-                "words_played": self.node.words_played, "garbled": self.box.garbled,
-                "box_commands": self.box.commands, "gt_received": self.gt_received}
+    def _check(self):
+        """Log a requirement the first time it breaks (the exit code says it at the end)."""
+        for text in failures(self.summary(with_requirements=False)):
+            what = text.split(":")[-1]
+            if all(what != b.split(":")[-1] for b in self.broken):
+                self.broken.append(text)
+                log.error("REQUIREMENT BROKEN: %s", text)
+
+    def summary(self, with_requirements: bool = True) -> dict:
+        out = {"scans": len(self.reports), "decoder": self.decoder.stats(),
+               "underruns": self.node.underruns, "underrun_at": self.node.underrun_at[:20],
+               "seq_errors": self.node.seq_errors, "edges_played": self.node.edges_played,
+               "segments_played": self.node.segments_played, "garbled": self.box.garbled,
+               "box_commands": self.box.commands, "gt_received": self.gt_received,
+               "count_mismatches": count_mismatches(self.reports)[:20]}
+        if with_requirements:
+            out["requirements_broken"] = failures(out)
+        return out
 
     def close(self):
         self.box_port.close()
