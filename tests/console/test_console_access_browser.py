@@ -145,18 +145,22 @@ WS_WITH_TOKEN = """(tok) => new Promise((done) => {
 })"""
 
 
+def _press(page, selector):
+    """Click a button as a user would, whether or not the page has disabled it meanwhile (a
+    disabled button does nothing; waiting for it to be enabled would wait forever)."""
+    page.eval_on_selector(selector, "el => el.click()")
+
+
 def _try_everything(ctx, url):
     """A page without control tries: take control, STOP ALL, the scanner's f and STOP CART."""
     page = open_page(ctx, f"{url}/team", "window.consoleStats && consoleStats.snapshots > 2", 10000)
-    if not page.is_disabled("#take-control"):
-        page.click("#take-control")
-    page.click("#stop-all")
+    _press(page, "#take-control")
+    _press(page, "#stop-all")
     scanner = open_page(ctx, f"{url}/scanner", "window.scannerStats && scannerStats.snapshots > 2",
                         10000)
-    if not scanner.is_disabled("#take-control"):
-        scanner.click("#take-control")
+    _press(scanner, "#take-control")
     scanner.keyboard.press("f")
-    scanner.click("#stop")
+    _press(scanner, "#stop")
     return page
 
 

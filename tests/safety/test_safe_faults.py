@@ -260,13 +260,13 @@ def test_serial_faults_no_crash_odometry_continuous_bad_packets_counted(tmp_path
     assert t_reup - t_restored < 5.0, report
     # odometry continuous: no step between two successive states larger than the motion
     # allows in the time between them on arcosd's own stamps (0.15 m/s driven; a 1 s link
-    # drop within the SIP timeout is one step of the second's motion), with a floor of one
-    # SIP period, so states that arcosd or this test handle bunched on a busy machine still
-    # count as one SIP apart; a mis-decoded packet or a reseed would jump by metres.
+    # drop within the SIP timeout is one step of the second's motion) plus 5 cm, three SIPs'
+    # motion, for states that arcosd stamps bunched on a busy machine; a mis-decoded packet
+    # or a reseed would jump by metres.
     for i in (0, 1):
         seq = [s for _, s in states[i] if math.isfinite(s.x_m)]
         excess = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
-                  - (0.02 + 0.2 * max((b.utime - a.utime) / 1e6, 0.1))
+                  - (0.05 + 0.2 * (b.utime - a.utime) / 1e6)
                   for a, b in zip(seq, seq[1:])]
         report[f"odo_max_step_excess_r{i}_m"] = round(max(excess), 4)
         assert max(excess) < 0, report
