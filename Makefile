@@ -46,10 +46,11 @@ setup: $(STAMP) $(GEN)
 # - nftables (`nft`): the 20 % datagram-loss test inside the test namespace (this kernel
 #   has no netem qdisc); without it that test says why and is skipped, except under CI;
 # - chromium (+ a font): the browser tests of the web console, driven by Playwright from
-#   the tests (never `playwright install`).
-SYSDEPS := nftables chromium fonts-dejavu-core
+#   the tests (never `playwright install`);
+# - openssl: the console's HTTPS test makes its certificate with it.
+SYSDEPS := nftables chromium fonts-dejavu-core openssl
 sysdeps:
-	@if command -v nft >/dev/null 2>&1 && command -v chromium >/dev/null 2>&1; then \
+	@if command -v nft >/dev/null 2>&1 && command -v chromium >/dev/null 2>&1 && command -v openssl >/dev/null 2>&1; then \
 	  echo "sysdeps: nftables and $$(chromium --version 2>/dev/null) present"; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(SYSDEPS); \
