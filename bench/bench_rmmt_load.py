@@ -47,7 +47,7 @@ def scan(tiles: int, lane_len: int, scale: float, out: Path) -> dict:
     from mrobot_common import layout as L
     from mrobot_common.lcmbus import Bus, open_lcm
     from mrobot_common.simtime import ScaledClock
-    from onboard.rmmt_daq.commands import C
+    from mrobot_common.rmmt_commands import C
     from onboard.rmmt_daq.send import CommandFailed, Operator
     from sim.rmmt.demo import dataset_checks
     from sim.rmmt.procs import REPO, Stack

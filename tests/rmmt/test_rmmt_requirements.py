@@ -19,7 +19,7 @@ import pytest
 import serial
 
 from mrobot_common import layout as L
-from onboard.rmmt_daq.dataset import Dataset, Sample
+from mrobot_common.rmmt_dataset import Dataset, Sample
 from sim.rmmt import demo
 from sim.rmmt import requirements as R
 
