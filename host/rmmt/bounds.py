@@ -8,7 +8,13 @@ changing axis is one 90 deg turn). ``turns = groups - 1``.
 Moves. The path has M + 1 positions; every visited tile is one of them, so
 ``M >= N - 1``. Tiles alternate colours on a checkerboard, so at most
 ``ceil((M + 1) / 2)`` positions have one colour; visiting all ``max(B, W)``
-tiles of the larger class needs ``M >= 2 max(B, W) - 2``.
+tiles of the larger class needs ``M >= 2 max(B, W) - 2``. Dead ends: a *dead-end
+chain* is a run of L tiles from a target tile with one free neighbour, through tiles
+with two, up to a junction. Unless the path starts or ends in it, it enters the chain
+from the junction, reaches the dead end and comes back the same way: the L positions
+after the dead end (the chain's other tiles, then the junction) repeat earlier ones.
+So ``M >= N - 1 + sum(L) - max(L)`` over the chains without the start (the path may
+end in one of them).
 
 Turns. A group lies on one straight line of free tiles, inside one *maximal
 segment* (a maximal horizontal or vertical run of free tiles, of length >= 2:
@@ -19,7 +25,11 @@ groups alternate axes, so ``groups >= max(h + v, 2 h - 1, 2 v - 1)``. Hence
 
     turns >= min over segment covers C of max(h + v, 2h - 1, 2v - 1) - 1
 
-(a cover: every target tile lies on a chosen segment). For ``h + v`` alone the
+(a cover: every target tile lies on a chosen segment). Start heading: the cart
+faces along x (say) at the start; a first group along y costs a turn before it, so
+either the groups start along x (then ``groups >= 2v``: each vertical group follows
+a horizontal one) or ``turns >= groups``; both give ``turns >= max(h + v, 2h - 1, 2v)
+- 1``. For ``h + v`` alone the
 minimum is the minimum vertex cover of the bipartite graph (horizontal
 segments, vertical segments, one edge per tile), equal to its maximum
 matching (Konig), computed exactly; the balanced minimum is a small integer
@@ -69,17 +79,57 @@ def segments(free: np.ndarray):
     return hseg, vseg, np.array(hlen), np.array(vlen)
 
 
-def move_bound(targets: np.ndarray) -> int:
+def dead_end_chains(free: np.ndarray, targets: np.ndarray, start=None) -> list[int]:
+    """Lengths of the dead-end chains: from a target tile with one free neighbour, the
+    tiles of one free neighbour or two up to the first tile with more (or the start);
+    a chain holding the start, or a whole corridor (both ends dead), is left out."""
+    rows, cols = free.shape
+    pad = np.pad(free, 1)
+    deg = (pad[:-2, 1:-1].astype(int) + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:]) * free
+    start = tuple(start) if start is not None else None
+    out = []
+    for r, c in zip(*np.nonzero(targets & (deg == 1))):
+        prev, cur, n = None, (int(r), int(c)), 0
+        ok = True
+        while True:
+            if cur == start:
+                ok = False
+                break
+            nb = [(cur[0] + dr, cur[1] + dc) for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0))
+                  if 0 <= cur[0] + dr < rows and 0 <= cur[1] + dc < cols and free[cur[0] + dr, cur[1] + dc]]
+            if deg[cur] > 2 or (n > 0 and deg[cur] == 1):
+                ok = deg[cur] > 2                       # reached a junction (or the other dead end)
+                break
+            n += 1
+            nxt = [q for q in nb if q != prev]
+            if not nxt:
+                ok = False
+                break
+            prev, cur = cur, nxt[0]
+        if ok:
+            out.append(n)
+    return out
+
+
+def move_bound(targets: np.ndarray, free: np.ndarray | None = None, start=None) -> int:
+    """``max(N - 1 + sum(L) - max(L), 2 max(B, W) - 2)``, L the dead-end chain lengths
+    (:func:`dead_end_chains`; needs ``free``): a path leaves a dead-end chain of L tiles
+    the way it came, L positions repeated, except in the chain where it ends."""
     n = int(targets.sum())
     if n <= 1:
         return 0
     rr, cc = np.nonzero(targets)
     black = int(((rr + cc) % 2 == 0).sum())
-    return max(n - 1, 2 * max(black, n - black) - 2)
+    chains = dead_end_chains(free, targets, start) if free is not None else []
+    extra = sum(chains) - max(chains) if chains else 0
+    return max(n - 1 + extra, 2 * max(black, n - black) - 2)
 
 
-def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0) -> dict:
-    """Lower bounds on turns; also returns the balanced cover found (for the planner)."""
+def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0,
+               start_heading: int | None = None) -> dict:
+    """Lower bounds on turns; also returns the balanced cover found (for the planner).
+    ``start_heading`` (index 0..3): the first group along the other axis costs a turn
+    more, so ``z >= 2v`` (``2h``) instead of ``2v - 1`` when the cart starts along x (y)."""
     hseg, vseg, hlen, vlen = segments(free)
     rr, cc = np.nonzero(targets)
     n = len(rr)
@@ -101,7 +151,9 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0)
     line_cover = len(forced_h) + len(forced_v) + int((matching >= 0).sum())
     # balanced: min z, z >= h + v, z >= 2h - 1, z >= 2v - 1, cover every target tile
     nx = nh + nv
-    cvec = np.zeros(nx + 1)
+    # secondary objective, below 1 in all: the shortest lines among the balanced covers
+    # (least overlap: fewer tiles swept twice), for the planner; z stays the minimum
+    cvec = np.r_[hlen, vlen, 0.0] / (hlen.sum() + vlen.sum() + 1.0)
     cvec[-1] = 1.0
     rows_, cols_, vals = [], [], []
     for i in range(n):
@@ -116,6 +168,10 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0)
     a = np.vstack([np.r_[hmask + vmask, 0.0] - zcol,       # h + v - z <= 0
                    np.r_[2 * hmask, 0.0] - zcol,           # 2h - z <= 1
                    np.r_[2 * vmask, 0.0] - zcol])          # 2v - z <= 1
+    # starting along x: z >= 2v (sh = 0, sv = 1 makes 2v - z <= 0); along y the mirror
+    sh = sv = 0.0
+    if start_heading is not None:
+        sv, sh = (1.0, 0.0) if start_heading % 2 == 0 else (0.0, 1.0)
     ub = np.ones(nx + 1)
     ub[:nh][hlen < 2] = 0.0
     ub[nh:nx][vlen < 2] = 0.0
@@ -123,17 +179,18 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0)
     res = milp(cvec, integrality=np.r_[np.ones(nx), 1.0],
                bounds=Bounds(np.zeros(nx + 1), ub),
                constraints=[LinearConstraint(cover, lb=1.0),
-                            LinearConstraint(a, ub=[0.0, 1.0, 1.0])],
+                            LinearConstraint(a, ub=[0.0, 1.0 - sh, 1.0 - sv])],
                options={"time_limit": time_limit_s})
     exact = res.status == 0
     if res.x is not None:
         dual = getattr(res, "mip_dual_bound", None)
-        balanced = round(res.fun) if exact else math.ceil((dual if dual is not None else 0) - 1e-6)
+        # z* > (dual bound of z + secondary) - 1, z* integer
+        balanced = round(res.x[-1]) if exact else math.floor(dual if dual is not None else 0)
         x = res.x[:nx] > 0.5
         cover_h = np.nonzero(x[:nh])[0].tolist()
         cover_v = np.nonzero(x[nh:])[0].tolist()
     else:
-        balanced, cover_h, cover_v = math.ceil(line_cover / 2) * 2 - 1, [], []
+        balanced, cover_h, cover_v = line_cover, [], []
     turns = max(line_cover, balanced) - 1
     return {"turns": int(turns), "line_cover": line_cover, "balanced": int(balanced),
             "exact": exact, "cover_h": cover_h, "cover_v": cover_v}

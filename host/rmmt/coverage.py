@@ -31,10 +31,15 @@ from scipy.sparse.csgraph import dijkstra
 from . import bounds
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
-TURN_WEIGHTS = (0.6, 1.5, 4.0)
-RESTARTS = 12                  # perturbed chains after the deterministic ones
+TURN_WEIGHTS = (0.6, 1.5, 3.0)
+RESTARTS = 12                  # perturbed chains after the deterministic ones ...
+RESTART_TILES = 8000           # ... fewer on big rooms: RESTART_TILES / N - 5 (plan time)
 RESTART_NOISE = 0.3
-TIME_TURN_MOVES = 1.5          # a 90 deg turn costs about 1.5 tile moves of time
+#: the scan's time per command, measured on the firmware simulator (sim.arcos PatrolBot
+#: towing the cart 0.75 m behind, the acquisition daemon's motion, in-process rig): one
+#: tile rest to rest 3.3 s; a 90 deg turn in the tile (back up by the offset, spin, drive
+#: out) 9.75 s; an acquisition adds its dwell, the same for every plan
+MOVE_S, TURN_S = 3.3, 9.75
 #: the acquisition daemon's command word (onboard.rmmt_daq.commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
 DAEMON_WORDS = {("f", True): "forward", ("b", True): "backward",
@@ -64,7 +69,8 @@ class Plan:
                 "turn_ratio": self.turns / b["turns"] if b.get("turns") else
                 (1.0 if self.turns == 0 else float("inf")),
                 "turn_bound_exact": b.get("exact"), "unreachable": self.unreachable,
-                "variant": self.variant, "plan_s": self.plan_s}
+                "variant": self.variant, "plan_s": self.plan_s,
+                "drive_s": round(self.moves * MOVE_S + self.turns * TURN_S, 1)}
 
     def daemon_commands(self) -> list[str]:
         """The plan as the acquisition daemon's command words, in order (a revisited
@@ -267,7 +273,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     unreachable = [tuple(map(int, x)) for x in np.argwhere(tg & ~reach)]
     tg &= reach
     k0 = heading_index(grid.heading_deg)
-    tb = bounds.turn_bound(free, tg, bound_time_s) if tg.sum() > 1 else {
+    tb = bounds.turn_bound(free, tg, bound_time_s, start_heading=k0) if tg.sum() > 1 else {
         "turns": 0, "cover_h": [], "cover_v": [], "exact": True}
     covers = [("balanced", None, (tb["cover_h"], tb["cover_v"])), ("rows", "h", None),
               ("columns", "v", None)]
@@ -276,7 +282,9 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
             and not (cover is None and w != TURN_WEIGHTS[1])]       # all-rows/columns: one weight
     rng = np.random.default_rng(0)
     floors, best = {}, None
-    for i in range(len(runs) + (RESTARTS if runs else 0)):
+    n_tiles = int(tg.sum())
+    restarts = max(0, min(RESTARTS, RESTART_TILES // max(1, n_tiles) - 5)) if runs else 0
+    for i in range(len(runs) + restarts):
         w, name, axes, cover = runs[i % len(runs)]
         floor = floors.get(w) or floors.setdefault(w, _Floor(free, w, no_turn))
         lines = _lines(free, tg, axes or "hv", cover)
@@ -285,13 +293,13 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
             continue
         p = _plan_from_states(states, tg)
         p.variant = f"{name}, turn weight {w:g}" + (", perturbed" if i >= len(runs) else "")
-        score = p.moves + TIME_TURN_MOVES * p.turns
+        score = p.moves * MOVE_S + p.turns * TURN_S
         if best is None or score < best[0]:
             best = (score, p)
     p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
     if with_bounds:
-        p.bounds = {"moves": bounds.move_bound(tg), "turns": tb["turns"],
+        p.bounds = {"moves": bounds.move_bound(tg, free, grid.start), "turns": tb["turns"],
                     "line_cover": tb.get("line_cover"), "balanced": tb.get("balanced"),
                     "exact": tb["exact"]}
     p.plan_s = time.perf_counter() - t0

@@ -237,3 +237,76 @@ def test_no_turn_tiles_are_never_turned_on():
     m2[0, 2] = True
     p2 = coverage.plan(g2, no_turn=m2)
     assert sorted(p2.unreachable) == [(1, 2), (2, 2)]
+
+
+def brute_force_from(free, start, k0):
+    """Fewest moves and fewest turn commands (l/r; driving backward needs none) of any
+    path from ``start`` facing ``k0`` that visits every free tile."""
+    cells = [tuple(x) for x in np.argwhere(free)]
+    ix = {c: i for i, c in enumerate(cells)}
+    full = (1 << len(cells)) - 1
+    start = tuple(start)
+    frontier, seen, moves = {(start, 1 << ix[start])}, set(), 0
+    while not any(v == full for _, v in frontier):
+        seen |= frontier
+        frontier = {((r, c), v | 1 << ix[(r, c)]) for (t, v) in frontier for dr, dc in STEPS
+                    for r, c in [(t[0] + dr, t[1] + dc)] if (r, c) in ix} - seen
+        moves += 1
+    pq, done = [(0, start, k0, 1 << ix[start])], set()
+    while pq:
+        d, t, k, v = heapq.heappop(pq)
+        if v == full:
+            return moves, d
+        if (t, k, v) in done:
+            continue
+        done.add((t, k, v))
+        for k1 in ((k + 1) % 4, (k + 3) % 4):
+            heapq.heappush(pq, (d + 1, t, k1, v))
+        for sgn in (1, -1):
+            q = (t[0] + sgn * STEPS[k][0], t[1] + sgn * STEPS[k][1])
+            if q in ix:
+                heapq.heappush(pq, (d, q, k, v | 1 << ix[q]))
+    raise AssertionError("no covering path")
+
+
+def _random_floor(rng, rows, cols, fill):
+    while True:
+        free = rng.random((rows, cols)) < fill
+        if free.sum() < 3 or free.sum() > 11:
+            continue
+        start = tuple(np.argwhere(free)[rng.integers(free.sum())])
+        if coverage.reachable(free, start).sum() == free.sum():
+            return free, start
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_tightened_bounds_never_exceed_the_optimum_from_the_start_and_heading(seed):
+    """Dead ends and the start heading in the bounds, against brute-force optima of
+    random small floors (many with dead ends) from their start tile and heading."""
+    rng = np.random.default_rng(seed)
+    free, start = _random_floor(rng, int(rng.integers(2, 5)), int(rng.integers(3, 5)), 0.75)
+    k0 = int(rng.integers(4))
+    moves_opt, turns_opt = brute_force_from(free, start, k0)
+    assert bounds.move_bound(free, free, start) <= moves_opt
+    assert bounds.turn_bound(free, free, start_heading=k0)["turns"] <= turns_opt
+    g = Grid(free, start, 90.0 * k0)
+    p = coverage.plan(g)
+    check_path(g, p)
+    assert p.moves >= moves_opt and p.turns >= turns_opt
+
+
+def test_dead_ends_and_start_heading_tighten_the_bounds():
+    # a corridor with five one-tile alcoves: each but the last is left through its only
+    # neighbour, one move more each (the checkerboard alone gives 10)
+    g = from_text("#.##.##\nS......\n##.##.#")
+    assert bounds.move_bound(g.free) == 10
+    assert bounds.move_bound(g.free, g.free, g.start) == 11 - 1 + 4 == \
+        brute_force_from(g.free, g.start, 0)[0]
+    # a vertical corridor entered facing +x needs a turn; facing +y none
+    v = from_text("...\n.#.\nS#.")
+    assert bounds.turn_bound(v.free, v.free, start_heading=0)["turns"] >= \
+        bounds.turn_bound(v.free, v.free)["turns"]
+    col = np.ones((4, 1), bool)
+    assert bounds.turn_bound(col, col, start_heading=0)["turns"] == 1 == \
+        brute_force_from(col, (3, 0), 0)[1]
+    assert bounds.turn_bound(col, col, start_heading=1)["turns"] == 0
