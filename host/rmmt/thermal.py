@@ -28,6 +28,7 @@ import numpy as np
 
 from mrobot_common.layout import tile_name
 
+from . import settle
 from .grid import HEADINGS_DEG, STEPS
 
 LEVELS = 8
@@ -126,12 +127,14 @@ class ScanError(Exception):
     """The dataset cannot be read or does not belong to the layout."""
 
 
-def load_scan(path, room: Room) -> tuple[Scan, dict]:
+def load_scan(path, room: Room, estimate: bool = True) -> tuple[Scan, dict]:
     """The current sample of every tile of an acquisition dataset, on ``room``'s grid.
+    ``estimate``: each reading replaced by the settled value estimated from the
+    sensors' first-order response (:mod:`host.rmmt.settle`); else the raw readings.
 
     Returns the scan and what was read: samples, tiles, tiles off the layout's free
     floor (skipped and listed), the dataset's layout name and scan names."""
-    from onboard.rmmt_daq.dataset import N_SENSORS, Dataset, DatasetError
+    from onboard.rmmt_daq.dataset import Dataset, DatasetError
     try:
         ds = Dataset(path, create=False)
     except DatasetError as e:
@@ -141,27 +144,43 @@ def load_scan(path, room: Room) -> tuple[Scan, dict]:
         want = getattr(room.layout, "name", "")
         if lay_name and want and lay_name != want:
             raise ScanError(f"{path}: recorded on layout {lay_name!r}, not {want!r}")
+        values = sample_values(ds, estimate)
         scan = Scan()
         off = []
-        rows = ds.samples(current_only=True)
-        for s in rows:
+        for s in ds.samples(current_only=True):
             r, c = room.rc(s["tile_x"], s["tile_y"])
             if not (0 <= r < room.free.shape[0] and 0 <= c < room.free.shape[1]) \
                     or not room.free[r, c]:
                 off.append([s["tile_x"], s["tile_y"]])
                 continue
-            t = np.full(N_SENSORS, np.nan)
-            v = np.zeros(N_SENSORS, bool)
-            for sensor, temp, status in ds.readings(s["id"]):
-                if status == "ok" and temp is not None:
-                    t[sensor], v[sensor] = temp, True
-            scan.add((r, c), t, v)
+            t = values[s["id"]]
+            scan.add((r, c), t, np.isfinite(t))
         info = {"dataset": str(path), "layout": lay_name, "samples": ds.counts()["samples"],
-                "tiles": len(scan.temps), "off_layout": off,
+                "tiles": len(scan.temps), "off_layout": off, "settled_estimate": estimate,
                 "scans": [n for (n,) in ds.db.execute("SELECT name FROM scans ORDER BY id")]}
     finally:
         ds.close()
     return scan, info
+
+
+def sample_values(ds, estimate: bool = True) -> dict:
+    """sample id -> its 72 readings (NaN where not ``ok``), every sample of the dataset;
+    ``estimate``: the settled values (:func:`host.rmmt.settle.settled`, per scan, in the
+    order taken)."""
+    from onboard.rmmt_daq.dataset import N_SENSORS
+    rows = ds.samples(current_only=False)
+    vals = np.full((len(rows), N_SENSORS), np.nan)
+    for i, s in enumerate(rows):
+        for sensor, temp, status in ds.readings(s["id"]):
+            if status == "ok" and temp is not None:
+                vals[i, sensor] = temp
+    if estimate and rows:
+        scan_ids = np.array([s["scan_id"] for s in rows])
+        for sid in np.unique(scan_ids):
+            k = np.nonzero(scan_ids == sid)[0]
+            vals[k] = settle.settled([rows[i]["utime"] / 1e6 for i in k],
+                                     [rows[i]["settle_s"] for i in k], vals[k])
+    return {s["id"]: vals[i] for i, s in enumerate(rows)}
 
 
 def colour_range(scan: Scan, shape) -> tuple[float, float]:

@@ -74,23 +74,42 @@ def field(missing=(), open_tc=()):
     return out
 
 
+def lagged(settled_values, times, settle_s, tau_s=2.6, trigger_s=2.0, latch_s=0.05):
+    """What first-order sensors (``tau_s``) read, sample after sample, where the settled
+    values are ``settled_values`` [samples, sensors] (NaN: no reading): the air changes as
+    a step at the middle of each movement (last registration to this rest)."""
+    a = np.asarray(settled_values, float)
+    out = a.copy()
+    for k in range(1, len(a)):
+        latch0, latch1 = times[k - 1] - trigger_s + latch_s, times[k] - trigger_s + latch_s
+        t_mid = 0.5 * (times[k - 1] + latch1 - latch_s - settle_s)
+        e, g = np.exp(-(latch1 - latch0) / tau_s), np.exp(-(latch1 - t_mid) / tau_s)
+        s = a[k] + (out[k - 1] - a[k - 1]) * e + (a[k - 1] - a[k]) * g
+        out[k] = np.where(np.isfinite(s), s, a[k])
+    return out
+
+
 def write_dataset(path: Path, lay: L.Layout, missing=(), open_tc=(), rescans=()) -> Path:
     """The field as the daemon records it: one sample per tile (plus, for ``rescans``, an
-    earlier sample 10 C off, so only the current value may be used)."""
+    earlier sample 10 C off, so only the current value may be used), read by sensors of
+    2.6 s time constant 3 s after each stop (:func:`lagged`)."""
     ds = Dataset(path, robot_id=0, layout=lay.name, tile_m=lay.tile_m)
     scan = ds.open_scan("hotspots", 1_000_000)
-    seq = 0
+    rows = []
     for (r, c), (vals, status) in sorted(field(missing, open_tc).items()):
-        x, y = lay.xy(r, c)
         versions = [[None if v is None else v + 10.0 for v in vals], vals] \
             if (r, c) in rescans else [vals]
-        for v in versions:
-            seq += 1
-            s = Sample(tile=(x, y), tile_id=L.tile_name(x, y), heading_deg=0,
-                       utime=1_000_000 + seq * 8_000_000, cart_pose=(*lay.tile_center(x, y), 0.0),
-                       box_scan=seq, counts=(0, 0), generated=(0, 0), settle_s=3.0,
-                       premature=False, values=v, status=status, cmd_sender="test", cmd_seq=seq)
-            ds.add_sample(scan["id"], s, {"seq": seq, "sender": "test", "cmd": 1,
-                                          "pose": [x, y, 0]})
+        rows += [((r, c), v, status) for v in versions]
+    times = [1.0 + (i + 1) * 8.0 for i in range(len(rows))]
+    read = lagged([[np.nan if v is None else v for v in vals] for _, vals, _ in rows], times, 3.0)
+    for seq, ((r, c), vals, status) in enumerate(rows, 1):
+        x, y = lay.xy(r, c)
+        v = [None if u is None else float(w) for u, w in zip(vals, read[seq - 1])]
+        s = Sample(tile=(x, y), tile_id=L.tile_name(x, y), heading_deg=0,
+                   utime=round(times[seq - 1] * 1e6), cart_pose=(*lay.tile_center(x, y), 0.0),
+                   box_scan=seq, counts=(0, 0), generated=(0, 0), settle_s=3.0,
+                   premature=False, values=v, status=status, cmd_sender="test", cmd_seq=seq)
+        ds.add_sample(scan["id"], s, {"seq": seq, "sender": "test", "cmd": 1,
+                                      "pose": [x, y, 0]})
     ds.close()
     return path
