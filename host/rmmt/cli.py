@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="RMMT host tools: coverage plan of a layout, thermal "
                                             "maps and ASHRAE report of a scan dataset, the "
                                             "autonomous scan.")
-    sub = p.add_subparsers(dest="cmd", metavar="{plan,maps,report,scan}")
+    sub = p.add_subparsers(dest="cmd", metavar="{plan,maps,report,scan,correct}")
     sub.required = True
 
     q = sub.add_parser("plan", help="coverage path over a layout's free tiles",
@@ -73,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--vmax", type=cliargs.float_range(-50.0, 150.0), default=None, metavar="C",
                    help="high end of the colour scale (default: the scan's highest reading)")
     q.add_argument("--dpi", type=cliargs.int_range(30, 600), default=110)
+    q.add_argument("--raw", action="store_true",
+                   help="the raw readings, not the settled values estimated from the sensors' "
+                        "first-order response")
     q.set_defaults(func=cmd_maps)
 
     q = sub.add_parser("report", help="rack inlets against ASHRAE's thermal guidelines",
@@ -86,7 +89,22 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--md", default=None, metavar="FILE.md")
     q.add_argument("--html", default=None, metavar="FILE.html")
     q.add_argument("--json", default=None, metavar="FILE.json")
+    q.add_argument("--raw", action="store_true",
+                   help="the raw readings, not the settled values estimated from the sensors' "
+                        "first-order response")
     q.set_defaults(func=cmd_report)
+
+    q = sub.add_parser("correct", help="the layout corrected from the tiles the cart found blocked",
+                       description="Every tile the acquisition daemon found blocked (its journal) "
+                                   "that the layout calls free is written as blocked ('X'); "
+                                   "writes the corrected layout and a unified diff for the "
+                                   "operator. A rescan with it plans around them.")
+    q.add_argument("dataset", metavar="DATASET.sqlite")
+    q.add_argument("--layout", required=True, metavar="LAYOUT")
+    q.add_argument("--out", required=True, metavar="NEW.layout")
+    q.add_argument("--diff", default=None, metavar="FILE.diff", help="default NEW.layout.diff")
+    q.add_argument("--json", default=None, metavar="FILE.json", help="the changes as JSON")
+    q.set_defaults(func=cmd_correct)
 
     from host.rmmt.executor import add_scan_parser
     add_scan_parser(sub)
@@ -116,7 +134,7 @@ def _load(args):
     lay = _layout(args.layout)
     room = Room.from_layout(lay)
     try:
-        scan, info = load_scan(args.dataset, room)
+        scan, info = load_scan(args.dataset, room, estimate=not args.raw)
     except ScanError as e:
         msg = str(e)
         if "recorded on layout" in msg:
@@ -197,8 +215,14 @@ def cmd_maps(args) -> int:
 def cmd_report(args) -> int:
     from host.rmmt import report
     lay, room, scan, info = _load(args)
+    from host.rmmt import correct
     rep = report.build(room, scan)
-    rep["dataset"] = {k: info[k] for k in ("dataset", "layout", "samples", "tiles", "scans")}
+    rep["dataset"] = {k: info[k] for k in ("dataset", "layout", "samples", "tiles", "scans",
+                                           "settled_estimate")}
+    try:
+        rep["layout_changes"] = correct.from_dataset(args.dataset, lay)[1]
+    except OSError as e:
+        raise LinkError(str(e)) from None
     rep["dataset"]["free_tiles"] = len(lay.free_tiles())
     targets = []
     if args.out:
@@ -217,6 +241,27 @@ def cmd_report(args) -> int:
         print(f"report: {rep['verdict']}; {len(rep['out_of_range'])} inlet readings out of the "
               f"recommended range, {len(rep['hot_spots'])} hot spot(s), {rep['inlet_missing']} "
               f"missing -> {', '.join(str(p) for p, _ in targets)}")
+    return 0
+
+
+# -- correct ------------------------------------------------------------------------------
+
+def cmd_correct(args) -> int:
+    from host.rmmt import correct
+    lay = _layout(args.layout)
+    try:
+        new, changes = correct.from_dataset(args.dataset, lay)
+    except OSError as e:
+        raise LinkError(str(e)) from None
+    out = Path(args.out)
+    diff_path = Path(args.diff) if args.diff else out.with_name(out.name + ".diff")
+    _write(out, layout_mod.to_text(new))
+    _write(diff_path, correct.diff(lay, new, str(args.layout), str(out)))
+    if args.json:
+        _write(Path(args.json), json.dumps({"layout": lay.name, "changes": changes}, indent=1) + "\n")
+    for c in changes:
+        print(f"{c['tile_id']} ({c['tile'][0]}, {c['tile'][1]}): {c['was']} -> blocked ({c['why']})")
+    print(f"correct: {len(changes)} change(s) to {args.layout} -> {out}, diff {diff_path}")
     return 0
 
 

@@ -85,6 +85,8 @@ class ScanExecutor:
         self.ny = self.free.shape[0]
         self.done = np.zeros_like(self.free)        # tiles acquired by this scan
         self.no_turn = np.zeros_like(self.free)
+        for x, y in layout.tiles("column"):          # fixed obstacles (and corrected layouts')
+            self._forbid_turns_around(self._rc((x, y)))
         self.targets = None                         # set at the first plan (reachable free tiles)
         self.discovered: list[tuple[int, int]] = []
         self.skipped: list[tuple[int, int]] = []
@@ -270,7 +272,7 @@ class ScanExecutor:
         if self.layout.in_bounds(*b):
             r, c = self._rc(b)
             self.free[r, c] = False
-            self.no_turn[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
+            self._forbid_turns_around((r, c))
         self.pose = (st.tile_x, st.tile_y, st.heading_deg)
         self.sent.clear()
         self.steps.clear()
@@ -278,6 +280,10 @@ class ScanExecutor:
         if self.replans > self.max_replans:
             raise ScanFailed(f"more than {self.max_replans} replans")
         self._plan(first=False)
+
+    def _forbid_turns_around(self, rc):
+        r, c = rc
+        self.no_turn[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
 
     def _finish(self):
         obstacles = set(self.discovered)

@@ -157,6 +157,14 @@ def to_markdown(rep: dict) -> str:
     out += ["", "## Supply-to-return rise per row", ""]
     out += _table(["row", "mean inlet C", "mean exhaust C", "rise C"],
                   [(r["row"], r["mean_inlet_c"], r["mean_exhaust_c"], r["rise_c"]) for r in rep["rows"]])
+    changes = rep.get("layout_changes")
+    if changes is not None:
+        out += ["", f"## Layout corrections ({len(changes)})", "",
+                "Tiles the layout calls free that the cart found blocked (`python -m host.rmmt "
+                "correct` writes the corrected layout and its diff).", ""]
+        out += _table(["tile", "was", "now", "why"],
+                      [(c["tile_id"], c["was"], "blocked", c["why"]) for c in changes]) \
+            if changes else ["none"]
     if rep["missing"]:
         out += ["", f"## Inlets without data ({len(rep['missing'])})", ""]
         out += _table(["rack", "height ft", "inlet tile"],

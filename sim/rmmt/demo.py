@@ -35,7 +35,9 @@ from mrobot_common.lcmbus import Bus, open_lcm
 from mrobot_common.simtime import ScaledClock
 from mrobot_common.subproc import die_with_parent
 from onboard.rmmt_daq import commands as cm
+from onboard.rmmt_daq.scanner import ScanSettings
 from onboard.rmmt_daq.send import CommandFailed, Operator
+from sim.rmmt import maperror
 from sim.rmmt.obstacles import parse_tile
 from sim.rmmt.procs import REPO, Stack
 from sim.rmmt.script import lane_intervals, move_floor_s, path_floor_s, serpentine
@@ -45,7 +47,10 @@ DEFAULT_LAYOUT = REPO / "layouts" / "southbury.layout"
 ROBOT_LIMITS = {"accel": 0.3, "decel": 0.3, "vmax": 1.5,
                 "racc": math.radians(100), "rdec": math.radians(100), "rvmax": math.radians(300)}
 MANUAL_CART_MIN = 60.0          # the thesis: about an hour for 2000 sq ft with the manual cart
-SETTLE_S, TRIGGER_S = 3.0, 2.0
+#: the demo's settle: 1.5 s, not the daemon's (the thesis's) 3 s, with the maps made from
+#: settled values estimated from the sensors' first-order response (bench/bench_settle.py,
+#: docs/rmmt_host.md); the trigger is the daemon's
+SETTLE_S, TRIGGER_S = 1.5, ScanSettings.trigger_s
 
 
 def _tile(text: str):
@@ -75,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--open-sensors", default="13", help="dead thermocouples of the cart (default 13)")
     p.add_argument("--garble", type=cliargs.fraction, default=0.01,
                    help="chance of a malformed box reply (default %(default)s)")
+    p.add_argument("--settle", type=cliargs.float_range(0.0, 30.0), default=SETTLE_S, metavar="S",
+                   help="the daemon's settle time before each trigger (default %(default)s s; the "
+                        "maps estimate the settled values)")
     p.add_argument("--no-maps", action="store_true", help="skip the maps and the report")
     return p
 
@@ -107,7 +115,7 @@ def run(args) -> int:
         print("demo-rmmt: WARNING: not isolated; run it with `make demo-rmmt`", file=sys.stderr)
     stack = Stack(out, lay, args.layout, lay.start, scale=args.time_scale, seed=args.seed,
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
-                  blocked=args.block)
+                  daq_args=["--settle", args.settle], blocked=args.block)
     t_wall = time.monotonic()
     try:
         stack.start_all()
@@ -226,10 +234,12 @@ def finish(out, stack, lay, res, args) -> int:
           "export")
     checks = dataset_checks(out, stack)
     summary = {"layout": lay.name, "room_sqft": round(lay.room_area_sqft), **res, **checks}
+    dead = [int(v) for v in args.open_sensors.split(",") if v.strip().isdigit()]
+    summary["map_error"] = maperror.summary(stack.dataset, lay, seed=args.seed, open_sensors=dead)
     summary.pop("executed", None)
     if res["mode"] == "autonomous":
         floor = path_floor_s(res["executed"], ROBOT_LIMITS, lay.tile_m, stack.offset_m,
-                             SETTLE_S, TRIGGER_S)
+                             args.settle, TRIGGER_S)
         sim_min = res["simulated_s"] / 60
         summary.update(
             simulated_min=round(sim_min, 1), floor_min=round(floor["total_s"] / 60, 1),
@@ -237,7 +247,7 @@ def finish(out, stack, lay, res, args) -> int:
             manual_cart_min=MANUAL_CART_MIN,
             manual_cart_min_for_this_room=round(MANUAL_CART_MIN * lay.room_area_sqft / 2000.0, 1))
     else:
-        one = SETTLE_S + TRIGGER_S + move_floor_s(lay.tile_m, ROBOT_LIMITS["accel"],
+        one = args.settle + TRIGGER_S + move_floor_s(lay.tile_m, ROBOT_LIMITS["accel"],
                                                   ROBOT_LIMITS["decel"], ROBOT_LIMITS["vmax"])
         summary.update(floor_s_per_tile=round(one, 2), ratio_to_floor=round(
             checks["sim_s_per_tile_along_lanes"] / one, 3) if checks["sim_s_per_tile_along_lanes"] else None)
@@ -259,6 +269,11 @@ def finish(out, stack, lay, res, args) -> int:
               f"({summary['wall_s']:.0f} s wall): floor {summary['floor_min']} min "
               f"(x{summary['ratio_to_floor']}); the manual cart of the thesis: about "
               f"{MANUAL_CART_MIN:g} min for 2000 sq ft", flush=True)
+    me = summary["map_error"]
+    print(f"demo-rmmt: map error at {me['estimated']['vs_air']['tiles']} rack inlets against the "
+          f"simulated air: RMS {me['estimated']['vs_air']['rms_c']} C, worst "
+          f"{me['estimated']['vs_air']['worst_c']} C (raw readings: RMS {me['raw']['vs_air']['rms_c']} C, "
+          f"worst {me['raw']['vs_air']['worst_c']} C)", flush=True)
     print(f"demo-rmmt: {'OK' if good else 'PROBLEMS'}: dataset {stack.dataset}, CSV {out / 'scan.csv'}"
           + ("" if args.no_maps else f", maps {out / 'maps'}, report {out / 'report'}"))
     return EXIT_OK if good else EXIT_LINK

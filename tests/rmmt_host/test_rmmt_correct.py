@@ -1,0 +1,81 @@
+"""The layout corrected from what the cart finds (host.rmmt.correct), checked from
+ground truth: obstacles placed in the simulator (the towed cart meets them), found by
+the real daemon during the autonomous scan, written into a corrected layout with a
+diff and listed in the report; a rescan with the corrected layout plans around them
+and meets none."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from host.console.commands import CommandPublisher
+from host.rmmt import cli, correct
+from host.rmmt.executor import S, ScanExecutor
+from mrobot_common import channels
+from mrobot_common import layout as L
+from sim.rmmt.rig import Rig
+
+LAB = Path(__file__).resolve().parents[2] / "layouts" / "lab.layout"
+
+
+def _scan(rig, name):
+    rig.wait_ready()
+    pub = CommandPublisher(rig._bus(), rig.clock, sender="rmmt-scan@test")
+    ex = ScanExecutor(pub, 0, rig.layout, rig.clock, name=name)
+    rig.op_bus.subscribe(channels.channel("RMMT_STATUS", rig.robot_id), ex.on_status, S)
+    t0 = last = rig.clock.monotonic()
+    while not ex.finished and rig.clock.monotonic() - t0 < 3000.0:
+        rig.step()
+        if rig.clock.monotonic() - last > 0.25:
+            ex.tick()
+            last = rig.clock.monotonic()
+    return ex.result()
+
+
+def test_a_corrected_layout_is_written_when_the_room_differs_from_its_file(tmp_path, capsys):
+    truth = [(6, 3), (9, 5)]                    # boxes on G4 and J6, free floor in the file
+    lab = L.load(LAB)
+    rig = Rig(tmp_path / "first", layout=lab, blocked=truth)
+    try:
+        res = _scan(rig, "lab-auto")
+    finally:
+        rig.close()
+    assert res["ok"], res["error"]
+    assert sorted(map(tuple, res["obstacles"])) == sorted(truth)
+    ds = str(tmp_path / "first" / "scan.sqlite")
+    assert sorted(correct.found_blocked(ds)) == sorted(truth)
+    out = tmp_path / "lab-corrected.layout"
+    assert cli.main(["correct", ds, "--layout", str(LAB), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "G4" in printed and "J6" in printed and "2 change(s)" in printed
+    new = L.load(out)
+    assert new.name == lab.name and new.start == lab.start
+    assert set(new.free_tiles()) == set(lab.free_tiles()) - set(truth)
+    assert all(new.kind(*t) == "column" for t in truth)
+    diff = (tmp_path / "lab-corrected.layout.diff").read_text()
+    minus = [ln for ln in diff.splitlines() if ln.startswith("-#")]
+    plus = [ln for ln in diff.splitlines() if ln.startswith("+#")]
+    assert len(minus) == len(plus) == 2 and all("X" in ln for ln in plus)
+    md = tmp_path / "report.md"
+    assert cli.main(["report", ds, "--layout", str(LAB), "--md", str(md)]) == 0
+    text = md.read_text()
+    assert "## Layout corrections (2)" in text and "| G4 | floor | blocked |" in text
+    # the rescan with the corrected layout: planned around the boxes, none met
+    rig = Rig(tmp_path / "second", layout=new, blocked=truth)
+    try:
+        res2 = _scan(rig, "lab-rescan")
+    finally:
+        rig.close()
+    assert res2["ok"], res2["error"]
+    assert res2["obstacles"] == [] and res2["replans"] == 0 and res2["skipped"] == []
+    assert res2["targets"] == res2["acquired"] == len(lab.free_tiles()) - 2
+    assert correct.found_blocked(str(tmp_path / "second" / "scan.sqlite")) == []
+
+
+def test_changes_name_the_rack_row_a_blocked_tile_continues():
+    lab = L.load(LAB)
+    new, changes = correct.correct(lab, [(2, 4), (6, 3), lab.start[:2], (3, 4), (99, 0)])
+    assert [c["tile_id"] for c in changes] == ["C5", "G4"]   # start, a rack, off-grid: no change
+    assert changes[0]["continues_rack_row_of"] == "D5" and "rack D5" in changes[0]["why"]
+    assert changes[1]["continues_rack_row_of"] == ""
+    assert new.kind(2, 4) == new.kind(6, 3) == "column"
+    assert correct.correct(lab, [])[1] == [] and correct.diff(lab, lab) == ""
