@@ -115,6 +115,12 @@ def test_demo_autonomous_scan_of_the_lab_end_to_end(tmp_path, udpm_url, py_env):
     assert s["invalid_readings"] >= 54                    # sensor 13 is dead on every tile
     assert 0 < s["floor_min"] < s["simulated_min"] and s["ratio_to_floor"] > 1.0
     assert "min" in res.stdout and "floor" in res.stdout and "60 min" in res.stdout
+    # the map at the six inlet tiles against the simulator's true field: the settled values
+    # estimated from the sensors' response are closer to what settled sensors read
+    me = s["map_error"]
+    assert me["estimated"]["vs_air"]["tiles"] == 6 and len(me["estimated"]["vs_air"]["levels"]) == 8
+    assert me["estimated"]["vs_settled_sensors"]["rms_c"] < me["raw"]["vs_settled_sensors"]["rms_c"]
+    assert "map error at 6 rack inlets" in res.stdout
     lines = (out / "scan.csv").read_text().splitlines()
     assert len(lines) == 1 + 54 * 72
     assert lines[0].startswith("tile_x,tile_y,heading_deg,level,row,col,temperature_c,utime,"
