@@ -20,7 +20,6 @@ their state (a jump to 0 would be a count on the box).
 from __future__ import annotations
 
 import collections
-import math
 
 import numpy as np
 
