@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mrobot_common import cmdcheck
 from onboard.rmmt_daq.floor import wrap
 
 
@@ -226,12 +227,13 @@ class MotionController:
         wmax = math.radians(lim.max_track_degps)
         if self._nonfinite(vc, wc):
             return
-        self.send(vc, max(-wmax, min(wmax, wc)))
+        self.send(vc, cmdcheck.finite_clamp(wc, -wmax, wmax))
         self.sent += 1
 
     def _nonfinite(self, v, w) -> bool:
         """A set-point that is not finite (a pose or goal that is not) is never clamped
-        into a bound (``max(-m, min(m, nan))`` is ``m``): the goal fails and the robot stops."""
+        into a bound (a clamp of NaN returns the bound: full scale): the goal fails and the
+        robot stops."""
         if math.isfinite(v) and math.isfinite(w):
             return False
         self.refused += 1

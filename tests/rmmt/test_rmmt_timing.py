@@ -16,7 +16,7 @@ S = lcmtypes.rmmt_status_t
 def _watch(r):
     """Record every edge the node plays and every rise of the trigger line."""
     edges, rises = [], []
-    node, box = r.world.node, r.world.box
+    node = r.world.node
     on_words, on_trigger = node.on_words, node.on_trigger
 
     def words(w, t):
