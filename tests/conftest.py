@@ -76,6 +76,12 @@ SLOW_TESTS = {
 }
 
 
+# Multi-process tests heavy enough that two of them side by side starve each other's
+# real-time daemons on two cores: `make test` runs them after the rest, one at a time
+# (marker `exclusive`).
+EXCLUSIVE_MODULES = {"test_rmmt_processes.py", "test_demo_deployment.py", "test_safe_rogue.py"}
+
+
 def _is_slow(item) -> bool:
     return f"{item.path.name}::{item.originalname}" in SLOW_TESTS
 
@@ -94,6 +100,9 @@ def pytest_configure(config):
     config.addinivalue_line(
         "markers", "slow: an in-process test of minutes of simulated time; `make test-fast` "
                    "leaves these out")
+    config.addinivalue_line(
+        "markers", "exclusive: a heavy multi-process test that `make test` runs alone, after "
+                   "the others")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -105,6 +114,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.multiprocess)
         if _is_slow(item):
             item.add_marker(pytest.mark.slow)
+        if item.path.name in EXCLUSIVE_MODULES:
+            item.add_marker(pytest.mark.exclusive)
     if config.getoption("--hardware-port"):
         return
     keep, drop = [], []
