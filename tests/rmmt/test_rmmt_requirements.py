@@ -194,7 +194,7 @@ def test_the_demo_exits_3_naming_a_broken_requirement(tmp_path, capsys, summary,
     stack = argparse.Namespace(dataset=out / "scan.sqlite", env=dict(os.environ, PYTHONPATH=str(REPO)),
                                offset_m=-0.75)
     res = {"mode": "scripted", "tiles_planned": 2, "simulated_s": 10.0, "wall_s": 1.0, "ok": True}
-    rc = demo.finish(out, stack, lay, res, argparse.Namespace(no_maps=True, block=[]))
+    rc = demo.finish(out, stack, lay, res, demo.build_parser().parse_args(["--no-maps"]))
     err = capsys.readouterr().err
     saved = json.loads((out / "summary.json").read_text())
     if needle is None:
