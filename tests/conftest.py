@@ -79,7 +79,8 @@ SLOW_TESTS = {
 # Multi-process tests heavy enough that two of them side by side starve each other's
 # real-time daemons on two cores: `make test` runs them after the rest, one at a time
 # (marker `exclusive`).
-EXCLUSIVE_MODULES = {"test_rmmt_processes.py", "test_demo_deployment.py", "test_safe_rogue.py"}
+EXCLUSIVE_MODULES = {"test_rmmt_processes.py", "test_demo_deployment.py", "test_safe_rogue.py",
+                     "test_scanner_browser.py"}
 
 
 def _is_slow(item) -> bool:
