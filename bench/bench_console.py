@@ -122,23 +122,39 @@ def measure(n: int, seconds: float, env: dict) -> dict:
             p.wait(10)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.bench_console", description=__doc__.splitlines()[0])
+def window_args(name: str, doc: str, argv) -> tuple[argparse.Namespace, float]:
+    """The command line both console-side benchmarks share: --quick, --robots, --seconds;
+    the measuring window in seconds."""
+    ap = argparse.ArgumentParser(prog=f"python -m bench.{name}", description=doc.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="5 s windows instead of 15 s")
     ap.add_argument("--robots", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=None)
     args = ap.parse_args(argv)
-    secs = args.seconds or (5.0 if args.quick else 15.0)
+    return args, args.seconds or (5.0 if args.quick else 15.0)
+
+
+def child_env(name: str, tmp: str) -> dict | None:
+    """The environment of the processes measured: the project on PYTHONPATH and a signing
+    key made in ``tmp`` unless one is given (the console signs its commands,
+    docs/safety.md). None, said on stderr, outside the isolated network."""
     if os.environ.get("MROBOT_ISOLATION") != "netns":
-        print("bench_console: run inside the isolated network (make bench, or python -m "
-              "sim.isolate -- python -m bench bench_console)", file=sys.stderr)
-        return 1
+        print(f"{name}: run inside the isolated network (make bench, or python -m "
+              f"sim.isolate -- python -m bench {name})", file=sys.stderr)
+        return None
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    if "MROBOT_KEY_FILE" not in env:
+        key = Path(tmp) / "bench.key"
+        auth.write_keyring(key, auth.Keyring(key, {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
+        env["MROBOT_KEY_FILE"] = str(key)
+    return env
+
+
+def main(argv=None) -> int:
+    args, secs = window_args("bench_console", __doc__, argv)
     with tempfile.TemporaryDirectory() as tmp:
-        if "MROBOT_KEY_FILE" not in env:       # the console signs its commands (docs/safety.md)
-            key = Path(tmp) / "bench.key"
-            auth.write_keyring(key, auth.Keyring(key, {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
-            env["MROBOT_KEY_FILE"] = str(key)
+        env = child_env("bench_console", tmp)
+        if env is None:
+            return 1
         base = measure(0, secs, env)
         load = measure(args.robots, secs, env)
     print(f"{'':22s} {'fps':>6s} {'snapshots drawn/s':>18s} {'latency p50 ms':>15s} {'p95 ms':>8s} "

@@ -13,11 +13,9 @@ Message Data frames it gets. Goal: the bridge with 50 robots below 50 % of one c
 """
 from __future__ import annotations
 
-import argparse
 import asyncio
 import json
 import os
-import secrets
 import socket
 import subprocess
 import sys
@@ -25,10 +23,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from mrobot_common import auth
 from mrobot_common.subproc import die_with_parent
 
-from bench.bench_console import PUBLISHER
+from bench.bench_console import PUBLISHER, child_env, window_args
 
 REPO = Path(__file__).resolve().parent.parent
 TICK = os.sysconf("SC_CLK_TCK")
@@ -116,23 +113,11 @@ def measure(what: str, n: int, seconds: float, env: dict, warmup: float = 3.0) -
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.bench_foxglove",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="5 s windows instead of 15 s")
-    ap.add_argument("--robots", type=int, default=50)
-    ap.add_argument("--seconds", type=float, default=None)
-    args = ap.parse_args(argv)
-    secs = args.seconds or (5.0 if args.quick else 15.0)
-    if os.environ.get("MROBOT_ISOLATION") != "netns":
-        print("bench_foxglove: run inside the isolated network (make bench, or python -m "
-              "sim.isolate -- python -m bench bench_foxglove)", file=sys.stderr)
-        return 1
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    args, secs = window_args("bench_foxglove", __doc__, argv)
     with tempfile.TemporaryDirectory() as tmp:
-        if "MROBOT_KEY_FILE" not in env:       # the console signs its commands (docs/safety.md)
-            key = Path(tmp) / "bench.key"
-            auth.write_keyring(key, auth.Keyring(key, {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
-            env["MROBOT_KEY_FILE"] = str(key)
+        env = child_env("bench_foxglove", tmp)
+        if env is None:
+            return 1
         rows = [("baseline: bridge, no robots", measure("bridge", 0, secs, env)),
                 (f"bridge, {args.robots} robots", measure("bridge", args.robots, secs, env)),
                 (f"console, {args.robots} robots", measure("console", args.robots, secs, env))]
