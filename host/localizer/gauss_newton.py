@@ -33,8 +33,21 @@ def _terms(intr: Intrinsics, Wc, Pc, R, C, jacobian: bool):
     residual u-then-v, pose).  Wc = (Wx, Wy, Wz), Pc = (pu, pv): components [k, N] (the
     pose axis last, so every element-wise operation runs along long contiguous rows;
     products are accumulated in place to keep temporaries few)."""
+    x, y, iz, D, Rf, t = _normalised(Wc, R, C)
+    xd, yd, dist = _distort(intr.kc, x, y, t)
+    ru, rv = _residuals(intr, xd, yd, Pc)
+    if not jacobian:
+        return ru, rv, None
+    J = _pose_jacobian(_distortion_jacobian(intr, x, y, dist), x, y, iz, D, Rf, t)
+    k, n = ru.shape
+    return ru, rv, J.reshape(6, 2 * k, n)
+
+
+def _normalised(Wc, R, C):
+    """Normalised image coordinates (x, y) [k, N] of the world points Wc in the cameras
+    (R [N, 3, 3], C [N, 3]), 1 / Z (NaN behind the camera), the offsets D = L - C, the
+    nine rotation entries [N] row by row, and a scratch array t [k, N]."""
     Wx, Wy, Wz = Wc
-    pu, pv = Pc
     Dx = Wx - C[:, 0]
     Dy = Wy - C[:, 1]
     Dz = Wz - C[:, 2]
@@ -56,9 +69,13 @@ def _terms(intr: Intrinsics, Wc, Pc, R, C, jacobian: bool):
     iz = np.divide(1.0, Z, out=Z)
     x = np.multiply(X, iz, out=X)
     y = np.multiply(Y, iz, out=Y)
-    k1, k2, p1, p2, k3 = intr.kc
-    fx, fy = intr.fc
-    a = intr.alpha_c
+    return x, y, iz, (Dx, Dy, Dz), Rf, t
+
+
+def _distort(kc, x, y, t):
+    """Bouguet distortion of the normalised points: (xd, yd) and the terms the Jacobian
+    reuses (xx, yy, xy, r2, radial); t: a scratch array."""
+    k1, k2, p1, p2, k3 = kc
     xx, yy, xy = x * x, y * y, x * y
     r2 = xx + yy
     radial = r2 * k3
@@ -82,6 +99,14 @@ def _terms(intr: Intrinsics, Wc, Pc, R, C, jacobian: bool):
     yd += t
     np.multiply(xy, 2.0 * p2, out=t)
     yd += t
+    return xd, yd, (xx, yy, xy, r2, radial)
+
+
+def _residuals(intr: Intrinsics, xd, yd, Pc):
+    """Model minus measured pixel (ru, rv) [k, N] of the distorted points (xd, yd)."""
+    pu, pv = Pc
+    fx, fy = intr.fc
+    a = intr.alpha_c
     if a != 0.0:
         ru = yd * a
         ru += xd
@@ -93,8 +118,16 @@ def _terms(intr: Intrinsics, Wc, Pc, R, C, jacobian: bool):
     rv = yd * fy
     rv += intr.cc[1]
     rv -= pv
-    if not jacobian:
-        return ru, rv, None
+    return ru, rv
+
+
+def _distortion_jacobian(intr: Intrinsics, x, y, dist):
+    """d pixel / d (x, y) normalised: the entries (a00, a01, a10, a11) [k, N] of
+    A (d xd / d xn), A the pixel matrix (focal lengths and skew)."""
+    k1, k2, p1, p2, k3 = intr.kc
+    fx, fy = intr.fc
+    a = intr.alpha_c
+    xx, yy, xy, r2, radial = dist
     drad2 = r2 * (3.0 * k3)                                   # 2 d radial / d r2
     drad2 += 2.0 * k2
     drad2 *= r2
@@ -111,14 +144,23 @@ def _terms(intr: Intrinsics, Wc, Pc, R, C, jacobian: bool):
     j11 += radial
     j11 += (6.0 * p1) * y
     j11 += (2.0 * p2) * x
-    # d pixel / d (X, Y, Z) = A(xd/xn) [[iz, 0, -x iz], [0, iz, -y iz]]
     if a != 0.0:
         a00, a01 = fx * (j00 + a * j01), fx * (j01 + a * j11)
     else:
         a00, a01 = fx * j00, fx * j01
-    a10, a11 = fy * j01, fy * j11
-    k, n = ru.shape
+    return a00, a01, fy * j01, fy * j11
+
+
+def _pose_jacobian(A, x, y, iz, D, Rf, t):
+    """Jacobian [6, 2, k, N] of the pixels with respect to (dC, w), from d pixel / d
+    (x, y) normalised A = (a00, a01, a10, a11) (overwritten), the camera points and the
+    offsets D = L - C and rotation entries Rf of :func:`_normalised`."""
+    a00, a01, a10, a11 = A
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = Rf
+    Dx, Dy, Dz = D
+    k, n = x.shape
     J = np.empty((6, 2, k, n))
+    # d pixel / d (X, Y, Z) = A(xd/xn) [[iz, 0, -x iz], [0, iz, -y iz]]
     for row, (q0, q1) in enumerate(((a00, a01), (a10, a11))):
         q0 *= iz
         q1 *= iz
@@ -143,7 +185,7 @@ def _terms(intr: Intrinsics, Wc, Pc, R, C, jacobian: bool):
         np.negative(g0, out=g0)
         np.negative(g1, out=g1)
         np.negative(g2, out=g2)
-    return ru, rv, J.reshape(6, 2 * k, n)
+    return J
 
 
 def _cholesky6(A):
@@ -322,84 +364,117 @@ def refine_gn(intr: Intrinsics, world, pixels, R, C, iterations: int = 3,
             return out
     R = np.array(R, dtype=float)
     C = np.array(C, dtype=float)
-    n = len(R)
     Wc, Pc = _split(world, pixels)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        s = _GNState(intr, Wc, Pc, R, C, damping)
+        for it in range(max_iterations):
+            if it == iterations:
+                # past the common steps only the poses whose last step was large go on
+                s.act = s.act[s.moved > continue_px2]
+                s.full = False
+            if not len(s.act):
+                break
+            step = _gn_step(s, step_px2)
+            if step is None:
+                break
+            _try_step(intr, Wc, Pc, s, *step, damping)
+        Hm = s.information()
+    return s.R, s.C, np.where(s.ok, s.cost, np.nan), Hm
+
+
+class _GNState:
+    """The state of :func:`refine_gn` per pose: R [N, 3, 3], C [N, 3], cost [N], the
+    damping lam [N] and the normal equations Hg [27, N] (:func:`_normal_terms`) at the
+    current pose; ok: the start was finite; act: indices of the poses still moving (all
+    of them while ``full``), moved: the squared pixel motion of their last step."""
+
+    def __init__(self, intr, Wc, Pc, R, C, damping):
+        n = len(R)
         ru, rv, J = _terms(intr, Wc, Pc, R, C, True)
-        cost = np.sum(ru * ru + rv * rv, axis=0)
-        ok = np.isfinite(cost)
+        self.R, self.C = R, C
+        self.cost = np.sum(ru * ru + rv * rv, axis=0)
+        self.ok = ok = np.isfinite(self.cost)
         if not np.all(ok):
             J[..., ~ok] = 0.0
             ru[:, ~ok] = 0.0
             rv[:, ~ok] = 0.0
-        Hg = _normal_terms(J, ru, rv)             # state: H, g at the current pose
-        lam = np.full(n, damping)
-        act = np.nonzero(ok)[0]                   # poses still moving
-        full = len(act) == n
-        moved = np.full(len(act), np.inf)
-        for it in range(max_iterations):
-            if it == iterations:
-                # past the common steps only the poses whose last step was large go on
-                act = act[moved > continue_px2]
-                full = False
-            if not len(act):
-                break
-            if full:
-                Ha, la = Hg, lam
-            else:
-                Ha, la = Hg[:, act], lam[act]
-            # damped system A = H + diag(lam H_ii + 1e-12), solved as A (-delta) = g
-            f = 1.0 + la
-            A = [[Ha[_IDX[(i, j)]] for j in range(i + 1)] for i in range(6)]
-            dg = [A[i][i] * f + 1e-12 for i in range(6)]
-            for i in range(6):
-                A[i][i] = dg[i]
-            Lc, inv_d = _cholesky6_c(A)
-            y, d = _cholesky_solve_c(Lc, inv_d, [Ha[21 + i] for i in range(6)], True)
-            # squared pixel motion of the step: d^T H d = d^T A d - sum (A_ii - H_ii) d_i^2
-            # with d^T A d = |y|^2 (L y = g)
-            moved = y[0] * y[0]
-            for i in range(1, 6):
-                moved += y[i] * y[i]
-            for i in range(6):
-                moved -= (dg[i] - Ha[_DIAG[i]]) * (d[i] * d[i])
-            fin = np.isfinite(moved)
-            if not np.all(fin):
-                moved[~fin] = 0.0
-            mv = moved > step_px2
-            if not np.any(mv):
-                break
-            if not np.all(mv):
-                act, moved, la = act[mv], moved[mv], la[mv]
-                d = [x[mv] for x in d]
-                full = False
-            delta = np.stack(d, axis=1)               # -(the step)
-            if full:
-                Wa, Pa, Ra, Ca, ca = Wc, Pc, R, C, cost
-            else:
-                Wa = tuple(w[:, act] for w in Wc)
-                Pa = tuple(p[:, act] for p in Pc)
-                Ra, Ca, ca = R[act], C[act], cost[act]
-            Cn = Ca - delta[:, :3]
-            Rn = _exp_update(Ra, -delta[:, 3:])
-            run, rvn, Jn = _terms(intr, Wa, Pa, Rn, Cn, True)
-            cn = np.sum(run * run + rvn * rvn, axis=0)
-            better = np.isfinite(cn) & (cn <= ca)
-            lam_n = np.where(better, np.maximum(la * 0.1, damping), la * 10.0)
-            if full and np.all(better):
-                R, C, cost, lam = Rn, Cn, cn, lam_n
-                _normal_terms(Jn, run, rvn, out=Hg)
-                continue
-            lam[act] = lam_n
-            if np.any(better):
-                bi = act[better]
-                R[bi], C[bi], cost[bi] = Rn[better], Cn[better], cn[better]
-                Hg[:, bi] = _normal_terms(Jn[..., better], run[:, better], rvn[:, better])
-            full = False
-        Hm = np.empty((n, 6, 6))
+        self.Hg = _normal_terms(J, ru, rv)
+        self.lam = np.full(n, damping)
+        self.act = np.nonzero(ok)[0]
+        self.full = len(self.act) == n
+        self.moved = np.full(len(self.act), np.inf)
+
+    def information(self):
+        """J^T J [N, 6, 6] at the current poses (zero where the start was not finite)."""
+        Hm = np.empty((len(self.R), 6, 6))
         for p, (i, j) in enumerate(_PAIRS):
-            Hm[:, i, j] = Hg[p]
-            Hm[:, j, i] = Hg[p]
-        if not np.all(ok):
-            Hm[~ok] = 0.0
-    return R, C, np.where(ok, cost, np.nan), Hm
+            Hm[:, i, j] = self.Hg[p]
+            Hm[:, j, i] = self.Hg[p]
+        if not np.all(self.ok):
+            Hm[~self.ok] = 0.0
+        return Hm
+
+
+def _gn_step(s: _GNState, step_px2):
+    """The damped Gauss-Newton step of every active pose, as (-step [n_act, 6], their
+    damping), or None when no pose would move by more than sqrt(step_px2) px.  Sets
+    s.moved and drops the poses that would not move from the active set."""
+    if s.full:
+        Ha, la = s.Hg, s.lam
+    else:
+        Ha, la = s.Hg[:, s.act], s.lam[s.act]
+    # damped system A = H + diag(lam H_ii + 1e-12), solved as A (-delta) = g
+    f = 1.0 + la
+    A = [[Ha[_IDX[(i, j)]] for j in range(i + 1)] for i in range(6)]
+    dg = [A[i][i] * f + 1e-12 for i in range(6)]
+    for i in range(6):
+        A[i][i] = dg[i]
+    Lc, inv_d = _cholesky6_c(A)
+    y, d = _cholesky_solve_c(Lc, inv_d, [Ha[21 + i] for i in range(6)], True)
+    # squared pixel motion of the step: d^T H d = d^T A d - sum (A_ii - H_ii) d_i^2
+    # with d^T A d = |y|^2 (L y = g)
+    moved = y[0] * y[0]
+    for i in range(1, 6):
+        moved += y[i] * y[i]
+    for i in range(6):
+        moved -= (dg[i] - Ha[_DIAG[i]]) * (d[i] * d[i])
+    fin = np.isfinite(moved)
+    if not np.all(fin):
+        moved[~fin] = 0.0
+    s.moved = moved
+    mv = moved > step_px2
+    if not np.any(mv):
+        return None
+    if not np.all(mv):
+        s.act, s.moved, la = s.act[mv], moved[mv], la[mv]
+        d = [x[mv] for x in d]
+        s.full = False
+    return np.stack(d, axis=1), la
+
+
+def _try_step(intr, Wc, Pc, s: _GNState, delta, la, damping):
+    """Take the step -delta [n_act, 6] of the active poses where it lowers the cost
+    (their damping then shrinks ten-fold, else it grows ten-fold)."""
+    act = s.act
+    if s.full:
+        Wa, Pa, Ra, Ca, ca = Wc, Pc, s.R, s.C, s.cost
+    else:
+        Wa = tuple(w[:, act] for w in Wc)
+        Pa = tuple(p[:, act] for p in Pc)
+        Ra, Ca, ca = s.R[act], s.C[act], s.cost[act]
+    Cn = Ca - delta[:, :3]
+    Rn = _exp_update(Ra, -delta[:, 3:])
+    run, rvn, Jn = _terms(intr, Wa, Pa, Rn, Cn, True)
+    cn = np.sum(run * run + rvn * rvn, axis=0)
+    better = np.isfinite(cn) & (cn <= ca)
+    lam_n = np.where(better, np.maximum(la * 0.1, damping), la * 10.0)
+    if s.full and np.all(better):
+        s.R, s.C, s.cost, s.lam = Rn, Cn, cn, lam_n
+        _normal_terms(Jn, run, rvn, out=s.Hg)
+        return
+    s.lam[act] = lam_n
+    if np.any(better):
+        bi = act[better]
+        s.R[bi], s.C[bi], s.cost[bi] = Rn[better], Cn[better], cn[better]
+        s.Hg[:, bi] = _normal_terms(Jn[..., better], run[:, better], rvn[:, better])
+    s.full = False
