@@ -310,6 +310,23 @@ def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
         wt = np.where(good[:, None, None], world[ar, tri], np.eye(3) * 1000.0)
     if bt is None:
         bt = np.where(good[:, None, None], bear[ar, tri], np.eye(3))
+    cd = _candidates(intr, world, pixels, wt, bt, good, has_prior, prior, native)
+    if k >= 4:
+        top, Rt, Ct, Ht, rms = _refine_top(intr, world, pixels, cd, refine, thorough, native)
+        out = _pick_refined(cd, top, Rt, Ct, Ht, rms, has_prior, ambiguity_ratio)
+    else:
+        out = _pick_by_prior(cd, has_prior)
+    ok = (cd["ncand"] > 0) & (out["chosen"] >= 0)
+    return {"valid": cd["valid"], "c": cd["c"], "creproj": cd["creproj"], **out, "ok": ok,
+            "global_start": np.zeros(n, dtype=bool)}
+
+
+def _candidates(intr, world, pixels, wt, bt, good, has_prior, prior, native):
+    """The P3P roots of the triple (landmarks wt, bearings bt) per pose: the P3P result
+    ``c``, ``valid`` [N, 4], the roots with placeholders where not valid (``R``, ``C``),
+    their RMS reprojection over all landmarks ``creproj`` (NaN where not valid), their
+    number ``ncand`` and their prior score ``pscore`` (inf where not valid)."""
+    k = pixels.shape[1]
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         c = _p3p.p3p(wt, bt, native=native)
     valid = c["valid"] & good[:, None]
@@ -321,72 +338,87 @@ def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
         creproj[vi, vj] = np.sqrt(reprojection_cost(intr, world[vi], pixels[vi],
                                                     fill_R[vi, vj], fill_C[vi, vj],
                                                     native=native) / k)
-    ncand = valid.sum(axis=1)
     if np.any(has_prior):
         pscore = np.where(valid, _prior_score(fill_C, fill_R, *prior), np.inf)
     else:                                       # only read where a pose has a prior
         pscore = np.where(valid, 0.0, np.inf)
-    H_out = np.full((n, 6, 6), np.nan)
-    runner = np.full(n, np.nan)
-    if k >= 4:
-        # Refine the best candidate by reprojection, and the runner-up too when its
-        # reprojection is within reach of the best one's; keep the better after refining.
-        order = np.argsort(np.where(valid, creproj, np.inf), axis=1)
-        nt = order.shape[1] if thorough else 2
-        top = order[:, :nt]
-        tvalid = np.take_along_axis(valid, top, axis=1)
-        Rt = fill_R[ar, top]
-        Ct = fill_C[ar, top]
-        Ht = np.full((n, nt, 6, 6), np.nan)
-        pi = ()
-        if refine:
-            raw = np.take_along_axis(creproj, top, axis=1)
-            need = tvalid.copy()
-            if not thorough:
-                need[:, 1] &= raw[:, 1] < 2.0 * raw[:, 0] + 1.0
-            pi, ci = np.nonzero(need)
-        rms = np.where(tvalid, np.take_along_axis(creproj, top, axis=1), np.inf)
-        if refine and len(pi):
-            Rr, Cr, cr, Hr = refine_gn(intr, world[pi], pixels[pi], Rt[pi, ci], Ct[pi, ci],
-                                       native=native)
-            fin = np.isfinite(cr)
-            Rt[pi[fin], ci[fin]] = Rr[fin]
-            Ct[pi[fin], ci[fin]] = Cr[fin]
-            Ht[pi[fin], ci[fin]] = Hr[fin]
-            rms[pi[fin], ci[fin]] = np.sqrt(cr[fin] / k)
-        rms = np.where(np.isfinite(rms), rms, np.inf)
-        srt = np.argsort(rms, axis=1)
-        best, second = srt[:, 0], srt[:, 1]
-        rb, ro = rms[ar[:, 0], best], rms[ar[:, 0], second]
-        tie = np.isfinite(ro) & (ro <= ambiguity_ratio * rb + 1e-3)
-        use_prior = tie & has_prior
-        ps = np.take_along_axis(pscore, top, axis=1)
-        ps_pair = np.stack([ps[ar[:, 0], best], ps[ar[:, 0], second]], 1)
-        pick = np.where(use_prior & (ps_pair[:, 1] < ps_pair[:, 0]), second, best)
-        other = np.where(pick == best, second, best)
-        chosen = np.where(ncand > 0, top[ar[:, 0], pick], -1)
-        runner = np.where(np.isfinite(rms[ar[:, 0], other]), rms[ar[:, 0], other], np.nan)
-        R_out = Rt[ar[:, 0], pick]
-        C_out = Ct[ar[:, 0], pick]
-        H_out = Ht[ar[:, 0], pick]
-        rms_best = rms[ar[:, 0], pick]
-        sel = np.where(ncand == 1, SELECT_UNIQUE,
-                       np.where(use_prior, SELECT_PRIOR, SELECT_LANDMARKS))
-    else:
-        bestp = np.argmin(pscore, axis=1)
-        first = np.argmax(valid, axis=1)
-        single = ncand == 1
-        byprior = (ncand > 1) & has_prior
-        chosen = np.where(single, first, np.where(byprior, bestp, -1))
-        sel = np.where(single, SELECT_UNIQUE, np.where(byprior, SELECT_PRIOR, SELECT_AMBIGUOUS))
-        idx = np.maximum(chosen, 0)
-        R_out = fill_R[ar[:, 0], idx]
-        C_out = fill_C[ar[:, 0], idx]
-        rms_best = creproj[ar[:, 0], idx]
-    ok = (ncand > 0) & (chosen >= 0)
-    return {"valid": valid, "c": c, "creproj": creproj, "chosen": chosen, "sel": sel,
-            "runner": runner, "R": R_out, "C": C_out, "H": H_out, "rms": rms_best, "ok": ok,
-            "global_start": np.zeros(n, dtype=bool)}
+    return {"c": c, "valid": valid, "R": fill_R, "C": fill_C, "creproj": creproj,
+            "ncand": valid.sum(axis=1), "pscore": pscore}
+
+
+def _refine_top(intr, world, pixels, cd, refine, thorough, native):
+    """Refine the best candidate by reprojection, and the runner-up too when its
+    reprojection is within reach of the best one's (every candidate if thorough).
+    -> (top [N, nt] candidate indices, their R, C, information H (NaN where not
+    refined) and RMS (inf where not valid))."""
+    valid, creproj = cd["valid"], cd["creproj"]
+    n, k = pixels.shape[:2]
+    ar = np.arange(n)[:, None]
+    order = np.argsort(np.where(valid, creproj, np.inf), axis=1)
+    nt = order.shape[1] if thorough else 2
+    top = order[:, :nt]
+    tvalid = np.take_along_axis(valid, top, axis=1)
+    Rt = cd["R"][ar, top]
+    Ct = cd["C"][ar, top]
+    Ht = np.full((n, nt, 6, 6), np.nan)
+    pi = ()
+    if refine:
+        raw = np.take_along_axis(creproj, top, axis=1)
+        need = tvalid.copy()
+        if not thorough:
+            need[:, 1] &= raw[:, 1] < 2.0 * raw[:, 0] + 1.0
+        pi, ci = np.nonzero(need)
+    rms = np.where(tvalid, np.take_along_axis(creproj, top, axis=1), np.inf)
+    if refine and len(pi):
+        Rr, Cr, cr, Hr = refine_gn(intr, world[pi], pixels[pi], Rt[pi, ci], Ct[pi, ci],
+                                   native=native)
+        fin = np.isfinite(cr)
+        Rt[pi[fin], ci[fin]] = Rr[fin]
+        Ct[pi[fin], ci[fin]] = Cr[fin]
+        Ht[pi[fin], ci[fin]] = Hr[fin]
+        rms[pi[fin], ci[fin]] = np.sqrt(cr[fin] / k)
+    rms = np.where(np.isfinite(rms), rms, np.inf)
+    return top, Rt, Ct, Ht, rms
+
+
+def _pick_refined(cd, top, Rt, Ct, Ht, rms, has_prior, ambiguity_ratio):
+    """4+ landmarks: keep the refined candidate with the lower RMS; when the two best are
+    within ambiguity_ratio of each other and a pose has a prior, the prior decides."""
+    ar = np.arange(len(top))
+    srt = np.argsort(rms, axis=1)
+    best, second = srt[:, 0], srt[:, 1]
+    rb, ro = rms[ar, best], rms[ar, second]
+    tie = np.isfinite(ro) & (ro <= ambiguity_ratio * rb + 1e-3)
+    use_prior = tie & has_prior
+    ps = np.take_along_axis(cd["pscore"], top, axis=1)
+    ps_pair = np.stack([ps[ar, best], ps[ar, second]], 1)
+    pick = np.where(use_prior & (ps_pair[:, 1] < ps_pair[:, 0]), second, best)
+    other = np.where(pick == best, second, best)
+    ncand = cd["ncand"]
+    return {"chosen": np.where(ncand > 0, top[ar, pick], -1),
+            "sel": np.where(ncand == 1, SELECT_UNIQUE,
+                            np.where(use_prior, SELECT_PRIOR, SELECT_LANDMARKS)),
+            "runner": np.where(np.isfinite(rms[ar, other]), rms[ar, other], np.nan),
+            "R": Rt[ar, pick], "C": Ct[ar, pick], "H": Ht[ar, pick], "rms": rms[ar, pick]}
+
+
+def _pick_by_prior(cd, has_prior):
+    """3 landmarks: the only candidate, else the one closest to the prior, else none
+    (ambiguous); no refinement, so no information matrix and no runner-up."""
+    valid, ncand = cd["valid"], cd["ncand"]
+    n = len(valid)
+    ar = np.arange(n)
+    bestp = np.argmin(cd["pscore"], axis=1)
+    first = np.argmax(valid, axis=1)
+    single = ncand == 1
+    byprior = (ncand > 1) & has_prior
+    chosen = np.where(single, first, np.where(byprior, bestp, -1))
+    idx = np.maximum(chosen, 0)
+    return {"chosen": chosen,
+            "sel": np.where(single, SELECT_UNIQUE,
+                            np.where(byprior, SELECT_PRIOR, SELECT_AMBIGUOUS)),
+            "runner": np.full(n, np.nan), "R": cd["R"][ar, idx], "C": cd["C"][ar, idx],
+            "H": np.full((n, 6, 6), np.nan), "rms": cd["creproj"][ar, idx]}
 
 
 # ------------------------------------------------------------------------ API
@@ -439,8 +471,26 @@ def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: f
     n, k = pixels.shape[:2]
     errs = _validate(world, pixels)
     good = np.array([e == "" for e in errs], dtype=bool)
+    xn, bear = _bearings(intr, pixels, good, errs)
+    tri = _choose_triple(xn)
+    wt, bt, deg_t = _gather_triple(world, bear, tri, good, errs)
+    ppos, prot, sig_p, sig_r = _normalise_priors(priors, n)
+    prior = (ppos, prot, sig_p, sig_r)
+    has_prior = np.isfinite(ppos).all(axis=-1) | np.isfinite(prot).all(axis=(-2, -1))
+    if np.any(deg_t):                          # same placeholder triple as any bad pose
+        wt[deg_t] = np.eye(3) * 1000.0
+        bt[deg_t] = np.eye(3)
+    r = _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
+                     ambiguity_ratio, wt=wt, bt=bt, native=native)
+    if k >= 4 and refine:
+        _retry_global(intr, world, pixels, r, sigma_px, native)
+    return _batch_solution(intr, world, r, good, errs, tri, sigma_px)
 
-    # Undistort -> bearings.
+
+def _bearings(intr: Intrinsics, pixels, good, errs):
+    """Undistorted normalised points xn [N, k, 2] (0 where not finite) and unit bearings
+    [N, k, 3]; a pose whose pixels cannot be undistorted gets its error and leaves good."""
+    n, k = pixels.shape[:2]
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         xn = intr.undistort_normalized(intr.pixels_to_normalized(pixels))
     bad_ud = ~np.isfinite(xn).all(axis=(1, 2)) & good
@@ -450,9 +500,14 @@ def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: f
     xn = np.where(np.isfinite(xn), xn, 0.0)
     bear = np.concatenate([xn, np.ones((n, k, 1))], axis=-1)
     bear /= np.linalg.norm(bear, axis=-1, keepdims=True)
+    return xn, bear
 
-    tri = _choose_triple(xn)
-    ar = np.arange(n)[:, None]
+
+def _gather_triple(world, bear, tri, good, errs):
+    """The triple's landmarks wt and bearings bt [N, 3, 3] (placeholders where not good)
+    and the poses whose triple is degenerate (deg_t [N]: they get their error and leave
+    good)."""
+    ar = np.arange(len(tri))[:, None]
     wt = np.where(good[:, None, None], world[ar, tri], np.eye(3) * 1000.0)
     bt = np.where(good[:, None, None], bear[ar, tri], np.eye(3))
     # A triple whose rays are (nearly) coplanar or whose landmarks are collinear.
@@ -462,42 +517,30 @@ def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: f
     for i in np.nonzero(deg_t)[0]:
         errs[i] = "landmarks are collinear or coincident"
     good &= ~deg_t
+    return wt, bt, deg_t
 
-    ppos, prot, sig_p, sig_r = _normalise_priors(priors, n)
-    prior = (ppos, prot, sig_p, sig_r)
-    has_prior = np.isfinite(ppos).all(axis=-1) | np.isfinite(prot).all(axis=(-2, -1))
 
-    if np.any(deg_t):                          # same placeholder triple as any bad pose
-        wt[deg_t] = np.eye(3) * 1000.0
-        bt[deg_t] = np.eye(3)
-    r = _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
-                     ambiguity_ratio, wt=wt, bt=bt, native=native)
-    if k >= 4 and refine:
-        # A refined RMS well above what the pixel noise explains means the triple's roots
-        # may all have lain outside the right basin (a noise-sensitive triple).
-        expect = sigma_px * np.sqrt((2.0 * k - 6.0) / k)
-        retry = r["ok"] & (r["rms"] > RETRY_FACTOR * expect + 0.05)
-        # Also a fit only slightly above the noise when the other refined root is nearly
-        # as good: two basins of similar cost, so a third (the right one) may exist.
-        with np.errstate(invalid="ignore"):
-            retry |= r["ok"] & (r["rms"] > expect + 0.05) & (r["runner"] < CLOSE_RUNNER * r["rms"])
-        # Such poses get a second, global start from OpenCV's SQPnP, kept only if it
-        # ends with a lower cost.
-        si = np.nonzero(retry)[0]
-        if len(si):
-            R2, C2 = _sqpnp_starts(intr, world[si], pixels[si])
-            okp = np.isfinite(C2).all(axis=1)
-            _try_starts(intr, world, pixels, r, si[okp], R2[okp], C2[okp], k, native)
+def _retry_global(intr, world, pixels, r, sigma_px, native):
+    """4+ landmarks, refined: poses whose fit the pixel noise does not explain get a
+    second, global start from OpenCV's SQPnP, kept only if it ends with a lower cost."""
+    k = pixels.shape[1]
+    # A refined RMS well above what the pixel noise explains means the triple's roots
+    # may all have lain outside the right basin (a noise-sensitive triple).
+    expect = sigma_px * np.sqrt((2.0 * k - 6.0) / k)
+    retry = r["ok"] & (r["rms"] > RETRY_FACTOR * expect + 0.05)
+    # Also a fit only slightly above the noise when the other refined root is nearly
+    # as good: two basins of similar cost, so a third (the right one) may exist.
+    with np.errstate(invalid="ignore"):
+        retry |= r["ok"] & (r["rms"] > expect + 0.05) & (r["runner"] < CLOSE_RUNNER * r["rms"])
+    si = np.nonzero(retry)[0]
+    if len(si):
+        R2, C2 = _sqpnp_starts(intr, world[si], pixels[si])
+        okp = np.isfinite(C2).all(axis=1)
+        _try_starts(intr, world, pixels, r, si[okp], R2[okp], C2[okp], k, native)
 
-    valid, c, creproj = r["valid"], r["c"], r["creproj"]
-    chosen, sel, runner = r["chosen"], r["sel"], r["runner"]
-    R_out, C_out, H_out = r["R"], r["C"], r["H"]
-    global_start = r["global_start"]
-    cpos, crot = c["position"], c["rotation"]
-    ncand = valid.sum(axis=1)
 
-    sel = np.where(ncand == 0, SELECT_NONE, sel)
-    ok = good & (ncand > 0) & (chosen >= 0)
+def _pose_errors(errs, ok, ncand):
+    """Error strings of the poses without a solution that have none yet."""
     for i in np.nonzero(~ok)[0]:
         if errs[i]:
             continue
@@ -506,10 +549,22 @@ def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: f
         elif not ok[i]:
             errs[i] = (f"ambiguous: {ncand[i]} candidate poses fit the 3 landmarks; "
                        "give a prior or a 4th landmark")
-    R_out = np.where(ok[:, None, None], R_out, np.nan)
-    C_out = np.where(ok[:, None], C_out, np.nan)
+
+
+def _batch_solution(intr: Intrinsics, world, r, good, errs, tri, sigma_px) -> BatchSolution:
+    """The BatchSolution of the selected poses r (:func:`_from_triple`): NaN where a
+    pose has none, the covariance from the information matrix (computed where the
+    refinement gave none)."""
+    valid, c, chosen = r["valid"], r["c"], r["chosen"]
+    ncand = valid.sum(axis=1)
+    sel = np.where(ncand == 0, SELECT_NONE, r["sel"])
+    ok = good & (ncand > 0) & (chosen >= 0)
+    _pose_errors(errs, ok, ncand)
+    R_out = np.where(ok[:, None, None], r["R"], np.nan)
+    C_out = np.where(ok[:, None], r["C"], np.nan)
     fR = np.where(ok[:, None, None], R_out, np.eye(3))
     fC = np.where(ok[:, None], C_out, 0.0)
+    H_out = r["H"]
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         have_H = np.isfinite(H_out).all(axis=(-2, -1))
         if not np.all(have_H):
@@ -518,15 +573,14 @@ def _solve_batch_numpy(intr: Intrinsics, world, pixels, priors=None, sigma_px: f
     cov = np.where(ok[:, None, None], cov, np.nan)
     # r["rms"] is the RMS at the returned pose (refined, or the raw candidate's)
     rms_out = np.where(ok & np.isfinite(r["rms"]), r["rms"], np.nan)
-    axis = R_out[:, 2, :]
-
-    out = BatchSolution(ok=ok, position=C_out, rotation=R_out, axis=axis, covariance=cov,
-                        reprojection_px=rms_out, chosen=chosen, selected_by=sel,
-                        cand_valid=valid, cand_position=cpos, cand_rotation=crot,
-                        cand_axis=c["axis"], cand_distances=c["dist"],
-                        cand_reprojection=creproj, triple=tri, error=errs,
-                        runner_up_px=runner, global_start=global_start)
-    out._k = k
+    out = BatchSolution(ok=ok, position=C_out, rotation=R_out, axis=R_out[:, 2, :],
+                        covariance=cov, reprojection_px=rms_out, chosen=chosen,
+                        selected_by=sel, cand_valid=valid, cand_position=c["position"],
+                        cand_rotation=c["rotation"], cand_axis=c["axis"],
+                        cand_distances=c["dist"], cand_reprojection=r["creproj"],
+                        triple=tri, error=errs, runner_up_px=r["runner"],
+                        global_start=r["global_start"])
+    out._k = world.shape[1]
     return out
 
 
