@@ -204,32 +204,79 @@ def identify(pixels, intr=None, gray=None, board: Board = THESIS_BOARD, prior_px
         res.error = f"too few blobs ({len(px)})"
         return res
     q = _undistort(intr, px)
-    radii = tuple(board.radii_mm)
-    chosen = _consensus(_centre_votes(q, _find_triples(q), radii), min_rays)
+    chosen = _consensus(_centre_votes(q, _find_triples(q), tuple(board.radii_mm)), min_rays)
     if chosen is None:
         res.error = "no concentric ray structure found"
         return res
+    centre, r0, r1 = _reference_rays(q, chosen)
+    res.centre_px = tuple(centre)
+    res.n_rays = len(chosen)
+    fit = _fit_pattern(q, centre, r0, r1, board)
+    if fit is None:
+        res.error = "no homography hypothesis with the board's orientation"
+        return res
+    H, m, keys = fit
+    if len(m) < 3 * min_rays - 1:
+        res.error = f"pattern fit matched only {len(m)} blobs"
+        return res
+    used = {b for _, b in m}
+    res.rejected = np.array(sorted(set(range(len(px))) - used), int)
+    # ---- absolute rotation: score the checkerboard through each rotation
+    npc = board.n_per_circle
+    if gray is not None:
+        scores, coverage = _checker_scores(H, board, gray, intr, npc)
+    else:
+        scores, coverage = np.zeros(npc), np.zeros(npc)
+    idx = np.array([b for _, b in m])
+
+    def labelling(k):
+        ids = np.array([landmark_id(keys[a][0] + 1, (keys[a][1] + k) % npc + 1) for a, _ in m])
+        return Labelling(ids=ids, index=idx, rotation=k, checker_score=float(scores[k]))
+
+    _choose_rotation(res, labelling, scores, coverage,
+                     (min_contrast, min_checker_coverage, checker_margin), px, prior_px)
+    res.ambiguous = res.resolved_by == "ambiguous"
+    res.homography = _absolute_homography(H, res.labellings[0].rotation, npc)
+    res.ok = True
+    return res
+
+
+def _reference_rays(q, chosen):
+    """The common centre of the rays of the chosen votes (least squares through their
+    lines) and the two rays, neighbours in angle, with the smallest angle between them:
+    (centre, r0, r1), each ray (inner, middle, outer) detection indices."""
     rays = [(v[2], v[3], v[4]) for v in chosen]
     centre = _line_intersection(q, rays)
-    res.centre_px = tuple(centre)
-    res.n_rays = len(rays)
     ang = np.array([np.arctan2(*(q[m] - centre)[::-1]) for _, m, _ in rays])
     order = np.argsort(ang)
     rays = [rays[o] for o in order]
     ang = ang[order]
     gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
     ref = int(np.argmin(gaps))
-    r0, r1 = rays[ref], rays[(ref + 1) % len(rays)]
+    return centre, rays[ref], rays[(ref + 1) % len(rays)]
+
+
+def _relative_board(board: Board):
+    """The markers in the "relative" frame (the reference ray at index 0): {(circle,
+    index): (x, y) mm}, its keys in order and their points [n, 2]."""
     npc = board.n_per_circle
     step = 2 * np.pi / npc
     a0 = np.deg2rad(board.first_angle_deg)
-    # board points in the "relative" frame: reference ray at index 0
     rel_xy = {}
-    for c, r in enumerate(radii):
+    for c, r in enumerate(tuple(board.radii_mm)):
         for j in range(npc):
             rel_xy[(c, j)] = (r * np.cos(a0 + j * step), r * np.sin(a0 + j * step))
     keys = list(rel_xy)
-    rel = np.array([rel_xy[k] for k in keys])
+    return rel_xy, keys, np.array([rel_xy[k] for k in keys])
+
+
+def _fit_pattern(q, centre, r0, r1, board: Board):
+    """Homography relative board mm -> undistorted px from the centre and the reference
+    rays r0, r1 (index gap 1..3), the hypothesis that predicts the most detections,
+    refined on its matches: (H, matches [(board point, detection)], board point keys),
+    or None when no hypothesis has the board's orientation."""
+    npc = board.n_per_circle
+    rel_xy, keys, rel = _relative_board(board)
     spacing = min(np.linalg.norm(q[r0[1]] - q[r0[0]]), np.linalg.norm(q[r0[2]] - q[r0[1]]))
     tol = max(1.5, 0.35 * spacing)
     best = None
@@ -250,30 +297,31 @@ def identify(pixels, intr=None, gray=None, board: Board = THESIS_BOARD, prior_px
             if best is None or (len(m), -err) > (len(best[1]), -best[2]):
                 best = (H, m, err)
     if best is None:
-        res.error = "no homography hypothesis with the board's orientation"
-        return res
+        return None
     H, m, _ = best
     for _ in range(2):                       # refine on every match
         if len(m) < 4:
             break
         H = _homography(rel[[a for a, _ in m]], q[[b for _, b in m]])
         m = _match(_apply(H, rel), q, tol)
-    if len(m) < 3 * min_rays - 1:
-        res.error = f"pattern fit matched only {len(m)} blobs"
-        return res
-    used = {b for _, b in m}
-    res.rejected = np.array(sorted(set(range(len(px))) - used), int)
-    # ---- absolute rotation: score the checkerboard through each rotation
-    if gray is not None:
-        scores, coverage = _checker_scores(H, board, gray, intr, npc)
-    else:
-        scores, coverage = np.zeros(npc), np.zeros(npc)
-    idx = np.array([b for _, b in m])
+    return H, m, keys
 
-    def labelling(k):
-        ids = np.array([landmark_id(keys[a][0] + 1, (keys[a][1] + k) % npc + 1) for a, _ in m])
-        return Labelling(ids=ids, index=idx, rotation=k, checker_score=float(scores[k]))
 
+def _absolute_homography(H, k, npc):
+    """Absolute board mm -> undistorted px, from the relative homography H of
+    :func:`_fit_pattern` and the absolute index k of its reference ray."""
+    step = 2 * np.pi / npc
+    rot = np.array([[np.cos(k * step), np.sin(k * step), 0], [-np.sin(k * step), np.cos(k * step), 0],
+                    [0, 0, 1]])
+    return H @ rot
+
+
+def _choose_rotation(res: Identification, labelling, scores, coverage, limits, px, prior_px):
+    """Set res.labellings (best first), resolved_by and checker_margin from the
+    checkerboard contrast ``scores`` [n] of each absolute rotation and the fraction
+    ``coverage`` [n] of its samples in view; limits: (min_contrast,
+    min_checker_coverage, checker_margin) of :func:`identify`."""
+    min_contrast, min_checker_coverage, checker_margin = limits
     best_k = int(np.argmax(scores))
     top = float(scores[best_k])
     second = float(np.max(np.delete(scores, best_k)))
@@ -284,33 +332,33 @@ def identify(pixels, intr=None, gray=None, board: Board = THESIS_BOARD, prior_px
         # leaves exactly one rotation with the right contrast: unique from this image alone.
         res.labellings = [labelling(best_k)]
         res.resolved_by = "checker"
-    else:
-        # Fallback: symmetric board, or too little of the checkerboard visible.  Keep every
-        # rotation whose contrast is close to the best and let the prior order them.
-        cands = list(range(npc))              # no checkerboard contrast: no information
-        if top >= min_contrast:
-            cands = [k for k in range(npc) if scores[k] >= 0.7 * top]
-            cands.sort(key=lambda k: -scores[k])
-        labs = [labelling(k) for k in cands]
-        res.resolved_by = "ambiguous" if len(labs) > 1 else "checker"
-        if prior_px and len(labs) > 1:
-            def cost(lab):
-                d = [np.linalg.norm(px[i] - np.asarray(prior_px[l]))
-                     for l, i in zip(lab.ids, lab.index) if int(l) in prior_px]
-                return np.median(d) if d else np.inf
-            labs.sort(key=cost)
-            costs = [cost(lab) for lab in labs]
-            if np.isfinite(costs[0]) and costs[0] < 0.5 * costs[1]:
-                res.resolved_by = "prior"
-        res.labellings = labs
-    res.ambiguous = res.resolved_by == "ambiguous"
-    labs = res.labellings
-    k = labs[0].rotation
-    rot = np.array([[np.cos(k * step), np.sin(k * step), 0], [-np.sin(k * step), np.cos(k * step), 0],
-                    [0, 0, 1]])
-    res.homography = H @ rot                 # absolute board mm -> undistorted px
-    res.ok = True
-    return res
+        return
+    # Fallback: symmetric board, or too little of the checkerboard visible.  Keep every
+    # rotation whose contrast is close to the best and let the prior order them.
+    cands = list(range(len(scores)))      # no checkerboard contrast: no information
+    if top >= min_contrast:
+        cands = [k for k in range(len(scores)) if scores[k] >= 0.7 * top]
+        cands.sort(key=lambda k: -scores[k])
+    labs = [labelling(k) for k in cands]
+    res.resolved_by = "ambiguous" if len(labs) > 1 else "checker"
+    if prior_px and len(labs) > 1:
+        labs, decided = _order_by_prior(labs, px, prior_px)
+        if decided:
+            res.resolved_by = "prior"
+    res.labellings = labs
+
+
+def _order_by_prior(labs, px, prior_px):
+    """The labellings sorted by the median distance of their detections (distorted px)
+    to the prior's predicted pixels, and whether the best is clearly the closest (less
+    than half the second's)."""
+    def cost(lab):
+        d = [np.linalg.norm(px[i] - np.asarray(prior_px[l]))
+             for l, i in zip(lab.ids, lab.index) if int(l) in prior_px]
+        return np.median(d) if d else np.inf
+    labs = sorted(labs, key=cost)
+    costs = [cost(lab) for lab in labs]
+    return labs, bool(np.isfinite(costs[0]) and costs[0] < 0.5 * costs[1])
 
 
 def _checker_scores(H, board: Board, gray, intr, npc):
