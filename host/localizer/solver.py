@@ -285,20 +285,6 @@ def _try_starts(intr, world, pixels, r, si, R2, C2, k, native=False):
     r["global_start"][bi] = True
 
 
-def _alternative_triples(xn, tri):
-    """Three more triples per pose: the primary triple with one of its landmarks replaced
-    by the remaining landmark farthest (in the image) from all three."""
-    n, k, _ = xn.shape
-    ar = np.arange(n)
-    pts = xn[ar[:, None], tri]                                   # [n, 3, 2]
-    d = np.min(np.linalg.norm(xn[:, :, None] - pts[:, None], axis=-1), axis=-1)
-    d[ar[:, None], tri] = -1.0
-    extra = np.argmax(d, axis=1)
-    return [np.stack([tri[:, 0], tri[:, 1], extra], 1),
-            np.stack([tri[:, 0], extra, tri[:, 2]], 1),
-            np.stack([extra, tri[:, 1], tri[:, 2]], 1)]
-
-
 def _from_triple(intr, world, pixels, bear, tri, good, refine, has_prior, prior,
                  ambiguity_ratio, thorough=False, wt=None, bt=None, native=False):
     """Candidates of one landmark triple per pose, their selection and refinement.
