@@ -66,8 +66,8 @@ XDIST = $(if $(filter 1,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist workste
 OK5 = || [ $$? -eq 5 ]
 
 test: setup
-	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not exclusive" --durations=20 $(PYTEST_ARGS) $(OK5)
-	$(PY) -m sim.isolate -- $(PY) -m pytest -p no:xdist -m exclusive --durations=5 $(PYTEST_ARGS) $(OK5)
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not exclusive" --durations=20 --cpu-top=20 $(PYTEST_ARGS) $(OK5)
+	$(PY) -m sim.isolate -- $(PY) -m pytest -p no:xdist -m exclusive --durations=5 --cpu-top=5 $(PYTEST_ARGS) $(OK5)
 
 # The edit loop: every test that starts no other process (no daemons, simulators or
 # browser) and runs no minutes of simulated scan or deployment (tests/conftest.py).

@@ -18,6 +18,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+import cpureport  # noqa: E402
 from mrobot_common.isolation import worker_url  # noqa: E402
 from mrobot_common.lcmbus import SIM_FALLBACK_URL  # noqa: E402
 
@@ -35,6 +36,7 @@ def pytest_addoption(parser):
     parser.addoption("--hardware-port", default=None, metavar="URL",
                      help="run the hardware tier (tests/hardware) against a real robot "
                           "controller on this serial device or pyserial URL")
+    cpureport.add_option(parser)
 
 
 # What marks a test ``multiprocess``: a fixture that only a test starting other processes
@@ -95,6 +97,7 @@ def _starts_processes(item) -> bool:
 
 
 def pytest_configure(config):
+    cpureport.register(config)
     config.addinivalue_line(
         "markers", "multiprocess: starts other processes (daemons, simulators, a browser); "
                    "`make test-fast` leaves these out")
