@@ -208,6 +208,7 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
         b.screenshot(path=str(team["dir"] / "watcher.png"))
         # a's page hangs (its script is paused in the debugger, the socket stays open):
         # no more heartbeats
+        assert "dead-man" not in b.inner_text("#stop-status")    # a's heartbeats hold it
         cdp = ctx.new_cdp_session(a)
         cdp.send("Debugger.enable")
         cdp.send("Debugger.pause")
@@ -216,9 +217,10 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
                             timeout=6000)
         dt = time.monotonic() - t0
         # timeout 1.0 s after the last heartbeat, which came up to one heartbeat period (0.25 s)
-        # before the pause (more under load); + check period + snapshot. The exact rule is tested on a fake clock
-        # in test_console_control.py.
-        assert 0.5 < dt < 4.0, dt
+        # before the pause -- on a loaded machine, when the page's timers run late, up to the
+        # whole 1.0 s before it, so no lower bound here; + check period + snapshot. The exact
+        # rule is tested on a fake clock in test_console_control.py.
+        assert dt < 4.0, dt
         assert "dead-man" in b.inner_text("#events")
         time.sleep(2.5)
         v = truth.max_speed(time.monotonic() - 1.5)

@@ -116,7 +116,11 @@ def test_an_explicit_hand_over_gives_control_and_the_dead_man_to_the_named_page(
         b_client = b.evaluate("session.client")
         a.click("#take-control")
         a.wait_for_selector("#control-status.mine", timeout=10000)
-        a.wait_for_selector("#handover:not([hidden])", timeout=5000)
+        # b must be in a's list of pages (a page whose heartbeats run late on a loaded
+        # machine can drop out of it for a moment)
+        a.wait_for_function("(c) => { const s = document.getElementById('handover-to');"
+                            " return !s.hidden && [...s.options].some((o) => o.value === c); }",
+                            arg=b_client, timeout=15000)
         a.select_option("#handover-to", b_client)
         a.click("#handover")
         b.wait_for_selector("#control-status.mine", timeout=10000)

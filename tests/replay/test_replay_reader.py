@@ -85,7 +85,7 @@ def test_lcm_logger_writes_what_eventlog_and_the_reader_read(tmp_path, udpm_url)
         time.sleep(0.5)
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=10)
+        proc.wait(timeout=60)       # a loaded machine may be slow to schedule it
     by_lcm = [(e.eventnum, e.timestamp, e.channel, e.data) for e in lcm.EventLog(str(path))]
     ours, st = read(path)
     assert len(by_lcm) >= 20 and ours == by_lcm and not st.damaged

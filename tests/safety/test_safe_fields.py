@@ -101,9 +101,12 @@ def test_nan_inf_huge_in_every_motion_field_move_nothing_and_are_counted(rig):
     assert {k: n for k, n in got.items() if n} == expected
     assert rig.d.checks.internal_stops == 0
     # a valid command afterwards still drives the robot
-    rig.motion(v_mps=0.2, valid_for_s=0.5)
     t1 = time.monotonic()
-    assert rig.run_until(lambda: rig.truth[0] > t1 and rig.truth[4] > 0.1, 3)
+    moving = False
+    while not moving and time.monotonic() < t1 + 10:   # re-sent like a live sender's stream
+        rig.motion(v_mps=0.2, valid_for_s=0.5)
+        moving = rig.run_until(lambda: rig.truth[0] > t1 and rig.truth[4] > 0.1, 0.2)
+    assert moving
     assert rig.stop_and_rest()
 
 

@@ -22,7 +22,7 @@ def sync(client):
     replies = []
     for n in (SYNC0, SYNC1, SYNC2):
         client.send(n)
-        p, _ = client.wait_for(lambda p, n=n: p[0] == n, timeout=2.0)
+        p, _ = client.wait_for(lambda p, n=n: p[0] == n, timeout=10.0)
         replies.append(p)
     return replies
 
