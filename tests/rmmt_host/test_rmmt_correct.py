@@ -31,43 +31,69 @@ def _scan(rig, name):
     return ex.result()
 
 
+#: a small room (32 free tiles: the test scans it twice), one rack row facing a cold aisle
+NOOK = """name = "nook"
+description = "small room: one rack row in front of its cold aisle"
+tile_ft = 2.0
+
+[start]
+heading_deg = 0
+
+[thermal]
+supply_c = 16.0
+rack_rise_c = 10.0
+---
+#########
+#.......#
+#..vvv..#
+#..:::..#
+#.......#
+#@......#
+#########
+"""
+
+
 def test_a_corrected_layout_is_written_when_the_room_differs_from_its_file(tmp_path, capsys):
-    truth = [(6, 3), (9, 5)]                    # boxes on G4 and J6, free floor in the file
-    lab = L.load(LAB)
-    rig = Rig(tmp_path / "first", layout=lab, blocked=truth)
+    path = tmp_path / "nook.layout"
+    path.write_text(NOOK)
+    room = L.load(path)
+    truth = [(5, 1), (1, 3)]                    # boxes on two tiles of free floor in the file
+    assert all(room.kind(*t) == "floor" for t in truth)
+    names = [L.tile_name(*t) for t in truth]
+    rig = Rig(tmp_path / "first", layout=room, blocked=truth)
     try:
-        res = _scan(rig, "lab-auto")
+        res = _scan(rig, "nook-auto")
     finally:
         rig.close()
     assert res["ok"], res["error"]
     assert sorted(map(tuple, res["obstacles"])) == sorted(truth)
     ds = str(tmp_path / "first" / "scan.sqlite")
     assert sorted(correct.found_blocked(ds)) == sorted(truth)
-    out = tmp_path / "lab-corrected.layout"
-    assert cli.main(["correct", ds, "--layout", str(LAB), "--out", str(out)]) == 0
+    out = tmp_path / "nook-corrected.layout"
+    assert cli.main(["correct", ds, "--layout", str(path), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "G4" in printed and "J6" in printed and "2 change(s)" in printed
+    assert all(n in printed for n in names) and "2 change(s)" in printed
     new = L.load(out)
-    assert new.name == lab.name and new.start == lab.start
-    assert set(new.free_tiles()) == set(lab.free_tiles()) - set(truth)
+    assert new.name == room.name and new.start == room.start
+    assert set(new.free_tiles()) == set(room.free_tiles()) - set(truth)
     assert all(new.kind(*t) == "column" for t in truth)
-    diff = (tmp_path / "lab-corrected.layout.diff").read_text()
+    diff = (tmp_path / "nook-corrected.layout.diff").read_text()
     minus = [ln for ln in diff.splitlines() if ln.startswith("-#")]
     plus = [ln for ln in diff.splitlines() if ln.startswith("+#")]
     assert len(minus) == len(plus) == 2 and all("X" in ln for ln in plus)
     md = tmp_path / "report.md"
-    assert cli.main(["report", ds, "--layout", str(LAB), "--md", str(md)]) == 0
+    assert cli.main(["report", ds, "--layout", str(path), "--md", str(md)]) == 0
     text = md.read_text()
-    assert "## Layout corrections (2)" in text and "| G4 | floor | blocked |" in text
+    assert "## Layout corrections (2)" in text and f"| {names[0]} | floor | blocked |" in text
     # the rescan with the corrected layout: planned around the boxes, none met
     rig = Rig(tmp_path / "second", layout=new, blocked=truth)
     try:
-        res2 = _scan(rig, "lab-rescan")
+        res2 = _scan(rig, "nook-rescan")
     finally:
         rig.close()
     assert res2["ok"], res2["error"]
     assert res2["obstacles"] == [] and res2["replans"] == 0 and res2["skipped"] == []
-    assert res2["targets"] == res2["acquired"] == len(lab.free_tiles()) - 2
+    assert res2["targets"] == res2["acquired"] == len(room.free_tiles()) - 2
     assert correct.found_blocked(str(tmp_path / "second" / "scan.sqlite")) == []
 
 
