@@ -1,10 +1,14 @@
 """The launcher: team-file errors, supervision, restart with back-off, shutdown."""
+import contextlib
+import io
 import os
+import runpy
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+import warnings
 from pathlib import Path
 
 import lcm
@@ -259,7 +263,21 @@ def test_killed_child_is_restarted_and_status_published(tmp_path, py_env, udpm_u
         proc.wait(timeout=20)
 
 
-def test_every_table_row_builds_a_command_its_module_accepts(tmp_path, py_env):
+def _module_help(monkeypatch, module: str, sub: list) -> str:
+    """What ``python -m MODULE SUB... --help`` prints, run as ``-m`` runs it (the module as
+    ``__main__``) in this process: no interpreter start-up per module."""
+    out = io.StringIO()
+    monkeypatch.setattr(sys, "argv", [module, *sub, "--help"])
+    with warnings.catch_warnings(), contextlib.redirect_stdout(out):
+        warnings.simplefilter("ignore", RuntimeWarning)    # the module is imported already
+        with pytest.raises(SystemExit) as exit_:
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+    assert exit_.value.code in (0, None), (module, exit_.value.code)
+    assert "usage:" in out.getvalue(), module
+    return out.getvalue()
+
+
+def test_every_table_row_builds_a_command_its_module_accepts(tmp_path, monkeypatch):
     """Each daemon of the process table runs a real module, and every option the
     table passes is one that module's --help documents."""
     from mrobot_launch.table import Ctx, build_argv
@@ -280,10 +298,7 @@ def test_every_table_row_builds_a_command_its_module_accepts(tmp_path, py_env):
         argv = build_argv(spec, ctx, [])
         if argv[1:2] == ["-m"]:
             sub = [a for a in argv[3:4] if not a.startswith("-")]
-            res = subprocess.run([sys.executable, "-m", argv[2], *sub, "--help"],
-                                 capture_output=True, text=True, env=py_env, timeout=60)
-            assert res.returncode == 0, (spec.name, res.stderr[-1000:])
-            text = res.stdout
+            text = _module_help(monkeypatch, argv[2], sub)
         else:   # an external tool (lcm-logger exits 1 after its help)
             res = subprocess.run([argv[0], "--help"], capture_output=True, text=True, timeout=60)
             text = res.stdout + res.stderr
