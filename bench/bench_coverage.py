@@ -47,7 +47,7 @@ BIG = ("1200-tile room", 0)                                    # the timing room
 def baseline_rows(g):
     floor = coverage._Floor(g.free, coverage.TURN_S / coverage.MOVE_S)
     lines = coverage._lines(g.free, g.free, "h")
-    states, _ = coverage._chain(floor, g.free, lines, g.start, heading_index(g.heading_deg))
+    states, _, _ = coverage._chain(floor, g.free, lines, g.start, heading_index(g.heading_deg))
     return coverage._plan_from_states(states, g.free)
 
 

@@ -28,13 +28,15 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from . import bounds
+from . import bounds, line_tour
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
-TURN_WEIGHTS = (0.6, 1.5, 3.0)
-RESTARTS = 12                  # perturbed chains after the deterministic ones ...
-RESTART_TILES = 8000           # ... fewer on big rooms: RESTART_TILES / N - 5 (plan time)
-RESTART_NOISE = 0.3
+TOUR_ROUNDS = 3                # tours, each over the stretches the last one swept
+#: how far (in moves) the tour's costs are searched; beyond, the cost is this + the
+#: Manhattan distance (the plan then drives a shortest path found when it gets there)
+TOUR_REACH = 20.0
+NEAREST_START_TILES = 800      # above: tours from the greedy chains only (plan time)
+MAX_LINES_X = 2.0              # line sets of more than this x the fewest lines are not tried
 #: the scan's time per command, measured on the firmware simulator (sim.arcos PatrolBot
 #: towing the cart 0.75 m behind, the acquisition daemon's motion, in-process rig): one
 #: tile rest to rest 3.3 s; a 90 deg turn in the tile (back up by the offset, spin, drive
@@ -164,14 +166,17 @@ def _lines(free, targets, axes, cover=None):
     return out
 
 
-def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0, rng=None):
+def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0):
+    """Greedy: the line whose unvisited stretch is reached soonest, swept end to end,
+    until every target is visited. The states, the targets left (unreachable) and the
+    stretches swept, in order."""
     todo = targets.copy()
     r, c = start
-    states = [(r, c, k0)]
+    states, swept = [(r, c, k0)], []
     todo[r, c] = False
     cur = floor.state(r, c, k0)
     if not lines:
-        return states, todo
+        return states, todo, swept
     cells = np.concatenate([ln for ln, _ in lines])            # every line's tiles, in order
     lid = np.concatenate([np.full(len(ln), i) for i, (ln, _) in enumerate(lines)])
     axis = np.array([ax for _, ax in lines])
@@ -193,8 +198,6 @@ def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0, rng=None):
         kk = np.r_[ax, (ax + 2) % 4, (ax + 2) % 4, ax]
         st = flat[ent] * 4 + kk
         d = dist[st]
-        if rng is not None:                                     # a perturbed restart
-            d = d * (1.0 + RESTART_NOISE * rng.random(len(d)))
         key = np.lexsort((-np.r_[span, span, span, span], d))
         j = key[0]
         if not np.isfinite(d[j]):
@@ -213,7 +216,128 @@ def _chain(floor: _Floor, targets: np.ndarray, lines, start, k0, rng=None):
         for rr_, cc_, _ in states[-(len(hop) + abs(b - a)) - 1:]:
             todo[rr_, cc_] = False
         cur = floor.state(*states[-1])
-    return states, todo
+        swept.append((cells[min(a, b):max(a, b) + 1], int(axis[lid[a]])))
+    return states, todo, swept
+
+
+def _hulls(lines, targets):
+    """Each line cut to the stretch from its first to its last target tile."""
+    out = []
+    for cells, ax in lines:
+        t = np.nonzero(targets[cells[:, 0], cells[:, 1]])[0]
+        if len(t):
+            out.append((cells[t[0]:t[-1] + 1], ax))
+    return out
+
+
+def _tour(floor: _Floor, lines, start, k0, order=None):
+    """Order and ways of sweeping ``lines`` (hulls): a :class:`~host.rmmt.line_tour.Tour`
+    from ``order`` (default: nearest line first) improved by local search; None if some
+    line cannot be reached."""
+    n = len(lines)
+    src = np.empty(4 * n + 1, dtype=np.int64)
+    for i, (cells, ax) in enumerate(lines):
+        for e, (r, c) in enumerate((cells[0], cells[-1])):
+            for h in (0, 1):
+                src[4 * i + 2 * e + h] = floor.state(int(r), int(c), (ax + 2 * h) % 4)
+    src[-1] = floor.state(*start, k0)
+    dist, pred = dijkstra(floor.g, indices=src, return_predecessors=True, limit=TOUR_REACH)
+    cost = dist[:, src[:-1]]
+    far = ~np.isfinite(cost)
+    if far.any():                               # beyond the search radius: an estimate
+        cell = src // 4
+        rr, cc = cell // floor.cols, cell % floor.cols
+        manhattan = np.abs(rr[:, None] - rr[None, :-1]) + np.abs(cc[:, None] - cc[None, :-1])
+        cost = np.where(far, TOUR_REACH + manhattan, cost)
+    tour = line_tour.Tour(cost, n)
+    order, ways, _ = tour.improve(_nearest_order(tour) if order is None else order)
+    return order, ways, src, pred
+
+
+def _sweep(floor: _Floor, targets, lines, sol, start, k0):
+    """States of a plan sweeping the lines in the tour's order (``sol`` from
+    :func:`_tour`), each only over the stretch still unvisited (in its tour way while the
+    stretch is the whole line, else the way reached soonest); and the stretches swept."""
+    order, ways, src, pred = sol
+    todo = targets.copy()
+    r, c = start
+    todo[r, c] = False
+    states, swept = [(r, c, k0)], []
+    row = len(src) - 1                          # the cart's state as a tour source, if it is one
+    for i, w in zip(order.tolist(), ways.tolist()):
+        cells, ax = lines[i]
+        t = np.nonzero(todo[cells[:, 0], cells[:, 1]])[0]
+        if len(t) == 0:
+            continue
+        hull = cells[t[0]:t[-1] + 1]
+        cur = floor.state(*states[-1])
+        whole = len(hull) == len(cells)
+        goal = _entry_state(floor, hull, ax, w)
+        if whole and row is not None and (pred[row, goal] >= 0 or goal == cur):
+            back = pred[row]
+        else:
+            dist, back = dijkstra(floor.g, indices=cur, return_predecessors=True)
+            if not whole:
+                w = min(range(4), key=lambda v: (dist[_entry_state(floor, hull, ax, v)], v != w))
+                goal = _entry_state(floor, hull, ax, w)
+        hop, s = [], goal
+        while s != cur:
+            if s < 0:
+                return None, None
+            hop.append(s)
+            s = int(back[s])
+        states.extend(floor.unstate(s) for s in reversed(hop))
+        h = (ax + 2 * (w % 2)) % 4
+        seq = hull if w // 2 == 0 else hull[::-1]
+        states.extend((int(a), int(b), h) for a, b in seq[1:])
+        for a, b, _ in states[-(len(hop) + len(hull)):]:
+            todo[a, b] = False
+        swept.append((hull, ax))
+        row = 4 * i + 2 * (1 - w // 2) + w % 2 if whole else None
+    return states, swept
+
+
+def _entry_state(floor, cells, ax, way):
+    r, c = cells[0] if way // 2 == 0 else cells[-1]
+    return floor.state(int(r), int(c), (ax + 2 * (way % 2)) % 4)
+
+
+def _tour_plans(floor: _Floor, targets, lines, start, k0, greedy: bool):
+    """Plans from :func:`_tour` + :func:`_sweep`, ``TOUR_ROUNDS`` times, each round's
+    lines the stretches the last one swept (in its order): the tour then counts what
+    the sweeps really drive."""
+    n = int(targets.sum())
+    if greedy:
+        states, left, lines = _chain(floor, targets, lines, start, k0)
+        if left.any():
+            return
+        yield _plan_from_states(states, targets)
+    order = np.arange(len(lines)) if greedy else None
+    for _ in range(TOUR_ROUNDS):
+        sol = _tour(floor, lines, start, k0, order)
+        states, swept = _sweep(floor, targets, lines, sol, start, k0)
+        if states is None:
+            return
+        p = _plan_from_states(states, targets)
+        if sum(p.acquire) < n:
+            return
+        yield p
+        if len(swept) == len(lines) and all(len(a) == len(b) for (a, _), (b, _) in zip(swept, lines)):
+            return                              # nothing trimmed: the same tour again
+        lines, order = swept, np.arange(len(swept))
+
+
+def _nearest_order(tour: line_tour.Tour) -> np.ndarray:
+    """A first order: repeatedly the line (in its best way) nearest to the cart."""
+    left = np.ones(tour.n, bool)
+    order, at = [], tour.start
+    for _ in range(tour.n):
+        d = np.where(left[:, None], tour.cost[at, tour.entry], np.inf)
+        i, w = np.unravel_index(int(np.argmin(d)), d.shape)
+        order.append(int(i))
+        left[i] = False
+        at = int(tour.exit[i, w])
+    return np.array(order, dtype=np.int64)
 
 
 def _plan_from_states(states, targets):
@@ -275,27 +399,27 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     k0 = heading_index(grid.heading_deg)
     tb = bounds.turn_bound(free, tg, bound_time_s, start_heading=k0) if tg.sum() > 1 else {
         "turns": 0, "cover_h": [], "cover_v": [], "exact": True}
-    covers = [("balanced", None, (tb["cover_h"], tb["cover_v"])), ("rows", "h", None),
-              ("columns", "v", None)]
-    runs = [(w, name, axes, cover) for w in TURN_WEIGHTS for name, axes, cover in covers
-            if not (cover is not None and not (cover[0] or cover[1]))
-            and not (cover is None and w != TURN_WEIGHTS[1])]       # all-rows/columns: one weight
-    rng = np.random.default_rng(0)
-    floors, best = {}, None
-    n_tiles = int(tg.sum())
-    restarts = max(0, min(RESTARTS, RESTART_TILES // max(1, n_tiles) - 5)) if runs else 0
-    for i in range(len(runs) + restarts):
-        w, name, axes, cover = runs[i % len(runs)]
-        floor = floors.get(w) or floors.setdefault(w, _Floor(free, w, no_turn))
-        lines = _lines(free, tg, axes or "hv", cover)
-        states, left = _chain(floor, tg, lines, grid.start, k0, rng if i >= len(runs) else None)
-        if left.any():
+    floor = _Floor(free, TURN_S / MOVE_S, no_turn)
+    cands = []
+    for name, axes, cover in (("balanced", None, (tb["cover_h"], tb["cover_v"])),
+                              ("rows", "h", None), ("columns", "v", None)):
+        if cover is not None and not (cover[0] or cover[1]):
             continue
-        p = _plan_from_states(states, tg)
-        p.variant = f"{name}, turn weight {w:g}" + (", perturbed" if i >= len(runs) else "")
-        score = p.moves * MOVE_S + p.turns * TURN_S
-        if best is None or score < best[0]:
-            best = (score, p)
+        lines = _hulls(_lines(free, tg, axes or "hv", cover), tg)
+        if lines:
+            cands.append((name, lines))
+    fewest = min((len(lines) for _, lines in cands), default=0)
+    best = None
+    for name, lines in cands:
+        if len(lines) > MAX_LINES_X * fewest:
+            continue                            # many more lines than the fewest: not tried
+        for greedy in (True, False) if int(tg.sum()) <= NEAREST_START_TILES else (True,):
+            for it, p in enumerate(_tour_plans(floor, tg, lines, grid.start, k0, greedy), 1 - greedy):
+                p.variant = f"{name} lines, " + (f"tour {it}" if it else "greedy chain") + (
+                    " from the greedy chain" if greedy and it else "")
+            score = p.moves * MOVE_S + p.turns * TURN_S
+            if best is None or score < best[0]:
+                best = (score, p)
     p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
     if with_bounds:
