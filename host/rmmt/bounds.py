@@ -14,7 +14,8 @@ with two, up to a junction. Unless the path starts or ends in it, it enters the 
 from the junction, reaches the dead end and comes back the same way: the L positions
 after the dead end (the chain's other tiles, then the junction) repeat earlier ones.
 So ``M >= N - 1 + sum(L) - max(L)`` over the chains without the start (the path may
-end in one of them).
+end in one of them). Corridor networks: :func:`postman_bound` (a path through 1-wide
+corridors that meet at junctions of three must walk some corridors twice).
 
 Turns. A group lies on one straight line of free tiles, inside one *maximal
 segment* (a maximal horizontal or vertical run of free tiles, of length >= 2:
@@ -122,7 +123,10 @@ def move_bound(targets: np.ndarray, free: np.ndarray | None = None, start=None) 
     black = int(((rr + cc) % 2 == 0).sum())
     chains = dead_end_chains(free, targets, start) if free is not None else []
     extra = sum(chains) - max(chains) if chains else 0
-    return max(n - 1 + extra, 2 * max(black, n - black) - 2)
+    postman = 0
+    if free is not None and start is not None and np.array_equal(targets, _reach(free, start)):
+        postman = postman_bound(free, start)
+    return max(n - 1 + extra, 2 * max(black, n - black) - 2, postman)
 
 
 def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0,
@@ -194,3 +198,115 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0,
     turns = max(line_cover, balanced) - 1
     return {"turns": int(turns), "line_cover": line_cover, "balanced": int(balanced),
             "exact": exact, "cover_h": cover_h, "cover_v": cover_v}
+
+
+def postman_bound(free: np.ndarray, start, time_limit_s: float = 1.0) -> int:
+    """A Chinese-postman bound on the moves of a path from ``start`` visiting every tile
+    it can reach (proof in the module's docs: docs/rmmt_host.md, "Move bound").
+
+    *Nodes*: the start and every tile without exactly two free neighbours; *chains*: the
+    runs of two-neighbour tiles between nodes (L tiles, L + 1 steps). A path's moves are
+    the steps it takes, counted with repetition; at a chain tile the steps taken on both
+    sides have one parity (every tile but the path's ends is entered as often as left).
+    Odd: every step of the chain taken, at least L + 1 moves, and the chain makes both
+    its nodes' counts odd. Even: the chain's tiles are reached from its ends and left
+    the same way, at least 2 L moves (2 (L + 1) if one end is a dead end, which must be
+    visited too). Every node but the path's ends has an even count, so the odd chains
+    join the start to the end: a T-join. Cheapest: all chains as cheap as they can be,
+    then the parity put right along shortest paths (a minimum perfect matching, HiGHS,
+    its dual bound at the time limit), the end free (a dummy node matched at no cost),
+    less one move (the end inside a chain saves one)."""
+    reach = _reach(free, start)
+    rows, cols = free.shape
+    pad = np.pad(reach, 1)
+    deg = (pad[:-2, 1:-1].astype(int) + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:]) * reach
+    if reach.sum() <= 1:
+        return 0
+    start = tuple(map(int, start))
+    node = reach & (deg != 2)
+    node[start] = True
+    ids = -np.ones(free.shape, dtype=np.int64)
+    ids[node] = np.arange(int(node.sum()))
+    chains = _chains(reach, node, ids)
+    if not chains:                              # a ring without nodes cannot happen: start is one
+        return 0
+    dead = (deg == 1) & node
+    dead[start] = False
+    total, odd_count, edges = 0, np.zeros(int(node.sum()), dtype=np.int64), {}
+    for a, b, length, ta, tb in chains:
+        base = 2 * length + (2 if dead[ta] or dead[tb] else 0)
+        delta = (length + 1) - base
+        total += base + min(delta, 0)
+        if a == b:
+            continue
+        if delta < 0:
+            odd_count[a] += 1
+            odd_count[b] += 1
+        key = (min(a, b), max(a, b))
+        edges[key] = min(edges.get(key, abs(delta)), abs(delta))
+    odd = set(np.nonzero(odd_count % 2)[0].tolist()) ^ {int(ids[start])}
+    return max(0, total + _matching(sorted(odd), edges, len(odd_count), time_limit_s) - 1)
+
+
+def _reach(free, start):
+    seen = np.zeros_like(free, dtype=bool)
+    stack = [tuple(map(int, start))]
+    seen[stack[0]] = True
+    while stack:
+        r, c = stack.pop()
+        for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+            q = (r + dr, c + dc)
+            if 0 <= q[0] < free.shape[0] and 0 <= q[1] < free.shape[1] and free[q] and not seen[q]:
+                seen[q] = True
+                stack.append(q)
+    return seen
+
+
+def _chains(reach, node, ids):
+    """(node a, node b, interior tiles L, tile a, tile b) for every chain, once."""
+    rows, cols = reach.shape
+    out, used = [], set()
+    for r, c in zip(*np.nonzero(node)):
+        for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+            q = (int(r) + dr, int(c) + dc)
+            if not (0 <= q[0] < rows and 0 <= q[1] < cols and reach[q]) or ((int(r), int(c)), q) in used:
+                continue
+            prev, cur, n = (int(r), int(c)), q, 0
+            while not node[cur]:
+                n += 1
+                nxt = [(cur[0] + a, cur[1] + b) for a, b in ((0, 1), (1, 0), (0, -1), (-1, 0))
+                       if 0 <= cur[0] + a < rows and 0 <= cur[1] + b < cols and reach[cur[0] + a, cur[1] + b]
+                       and (cur[0] + a, cur[1] + b) != prev]
+                prev, cur = cur, nxt[0]
+            used.add(((int(r), int(c)), q))
+            used.add((cur, prev))
+            out.append((int(ids[r, c]), int(ids[cur]), n, (int(r), int(c)), cur))
+    return out
+
+
+def _matching(odd: list, edges: dict, n_nodes: int, time_limit_s: float) -> int:
+    """Least cost of pairing the ``odd`` nodes (and a dummy, free to pair with any) along
+    shortest paths over ``edges`` ((a, b) -> weight >= 0); a lower bound if HiGHS stops."""
+    if len(odd) <= 1:
+        return 0
+    from scipy.sparse.csgraph import dijkstra
+    a = np.array([k[0] for k in edges]), np.array([k[1] for k in edges])
+    w = np.array(list(edges.values()), dtype=float) + 1e-9    # explicit zeros are no edge
+    g = sparse.csr_matrix((w, a), shape=(n_nodes, n_nodes))
+    d = dijkstra(g, directed=False, indices=odd)[:, odd]
+    k = len(odd) + 1                                          # + the dummy (index k - 1)
+    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)
+             if j == k - 1 or np.isfinite(d[i, j])]
+    cost = np.array([0.0 if j == k - 1 else d[i, j] for i, j in pairs])
+    rows_ = [v for p in pairs for v in p]
+    cols_ = [m for m in range(len(pairs)) for _ in (0, 1)]
+    inc = sparse.csr_matrix((np.ones(len(rows_)), (rows_, cols_)), shape=(k, len(pairs)))
+    if k % 2:
+        return 0                                              # cannot happen: the T-join has even size
+    res = milp(cost, integrality=np.ones(len(pairs)), bounds=Bounds(0, 1),
+               constraints=[LinearConstraint(inc, lb=1.0, ub=1.0)],
+               options={"time_limit": time_limit_s})
+    if res.status == 0:
+        return int(round(res.fun))
+    dual = getattr(res, "mip_dual_bound", None)
+    return max(0, int(math.floor(dual + 1e-6))) if dual is not None else 0

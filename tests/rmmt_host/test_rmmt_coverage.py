@@ -310,3 +310,23 @@ def test_dead_ends_and_start_heading_tighten_the_bounds():
     assert bounds.turn_bound(col, col, start_heading=0)["turns"] == 1 == \
         brute_force_from(col, (3, 0), 0)[1]
     assert bounds.turn_bound(col, col, start_heading=1)["turns"] == 0
+
+
+def test_postman_bound_on_corridor_ladders_is_the_optimum():
+    # a ladder of 1-wide corridors: its three rungs end at junctions of three corridors,
+    # so a covering path must walk some corridor twice (13 moves, N - 1 = 12)
+    g = from_text("S....\n.#.#.\n.....")
+    assert bounds.postman_bound(g.free, g.start) == 13 == brute_force_from(g.free, g.start, 0)[0]
+    assert bounds.move_bound(g.free, g.free, g.start) == 13
+    # a corridor with the start in the middle: both dead ends, one of them left again
+    line = from_text("..S..")
+    assert bounds.postman_bound(line.free, line.start) <= brute_force_from(line.free, line.start, 0)[0] == 6
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_postman_bound_never_exceeds_the_optimum_on_random_floors(seed):
+    rng = np.random.default_rng(1000 + seed)
+    free, start = _random_floor(rng, int(rng.integers(3, 6)), int(rng.integers(3, 6)), 0.6)
+    moves_opt, _ = brute_force_from(free, start, int(rng.integers(4)))
+    assert bounds.postman_bound(free, start) <= moves_opt
+    assert bounds.move_bound(free, free, start) <= moves_opt
