@@ -9,15 +9,16 @@ backward needs none).
 Method. The floor's maximal straight segments are the only places a straight
 run can lie; a cover of the target tiles by segments with few segments per
 axis (the one the turn bound's integer programme finds), or all horizontal /
-all vertical segments, gives the *lines* to sweep. A greedy chain then
-repeatedly picks the line whose uncovered part can be reached most cheaply
-from the cart's current tile and heading (Dijkstra over (tile, heading) states,
-cost = moves + w x turns), drives there and sweeps the uncovered part end to
-end. Several covers and turn weights are tried, then ``RESTARTS`` more chains whose
-choice of the next line is perturbed (each candidate's cost times 1 + 0.3 u, u
-uniform, a fixed seed: the plan is reproducible); the plan with the smallest
-estimated time (moves + 1.5 turns) wins. Revisited tiles are crossed without a
-new acquisition (``acquire`` false).
+all vertical segments, gives the *lines* to sweep (each cut to the stretch between
+its first and last target). For each line set: a greedy chain (the line whose
+unvisited part is reached soonest, from the cart's tile and heading, Dijkstra over
+(tile, heading) states at the firmware's times) and a nearest-first order are
+improved as a travelling-salesman tour over the lines' ends and headings
+(:mod:`host.rmmt.line_tour`); the plan sweeps the lines in the tour's order, each
+over its part still unvisited, and is toured again over the stretches it actually
+swept (``TOUR_ROUNDS``). The plan with the least driving time (moves x ``MOVE_S`` +
+turns x ``TURN_S``) wins; everything is deterministic. Revisited tiles are crossed
+without a new acquisition (``acquire`` false).
 """
 from __future__ import annotations
 
