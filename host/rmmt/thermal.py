@@ -179,7 +179,9 @@ def sample_values(ds, estimate: bool = True) -> dict:
         for sid in np.unique(scan_ids):
             k = np.nonzero(scan_ids == sid)[0]
             vals[k] = settle.settled([rows[i]["utime"] / 1e6 for i in k],
-                                     [rows[i]["settle_s"] for i in k], vals[k])
+                                     [rows[i]["settle_s"] for i in k], vals[k],
+                                     poses=[(rows[i]["tile_x"], rows[i]["tile_y"], rows[i]["heading_deg"])
+                                            for i in k])
     return {s["id"]: vals[i] for i, s in enumerate(rows)}
 
 

@@ -85,3 +85,49 @@ def test_invalid_readings_restart_from_the_raw_value_and_gaps_start_afresh():
     # the first sample is taken as settled; no estimate without a time constant
     assert np.array_equal(est[0], reads[0])
     assert np.array_equal(settle.settled(times, settles, reads, tau_s=0.0), reads, equal_nan=True)
+
+
+def drive_path(path, settle_s=1.5, move_s=3.3, trigger_s=2.0):
+    """The cart facing +x along a row of tiles, ``path`` = [(tile, acquire)], each step
+    one tile forward or back (a triangular speed profile); -> times, settles, readings,
+    air at the acquired tiles, and their poses (tile_x, 0, heading 0)."""
+    sens = CartSensors(StepField(), np.random.default_rng(0), tau_s=2.6, bias_c=0.0, noise_c=0.0)
+    t, x = 0.0, (path[0][0] + 0.5) * TILE
+    sens.set_pose((x, 0.3, 0.0), t)
+    times, reads, air, poses = [], [], [], []
+    for k, (tile, acquire) in enumerate(path):
+        if k:
+            x0, x1 = x, (tile + 0.5) * TILE
+            for i in range(1, 34):
+                u = i / 33
+                frac = 2 * u * u if u < 0.5 else 1 - 2 * (1 - u) ** 2
+                t += move_s / 33
+                sens.set_pose((x0 + frac * (x1 - x0), 0.3, 0.0), t)
+            x = x1
+        if not acquire:
+            continue
+        t += settle_s
+        reads.append(sens.read(t + settle.LATCH_S))
+        air.append(sens.air())
+        t += trigger_s
+        times.append(t)
+        poses.append((tile, 0, 0))
+    return times, [settle_s] * len(times), np.array(reads), np.array(air), poses
+
+
+def test_a_sample_after_a_transit_is_estimated_from_the_tile_it_came_from():
+    # tiles 5..8 scanned, back through 7, 6, 5 without acquiring, then tiles 4, 3, 2:
+    # tile 4's last sample before it is tile 8, four tiles away; the cart came from 5,
+    # across the 8 C step between tiles 4 and 5
+    path = [(5, True), (6, True), (7, True), (8, True), (7, False), (6, False), (5, False),
+            (4, True), (3, True), (2, True)]
+    times, settles, reads, air, poses = drive_path(path)
+    with_poses = settle.settled(times, settles, reads, poses=poses)
+    without = settle.settled(times, settles, reads)
+    k = 4                                               # tile 4
+    raw_err = np.abs(reads[k] - air[k]).max()
+    assert raw_err > 0.3
+    assert np.abs(with_poses[k] - air[k]).max() < 0.2 * raw_err
+    assert np.abs(with_poses[k] - air[k]).max() < 0.5 * np.abs(without[k] - air[k]).max()
+    # the samples along the row are estimated as before
+    assert np.allclose(with_poses[:4], without[:4])
