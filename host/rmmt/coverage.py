@@ -115,8 +115,6 @@ class _Floor:
         src, dst, w = [], [], []
         idx = np.arange(n).reshape(rows, cols)
         for k, (dr, dc) in enumerate(STEPS):
-            a = np.zeros_like(free)
-            b = np.zeros_like(free)
             # tiles whose step along k stays on a free tile
             r0, r1 = max(0, -dr), rows - max(0, dr)
             c0, c1 = max(0, -dc), cols - max(0, dc)
@@ -126,7 +124,6 @@ class _Floor:
             # forward along heading k, and backward along the opposite heading
             for hk in (k, (k + 2) % 4):
                 src.append(s * 4 + hk), dst.append(t * 4 + hk), w.append(np.ones(len(s)))
-            del a, b
         cells = idx[free if no_turn is None else free & ~no_turn]
         for dk in (1, 3):
             for k in range(4):
@@ -233,8 +230,8 @@ def _hulls(lines, targets):
 
 def _tour(floor: _Floor, lines, start, k0, order=None):
     """Order and ways of sweeping ``lines`` (hulls): a :class:`~host.rmmt.line_tour.Tour`
-    from ``order`` (default: nearest line first) improved by local search; None if some
-    line cannot be reached."""
+    from ``order`` (default: nearest line first) improved by local search; with the
+    tour's source states and their shortest-path predecessors (for :func:`_sweep`)."""
     n = len(lines)
     src = np.empty(4 * n + 1, dtype=np.int64)
     for i, (cells, ax) in enumerate(lines):
