@@ -75,6 +75,13 @@ def resource(robot_id: int) -> str:
     return f"scanner:R{robot_id}"
 
 
+def _refusal_words(status) -> str | None:
+    """The daemon's latest refusal (whoever sent the command) in words, or None."""
+    if not status or not status["rejected"]:
+        return None
+    return f"{status['rejected']} refused; the last: {explain(status['last_reject'])}"
+
+
 def _f(v, nd=3):
     return round(v, nd) if v is not None and math.isfinite(v) else None
 
@@ -180,7 +187,8 @@ class ScannerView:
         for rid, c in sorted(self.carts.items()):
             d = {"id": rid, "status": c["status"], "links": dict(c["links"]),
                  "samples": len(self.samples[rid]), "history": c.get("history"),
-                 "age": round(now - c["seen"], 2) if c["seen"] is not None else None}
+                 "age": round(now - c["seen"], 2) if c["seen"] is not None else None,
+                 "refusal": _refusal_words(c["status"])}
             slot = team.robots.get(rid) if team is not None else None
             if slot is not None:
                 st = slot.state
@@ -204,6 +212,7 @@ class ScannerDesk:
         self.scans: dict[int, object] = {}        # robot -> ScanExecutor
         self.scan_results: dict[int, dict] = {}
         self.waiting: dict[tuple[int, int], dict] = {}   # (robot, seq) -> command sent
+        self.refusals: dict[int, str] = {}        # robot -> its latest refusal, in words
         core.bus.subscribe(channels.get("RMMT_STATUS").regex(), self._feed_scan)
 
     def add_cart(self, rid: int):
@@ -329,8 +338,8 @@ class ScannerDesk:
                 continue
             if m.last_reject_seq == seq:
                 del self.waiting[(rid, seq)]
-                self.core.event(f"R{rid} refused {w['word']} (from {w['by']}): "
-                                f"{explain(m.last_reject_reason)}")
+                self._refused(rid, f"R{rid} refused {w['word']} (from {w['by']}): "
+                                   f"{explain(m.last_reject_reason)}")
             elif max(m.last_accepted_seq, m.last_done_seq, m.last_aborted_seq) >= seq:
                 del self.waiting[(rid, seq)]
 
@@ -346,8 +355,14 @@ class ScannerDesk:
                 why = "the console is unsigned: start it with the team's key file"
             else:
                 why = "the command may not have reached it (see its R<id>_DAQ_AUTH)"
-            self.core.event(f"R{rid}: no answer to {w['word']} from the cart's daemon in "
-                            f"{VERDICT_WAIT_S:g} s: {why}")
+            self._refused(rid, f"R{rid}: no answer to {w['word']} from the cart's daemon in "
+                               f"{VERDICT_WAIT_S:g} s: {why}")
+
+    def _refused(self, rid, text):
+        """A refusal (or no verdict) of a command to cart ``rid``: an event, and the
+        cart's panel shows it until the next one."""
+        self.refusals[rid] = text
+        self.core.event(text)
 
     def _feed_scan(self, ch, m):
         if m.robot_id in self.view.carts:
@@ -358,6 +373,9 @@ class ScannerDesk:
 
     def snapshot(self) -> dict:
         snap = self.view.snapshot(self.core.view)
+        for rid, text in self.refusals.items():
+            if str(rid) in snap:
+                snap[str(rid)]["refusal"] = text
         for rid, ex in self.scans.items():
             d = snap.get(str(rid))
             if d is None:

@@ -3,7 +3,9 @@
 // by every level (default 14..34 °C, the operator sets min/max or fits it to the data), a
 // perceptually uniform colour map (viridis, shipped here as data), the ASHRAE bands on
 // the legend, rack inlets outside the bands outlined, a hover read-out per tile, the cart
-// (measured) and the cart's ground truth (simulation).
+// (measured) and the cart's ground truth (simulation). Every cart of the console at once:
+// each in its own colour with its robot id, the tiles all of them scanned merged (a
+// tile's latest sample, whoever took it; the hover names the carts), a silent cart grey.
 "use strict";
 
 const Heatmap = (() => {
@@ -28,7 +30,7 @@ const Heatmap = (() => {
 
   const scale = { lo: DEFAULT_SCALE[0], hi: DEFAULT_SCALE[1] };
   const stats = window.heatmapStats = { draws: 0, outlined: [], cartTruth: null, scale, hover: null };
-  let geo = null, cur = null;       // last geometry and the tiles' current samples
+  let geo = null, cur = null, scannedBy = null;   // last geometry, the tiles' current samples, who scanned them
 
   function colour(t) {              // 0..1 -> "rgb()"
     t = Math.max(0, Math.min(1, t)) * (VIRIDIS.length - 1);
@@ -144,40 +146,87 @@ const Heatmap = (() => {
     g.stroke(); g.lineWidth = 1;
   }
 
-  function drawCart(g, G, c) {
-    const s = c.status, tp = G.tp;
+  // every cart's colour and label by its robot id (the same on the map and in its panel)
+  const CART_COLOURS = ["#1565c0", "#d81b60", "#ef6c00", "#6a1b9a", "#00838f", "#827717",
+                        "#4e342e", "#283593"];
+  const STALE = "#9e9e9e";
+  const cartColour = (id) => CART_COLOURS[((id % CART_COLOURS.length) + CART_COLOURS.length) % CART_COLOURS.length];
+
+  // where a cart is drawn: its measured floor pose, else its registered tile's centre
+  // and heading (metres, radians)
+  function cartPose(s, tile_m) {
+    if (s.pose_known && s.cart[0] !== null && s.cart[1] !== null && s.cart[2] !== null)
+      return [s.cart[0], s.cart[1], s.cart[2]];
+    return [(s.tile[0] + 0.5) * tile_m, (s.tile[1] + 0.5) * tile_m, s.heading_deg * Math.PI / 180];
+  }
+
+  function drawLabel(g, x, y, text, colour) {
+    g.font = "bold 12px DejaVu Sans, sans-serif"; g.textAlign = "left"; g.textBaseline = "middle";
+    const w = g.measureText(text).width;
+    g.fillStyle = "rgba(255,255,255,0.9)"; g.fillRect(x - 2, y - 8, w + 4, 16);
+    g.strokeStyle = colour; g.lineWidth = 1.5; g.strokeRect(x - 2, y - 8, w + 4, 16);
+    g.fillStyle = colour; g.fillText(text, x, y);
+  }
+
+  // one cart: {cart (its snapshot entry), stale, label}; returns what was drawn
+  function drawCart(g, G, e) {
+    const c = e.cart, s = c.status, tp = G.tp;
+    const col = e.stale ? STALE : cartColour(c.id);
+    const out = { id: c.id, colour: col, stale: e.stale, tile: null, heading_deg: null, truth: null };
     if (s) {
-      g.strokeStyle = "#ef6c00"; g.lineWidth = 3;           // registered tile
+      g.strokeStyle = col; g.lineWidth = 3;                 // registered tile
+      g.setLineDash(e.stale ? [4, 3] : []);
       g.strokeRect(G.X(s.tile[0]) + 1.5, G.Y(s.tile[1] + 1) + 1.5, tp - 3, tp - 3);
+      g.setLineDash([]);
       const obs = [];
       if (s.blocked) obs.push(s.blocked);
       if (c.autoscan) obs.push(...c.autoscan.obstacles);
       for (const [x, y] of obs) cross(g, G.X(x) + tp / 2, G.Y(y + 1) + tp / 2, "#c62828", 3);
-      if (s.pose_known && s.cart[0] !== null) {             // measured floor pose, heading
-        const x = G.X(s.cart[0] / G.tile_m), y = G.Y(s.cart[1] / G.tile_m), th = s.cart[2];
-        g.save(); g.translate(x, y); g.rotate(-th);
-        g.fillStyle = "rgba(21,101,192,0.85)"; g.fillRect(-0.3 * tp, -0.3 * tp, 0.6 * tp, 0.6 * tp);
-        g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(0, 0); g.lineTo(0.45 * tp, 0); g.stroke();
-        g.restore();
-      }
+      const [mx, my, th] = cartPose(s, G.tile_m);
+      const x = G.X(mx / G.tile_m), y = G.Y(my / G.tile_m);
+      g.save(); g.translate(x, y); g.rotate(-th);            // the cart, its heading
+      g.globalAlpha = e.stale ? 0.6 : 0.9;
+      g.fillStyle = col; g.fillRect(-0.3 * tp, -0.3 * tp, 0.6 * tp, 0.6 * tp);
+      g.globalAlpha = 1;
+      g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(0, 0); g.lineTo(0.45 * tp, 0); g.stroke();
+      g.restore();
+      drawLabel(g, x + 0.35 * tp, y - 0.35 * tp, e.label, col);
+      out.tile = [Math.floor(mx / G.tile_m), Math.floor(my / G.tile_m)];
+      out.heading_deg = Math.round(th * 180 / Math.PI);
+      out.at = [x, y];
     }
-    stats.cartTruth = null;
     if (c.truth && c.truth[0] !== null) {       // the cart's ground truth: behind the robot
       const [rx, ry, th] = c.truth;
       const x = rx + CART_OFFSET_M * Math.cos(th), y = ry + CART_OFFSET_M * Math.sin(th);
-      stats.cartTruth = [x, y];
+      out.truth = [x, y];
       g.setLineDash([]); cross(g, G.X(x / G.tile_m), G.Y(y / G.tile_m), "#fff", 5);
       cross(g, G.X(x / G.tile_m), G.Y(y / G.tile_m), "#2e7d32", 2.5);
     }
+    return out;
   }
 
-  // the whole window: layout (may be null), samples in order, level index, the cart (or null)
-  function draw(cv, layout, samples, level, cart) {
+  // a tile's current value: the latest sample of any cart; and which carts scanned it
+  function merge(lists) {
+    const m = new Map(), by = new Map();
+    for (const [rid, list] of Object.entries(lists)) {
+      for (const s of list) {
+        const k = s.tile.join(","), o = m.get(k);
+        if (!o || s.utime >= o.utime) m.set(k, Object.assign({}, s, { robot: Number(rid) }));
+        const b = by.get(k) || new Map();
+        b.set(Number(rid), (b.get(Number(rid)) || 0) + 1);
+        by.set(k, b);
+      }
+    }
+    return [m, by];
+  }
+
+  // the whole window: layout (may be null), each cart's samples in order ({robot: [...]}),
+  // level index, the carts to draw ([{cart, stale, label}]) and the selected cart's id
+  function draw(cv, layout, lists, level, carts, selected) {
     const g = cv.getContext("2d");
     g.clearRect(0, 0, cv.width, cv.height);
-    cur = new Map();
-    for (const s of samples) cur.set(s.tile.join(","), s);   // a tile's current value: its latest sample
-    const G = geo = geometry(cv, layout, samples);
+    [cur, scannedBy] = merge(lists);
+    const G = geo = geometry(cv, layout, cur.values());
     if (layout) drawLayout(g, G, layout);
     else {
       g.fillStyle = FILL.floor; g.fillRect(G.X(0), G.Y(G.ny), G.nx * G.tp, G.ny * G.tp);
@@ -185,7 +234,11 @@ const Heatmap = (() => {
     drawNames(g, G);
     drawTiles(g, G, level);
     drawInlets(g, G, layout, level);
-    if (cart) drawCart(g, G, cart);
+    // the selected cart last (on top)
+    const order = [...carts].sort((a, b) => (a.cart.id === selected) - (b.cart.id === selected));
+    stats.carts = order.map((e) => drawCart(g, G, e)).sort((a, b) => a.id - b.id);
+    const sel = stats.carts.find((d) => d.id === selected) || stats.carts[0];
+    stats.cartTruth = sel ? sel.truth : null;
     stats.draws++;
     stats.geometry = { left: M.left, top: M.top, tp: G.tp, nx: G.nx, ny: G.ny };
   }
@@ -236,9 +289,10 @@ const Heatmap = (() => {
     scale.lo = lo; scale.hi = hi;
     return true;
   }
-  function fit(samples) {
+  function fit(lists) {             // {robot: [sample]}: every cart's
     let lo = Infinity, hi = -Infinity;
-    for (const s of samples) for (const v of s.levels) if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+    for (const list of Object.values(lists))
+      for (const s of list) for (const v of s.levels) if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
     if (!isFinite(lo)) return false;
     lo = Math.floor(lo); hi = Math.max(Math.ceil(hi), lo + 2);
     return setScale(lo, hi);
@@ -263,10 +317,11 @@ const Heatmap = (() => {
     const when = new Date(s.utime / 1000).toLocaleTimeString("en-GB");
     const val = v === null ? `no valid sensor at ${levelName}` : `${v.toFixed(2)} °C at ${levelName}`;
     const band = v === null ? "" : classify(v) ? ` (outside ${classify(v)})` : "";
-    return `${head}: ${val}${band}; sample at ${when}, heading ${s.heading_deg}°; ` +
-           `sensors ${s.valid}/72 valid`;
+    const others = [...scannedBy.get(`${x},${y}`).keys()].filter((r) => r !== s.robot).map((r) => "R" + r);
+    return `${head}: ${val}${band}; scanned by R${s.robot}${others.length ? " (also " + others.join(", ") + ")" : ""}; ` +
+           `sample at ${when}, heading ${s.heading_deg}°; sensors ${s.valid}/72 valid`;
   }
 
-  return { draw, drawScale, setScale, fit, tileAt, describe, tileName, colour, scale,
+  return { draw, drawScale, setScale, fit, tileAt, describe, tileName, colour, scale, cartColour, STALE,
            RECOMMENDED, ALLOWABLE, DEFAULT_SCALE };
 })();

@@ -1,11 +1,13 @@
-// Scanner page: the RMMT cart of one robot. The thesis's keys (f, b, l, r, arrows)
-// and buttons send the acquisition daemon's commands through the console; the
-// localisation window draws the layout, the cart and every tile scanned, coloured by
-// the chosen level's temperature; a gamepad (Gamepad API) maps to the same commands.
+// Scanner page: every RMMT cart of the console. The localisation window draws the
+// layout, every cart (its colour, its robot id; grey once it stops reporting) and every
+// tile any cart scanned, coloured by the chosen level's temperature; a panel per cart
+// (state, tile, progress, links and freshness, refusals). The keys (f, b, l, r, arrows),
+// buttons and a gamepad (Gamepad API) command the ONE selected cart, through the
+// console, to the page that holds its control (scanner:R<id>).
 "use strict";
 
 const st = {
-  snap: null, robot: null, layout: null,
+  snap: null, robot: null, layout: null, marks: "",
   samples: {},          // robot -> [sample], in order
   dirty: true, lastVideo: null, videoOpened: 0,
 };
@@ -31,12 +33,31 @@ async function loadLayout() {
   } catch (e) { /* no layout: tiles from the samples only */ }
 }
 
+// a cart's freshness as of now: {age, stale, text}
+function freshness(c) {
+  const age = liveAge(c.age);
+  if (age === null) return { age, stale: true, text: "no status yet" };
+  if (!isStale(age)) return { age, stale: false, text: `status ${fmtAge(age)} old` };
+  return { age, stale: true, text: `no status for ${Math.round(age)} s` };
+}
+
+// what the map draws of each cart (recomputed at 4 Hz with the panels: a silent cart
+// greys while no snapshot changes)
+function cartMarks(snap) {
+  if (!snap) return [];
+  return Object.values(snap.scanner).map((c) => {
+    const f = freshness(c);
+    return { cart: c, stale: f.stale, label: f.stale ? `R${c.id}: ${f.text}` : `R${c.id}` };
+  });
+}
+
 function draw() {
-  const list = st.samples[st.robot] || [];
   const level = Number($("level").value || 0);
-  Heatmap.draw($("floor"), st.layout, list, level, cartOf(st.snap));
+  Heatmap.draw($("floor"), st.layout, st.samples, level, cartMarks(st.snap), st.robot);
   Heatmap.drawScale($("scale"));
-  $("scale-text").textContent = list.length ? `${list.length} samples` : "no samples yet";
+  const counts = Object.entries(st.samples).filter(([, l]) => l.length);
+  const n = counts.reduce((a, [, l]) => a + l.length, 0);
+  $("scale-text").textContent = n ? `${n} samples (${counts.map(([r, l]) => `R${r} ${l.length}`).join(", ")})` : "no samples yet";
   if (hover.at) showHover();
   stats.draws++;
 }
@@ -54,17 +75,63 @@ function showHover() {
 
 function cartOf(snap) { return snap && st.robot !== null ? snap.scanner[String(st.robot)] : null; }
 
-function renderStatus() {
-  const snap = st.snap;
-  if (!snap) return;
-  const sel = $("robot"), ids = Object.keys(snap.scanner);
-  if (sel.options.length !== ids.length) {
-    sel.innerHTML = "";
-    for (const id of ids) { const o = document.createElement("option"); o.value = id; o.textContent = "R" + id; sel.appendChild(o); }
+function select(rid) {
+  st.robot = rid; $("robot").value = String(rid); st.dirty = true;
+  renderStatus();
+}
+
+function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+
+// one panel per cart: state, tile, progress n/N, links and freshness, refusals in words
+function cartRows(c, f, holder) {
+  const s = c.status;
+  if (!s) return [["state", "no status from the cart's daemon"], ["freshness", f.text]];
+  return [["state", `${s.state}${s.ready ? "" : " (not ready)"}${s.scan_open ? ", scan " + s.scan : ""}`],
+    ["tile", `${s.tile_id} (${s.tile[0]}, ${s.tile[1]}) heading ${s.heading_deg}°`],
+    ["progress", `${s.tiles_registered} / ${s.tiles_total || "?"} tiles`],
+    ["links", `box ${s.box}, DIO ${s.dio}, ARCOS ${c.arcos || "?"}`],
+    ["freshness", f.text], ["refused", c.refusal || "none"],
+    ["control", holder ? (holder.client === session.client ? "you" : holder.name) : "nobody"]];
+}
+
+function renderCarts(snap) {
+  const box = $("carts"), ids = Object.keys(snap.scanner);
+  if (box.dataset.ids !== ids.join(",")) {
+    box.dataset.ids = ids.join(","); box.innerHTML = "";
+    if (!ids.length) box.innerHTML = '<p class="note">no cart known yet</p>';
+    for (const id of ids) {
+      const p = document.createElement("div");
+      p.className = "cartpanel"; p.dataset.robot = id;
+      p.style.borderLeftColor = Heatmap.cartColour(Number(id));
+      p.innerHTML = `<div class="head"><i class="swatch"></i><span>R${id}</span><span class="holder"></span></div><table><tbody></tbody></table>`;
+      p.querySelector(".swatch").style.background = Heatmap.cartColour(Number(id));
+      p.onclick = () => select(Number(id));
+      box.appendChild(p);
+    }
   }
-  if (st.robot === null && ids.length) { st.robot = Number(ids[0]); sel.value = ids[0]; st.dirty = true; }
-  const c = cartOf(snap), s = c && c.status;
-  const rows = [];
+  let marks = "";
+  for (const p of box.querySelectorAll(".cartpanel")) {
+    const c = snap.scanner[p.dataset.robot], f = freshness(c);
+    const holder = snap.control[`scanner:R${c.id}`];
+    p.classList.toggle("stale", f.stale);
+    p.classList.toggle("selected", c.id === st.robot);
+    setText(p.querySelector(".holder"), c.id === st.robot ? "commands go here" : "");
+    const tb = p.querySelector("tbody"), rows = cartRows(c, f, holder);
+    while (tb.rows.length > rows.length) tb.deleteRow(-1);
+    rows.forEach(([k, v], i) => {
+      const tr = tb.rows[i] || tb.insertRow();
+      while (tr.cells.length < 2) tr.insertCell();
+      tr.dataset.key = k; setText(tr.cells[0], k); setText(tr.cells[1], v);
+      tr.cells[1].className = !f.stale && ((k === "links" && /down|error/.test(v)) || (k === "refused" && v !== "none")) ? "bad" : "";
+    });
+    marks += `${c.id}:${f.stale}:${f.stale ? Math.round(f.age ?? -1) : ""};`;
+  }
+  if (marks !== st.marks) { st.marks = marks; st.dirty = true; }     // the map's grey carts and their ages
+}
+
+// the selected cart's full status
+function renderDetail(c) {
+  const s = c && c.status, rows = [];
   const age = c ? liveAge(c.age) : null, stale = isStale(age);
   if (s) {
     const ls = s.last_sample;
@@ -92,6 +159,26 @@ function renderStatus() {
     tr.cells[1].className = stale ? "stale"
       : (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "";
   });
+}
+
+function renderStatus() {
+  const snap = st.snap;
+  if (!snap) return;
+  const sel = $("robot"), ids = Object.keys(snap.scanner);
+  if (sel.dataset.ids !== ids.join(",")) {
+    sel.dataset.ids = ids.join(","); sel.innerHTML = "";
+    for (const id of ids) { const o = document.createElement("option"); o.value = id; o.textContent = "R" + id; sel.appendChild(o); }
+    if (st.robot !== null) sel.value = String(st.robot);
+  }
+  if (st.robot === null && ids.length) { st.robot = Number(ids[0]); sel.value = ids[0]; st.dirty = true; }
+  const colour = st.robot === null ? "#556" : Heatmap.cartColour(st.robot);
+  $("robot-swatch").style.background = colour;
+  setText($("cmd-robot"), st.robot === null ? "-" : `R${st.robot}`);
+  $("cmd-robot").style.color = colour;
+  setText($("status-robot"), st.robot === null ? "-" : `R${st.robot}`);
+  renderCarts(snap);
+  const c = cartOf(snap);
+  renderDetail(c);
   const res = st.robot !== null ? `scanner:R${st.robot}` : null;
   const mine = showControl(res ? snap.control[res] : null, `you control R${st.robot}`, st.robot !== null,
                            snap.pages || [], res);
@@ -103,6 +190,8 @@ function renderStatus() {
   const img = $("video");
   if (cam && session.connected && st.lastVideo !== st.robot) {      // (re)open the stream
     img.src = `/video/${st.robot}.mjpeg?n=${++st.videoOpened}`; st.lastVideo = st.robot;
+  } else if (!cam && st.lastVideo !== null && st.lastVideo !== st.robot) {   // not another cart's camera
+    img.removeAttribute("src"); st.lastVideo = null;
   }
   const camAge = cam ? liveAge(cam.age) : null;
   $("video-text").textContent = cam ? `${cam.camera}: ${cam.frames} frames, ${cam.width}x${cam.height}, ${fmtAge(camAge)} ago` : "no camera frames";
@@ -167,7 +256,7 @@ $("take-control").onclick = () => send({ type: "take", resource: `scanner:R${st.
 $("release-control").onclick = () => send({ type: "release", resource: `scanner:R${st.robot}` });
 $("auto-start").onclick = () => send({ type: "autoscan", robot: st.robot, action: "start", name: $("scan-name").value.trim() });
 $("auto-stop").onclick = () => send({ type: "autoscan", robot: st.robot, action: "stop" });
-$("robot").onchange = () => { st.robot = Number($("robot").value); st.dirty = true; };
+$("robot").onchange = () => select(Number($("robot").value));
 LEVELS.forEach((h, i) => { const o = document.createElement("option"); o.value = i; o.textContent = `${h} ft`; $("level").appendChild(o); });
 $("level").value = "4";
 $("level").onchange = () => { st.dirty = true; };
@@ -178,7 +267,7 @@ $("scale-min").onchange = $("scale-max").onchange = () => {
   st.dirty = true;
 };
 $("scale-fit").onclick = () => {
-  if (Heatmap.fit(st.samples[st.robot] || [])) { $("scale-min").value = Heatmap.scale.lo; $("scale-max").value = Heatmap.scale.hi; }
+  if (Heatmap.fit(st.samples)) { $("scale-min").value = Heatmap.scale.lo; $("scale-max").value = Heatmap.scale.hi; }
   st.dirty = true;
 };
 $("scale-reset").onclick = () => {
