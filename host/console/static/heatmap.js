@@ -185,7 +185,7 @@ const Heatmap = (() => {
       const [mx, my, th] = cartPose(s, G.tile_m);
       const x = G.X(mx / G.tile_m), y = G.Y(my / G.tile_m);
       g.save(); g.translate(x, y); g.rotate(-th);            // the cart, its heading
-      g.globalAlpha = e.stale ? 0.6 : 0.9;
+      g.globalAlpha = 0.9;
       g.fillStyle = col; g.fillRect(-0.3 * tp, -0.3 * tp, 0.6 * tp, 0.6 * tp);
       g.globalAlpha = 1;
       g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(0, 0); g.lineTo(0.45 * tp, 0); g.stroke();
