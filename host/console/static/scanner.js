@@ -113,8 +113,8 @@ function renderCarts(snap) {
   for (const p of box.querySelectorAll(".cartpanel")) {
     const c = snap.scanner[p.dataset.robot], f = freshness(c);
     const holder = snap.control[`scanner:R${c.id}`];
-    p.classList.toggle("stale", f.stale);
-    p.classList.toggle("selected", c.id === st.robot);
+    if (p.classList.contains("stale") !== f.stale) p.classList.toggle("stale", f.stale);
+    if (p.classList.contains("selected") !== (c.id === st.robot)) p.classList.toggle("selected");
     setText(p.querySelector(".holder"), c.id === st.robot ? "commands go here" : "");
     const tb = p.querySelector("tbody"), rows = cartRows(c, f, holder);
     while (tb.rows.length > rows.length) tb.deleteRow(-1);
@@ -122,7 +122,8 @@ function renderCarts(snap) {
       const tr = tb.rows[i] || tb.insertRow();
       while (tr.cells.length < 2) tr.insertCell();
       tr.dataset.key = k; setText(tr.cells[0], k); setText(tr.cells[1], v);
-      tr.cells[1].className = !f.stale && ((k === "links" && /down|error/.test(v)) || (k === "refused" && v !== "none")) ? "bad" : "";
+      const cls = !f.stale && ((k === "links" && /down|error/.test(v)) || (k === "refused" && v !== "none")) ? "bad" : "";
+      if (tr.cells[1].className !== cls) tr.cells[1].className = cls;
     });
     marks += `${c.id}:${f.stale}:${f.stale ? Math.round(f.age ?? -1) : ""};`;
   }
@@ -291,7 +292,7 @@ function frame() {
   requestAnimationFrame(frame);
 }
 requestAnimationFrame(frame);
-setInterval(renderStatus, 250);
+setInterval(() => renderStatus(), 250);      // looked up each time (bench_scanner_page times it)
 loadLayout();
 connect({
   stats,
