@@ -21,6 +21,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+import pytest
+
 from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
                              require_isolation, wait_until, write_token)
 from mrobot_common import auth
@@ -28,6 +30,9 @@ from mrobot_common import layout as L
 from mrobot_common.simtime import scaled_env
 from sim.rmmt.obstacles import CART_CONTACT_M
 from sim.rmmt.procs import Child, robot_start
+
+# two carts' daemons and simulators, the console and Chromium: `make test` runs it alone
+pytestmark = pytest.mark.exclusive
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
