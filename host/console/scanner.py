@@ -212,7 +212,8 @@ class ScannerDesk:
         self.scans: dict[int, object] = {}        # robot -> ScanExecutor
         self.scan_results: dict[int, dict] = {}
         self.waiting: dict[tuple[int, int], dict] = {}   # (robot, seq) -> command sent
-        self.refusals: dict[int, str] = {}        # robot -> its latest refusal, in words
+        self.refusals: dict[int, tuple] = {}      # robot -> (latest refusal in words, the
+        #                                           daemon's refusal count then)
         core.bus.subscribe(channels.get("RMMT_STATUS").regex(), self._feed_scan)
 
     def add_cart(self, rid: int):
@@ -361,7 +362,8 @@ class ScannerDesk:
     def _refused(self, rid, text):
         """A refusal (or no verdict) of a command to cart ``rid``: an event, and the
         cart's panel shows it until the next one."""
-        self.refusals[rid] = text
+        raw = self.view.carts.get(rid, {}).get("raw")
+        self.refusals[rid] = (text, raw.cmds_rejected if raw is not None else 0)
         self.core.event(text)
 
     def _feed_scan(self, ch, m):
@@ -373,9 +375,11 @@ class ScannerDesk:
 
     def snapshot(self) -> dict:
         snap = self.view.snapshot(self.core.view)
-        for rid, text in self.refusals.items():
-            if str(rid) in snap:
-                snap[str(rid)]["refusal"] = text
+        for rid, (text, count) in self.refusals.items():
+            d = snap.get(str(rid))
+            st = d and d["status"]
+            if d is not None and not (st and st["rejected"] > count):   # else the daemon's is newer
+                d["refusal"] = text
         for rid, ex in self.scans.items():
             d = snap.get(str(rid))
             if d is None:

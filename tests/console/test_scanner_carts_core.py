@@ -70,6 +70,12 @@ def test_each_cart_has_its_own_refusal_age_and_commands(rig):
     pump()
     assert core.snapshot()["scanner"]["0"]["refusal"] == \
         "3 refused; the last: queue full: wait for the queued commands to run"
+    # R1's daemon refuses another sender's command after the console's: its words are newer
+    bus.publish("R1_RMMT_STATUS", status(1, last_reject_seq=r["seq"] + 99, cmds_rejected=2,
+                                          last_reject_reason="a command is running"))
+    pump()
+    assert core.snapshot()["scanner"]["1"]["refusal"] == \
+        "2 refused; the last: a command is running: wait until the cart stands"
     # the dead-man of R1's holder stops R1 only
     n = len(cmds)
     clock.advance(1.5)

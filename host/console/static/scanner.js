@@ -91,7 +91,8 @@ function cartRows(c, f, holder) {
     ["progress", `${s.tiles_registered} / ${s.tiles_total || "?"} tiles`],
     ["links", `box ${s.box}, DIO ${s.dio}, ARCOS ${c.arcos || "?"}`],
     ["freshness", f.text], ["refused", c.refusal || "none"],
-    ["control", holder ? (holder.client === session.client ? "you" : holder.name) : "nobody"]];
+    ["control", holder ? (holder.client === session.client ? "you" : holder.name) : "nobody"],
+    ...(c.autoscan ? [["autonomous", `${c.autoscan.phase}, ${c.autoscan.acquired}/${c.autoscan.targets ?? "?"} tiles`]] : [])];
 }
 
 function renderCarts(snap) {
