@@ -11,6 +11,7 @@ commands to that robot only, and a silenced cart greys on the map and in its pan
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 
@@ -56,7 +57,6 @@ class Daemons:
     ``silence(rid)`` stops one of them."""
 
     def __init__(self, url=None):
-        import os
         self.lc = lcm.LCM(url or os.environ["LCM_DEFAULT_URL"])
         self.live = {0, 1}
         self.reject = {1: (1, "no scan open")}
