@@ -30,7 +30,7 @@ const Heatmap = (() => {
 
   const scale = { lo: DEFAULT_SCALE[0], hi: DEFAULT_SCALE[1] };
   const stats = window.heatmapStats = { draws: 0, outlined: [], cartTruth: null, scale, hover: null };
-  let geo = null, cur = null, scannedBy = null;   // last geometry, the tiles' current samples, who scanned them
+  let geo = null, cur = null, lastLists = null;   // last geometry, the tiles' current samples, every cart's samples
 
   function colour(t) {              // 0..1 -> "rgb()"
     t = Math.max(0, Math.min(1, t)) * (VIRIDIS.length - 1);
@@ -205,19 +205,43 @@ const Heatmap = (() => {
     return out;
   }
 
-  // a tile's current value: the latest sample of any cart; and which carts scanned it
+  // the layout and the tile names: drawn once per layout and geometry, then copied
+  let base = null;
+  function baseLayer(cv, G, layout) {
+    const key = `${cv.width}x${cv.height}:${G.nx}x${G.ny}:${G.tp}`;
+    if (!base || base.key !== key || base.layout !== layout) {
+      const off = document.createElement("canvas");
+      off.width = cv.width; off.height = cv.height;
+      const g = off.getContext("2d");
+      if (layout) drawLayout(g, G, layout);
+      else { g.fillStyle = FILL.floor; g.fillRect(G.X(0), G.Y(G.ny), G.nx * G.tp, G.ny * G.tp); }
+      drawNames(g, G);
+      base = { key, layout, canvas: off };
+    }
+    return base.canvas;
+  }
+
+  // a tile's current value: the latest sample of any cart (each sample gets its cart's id
+  // and its tile's key once)
   function merge(lists) {
-    const m = new Map(), by = new Map();
+    const m = new Map();
     for (const [rid, list] of Object.entries(lists)) {
+      const r = Number(rid);
       for (const s of list) {
-        const k = s.tile.join(","), o = m.get(k);
-        if (!o || s.utime >= o.utime) m.set(k, Object.assign({}, s, { robot: Number(rid) }));
-        const b = by.get(k) || new Map();
-        b.set(Number(rid), (b.get(Number(rid)) || 0) + 1);
-        by.set(k, b);
+        if (s.key === undefined) { s.key = s.tile.join(","); s.robot = r; }
+        const o = m.get(s.key);
+        if (!o || s.utime >= o.utime) m.set(s.key, s);
       }
     }
-    return [m, by];
+    return m;
+  }
+
+  // the carts that scanned tile (x, y) other than ``but`` (for the hover only)
+  function scannedBy(x, y, but) {
+    const k = `${x},${y}`, out = [];
+    for (const [rid, list] of Object.entries(lastLists || {}))
+      if (Number(rid) !== but && list.some((s) => s.key === k)) out.push("R" + rid);
+    return out;
   }
 
   // the whole window: layout (may be null), each cart's samples in order ({robot: [...]}),
@@ -225,13 +249,10 @@ const Heatmap = (() => {
   function draw(cv, layout, lists, level, carts, selected) {
     const g = cv.getContext("2d");
     g.clearRect(0, 0, cv.width, cv.height);
-    [cur, scannedBy] = merge(lists);
+    cur = merge(lists);
+    lastLists = lists;
     const G = geo = geometry(cv, layout, cur.values());
-    if (layout) drawLayout(g, G, layout);
-    else {
-      g.fillStyle = FILL.floor; g.fillRect(G.X(0), G.Y(G.ny), G.nx * G.tp, G.ny * G.tp);
-    }
-    drawNames(g, G);
+    g.drawImage(baseLayer(cv, G, layout), 0, 0);
     drawTiles(g, G, level);
     drawInlets(g, G, layout, level);
     // the selected cart last (on top)
@@ -317,7 +338,7 @@ const Heatmap = (() => {
     const when = new Date(s.utime / 1000).toLocaleTimeString("en-GB");
     const val = v === null ? `no valid sensor at ${levelName}` : `${v.toFixed(2)} °C at ${levelName}`;
     const band = v === null ? "" : classify(v) ? ` (outside ${classify(v)})` : "";
-    const others = [...scannedBy.get(`${x},${y}`).keys()].filter((r) => r !== s.robot).map((r) => "R" + r);
+    const others = scannedBy(x, y, s.robot);
     return `${head}: ${val}${band}; scanned by R${s.robot}${others.length ? " (also " + others.join(", ") + ")" : ""}; ` +
            `sample at ${when}, heading ${s.heading_deg}°; sensors ${s.valid}/72 valid`;
   }
