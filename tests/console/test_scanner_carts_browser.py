@@ -133,7 +133,7 @@ def test_two_carts_drawn_with_their_panels_control_of_one_and_a_silent_one_greye
                 assert _panel(page, rid, "tile") == f"{_name(x, y)} ({x}, {y}) heading {c['heading']}°"
                 assert _panel(page, rid, "progress") == f"{c['registered']} / 60 tiles"
                 assert _panel(page, rid, "links") == "box up, DIO up, ARCOS ?"
-                assert _panel(page, rid, "freshness").startswith("status ")
+                assert _panel(page, rid, "freshness") == "live"
             assert drawn[0]["colour"] != drawn[1]["colour"]
             tp = page.evaluate("window.heatmapStats.geometry.tp")
             for rid in CARTS:        # the cart's body, off its white heading line, in its colour
@@ -200,7 +200,7 @@ def test_two_carts_drawn_with_their_panels_control_of_one_and_a_silent_one_greye
                                    ".cartpanel[data-robot='1'] tr[data-key='freshness'] td:nth-child(2)\")"
                                    ".textContent)", timeout=15000)
             assert "stale" not in page.eval_on_selector("#carts .cartpanel[data-robot='0']", "e => e.className")
-            assert _panel(page, 0, "freshness").startswith("status ")
+            assert _panel(page, 0, "freshness") == "live"
             wait_until(lambda: _drawn(page)[1]["stale"], 5, "R1 drawn stale")
             drawn = _drawn(page)
             assert not drawn[0]["stale"] and drawn[1]["colour"] == "#9e9e9e", drawn

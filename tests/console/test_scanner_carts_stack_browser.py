@@ -170,6 +170,7 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
                                    ".textContent)", timeout=20000)
             assert "stale" in page.eval_on_selector("#carts .cartpanel[data-robot='0']", "e => e.className")
             assert "stale" not in page.eval_on_selector("#carts .cartpanel[data-robot='1']", "e => e.className")
+            assert _panel(page, 1, "freshness") == "live"
             drawn = _drawn(page)
             assert drawn[0]["stale"] and not drawn[1]["stale"], drawn
             page.screenshot(path=str(tmp_path / "scanner_carts_stack_silent.png"))

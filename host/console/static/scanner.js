@@ -37,7 +37,7 @@ async function loadLayout() {
 function freshness(c) {
   const age = liveAge(c.age);
   if (age === null) return { age, stale: true, text: "no status yet" };
-  if (!isStale(age)) return { age, stale: false, text: `status ${fmtAge(age)} old` };
+  if (!isStale(age)) return { age, stale: false, text: "live" };   // (the age: "Status of"; fewer repaints)
   return { age, stale: true, text: `no status for ${Math.round(age)} s` };
 }
 
