@@ -36,7 +36,9 @@ pytestmark = pytest.mark.exclusive
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
-SCALE = 6.0
+# slower than test_scanner_browser's 6: twice the real-time daemons on the shared cores (at 6
+# a starved rmmt_daq once overshot a tile)
+SCALE = 3.0
 OFFSET = -0.75
 #: robot -> the tile its cart starts on and its heading
 STARTS = {0: (2, 2, 0), 1: (8, 3, 180)}
