@@ -66,7 +66,7 @@ def lockstep_once() -> float:
             _command(lc, k + 1, clock.time(), v_mps=0.2)
             for _ in range(10):
                 step()
-        t_silent = d.cmd_received_at
+        t_silent = d.motion.cmd_received_at
         while abs(sim.truth(0)["v_mps"]) >= 0.01:
             step()
         return clock.monotonic() - t_silent
@@ -111,10 +111,10 @@ def wall_once(url_gt: str) -> tuple[float, float]:
             t_next = time.monotonic() + 0.1
             while time.monotonic() < t_next:
                 step()
-        t_silent = d.cmd_received_at
+        t_silent = d.motion.cmd_received_at
         while not (truth["t"] > t_silent + 0.3 and abs(truth["v"]) < 0.01):
             step()
-        fired = d.watchdog_at - t_silent
+        fired = d.motion.watchdog_at - t_silent
         # the first ground-truth sample below 1 cm/s is what run_until saw last
         at_rest = truth["t"] - t_silent
         d.shutdown()

@@ -172,10 +172,10 @@ def test_watchdog_stops_simulated_robot(sim, gt_url):
         assert rig.up()
         rig.drive(1.5, v_mps=0.2)
         assert rig.truth[4] > 0.15, "robot not moving before the host goes silent"
-        t_silent = rig.d.cmd_received_at          # the last command the daemon accepted
+        t_silent = rig.d.motion.cmd_received_at          # the last command the daemon accepted
         assert rig.run_until(lambda: rig.truth[0] > t_silent + 0.3 and abs(rig.truth[4]) < 0.01, 3)
         at_rest = rig.truth[0] - t_silent
-        fired = rig.d.watchdog_at - t_silent
+        fired = rig.d.motion.watchdog_at - t_silent
         print(f"watchdog fired {fired * 1000:.0f} ms and the robot was at rest (< 1 cm/s) "
               f"{at_rest * 1000:.0f} ms after the host went silent")
         # logic only: how soon, in wall time, is a benchmark figure
@@ -183,7 +183,7 @@ def test_watchdog_stops_simulated_robot(sim, gt_url):
         # simulated time in test_arcos_sim_lockstep.py
         assert rig.d.counters["watchdog_stops"] == 1
         assert 0.5 <= fired                       # never before the window ends
-        assert rig.d.mode == MC.MODE_ESTOP        # the watchdog's action went out
+        assert rig.d.motion.mode == MC.MODE_ESTOP        # the watchdog's action went out
     finally:
         rig.close()
 

@@ -44,13 +44,13 @@ def test_battery_reads_13_0_volts_end_to_end(rig):
 def test_command_watchdog_stops_the_robot_within_0_6_s(rig):
     rig.drive(1.5, v_mps=0.2)
     assert rig.sim.truth(0)["v_mps"] > 0.15
-    t_silent = rig.d.cmd_received_at
+    t_silent = rig.d.motion.cmd_received_at
     at_rest = None
     while rig.clock.monotonic() < t_silent + 1.5:
         rig.step()
         if at_rest is None and abs(rig.sim.truth(0)["v_mps"]) < 0.01:
             at_rest = rig.clock.monotonic() - t_silent
-    fired = rig.d.watchdog_at - t_silent
+    fired = rig.d.motion.watchdog_at - t_silent
     print(f"simulated time: watchdog fired {fired * 1000:.0f} ms, robot at rest (< 1 cm/s) "
           f"{at_rest * 1000:.0f} ms after the last command")
     assert rig.d.counters["watchdog_stops"] == 1

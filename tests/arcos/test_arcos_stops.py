@@ -125,7 +125,7 @@ def test_commanded_stop_then_silence_keeps_the_configured_rate(rig):
     at_rest = crossing(tr, 0.01)
     print(f"velocity 0 then silence: {got:.0f} mm/s^2 (configured {configured_decel(rig)}), "
           f"at rest after {at_rest:.2f} s; watchdog after "
-          f"{rig.d.watchdog_at - rig.d.cmd_received_at:.2f} s")
+          f"{rig.d.motion.watchdog_at - rig.d.motion.cmd_received_at:.2f} s")
     assert crossing(tr, 0.2 * 0.6) > 0.5             # the watchdog fired in the middle
     assert at_rest > 1.9 and not rig.sim.fleet.braking[0]
     assert got == pytest.approx(configured_decel(rig), rel=0.03)
@@ -136,8 +136,8 @@ def test_watchdog_while_moving_is_an_estop(rig):
     cruise(rig, 0.6)
     t0 = rig.clock.monotonic()
     tr = trace(rig, 1.5)                            # the commander goes quiet
-    fired = rig.d.watchdog_at - t0
-    assert rig.d.watchdog_at - rig.d.cmd_received_at == pytest.approx(0.5, abs=0.011)
+    fired = rig.d.motion.watchdog_at - t0
+    assert rig.d.motion.watchdog_at - rig.d.motion.cmd_received_at == pytest.approx(0.5, abs=0.011)
     after = [(t, v) for t, v in tr if t >= fired]
     tau = decay_tau(after)
     at_rest = crossing(tr, 0.01) - fired

@@ -158,7 +158,7 @@ class ArcosRig:
         return (max(v for v, _ in vs), max(w for _, w in vs)) if vs else (0.0, 0.0)
 
     def publish_status_now(self):
-        self.d._publish_auth()
+        self.d.status.publish_auth()
         self.lc.handle_timeout(0)
         while self.lc.handle_timeout(0) > 0:
             pass

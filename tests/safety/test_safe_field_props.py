@@ -154,7 +154,7 @@ def test_a_set_point_that_is_not_finite_where_it_acts_stops_the_robot(arcos):
     v_before = arcos.v
     assert v_before > 0.03
     stops0 = arcos.d.checks.internal_stops
-    arcos.d.sp_v = math.nan                           # what a bug in the integration would leave
+    arcos.d.motion.sp_v = math.nan                           # what a bug in the integration would leave
     arcos.peak = [0.0, 0.0]
     accel(0.0, 1.0)                                   # valid commands: hold the speed
     assert arcos.peak[0] <= v_before + TOL_V, (arcos.peak, v_before)

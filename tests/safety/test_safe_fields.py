@@ -119,7 +119,7 @@ def test_a_bad_command_keeps_the_last_valid_one_until_the_watchdog(rig):
         rig.idle(0.1)
     v, w = rig.peak_since(t0)
     assert v < 0.15 + V_REST and w < W_REST
-    assert rig.d.watchdog_at is not None and rig.d.watchdog_at >= t_valid + 0.5
+    assert rig.d.motion.watchdog_at is not None and rig.d.motion.watchdog_at >= t_valid + 0.5
     assert abs(rig.truth[4]) < V_REST
     assert rig.stop_and_rest()
 
