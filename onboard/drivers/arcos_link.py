@@ -12,9 +12,9 @@ OPEN -> first SIP -> ENABLE 1, CONFIG, ENCODER 2. A SIP seen while syncing means
 the controller was left open by a dead client: send CLOSE, pause, restart.
 A CONFIGpac that is lost or carries zero calibration values is re-requested
 (pain point P-2), and an ENCODERpac stream that does not come is re-requested;
-every re-request is bounded and backed off (:class:`Retry`): a peer that never
-reports them (MobileSim and AMRISim: TicksMM = RevCount = 0, no ENCODERpac) ends
-with an event saying so, not with requests for ever. Loss of SIPs for
+every re-request is bounded and backed off (onboard/drivers/arcos_requests.py): a
+peer that never reports them (MobileSim and AMRISim: TicksMM = RevCount = 0, no
+ENCODERpac) ends with an event saying so, not with requests for ever. Loss of SIPs for
 ``sip_timeout`` raises :class:`LinkDown`.
 """
 from __future__ import annotations
@@ -27,6 +27,7 @@ import serial
 from onboard.drivers import arcos_commands as cmds
 from onboard.drivers.arcos_packet import PacketError, PacketReader
 from onboard.drivers.arcos_params import RobotParams, params_for
+from onboard.drivers.arcos_requests import SessionRequests
 from onboard.drivers.arcos_sip import (CONFIG_PAC, ENCODER_PAC, SIP_TYPES, decode_config,
                                        decode_encoder, decode_sip, decode_sync2)
 
@@ -107,48 +108,6 @@ def open_serial(url: str, baud: int = 9600) -> SerialTransport:
 DOWN, SYNCING, CLOSING, OPENING, UP = "down", "syncing", "closing", "opening", "up"
 
 
-class Retry:
-    """Bounded, backed-off re-requests of one thing (CONFIGpac, ENCODERpac stream).
-
-    :meth:`sent` after each request arms the next deadline ``first * 2**k``
-    (k = requests so far - 1, capped at ``cap`` seconds); :meth:`due` says when to
-    send again; after ``limit`` requests :attr:`exhausted` is set instead.
-    :meth:`answered` disarms it and resets the count.
-    """
-
-    def __init__(self, first: float, limit: int, cap: float = 8.0):
-        self.first, self.limit, self.cap = float(first), int(limit), float(cap)
-        self.count = 0
-        self.total = 0
-        self.deadline = None
-        self.exhausted = False
-
-    def sent(self, now: float):
-        self.count += 1
-        self.total += 1
-        self.deadline = now + min(self.cap, self.first * 2 ** (self.count - 1))
-
-    def due(self, now: float) -> bool:
-        """True when a request is overdue; sets :attr:`exhausted` (once) when the
-        budget is spent instead of asking for another one."""
-        if self.deadline is None or now < self.deadline:
-            return False
-        if self.count >= self.limit:
-            self.deadline = None
-            self.exhausted = True
-            return False
-        return True
-
-    def answered(self):
-        self.deadline = None
-        self.count = 0
-        self.exhausted = False
-
-    @property
-    def armed(self) -> bool:
-        return self.deadline is not None
-
-
 class ArcosLink:
     """ARCOS session state machine over an injected ``write`` and clock."""
 
@@ -165,8 +124,6 @@ class ArcosLink:
         self.close_wait = close_wait
         self.open_timeout = open_timeout
         self.sip_timeout = sip_timeout
-        self.config_timeout = config_timeout
-        self.encoder_timeout = encoder_timeout
         self.pulse_s = pulse_s
         self.model = model
         self.enable_motors = enable_motors
@@ -178,10 +135,6 @@ class ArcosLink:
         # counters
         self.sync_attempts = 0
         self.left_open_closes = 0
-        self.config_requests = 0
-        self.config_invalid = 0          # CONFIGpacs with TicksMM or RevCount 0
-        self.config_zero_retries = int(config_zero_retries)
-        self.encoder_requests = 0
         self.undecodable = 0
         self.pulses = 0
         self.last_rx = None
@@ -191,10 +144,11 @@ class ArcosLink:
         self.encoder_seen = False            # an ENCODERpac arrived in this session
         self._sync_step = 0
         self._deadline = None
-        self._config_retry = Retry(config_timeout, config_requests)
-        self._encoder_retry = Retry(encoder_timeout, encoder_requests)
-        self._last_encoder = None
-        self._pending: list = []             # events raised by tick()
+        self.requests = SessionRequests(self.send, clock, config_timeout=config_timeout,
+                                        encoder_timeout=encoder_timeout,
+                                        config_requests=config_requests,
+                                        config_zero_retries=config_zero_retries,
+                                        encoder_requests=encoder_requests)
 
     # -- sending -----------------------------------------------------------
     def send(self, packet: bytes):
@@ -235,29 +189,21 @@ class ArcosLink:
         return self.phase == UP
 
     def request_config(self):
-        """Ask for a CONFIGpac (a fresh budget of re-requests: a calibration write
-        or a new session has a reason to expect a new one)."""
-        self._config_retry.answered()
-        self.config_invalid = 0
-        self._send_config_request()
+        """Ask for a CONFIGpac (a fresh budget of re-requests)."""
+        self.requests.request_config()
 
-    def _send_config_request(self):
-        self.config_requests += 1
-        self.send(cmds.config())
-        self._config_retry.sent(self.clock.monotonic())
-
-    def request_encoder(self):
-        self.encoder_requests += 1
-        self.send(cmds.encoder(cmds.ENCODER_STREAM))
-        self._encoder_retry.sent(self.clock.monotonic())
+    @property
+    def config_invalid(self) -> int:
+        """CONFIGpacs with TicksMM or RevCount 0 since the last request."""
+        return self.requests.config_invalid
 
     @property
     def config_given_up(self) -> bool:
-        return self._config_retry.exhausted
+        return self.requests.config_retry.exhausted
 
     @property
     def encoder_given_up(self) -> bool:
-        return self._encoder_retry.exhausted
+        return self.requests.encoder_retry.exhausted
 
     # -- receiving ---------------------------------------------------------
     def feed(self, data: bytes) -> list:
@@ -279,85 +225,70 @@ class ArcosLink:
         return events
 
     def _dispatch(self, p: bytes, events: list):
-        t = p[0]
         now = self.clock.monotonic()
         if self.phase == SYNCING:
-            if t in SIP_TYPES:
-                self.left_open_closes += 1
-                log.warning("controller still open from an earlier session: sending CLOSE")
-                self.send(cmds.close())
-                self.phase = CLOSING
-                self._deadline = now + self.close_wait
-                return
-            if t != self._sync_step:
-                log.info("sync: expected reply %d, got type 0x%02x; restarting", self._sync_step, t)
-                self._restart_sync()
-                return
-            if t < 2:
-                self._sync_step += 1
-                self.send(cmds.sync(self._sync_step))
-                self._deadline = now + self.sync_timeout
-                return
-            self.identity = decode_sync2(p)
-            self.params = params_for(self.model or self.identity.subclass,
-                                     self.identity.robot_class)
-            self.send(cmds.open_())
-            self.phase = OPENING
-            self._deadline = now + self.open_timeout
+            self._on_sync_reply(p, now)
+        elif self.phase == OPENING:
+            self._on_open_reply(p, now, events)
+        elif self.phase == UP:
+            self._on_session_packet(p, now, events)
+        # CLOSING (and DOWN): nothing is taken until the handshake restarts
+
+    def _on_sync_reply(self, p: bytes, now: float):
+        t = p[0]
+        if t in SIP_TYPES:
+            self.left_open_closes += 1
+            log.warning("controller still open from an earlier session: sending CLOSE")
+            self.send(cmds.close())
+            self.phase = CLOSING
+            self._deadline = now + self.close_wait
             return
-        if self.phase == CLOSING:
+        if t != self._sync_step:
+            log.info("sync: expected reply %d, got type 0x%02x; restarting", self._sync_step, t)
+            self._restart_sync()
             return
-        if self.phase == OPENING:
-            if t not in SIP_TYPES:
-                return
-            first = decode_sip(p)
-            self.phase = UP
-            self.last_sip = now
-            self._last_encoder = None
-            self.encoder_seen = False
-            self.motors_enabled_at_open = first.motors_enabled
-            if self.enable_motors:
-                self.send(cmds.enable(True))
-            self.request_config()
-            self._encoder_retry.answered()
-            self.request_encoder()
-            events.append(("up", self.identity))
-            events.append(("sip", first))
+        if t < 2:
+            self._sync_step += 1
+            self.send(cmds.sync(self._sync_step))
+            self._deadline = now + self.sync_timeout
             return
-        if self.phase != UP:
+        self.identity = decode_sync2(p)
+        self.params = params_for(self.model or self.identity.subclass,
+                                 self.identity.robot_class)
+        self.send(cmds.open_())
+        self.phase = OPENING
+        self._deadline = now + self.open_timeout
+
+    def _on_open_reply(self, p: bytes, now: float, events: list):
+        """The first SIP after OPEN: the session is up; ENABLE 1, CONFIG, ENCODER 2."""
+        if p[0] not in SIP_TYPES:
             return
+        first = decode_sip(p)
+        self.phase = UP
+        self.last_sip = now
+        self.encoder_seen = False
+        self.motors_enabled_at_open = first.motors_enabled
+        if self.enable_motors:
+            self.send(cmds.enable(True))
+        self.requests.session_up()
+        events.append(("up", self.identity))
+        events.append(("sip", first))
+
+    def _on_session_packet(self, p: bytes, now: float, events: list):
+        t = p[0]
         if t in SIP_TYPES:
             self.last_sip = now
             events.append(("sip", decode_sip(p)))
         elif t == ENCODER_PAC:
             lr = decode_encoder(p)
-            self._last_encoder = now
+            self.requests.encoder_answered(now)
             self.encoder_seen = True
-            self._encoder_retry.answered()
             events.append(("encoder", lr))
         elif t == CONFIG_PAC:
             c = decode_config(p)
-            self._config_retry.answered()
-            if not c.ticks_mm or not c.rev_count:
-                # zero calibration: a CONFIGpac read back before it was complete
-                # (P-2) or a firmware that does not report it (MobileSim, AMRISim).
-                # Ask again a few times, sooner than for a lost one; then hand it
-                # on as it is and let the daemon fill the gaps from the model.
-                self.config_invalid += 1
-                if self.config_invalid <= self.config_zero_retries:
-                    log.info("CONFIGpac with TicksMM=%s RevCount=%s; asking again (%d of %d)",
-                             c.ticks_mm, c.rev_count, self.config_invalid,
-                             self.config_zero_retries)
-                    # ask again after 0.2 s, 0.4 s, ...: a zero answer is not a lost request
-                    self._config_retry.deadline = now + min(0.2, self.config_timeout) * (
-                        2 ** (self.config_invalid - 1))
-                    return
-                if self.config_invalid == self.config_zero_retries + 1:
-                    log.warning("CONFIGpac reports TicksMM=%s RevCount=%s in %d replies: "
-                                "the firmware does not report its calibration",
-                                c.ticks_mm, c.rev_count, self.config_invalid)
-            self.config = c
-            events.append(("config", c))
+            if self.requests.config_answered(c, now):
+                self.config = c
+                events.append(("config", c))
         else:
             events.append(("packet", p))
 
@@ -385,24 +316,7 @@ class ArcosLink:
         if now - self.last_sip > self.sip_timeout:
             self.phase = DOWN
             raise LinkDown(f"no SIP for {now - self.last_sip:.1f} s")
-        events = []
-        cr, er = self._config_retry, self._encoder_retry
-        if cr.due(now):
-            self._send_config_request()
-        elif cr.exhausted and cr.total:
-            events.append(("config_missing", cr.total))
-            cr.total = 0
-        if (not er.armed and not er.exhausted and self._last_encoder is not None
-                and now - self._last_encoder > self.encoder_timeout):
-            log.warning("ENCODERpac stream stopped %.1f s ago; asking again",
-                        now - self._last_encoder)
-            self._last_encoder = None
-            self.request_encoder()
-        elif er.due(now):
-            self.request_encoder()
-        elif er.exhausted and er.total:
-            events.append(("encoder_missing", er.total))
-            er.total = 0
+        events = self.requests.tick(now)
         if self.last_tx is None or now - self.last_tx >= self.pulse_s:
             self.pulses += 1
             self.send(cmds.pulse())
