@@ -99,7 +99,6 @@ class ArcosDaemon:
                  verifier: auth.Verifier | None = None):
         self.bus = bus
         self.robot_id = channels.check_robot_id(robot_id)
-        self.url = url
         self.clock = clock or Clock()
         self.settings = s = settings or Settings()
         self.loop = loop or Loop(self.clock)
@@ -134,6 +133,15 @@ class ArcosDaemon:
     @property
     def connects(self) -> int:
         return self.conn.connects
+
+    @property
+    def url(self) -> str:
+        """Where the link is opened; a new value is used from the next connect on."""
+        return self.conn.url
+
+    @url.setter
+    def url(self, value: str):
+        self.conn.url = value
 
     # -- lifecycle ---------------------------------------------------------
     def start(self):
