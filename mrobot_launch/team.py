@@ -140,7 +140,18 @@ def load(path: str | Path, known_daemons=None) -> Team:
         if k not in SECTIONS:
             raise err(k, k, None, None,
                       f"unknown section [{k}] (expected {', '.join(SECTIONS)})")
+    name, lcm_url, log_dir = _team_table(raw, path, err)
+    base_daemons = _daemons_of(raw, "base", known_daemons, err)
+    sim_daemons = _daemons_of(raw, "sim", known_daemons, err)
+    robots = _robots(raw, known_daemons, err)
+    overrides = _overrides(raw, known_daemons, err)
+    processes = _processes(raw, err)
+    return Team(path, name, lcm_url, Path(log_dir), robots, base_daemons, sim_daemons,
+                overrides, raw, processes, auth_settings(raw, err))
 
+
+def _team_table(raw: dict, path: Path, err) -> tuple[str, str | None, str]:
+    """[team]: name (default: the file's stem), lcm_url, log_dir."""
     team = raw.get("team", {})
     if not isinstance(team, dict):
         raise err("team", "team", None, None, "must be a table")
@@ -156,90 +167,101 @@ def load(path: str | Path, known_daemons=None) -> Team:
     for k in team:
         if k not in ("name", "lcm_url", "log_dir"):
             raise err(f"team.{k}", "team", None, k, "unknown field")
+    return name, lcm_url, log_dir
 
-    def daemons_of(sec):
-        tbl = raw.get(sec, {})
-        if not isinstance(tbl, dict):
-            raise err(sec, sec, None, None, "must be a table")
-        for k in tbl:
-            if k not in ("daemons", "key_file") or (k == "key_file" and sec != "base"):
-                raise err(f"{sec}.{k}", sec, None, k, "unknown field")
-        ds = tbl.get("daemons", [])
-        if not _str_list(ds):
-            raise err(f"{sec}.daemons", sec, None, "daemons", "must be a list of daemon names")
-        for d in ds:
-            if known_daemons is not None and d not in known_daemons:
-                raise err(f"{sec}.daemons", sec, None, "daemons",
-                          f"unknown daemon {d!r} (known: {', '.join(sorted(known_daemons))})")
-        return list(ds)
 
-    def run_options(o, where, table, index, default_restart):
-        """restart, env and start_delay_s of a [daemon.NAME] or [[process]] table."""
-        restart = o.get("restart", default_restart)
-        if restart is not None and restart not in RESTART_POLICIES:
-            raise err(f"{where}.restart", table, index, "restart",
-                      f"must be one of {', '.join(RESTART_POLICIES)}, got {restart!r}")
-        env = o.get("env", {})
-        if not isinstance(env, dict) or not all(isinstance(v, str) for v in env.values()):
-            raise err(f"{where}.env", table, index, "env", "must be a table of strings")
-        delay = o.get("start_delay_s", 0.0)
-        if isinstance(delay, bool) or not isinstance(delay, (int, float)) or delay < 0:
-            raise err(f"{where}.start_delay_s", table, index, "start_delay_s", "must be a number >= 0")
-        return restart, env, delay
+def _daemons_of(raw: dict, sec: str, known_daemons, err) -> list[str]:
+    """The daemon list of [base] or [sim]."""
+    tbl = raw.get(sec, {})
+    if not isinstance(tbl, dict):
+        raise err(sec, sec, None, None, "must be a table")
+    for k in tbl:
+        if k not in ("daemons", "key_file") or (k == "key_file" and sec != "base"):
+            raise err(f"{sec}.{k}", sec, None, k, "unknown field")
+    ds = tbl.get("daemons", [])
+    if not _str_list(ds):
+        raise err(f"{sec}.daemons", sec, None, "daemons", "must be a list of daemon names")
+    for d in ds:
+        if known_daemons is not None and d not in known_daemons:
+            raise err(f"{sec}.daemons", sec, None, "daemons",
+                      f"unknown daemon {d!r} (known: {', '.join(sorted(known_daemons))})")
+    return list(ds)
 
-    base_daemons = daemons_of("base")
-    sim_daemons = daemons_of("sim")
 
-    robots = []
+def _run_options(o: dict, where: str, table: str, index, default_restart, err):
+    """restart, env and start_delay_s of a [daemon.NAME] or [[process]] table."""
+    restart = o.get("restart", default_restart)
+    if restart is not None and restart not in RESTART_POLICIES:
+        raise err(f"{where}.restart", table, index, "restart",
+                  f"must be one of {', '.join(RESTART_POLICIES)}, got {restart!r}")
+    env = o.get("env", {})
+    if not isinstance(env, dict) or not all(isinstance(v, str) for v in env.values()):
+        raise err(f"{where}.env", table, index, "env", "must be a table of strings")
+    delay = o.get("start_delay_s", 0.0)
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or delay < 0:
+        raise err(f"{where}.start_delay_s", table, index, "start_delay_s", "must be a number >= 0")
+    return restart, env, delay
+
+
+ROBOT_FIELDS = ("id", "model", "daemons", "links", "radius_m", "start", "key_file")
+
+
+def _robots(raw: dict, known_daemons, err) -> list[Robot]:
+    """The [[robot]] tables, ids unique."""
     rlist = raw.get("robot", [])
     if not isinstance(rlist, list):
         raise err("robot", "robot", None, None, "use [[robot]] (an array of tables)")
-    seen = set()
-    for i, r in enumerate(rlist):
-        where = f"robot[{i}]"
-        rid = r.get("id")
-        if isinstance(rid, bool) or not isinstance(rid, int) or not 0 <= rid <= MAX_ROBOT_ID:
-            raise err(f"{where}.id", "robot", i, "id", f"must be an integer 0..{MAX_ROBOT_ID}, got {rid!r}")
-        if rid in seen:
-            raise err(f"{where}.id", "robot", i, "id", f"duplicate robot id {rid}")
-        seen.add(rid)
-        model = r.get("model")
-        if model not in MODELS:
-            raise err(f"{where}.model", "robot", i, "model",
-                      f"unknown model {model!r} (known: {', '.join(MODELS)})")
-        ds = r.get("daemons", [])
-        if not _str_list(ds):
-            raise err(f"{where}.daemons", "robot", i, "daemons", "must be a list of daemon names")
-        for d in ds:
-            if known_daemons is not None and d not in known_daemons:
-                raise err(f"{where}.daemons", "robot", i, "daemons", f"unknown daemon {d!r}")
-        links = r.get("links", {})
-        if not isinstance(links, dict) or not all(isinstance(v, str) for v in links.values()):
-            raise err(f"{where}.links", "robot.links", i, None, "must be a table of name = URL strings")
-        radius = r.get("radius_m")
-        if radius is not None and (not isinstance(radius, (int, float)) or not 0 < radius < 5):
-            raise err(f"{where}.radius_m", "robot", i, "radius_m", f"must be a number in (0, 5), got {radius!r}")
-        start = r.get("start")
-        if start is not None:
-            if (not isinstance(start, list) or len(start) != 3
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in start)):
-                raise err(f"{where}.start", "robot", i, "start", "must be [x_m, y_m, theta_deg]")
-            start = tuple(float(x) for x in start)
-        kf = r.get("key_file")
-        if kf is not None and (not isinstance(kf, str) or not kf):
-            raise err(f"{where}.key_file", "robot", i, "key_file", "must be a file path")
-        extra = {k: v for k, v in r.items()
-                 if k not in ("id", "model", "daemons", "links", "radius_m", "start", "key_file")}
-        robots.append(Robot(rid, model, list(ds), dict(links),
-                            float(radius) if radius is not None else None, start, extra, kf))
+    seen: set[int] = set()
+    return [_robot(r, i, seen, known_daemons, err) for i, r in enumerate(rlist)]
 
+
+def _robot(r: dict, i: int, seen: set, known_daemons, err) -> Robot:
+    """One [[robot]] table (the ``i``-th); ``seen``: the ids before it (this one is added)."""
+    where = f"robot[{i}]"
+    rid = r.get("id")
+    if isinstance(rid, bool) or not isinstance(rid, int) or not 0 <= rid <= MAX_ROBOT_ID:
+        raise err(f"{where}.id", "robot", i, "id", f"must be an integer 0..{MAX_ROBOT_ID}, got {rid!r}")
+    if rid in seen:
+        raise err(f"{where}.id", "robot", i, "id", f"duplicate robot id {rid}")
+    seen.add(rid)
+    model = r.get("model")
+    if model not in MODELS:
+        raise err(f"{where}.model", "robot", i, "model",
+                  f"unknown model {model!r} (known: {', '.join(MODELS)})")
+    ds = r.get("daemons", [])
+    if not _str_list(ds):
+        raise err(f"{where}.daemons", "robot", i, "daemons", "must be a list of daemon names")
+    for d in ds:
+        if known_daemons is not None and d not in known_daemons:
+            raise err(f"{where}.daemons", "robot", i, "daemons", f"unknown daemon {d!r}")
+    links = r.get("links", {})
+    if not isinstance(links, dict) or not all(isinstance(v, str) for v in links.values()):
+        raise err(f"{where}.links", "robot.links", i, None, "must be a table of name = URL strings")
+    radius = r.get("radius_m")
+    if radius is not None and (not isinstance(radius, (int, float)) or not 0 < radius < 5):
+        raise err(f"{where}.radius_m", "robot", i, "radius_m", f"must be a number in (0, 5), got {radius!r}")
+    start = r.get("start")
+    if start is not None:
+        if (not isinstance(start, list) or len(start) != 3
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in start)):
+            raise err(f"{where}.start", "robot", i, "start", "must be [x_m, y_m, theta_deg]")
+        start = tuple(float(x) for x in start)
+    kf = r.get("key_file")
+    if kf is not None and (not isinstance(kf, str) or not kf):
+        raise err(f"{where}.key_file", "robot", i, "key_file", "must be a file path")
+    extra = {k: v for k, v in r.items() if k not in ROBOT_FIELDS}
+    return Robot(rid, model, list(ds), dict(links),
+                 float(radius) if radius is not None else None, start, extra, kf)
+
+
+def _overrides(raw: dict, known_daemons, err) -> dict[str, DaemonOverride]:
+    """The [daemon.NAME] tables."""
     overrides = {}
     dtbl = raw.get("daemon", {})
     if not isinstance(dtbl, dict):
         raise err("daemon", "daemon", None, None, "must be a table of [daemon.NAME] tables")
     for dname, o in dtbl.items():
-        where = f"daemon.{dname}"
-        tname = f"daemon.{dname}"
+        where = tname = f"daemon.{dname}"
         if known_daemons is not None and dname not in known_daemons:
             raise err(where, tname, None, None, f"unknown daemon {dname!r}")
         if not isinstance(o, dict):
@@ -247,17 +269,23 @@ def load(path: str | Path, known_daemons=None) -> Team:
         args = o.get("args", [])
         if not _str_list(args):
             raise err(f"{where}.args", tname, None, "args", "must be a list of strings")
-        restart, env, delay = run_options(o, where, tname, None, None)
+        restart, env, delay = _run_options(o, where, tname, None, None, err)
         for k in o:
             if k not in ("args", "restart", "env", "start_delay_s"):
                 raise err(f"{where}.{k}", tname, None, k, "unknown field")
         overrides[dname] = DaemonOverride(list(args), restart, dict(env), float(delay))
+    return overrides
 
-    processes = []
+
+PROCESS_FIELDS = ("name", "cmd", "where", "restart", "env", "start_delay_s")
+
+
+def _processes(raw: dict, err) -> list[CustomProcess]:
+    """The [[process]] tables, names unique."""
     plist = raw.get("process", [])
     if not isinstance(plist, list):
         raise err("process", "process", None, None, "use [[process]] (an array of tables)")
-    names = set()
+    processes, names = [], set()
     for i, o in enumerate(plist):
         where = f"process[{i}]"
         pname = o.get("name")
@@ -272,14 +300,12 @@ def load(path: str | Path, known_daemons=None) -> Team:
         pw = o.get("where", "base")
         if not isinstance(pw, str) or not (pw in ("base", "sim") or re.match(r"^robot:[0-9]+$", pw)):
             raise err(f"{where}.where", "process", i, "where", f"must be base, sim or robot:ID, got {pw!r}")
-        restart, env, delay = run_options(o, where, "process", i, "on-failure")
+        restart, env, delay = _run_options(o, where, "process", i, "on-failure", err)
         for k in o:
-            if k not in ("name", "cmd", "where", "restart", "env", "start_delay_s"):
+            if k not in PROCESS_FIELDS:
                 raise err(f"{where}.{k}", "process", i, k, "unknown field")
         processes.append(CustomProcess(pname, list(cmd), pw, restart, dict(env), float(delay)))
-
-    return Team(path, name, lcm_url, Path(log_dir), robots, base_daemons, sim_daemons,
-                overrides, raw, processes, auth_settings(raw, err))
+    return processes
 
 
 SECTIONS = ("team", "base", "sim", "robot", "daemon", "process", "auth")

@@ -56,6 +56,93 @@ def _contacts(x, y, radius_flat, group, rmax, pairs=None):
     return a, b, gap
 
 
+@dataclass
+class _Team:
+    """The ``T`` trials of ``N`` robots as one flat team of ``T * N`` (trial = group)."""
+    T: int
+    N: int
+    radius: np.ndarray            # (N,)
+    rflat: np.ndarray             # (T * N,)
+    mflat: np.ndarray
+    iflat: np.ndarray
+    group: np.ndarray             # trial of each robot
+
+
+def _flat_team(x0, radius, mass, inertia) -> _Team:
+    T, N = x0.shape
+    radius = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
+    return _Team(T, N, radius, np.tile(radius, T),
+                 np.tile(np.broadcast_to(np.asarray(mass, dtype=float), (N,)), T),
+                 np.tile(np.broadcast_to(np.asarray(inertia, dtype=float), (N,)), T),
+                 np.repeat(np.arange(T), N))
+
+
+class _Stats:
+    """What a batch records per step: poses, neighbour distance, contacts, CA counts."""
+
+    def __init__(self, team: _Team, S: int, record: bool):
+        T, N = team.T, team.N
+        shape = (T, S + 1, N)
+        self.team, self.record = team, record
+        self.rmax = float(team.radius.max())
+        self.X = np.empty(shape) if record else None
+        self.Y = np.empty(shape) if record else None
+        self.TH = np.empty(shape) if record else None
+        self.avg = np.zeros((T, S + 1))
+        self.ncont = np.zeros((T, S + 1), dtype=np.int64)
+        self.mgap = np.full((T, S + 1), np.inf)
+        self.nalert = np.zeros((T, S + 1), dtype=np.int64)
+        self.nrel = np.zeros((T, S + 1), dtype=np.int64)
+        self.events = np.zeros(T, dtype=np.int64)
+        self.prev_keys = np.zeros(0, dtype=np.int64)
+
+    def poses(self, k: int, st: State) -> None:
+        if self.record:
+            T, N = self.team.T, self.team.N
+            self.X[:, k] = st.x.reshape(T, N)
+            self.Y[:, k] = st.y.reshape(T, N)
+            self.TH[:, k] = st.th.reshape(T, N)
+
+    def step(self, k: int, st: State, src, dist, pairs, alert, released) -> None:
+        """Step ``k``'s statistics; ``pairs``: the guard's sensing pairs (>= 2 r_max +
+        NEAR_M), which serve the contact count too, or None."""
+        T, N, group = self.team.T, self.team.N, self.team.group
+        g_src = group[src]
+        cnt = np.bincount(g_src, minlength=T)
+        sm = np.bincount(g_src, weights=dist, minlength=T)
+        self.avg[:, k] = np.where(cnt > 0, sm / np.maximum(cnt, 1), np.nan)
+        a, b, gap = _contacts(st.x, st.y, self.team.rflat, group, self.rmax, pairs)
+        if len(a):
+            ga = group[a]
+            inc = gap < 0
+            self.ncont[:, k] = np.bincount(ga[inc], minlength=T)
+            np.minimum.at(self.mgap[:, k], ga, gap)
+            keys = a[inc].astype(np.int64) * (T * N) + b[inc]
+            new = keys[~np.isin(keys, self.prev_keys)]
+            if len(new):
+                self.events += np.bincount(group[new // (T * N)], minlength=T)
+            self.prev_keys = keys
+        else:
+            self.prev_keys = np.zeros(0, dtype=np.int64)
+        self.nalert[:, k] = np.bincount(group[alert], minlength=T)
+        self.nrel[:, k] = np.bincount(group[released], minlength=T)
+
+
+def _sense(k: int, S: int, stepper, st: State, p: Params, team: _Team, released, guarded):
+    """Step ``k``'s control: (numpy control or None, src, dist, sensing pairs, alert,
+    released, depth), from the native stepper when there is one."""
+    depth_needed = k == 0 or k == S
+    if stepper is not None:
+        stepper.control(depth_needed=depth_needed)
+        src, _, dist = stepper.edges
+        pairs = stepper.sense_pairs if guarded else None
+        return (None, src, dist, pairs, stepper.alert.view(bool), stepper.released.view(bool),
+                stepper.depth)
+    c = control(st, p, team.rflat, group=team.group, released=released,
+                depth_needed=depth_needed, path="numpy")
+    return c, c.src, c.dist, c.sense_pairs, c.alert, c.released, c.depth
+
+
 def run_batch(p: Params, x0, y0, th0, radius, mass, inertia, steps: int,
               record: bool = True, progress=None, label: str = "",
               path: str = "auto") -> BatchResult:
@@ -64,91 +151,44 @@ def run_batch(p: Params, x0, y0, th0, radius, mass, inertia, steps: int,
     ``path="auto"`` steps with the native kernel when it is available
     (:class:`native.Stepper`), ``"numpy"`` with the reference modules."""
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    T, N = x0.shape
-    radius = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
-    rflat = np.tile(radius, T)
-    mflat = np.tile(np.broadcast_to(np.asarray(mass, dtype=float), (N,)), T)
-    iflat = np.tile(np.broadcast_to(np.asarray(inertia, dtype=float), (N,)), T)
-    group = np.repeat(np.arange(T), N)
+    team = _flat_team(x0, radius, mass, inertia)
+    T, N = team.T, team.N
     st = State.at_rest(np.ravel(x0), np.ravel(np.asarray(y0, dtype=float)),
                        np.ravel(np.asarray(th0, dtype=float)))
     stepper = None
     if path != "numpy" and native.available():
-        stepper = native.Stepper(st.x, st.y, st.th, st.vx, st.vy, st.om, rflat, mflat, iflat,
-                                 p, group=group)
+        stepper = native.Stepper(st.x, st.y, st.th, st.vx, st.vy, st.om, team.rflat,
+                                 team.mflat, team.iflat, p, group=team.group)
         st = State(stepper.x, stepper.y, stepper.th, stepper.vx, stepper.vy, stepper.om)
     S = int(steps)
-    rmax = float(radius.max())
-    shape = (T, S + 1, N)
-    X = np.empty(shape) if record else None
-    Y = np.empty(shape) if record else None
-    TH = np.empty(shape) if record else None
-    avg = np.zeros((T, S + 1))
-    ncont = np.zeros((T, S + 1), dtype=np.int64)
-    mgap = np.full((T, S + 1), np.inf)
-    nalert = np.zeros((T, S + 1), dtype=np.int64)
-    nrel = np.zeros((T, S + 1), dtype=np.int64)
-    events = np.zeros(T, dtype=np.int64)
-    prev_keys = np.zeros(0, dtype=np.int64)
+    stats = _Stats(team, S, record)
     released = None
     depth0 = np.zeros((T, N), dtype=np.int64)
     depth = np.zeros(T * N, dtype=np.int64)
     guarded = p.avoidance != "none" and p.guard
     t_start = time.perf_counter()
     for k in range(S + 1):
-        if record:
-            X[:, k] = st.x.reshape(T, N)
-            Y[:, k] = st.y.reshape(T, N)
-            TH[:, k] = st.th.reshape(T, N)
-        if stepper is not None:
-            stepper.control(depth_needed=(k == 0 or k == S))
-            src, _, dist = stepper.edges
-            pairs = stepper.sense_pairs if guarded else None
-            alert = stepper.alert.view(bool)
-            released = stepper.released.view(bool)
-            cdepth = stepper.depth
-        else:
-            c = control(st, p, rflat, group=group, released=released,
-                        depth_needed=(k == 0 or k == S), path="numpy")
-            src, dist, pairs = c.src, c.dist, c.sense_pairs
-            alert, released, cdepth = c.alert, c.released, c.depth
+        stats.poses(k, st)
+        c, src, dist, pairs, alert, released, cdepth = _sense(k, S, stepper, st, p, team,
+                                                               released, guarded)
         if k == S or cdepth.any():
             depth = cdepth.copy()
         if k == 0:
             depth0 = cdepth.reshape(T, N).copy()
-        # per-step statistics
-        g_src = group[src]
-        cnt = np.bincount(g_src, minlength=T)
-        sm = np.bincount(g_src, weights=dist, minlength=T)
-        avg[:, k] = np.where(cnt > 0, sm / np.maximum(cnt, 1), np.nan)
-        # the guard's sensing pairs (>= 2 r_max + NEAR_M) serve the contact count too
-        a, b, gap = _contacts(st.x, st.y, rflat, group, rmax, pairs)
-        if len(a):
-            ga = group[a]
-            inc = gap < 0
-            ncont[:, k] = np.bincount(ga[inc], minlength=T)
-            np.minimum.at(mgap[:, k], ga, gap)
-            keys = a[inc].astype(np.int64) * (T * N) + b[inc]
-            new = keys[~np.isin(keys, prev_keys)]
-            if len(new):
-                events += np.bincount(group[new // (T * N)], minlength=T)
-            prev_keys = keys
-        else:
-            prev_keys = np.zeros(0, dtype=np.int64)
-        nalert[:, k] = np.bincount(group[alert], minlength=T)
-        nrel[:, k] = np.bincount(group[released], minlength=T)
+        stats.step(k, st, src, dist, pairs, alert, released)
         if k == S:
             break
         if stepper is not None:
             stepper.advance()
         else:
-            ax, ay, alpha, at = step_accelerations(st, c, mflat, iflat, p, path="numpy")
+            ax, ay, alpha, at = step_accelerations(st, c, team.mflat, team.iflat, p, path="numpy")
             integrate(st, ax, ay, alpha, at, p)
         if progress is not None and (k + 1) % max(1, S // 10) == 0:
             progress(f"{label}step {k + 1}/{S}")
     elapsed = time.perf_counter() - t_start
-    return BatchResult(p, p.dt, radius, X, Y, TH, avg, ncont, mgap, events, nalert, nrel,
-                       depth0, depth.reshape(T, N), st.x.reshape(T, N).copy(),
+    return BatchResult(p, p.dt, team.radius, stats.X, stats.Y, stats.TH, stats.avg, stats.ncont,
+                       stats.mgap, stats.events, stats.nalert, stats.nrel, depth0,
+                       depth.reshape(T, N), st.x.reshape(T, N).copy(),
                        st.y.reshape(T, N).copy(), elapsed / max(S, 1))
 
 

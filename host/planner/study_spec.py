@@ -85,13 +85,33 @@ def load(path: str | Path) -> Spec:
         return SpecError(f"{pos}: {table}{'.' + key if key else ''}: {msg}")
 
     for k, v in raw.items():
-        if k not in ("study", "params", "sweep", "area"):
+        if k not in SECTIONS:
             raise err(k, None, "unknown section (expected study, params, sweep, area)")
         if not isinstance(v, dict):
             raise err(k, None, "must be a table")
-    st = raw.get("study", {})
+    spec = _study(raw.get("study", {}), path, err)
+    _base_params(raw.get("params", {}), spec, err)
+    sw, ar = raw.get("sweep"), raw.get("area")
+    if sw is not None:
+        _sweep(sw, spec, err)
+    if ar is not None:
+        _area(ar, spec, err)
+    if sw is None and ar is None:
+        raise err("study", None, "the spec needs a [sweep] or an [area] section")
+    n = len(tasks(spec))
+    if n > MAX_TRIALS:
+        raise err("study", "trials", f"{n} trials in all (limit {MAX_TRIALS})")
+    return spec
+
+
+SECTIONS = ("study", "params", "sweep", "area")
+STUDY_FIELDS = ("name", "preset", "robots", "steps", "trials", "seed", "model", "start")
+
+
+def _study(st: dict, path: Path, err) -> Spec:
+    """[study]: the spec without its parameters and parts."""
     for k in st:
-        if k not in ("name", "preset", "robots", "steps", "trials", "seed", "model", "start"):
+        if k not in STUDY_FIELDS:
             raise err("study", k, "unknown field")
 
     def integer(key, default, lo, hi):
@@ -116,60 +136,59 @@ def load(path: str | Path) -> Spec:
     start = st.get("start", "random")
     if start not in STARTS:
         raise err("study", "start", f"one of {', '.join(STARTS)}, got {start!r}")
-    spec = Spec(str(path), name, fam, integer("robots", 50, 2, 5000),
+    return Spec(str(path), name, fam, integer("robots", 50, 2, 5000),
                 integer("steps", 2000, 1, 100_000), integer("trials", 12, 1, 10_000),
                 integer("seed", 1, 0, 2**63 - 1), mname, start, {})
 
-    base = raw.get("params", {})
+
+def _base_params(base: dict, spec: Spec, err) -> None:
+    """[params]: Params fields fixed for every cell, each and together valid."""
     for k, v in base.items():
         _check_field(err, "params", k, v)
         _check_params(err, spec, "params", k, {k: v})
     spec.params = dict(base)
     _check_params(err, spec, "params", None, {})
 
-    sw = raw.get("sweep")
-    if sw is not None:
-        side = sw.get("side_m")
-        if not _num(side) or side <= 0:
-            raise err("sweep", "side_m", f"must be a positive number (m), got {side!r}")
-        spec.sweep_side = float(side)
-        for k, vals in sw.items():
-            if k == "side_m":
-                continue
-            if not isinstance(vals, list) or not vals:
-                raise err("sweep", k, "must be a non-empty list of values")
-            for i, v in enumerate(vals):
-                _check_field(err, "sweep", k, v, f"[{i}]")
-                _check_params(err, spec, "sweep", k, {k: v}, f"[{i}]")
-            if len(set(map(repr, vals))) != len(vals):
-                raise err("sweep", k, "repeated value")
-            spec.axes[k] = list(vals)
-        if not spec.axes:
-            raise err("sweep", None, "needs at least one parameter axis besides side_m")
-    ar = raw.get("area")
-    if ar is not None:
-        for k in ar:
-            if k not in ("sides_m", "sets"):
-                raise err("area", k, "unknown field (expected sides_m, sets)")
-        sides = ar.get("sides_m", [5.0, 6.0, 7.0, 8.0])
-        if not isinstance(sides, list) or not sides or \
-                not all(_num(s) and s > 0 for s in sides):
-            raise err("area", "sides_m", "must be a non-empty list of positive numbers (m)")
-        spec.area_sides = sorted(float(s) for s in sides)
-        sets = ar.get("sets", [{}])
-        if not isinstance(sets, list) or not sets or not all(isinstance(s, dict) for s in sets):
-            raise err("area", "sets", "must be a list of tables of Params fields")
-        for i, s in enumerate(sets):
-            for k, v in s.items():
-                _check_field(err, "area", "sets", v, f"[{i}].{k}", name=k)
-            _check_params(err, spec, "area", "sets", s, f"[{i}]")
-        spec.area_sets = [dict(s) for s in sets]
-    if sw is None and ar is None:
-        raise err("study", None, "the spec needs a [sweep] or an [area] section")
-    n = len(tasks(spec))
-    if n > MAX_TRIALS:
-        raise err("study", "trials", f"{n} trials in all (limit {MAX_TRIALS})")
-    return spec
+
+def _sweep(sw: dict, spec: Spec, err) -> None:
+    """[sweep]: the fixed start side and the parameter axes."""
+    side = sw.get("side_m")
+    if not _num(side) or side <= 0:
+        raise err("sweep", "side_m", f"must be a positive number (m), got {side!r}")
+    spec.sweep_side = float(side)
+    for k, vals in sw.items():
+        if k == "side_m":
+            continue
+        if not isinstance(vals, list) or not vals:
+            raise err("sweep", k, "must be a non-empty list of values")
+        for i, v in enumerate(vals):
+            _check_field(err, "sweep", k, v, f"[{i}]")
+            _check_params(err, spec, "sweep", k, {k: v}, f"[{i}]")
+        if len(set(map(repr, vals))) != len(vals):
+            raise err("sweep", k, "repeated value")
+        spec.axes[k] = list(vals)
+    if not spec.axes:
+        raise err("sweep", None, "needs at least one parameter axis besides side_m")
+
+
+def _area(ar: dict, spec: Spec, err) -> None:
+    """[area]: the start sides to try and the parameter sets."""
+    for k in ar:
+        if k not in ("sides_m", "sets"):
+            raise err("area", k, "unknown field (expected sides_m, sets)")
+    sides = ar.get("sides_m", [5.0, 6.0, 7.0, 8.0])
+    if not isinstance(sides, list) or not sides or \
+            not all(_num(s) and s > 0 for s in sides):
+        raise err("area", "sides_m", "must be a non-empty list of positive numbers (m)")
+    spec.area_sides = sorted(float(s) for s in sides)
+    sets = ar.get("sets", [{}])
+    if not isinstance(sets, list) or not sets or not all(isinstance(s, dict) for s in sets):
+        raise err("area", "sets", "must be a list of tables of Params fields")
+    for i, s in enumerate(sets):
+        for k, v in s.items():
+            _check_field(err, "area", "sets", v, f"[{i}].{k}", name=k)
+        _check_params(err, spec, "area", "sets", s, f"[{i}]")
+    spec.area_sets = [dict(s) for s in sets]
 
 
 def _check_field(err, table, key, value, suffix="", name=None):
