@@ -32,7 +32,8 @@ from mrobot_common.rmmt_dataset import Dataset, DatasetError
 from onboard.rmmt_daq.floor import Geometry
 from onboard.rmmt_daq.motion import MotionController, MotionLimits
 from onboard.rmmt_daq.pulses import PulseOutput, odometry_increment
-from onboard.rmmt_daq.scanner import Scanner, ScanSettings, sample_summary
+from onboard.rmmt_daq.acquisition import sample_summary
+from onboard.rmmt_daq.scanner import Scanner, ScanSettings
 from onboard.rmmt_daq.status import StatusPublisher
 from onboard.rmmt_daq.tasks import Runner
 
@@ -206,14 +207,14 @@ class RmmtDaemon:
             self.acceptance.reject_state("starting up: links or robot state not ready", msg.seq)
             self.status.publish_status()
             return
-        why = self.scanner.submit(msg)
+        why = self.scanner.intake.submit(msg)
         if why:
             self.acceptance.reject_state(why, msg.seq)
             log.warning("command %s (seq %d) refused: %s", cm.name(msg.command), msg.seq, why)
         else:
             self.acceptance.consume(msg)
             if msg.command in cm.SESSION:
-                self.scanner.complete(msg.seq)
+                self.scanner.intake.complete(msg.seq)
         self.status.publish_status()
 
     # -- start-up and resume --------------------------------------------------------
@@ -238,8 +239,8 @@ class RmmtDaemon:
         self.ready = True
         log.info("ready: tile %s, scan %s, %s", self.scanner.pose,
                  (self.scanner.scan or {}).get("name"),
-                 "interrupted command pending" if self.scanner.pending else "nothing pending")
-        self.scanner._next()
+                 "interrupted command pending" if self.scanner.intake.pending else "nothing pending")
+        self.scanner.intake.next()
 
     # -- links -----------------------------------------------------------------
     def _links(self):
@@ -280,7 +281,7 @@ class RmmtDaemon:
         log.warning("data board: %s", why)
         self.dio_error = why
         self.dio_state = LS.STATE_ERROR
-        self.scanner.stop(f"data board failed: {why}")
+        self.scanner.intake.stop(f"data board failed: {why}")
         fd = self.board.fileno() if self.board else None
         if fd is not None:
             self.loop.remove_reader(fd)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 import lcmtypes
-from onboard.rmmt_daq.scanner import sample_summary
+from onboard.rmmt_daq.acquisition import sample_summary
 
 S = lcmtypes.rmmt_status_t
 D = lcmtypes.daq_status_t
@@ -24,13 +24,14 @@ class StatusPublisher:
         self._counts_cache = None
 
     def _counts(self):
-        key = self.d.scanner.samples
+        key = self.d.scanner.acquisition.samples
         if key != self._counts_key:              # the dataset changed: count again
             self._counts_key, self._counts_cache = key, self.d.dataset.counts()
         return self._counts_cache
 
     def publish_status(self):
         d, sc = self.d, self.d.scanner
+        q, acq = sc.intake, sc.acquisition
         m = S()
         m.utime = d.clock.utime()
         m.robot_id = d.robot_id
@@ -38,7 +39,7 @@ class StatusPublisher:
         m.ready = d.ready
         m.mode = sc.mode
         m.scan_open = sc.scan is not None
-        m.resumable = sc.pending is not None and sc.task is None
+        m.resumable = q.pending is not None and q.task is None
         m.dataset_path = str(d.dataset.path)
         m.scan_name = (sc.scan or {}).get("name", "")
         m.layout_name = d.cfg.layout.name if d.cfg.layout else ""
@@ -52,23 +53,23 @@ class StatusPublisher:
         m.tiles_registered = counts["tiles"]
         m.tiles_total = len(d.cfg.layout.free_tiles()) if d.cfg.layout else 0
         m.samples_recorded = counts["samples"]
-        m.queue_depth = len(sc.queue)
-        cur = sc.current
+        m.queue_depth = len(q.queue)
+        cur = q.current
         m.current_cmd = cur.command if cur is not None else 0
         m.current_cmd_seq = cur.seq if cur is not None else -1
-        m.last_done_seq = sc.last_done_seq
-        m.last_aborted_seq = sc.last_aborted_seq
+        m.last_done_seq = q.last_done_seq
+        m.last_aborted_seq = q.last_aborted_seq
         a = d.acceptance
         m.cmds_accepted, m.cmds_rejected, m.cmds_duplicate = a.accepted, a.rejected, a.duplicates
         m.last_reject_reason = a.last_reason
         m.last_reject_seq = a.last_seq
         m.last_accepted_seq = a.last_accepted_seq
-        m.blocked_seq = sc.blocked_seq
-        m.blocked_tile_x, m.blocked_tile_y = sc.blocked_tile
-        m.obstacles = sc.obstacles
-        m.blocked_reason = sc.blocked_reason
-        if sc.last_sample is not None:
-            s = sc.last_sample[0]
+        m.blocked_seq = q.blocked_seq
+        m.blocked_tile_x, m.blocked_tile_y = q.blocked_tile
+        m.obstacles = q.obstacles
+        m.blocked_reason = q.blocked_reason
+        if acq.last_sample is not None:
+            s = acq.last_sample[0]
             n, mean, lo, hi = sample_summary(s)
             m.last_sample_utime = s.utime
             m.last_sample_tile_x, m.last_sample_tile_y = s.tile
@@ -89,11 +90,11 @@ class StatusPublisher:
         m.robot_state = LS.STATE_UP if d.robot_fresh() else LS.STATE_DOWN
         if d.pulses is not None:
             m.cycles_left, m.cycles_right = d.pulses.status()["cycles"]
-        if sc.last_sample is not None:
-            m.box_cycles_left, m.box_cycles_right = (v // 4 for v in sc.last_sample[0].counts)
-        m.pulse_mismatches = sc.pulse_mismatches
-        m.errors = sc.errors
-        m.last_error = sc.last_error
+        if acq.last_sample is not None:
+            m.box_cycles_left, m.box_cycles_right = (v // 4 for v in acq.last_sample[0].counts)
+        m.pulse_mismatches = acq.pulse_mismatches
+        m.errors = q.errors
+        m.last_error = q.last_error
         d.bus.publish(d.ch["RMMT_STATUS"], m)
         self._daq_status(m)
 
