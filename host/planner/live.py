@@ -179,6 +179,45 @@ def load_team(path: str) -> list[TeamEntry]:
 _ID_RE = re.compile(r"^R([0-9]+)_")
 
 
+def firmware_motion(old, new):
+    """What the firmware's own pose says the robot did from firmware pose ``old`` to
+    ``new`` (x, y, theta): (forward, left, turn) in the robot's frame at ``old``; None
+    when either is not finite or the step is over 5 m (the firmware pose was reset)."""
+    if not all(math.isfinite(v) for v in tuple(old) + tuple(new)):
+        return None
+    c, s = math.cos(old[2]), math.sin(old[2])
+    dx, dy = new[0] - old[0], new[1] - old[1]
+    bx, by = c * dx + s * dy, -s * dx + c * dy
+    if math.hypot(bx, by) > 5.0:
+        return None
+    return bx, by, math.atan2(math.sin(new[2] - old[2]), math.cos(new[2] - old[2]))
+
+
+def layered_release(was_released: bool, depth: int, nb_depths, nb_dist, release_distance) -> bool:
+    """CA II: a robot once released stays released, as does the border (depth 1); with no
+    depth yet it holds; else it goes when no neighbour of a smaller depth is within
+    ``release_distance``."""
+    if was_released or depth == 1:
+        return True
+    if depth == 0:
+        return False
+    blocking = (nb_depths > 0) & (nb_depths < depth) & (nb_dist < release_distance)
+    return not bool(blocking.any())
+
+
+def poses_now(tracks, now: float, stale_s: float):
+    """Arrays x, y, theta, v, omega of ``tracks`` at ``now``. States arrive at different
+    times: each pose is advanced by its age (receive time to now, at most ``stale_s``) at
+    the reported velocities."""
+    V = np.array([t.v for t in tracks])
+    OM = np.array([t.om for t in tracks])
+    age = np.array([min(max(now - t.received_at, 0.0), stale_s) for t in tracks])
+    TH = np.array([t.th for t in tracks]) + OM * age
+    X = np.array([t.x for t in tracks]) + V * np.cos(TH) * age
+    Y = np.array([t.y for t in tracks]) + V * np.sin(TH) * age
+    return X, Y, TH, V, OM
+
+
 class PlannerCore:
     """Injectable core: give it a :class:`Bus` and a :class:`Clock`, call
     :meth:`tick` every period (``run`` does this in a select loop)."""
@@ -296,16 +335,10 @@ class PlannerCore:
         new origin maps the new odometry onto the last known pose moved by what the
         firmware's own pose says the robot did meanwhile (the controller keeps integrating
         while the daemon is down); with no usable firmware pose, no motion is assumed."""
-        old, new = tr.fw, (msg.fw_x_m, msg.fw_y_m, msg.fw_theta_rad)
-        bx = by = dth = 0.0
-        if all(math.isfinite(v) for v in old + new):
-            c, s = math.cos(old[2]), math.sin(old[2])
-            dx, dy = new[0] - old[0], new[1] - old[1]
-            bx, by = c * dx + s * dy, -s * dx + c * dy
-            dth = math.atan2(math.sin(new[2] - old[2]), math.cos(new[2] - old[2]))
-        if not all(math.isfinite(v) for v in old + new) or math.hypot(bx, by) > 5.0:
-            bx = by = dth = 0.0                  # firmware pose reset or missing
+        moved = firmware_motion(tr.fw, (msg.fw_x_m, msg.fw_y_m, msg.fw_theta_rad))
+        if moved is None:                        # firmware pose reset or missing
             self.count.reanchors_blind += 1
+        bx, by, dth = moved or (0.0, 0.0, 0.0)
         c, s = math.cos(tr.th), math.sin(tr.th)
         nx, ny, nth = tr.x + c * bx - s * by, tr.y + s * bx + c * by, tr.th + dth
         oth = nth - pth                          # (px, py, pth): the new pose reading
@@ -354,18 +387,7 @@ class PlannerCore:
     def _control(self, ids):
         p = self.p
         tr = [self.tracks[i] for i in ids]
-        X = np.array([t.x for t in tr])
-        Y = np.array([t.y for t in tr])
-        TH = np.array([t.th for t in tr])
-        V = np.array([t.v for t in tr])
-        OM = np.array([t.om for t in tr])
-        # asynchrony: states arrive at different times; advance each pose by its
-        # age (receive time to now) at the reported velocities
-        now = self.clock.monotonic()
-        age = np.array([min(max(now - t.received_at, 0.0), self.stale_s) for t in tr])
-        TH = TH + OM * age
-        X = X + V * np.cos(TH) * age
-        Y = Y + V * np.sin(TH) * age
+        X, Y, TH, V, OM = poses_now(tr, self.clock.monotonic(), self.stale_s)
         R = np.array([t.entry.model.radius_m for t in tr])
         M = np.array([t.entry.model.mass_kg for t in tr])
         I = np.array([t.entry.model.inertia_kgm2 for t in tr])
@@ -396,13 +418,8 @@ class PlannerCore:
             depth_k = 1 if border else (int(known.min()) + 1 if len(known) else 0)
             released_k = True
             if p.avoidance == "layered":
-                if self.tracks[ids[k]].released or depth_k == 1:
-                    released_k = True
-                elif depth_k == 0:          # no depth yet: hold until one is known
-                    released_k = False
-                else:
-                    blocking = (ndep > 0) & (ndep < depth_k) & (c.dist[own] < p.release_distance)
-                    released_k = not bool(blocking.any())
+                released_k = layered_release(self.tracks[ids[k]].released, depth_k, ndep,
+                                             c.dist[own], p.release_distance)
                 rel[0] = released_k
             c.released = rel
             ax, ay, alpha, at = step_accelerations(st, c, M[view], I[view], p)

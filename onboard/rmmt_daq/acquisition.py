@@ -109,7 +109,7 @@ class Acquisition:
         sid = self.d.dataset.add_sample(sc.scan["id"], sample, done)
         self.samples += 1
         self.last_sample = (sample, sid)
-        self.d.publish_sample(sample)
+        self.d.status.publish_sample(sample)
 
 
 def sample_summary(sample) -> tuple[int, float, float, float]:

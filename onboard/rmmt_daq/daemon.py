@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 from dataclasses import dataclass
 
 import lcmtypes
-from mrobot_common import auth, channels, cliargs, cmdcheck
+from mrobot_common import auth, channels, cliargs
 from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import (EXIT_CODES_HELP, ConfigError, LinkError, Loop, run_main,
                                   setup_logging)
@@ -31,15 +30,14 @@ from onboard.rmmt_daq import commands as cm
 from mrobot_common.rmmt_dataset import Dataset, DatasetError
 from onboard.rmmt_daq.floor import Geometry
 from onboard.rmmt_daq.motion import MotionController, MotionLimits
+from onboard.rmmt_daq.motion_out import MotionSender
 from onboard.rmmt_daq.pulses import PulseOutput, odometry_increment
-from onboard.rmmt_daq.acquisition import sample_summary
 from onboard.rmmt_daq.scanner import Scanner, ScanSettings
 from onboard.rmmt_daq.status import StatusPublisher
 from onboard.rmmt_daq.tasks import Runner
 
 log = logging.getLogger("rmmt_daq")
 LS = lcmtypes.link_status_t
-MC = lcmtypes.motion_cmd_t
 
 
 @dataclass
@@ -109,8 +107,10 @@ class RmmtDaemon:
                                                   window_s=settings.cmd_freshness_s, name="rmmt_daq")
         self.acceptance = cm.Acceptance(self.robot_id, self.verifier,
                                         channels.channel("RMMT_CMD", self.robot_id))
-        self.motion = MotionController(self._send_motion, self._send_stop, limits)
-        self.sent_checks = cmdcheck.Counts("rmmt_daq sender")   # its own motion commands
+        limits = limits or MotionLimits()
+        self.motion_out = MotionSender(bus, self.signer, channels.channel("MOTION_CMD", self.robot_id),
+                                       self.robot_id, clock, limits)
+        self.motion = MotionController(self.motion_out.velocity, self.motion_out.stop, limits)
         self.scanner = Scanner(self, self.geo, scan, lay)
         self.status = StatusPublisher(self)
         self.robot: Robot | None = None
@@ -352,53 +352,6 @@ class RmmtDaemon:
             if self.robot is None or now - self.robot.t > self.cfg.robot_lost_s:
                 self.motion.abort(f"no robot state from onboard.arcosd for {self.cfg.robot_lost_s:g} s")
         self.runner.kick()
-
-    # -- outputs --------------------------------------------------------------------
-    def _send_motion(self, v, w):
-        m = MC()
-        m.utime = self.clock.utime()
-        m.robot_id = self.robot_id
-        m.mode = MC.MODE_VELOCITY
-        m.v_mps, m.omega_radps = float(v), float(w)
-        m.valid_for_s = self.motion.lim.valid_for_s
-        p = self.sent_checks.check(m, self.ch["MOTION_CMD"])    # what it is about to sign
-        if p is not None:
-            log.error("refusing to send a motion command: %s; stopping instead", p)
-            self._send_stop()
-            return
-        self.signer.publish(self.bus, self.ch["MOTION_CMD"], m)
-
-    def _send_stop(self):
-        m = MC()
-        m.utime = self.clock.utime()
-        m.robot_id = self.robot_id
-        m.mode = MC.MODE_STOP
-        self.signer.publish(self.bus, self.ch["MOTION_CMD"], m)
-
-    def publish_sample(self, s):
-        m = lcmtypes.tile_sample_t()
-        m.utime = s.utime
-        m.robot_id = self.robot_id
-        m.tile_id = s.tile_id
-        m.tile_col, m.tile_row = s.tile
-        m.heading_rad = math.radians(s.heading_deg)
-        m.x_m, m.y_m = float(s.cart_pose[0]), float(s.cart_pose[1])
-        m.temperature_c = [float(v) if v is not None else math.nan for v in s.values]
-        mask = 0
-        for i, st in enumerate(s.status):
-            if st == "ok":
-                mask |= 1 << i
-        m.valid_mask_lo = _i32(mask & 0xFFFFFFFF)
-        m.valid_mask_mid = _i32((mask >> 32) & 0xFFFFFFFF)
-        m.valid_mask_hi = _i32((mask >> 64) & 0xFF)
-        self.bus.publish(self.ch["TILE_SAMPLE"], m)
-        n, mean, lo, hi = sample_summary(s)
-        log.info("tile %s (%d, %d) heading %d: %d/72 valid, mean %.2f C, settle %.2f s",
-                 s.tile_id, s.tile[0], s.tile[1], s.heading_deg, n, mean, s.settle_s)
-
-
-def _i32(v: int) -> int:
-    return v - (1 << 32) if v >= 1 << 31 else v
 
 
 # ---------------------------------------------------------------------------

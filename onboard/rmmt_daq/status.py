@@ -1,11 +1,13 @@
-"""What the acquisition daemon tells the console: status, links, pulse counts."""
+"""What the acquisition daemon tells the console: status, links, pulse counts, samples."""
 from __future__ import annotations
 
+import logging
 import math
 
 import lcmtypes
 from onboard.rmmt_daq.acquisition import sample_summary
 
+log = logging.getLogger("rmmt_daq")
 S = lcmtypes.rmmt_status_t
 D = lcmtypes.daq_status_t
 LS = lcmtypes.link_status_t
@@ -169,3 +171,28 @@ class StatusPublisher:
         m.underruns = st["underruns"]
         d.bus.publish(d.ch["QUAD_CYCLES"], m)
 
+    def publish_sample(self, s):
+        """The registered tile on R<id>_TILE_SAMPLE (and the log's line)."""
+        m = lcmtypes.tile_sample_t()
+        m.utime = s.utime
+        m.robot_id = self.d.robot_id
+        m.tile_id = s.tile_id
+        m.tile_col, m.tile_row = s.tile
+        m.heading_rad = math.radians(s.heading_deg)
+        m.x_m, m.y_m = float(s.cart_pose[0]), float(s.cart_pose[1])
+        m.temperature_c = [float(v) if v is not None else math.nan for v in s.values]
+        mask = 0
+        for i, st in enumerate(s.status):
+            if st == "ok":
+                mask |= 1 << i
+        m.valid_mask_lo = _i32(mask & 0xFFFFFFFF)
+        m.valid_mask_mid = _i32((mask >> 32) & 0xFFFFFFFF)
+        m.valid_mask_hi = _i32((mask >> 64) & 0xFF)
+        self.d.bus.publish(self.d.ch["TILE_SAMPLE"], m)
+        n, mean, lo, hi = sample_summary(s)
+        log.info("tile %s (%d, %d) heading %d: %d/72 valid, mean %.2f C, settle %.2f s",
+                 s.tile_id, s.tile[0], s.tile[1], s.heading_deg, n, mean, s.settle_s)
+
+
+def _i32(v: int) -> int:
+    return v - (1 << 32) if v >= 1 << 31 else v

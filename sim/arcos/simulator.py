@@ -212,7 +212,7 @@ class Simulator:
             ranges = self.world.ray_ranges(np.concatenate(ox), np.concatenate(oy),
                                            np.concatenate(ang), np.concatenate(owner),
                                            f.x, f.y, f.radius, maxr)
-        scans = self._laser_scans([fw for fw in due if fw.laser_on])
+        scans = laser_scans(f, self.world, [fw for fw in due if fw.laser_on])
         pos = 0
         for fw, nums in zip(due, batches):
             readings = []
@@ -229,30 +229,6 @@ class Simulator:
             if fw.simstat_mode:
                 out += fw.simstat_packet()
             self.links[fw.i].send(out, now)
-
-    def _laser_scans(self, fws) -> dict:
-        """Simulated laser ranges (mm) from the walls and the other robots, per robot."""
-        if not fws:
-            return {}
-        f = self.fleet
-        ox, oy, ang, owner, spans = [], [], [], [], []
-        for fw in fws:
-            i = fw.i
-            deg = np.radians(np.asarray(fw.laser_angles(), float))
-            lx = fw.model.laser_x_mm / 1000.0
-            ox.append(np.full(len(deg), f.x[i] + lx * math.cos(f.th[i])))
-            oy.append(np.full(len(deg), f.y[i] + lx * math.sin(f.th[i])))
-            ang.append(f.th[i] + deg)
-            owner.append(np.full(len(deg), i))
-            spans.append((i, len(deg), fw.model.laser_max_mm / 1000.0))
-        maxr = np.concatenate([np.full(n, mx) for _, n, mx in spans])
-        r = self.world.ray_ranges(np.concatenate(ox), np.concatenate(oy), np.concatenate(ang),
-                                  np.concatenate(owner), f.x, f.y, f.radius, maxr)
-        out, pos = {}, 0
-        for i, n, _ in spans:
-            out[i] = [int(round(v * 1000.0)) for v in r[pos:pos + n]]
-            pos += n
-        return out
 
     def publish_ground_truth(self):
         import lcmtypes
@@ -344,3 +320,28 @@ class Simulator:
     def set_pose(self, i: int, x: float, y: float, th_rad: float):
         with self._lock:
             self.fleet.x[i], self.fleet.y[i], self.fleet.th[i] = x, y, math.remainder(th_rad, 2 * math.pi)
+
+
+def laser_scans(f, world, fws) -> dict:
+    """Simulated laser ranges (mm) of the firmwares ``fws`` from the walls and the other
+    robots of fleet ``f`` in ``world``, per robot."""
+    if not fws:
+        return {}
+    ox, oy, ang, owner, spans = [], [], [], [], []
+    for fw in fws:
+        i = fw.i
+        deg = np.radians(np.asarray(fw.laser_angles(), float))
+        lx = fw.model.laser_x_mm / 1000.0
+        ox.append(np.full(len(deg), f.x[i] + lx * math.cos(f.th[i])))
+        oy.append(np.full(len(deg), f.y[i] + lx * math.sin(f.th[i])))
+        ang.append(f.th[i] + deg)
+        owner.append(np.full(len(deg), i))
+        spans.append((i, len(deg), fw.model.laser_max_mm / 1000.0))
+    maxr = np.concatenate([np.full(n, mx) for _, n, mx in spans])
+    r = world.ray_ranges(np.concatenate(ox), np.concatenate(oy), np.concatenate(ang),
+                         np.concatenate(owner), f.x, f.y, f.radius, maxr)
+    out, pos = {}, 0
+    for i, n, _ in spans:
+        out[i] = [int(round(v * 1000.0)) for v in r[pos:pos + n]]
+        pos += n
+    return out
