@@ -16,7 +16,9 @@ import math
 import struct
 
 from sim.arcos import sipgen
+from sim.arcos.mobilesim import SIM_SET_POSE, MobileSimDevices
 from sim.arcos.physics import DEG, MODE_POS, wrap_pi
+from sim.arcos.reports import config_values, sip_fields
 from sim.arcos.wire import WireError, check_args, int_arg, two_bytes
 
 log = logging.getLogger(__name__)
@@ -30,16 +32,7 @@ SAY, CONFIG, ENCODER, RVEL, DCHEAD, SETRA, SONAR, STOP, VEL2 = 15, 18, 19, 21, 2
 BUMPSTALL, HOSTBAUD, ESTOP, BATTERYINFO = 44, 50, 55, 62
 ROTKP, ROTKV, ROTKI, TRANSKP, TRANSKV, TRANSKI = 82, 83, 84, 85, 86, 87
 REVCOUNT, DRIFTFACTOR, TICKSMM = 88, 89, 93
-SIM_SET_POSE = 224          # MobileSim extension: three int32 LE (x mm, y mm, th deg)
-# MobileSim / AMRISim simulator commands (ARIA ArCommands; AMRISim EmulatePioneer):
-# the SRISim-era laser commands 35-38 (what ARIA's ArSimulatedLaser sends) and
-# their SIM_LRF_* successors 230-233 (an int, then a laser index byte)
-OLD_LRF_ENABLE, OLD_LRF_START, OLD_LRF_END, OLD_LRF_INC = 35, 36, 37, 38
-SIM_RESET, SIM_LRF_ENABLE, SIM_LRF_START, SIM_LRF_END, SIM_LRF_RES = 225, 230, 231, 232, 233
-SIM_CTRL, SIM_STAT, SIM_MESSAGE, SIM_EXIT = 236, 237, 238, 239
-LASER_CMDS = {OLD_LRF_ENABLE: "enable", OLD_LRF_START: "start", OLD_LRF_END: "end",
-              OLD_LRF_INC: "inc", SIM_LRF_ENABLE: "enable", SIM_LRF_START: "start",
-              SIM_LRF_END: "end", SIM_LRF_RES: "inc"}
+# MobileSim's simulator commands (SIM_SET_POSE, the laser, SIMSTAT): sim.arcos.mobilesim
 MOTION_CMDS = {MOVE, ROTATE, VEL, HEAD, DHEAD, RVEL, DCHEAD, VEL2}
 
 FRONT_BUMP_BITS = 0x3E00    # bits 9-13: five front bumper segments
@@ -66,7 +59,7 @@ class Firmware:
             # simulated laser); only claim it when we emulate MobileSim
             serial = "SIM" if self.mobilesim else f"ARCOS-SIM-{i}"
         self.serial = serial
-        self._reset_sim_devices()
+        self.sim_devices = MobileSimDevices()   # laser and SIMSTAT (MobileSim's extensions)
         self.draw_delay = draw_delay      # callable -> start-up delay for an enable
         self.state = SYNC0
         self.last_rx = -math.inf
@@ -101,22 +94,6 @@ class Firmware:
         self.bumpstall = 0
         self.sonar_on = True
 
-    def _reset_sim_devices(self):
-        """MobileSim devices back to their power-on state (laser off, no SIMSTAT)."""
-        self.laser_on = False
-        self.laser_extended = False
-        self.laser_fov = [-90.0, 90.0]        # degrees, ARIA's LMS2xx default
-        self.laser_inc = 1.0                  # degrees
-        self.simstat_mode = 0                 # 0 off, 1 one packet, 2 every SIP
-        self.sim_messages = 0
-
-    def laser_angles(self):
-        """Reading directions (degrees, robot frame), first to last."""
-        lo, hi = min(self.laser_fov), max(self.laser_fov)
-        inc = self.laser_inc if self.laser_inc > 0 else 1.0
-        n = int(math.floor((hi - lo) / inc + 1e-9)) + 1
-        return [lo + k * inc for k in range(n)]
-
     @property
     def is_open(self) -> bool:
         return self.state == OPEN
@@ -131,7 +108,7 @@ class Firmware:
         self.encoder_mode = 0
         self.watchdog_tripped = False
         self._saved_setpoint = None
-        self._reset_sim_devices()
+        self.sim_devices.reset()
         self._restore_flash()
 
     # ------------------------------------------------------------------
@@ -166,7 +143,7 @@ class Firmware:
             self._handle_sync(cmd, now)
             return
         self.counts["commands"] += 1
-        if self.mobilesim and self._sim_command(cmd, intval, payload):
+        if self.mobilesim and self.sim_devices.command(self, cmd, intval):
             return
         self._dispatch(cmd, intval, now)
 
@@ -201,49 +178,6 @@ class Firmware:
             self.state = SYNC0                  # wrong SYNC: restart, no reply
             self.counts["ignored"] += 1
 
-    def _sim_command(self, cmd, iv, payload) -> bool:
-        """MobileSim's simulator commands; True when ``cmd`` was one of them."""
-        if cmd in LASER_CMDS:
-            if iv is None:
-                self.counts["bad_args"] += 1
-                return True
-            what = LASER_CMDS[cmd]
-            if what == "enable":
-                self.laser_on = bool(iv)
-                self.laser_extended = iv == 2
-            elif what == "start":
-                self.laser_fov[0] = float(iv)
-            elif what == "end":
-                self.laser_fov[1] = float(iv)
-            elif iv > 0:
-                self.laser_inc = iv / 100.0
-            else:
-                self.counts["bad_args"] += 1
-            return True
-        if cmd == SIM_RESET:
-            f, i, st = self.fleet, self.i, self.spec.start
-            f.stop(i)
-            f.reset_odometry(i)
-            f.x[i], f.y[i], f.th[i] = st[0], st[1], wrap_pi(st[2] * DEG)
-            return True
-        if cmd == SIM_STAT:
-            self.simstat_mode = 0 if not iv else (1 if iv == 1 else 2)
-            return True
-        if cmd in (SIM_CTRL, SIM_EXIT, SIM_MESSAGE):
-            # map loading, exit and log messages have no counterpart here: counted only
-            self.sim_messages += 1
-            return True
-        return False
-
-    def simstat_packet(self) -> bytes:
-        f, i = self.fleet, self.i
-        if self.simstat_mode == 1:
-            self.simstat_mode = 0
-        ms = int(round(self.sip_cycle_s * 1000))
-        return sipgen.frame(sipgen.simstat_payload(
-            ms, ms, ms, (round(f.x[i] * 1000), round(f.y[i] * 1000),
-                         round(math.degrees(f.th[i])))))
-
     def _dispatch(self, cmd, iv, now):
         f, i = self.fleet, self.i
         if cmd in MOTION_CMDS:
@@ -266,7 +200,7 @@ class Firmware:
             f.enable(i, on, delay)
             return
         if cmd == CONFIG:
-            self.emit(sipgen.config_packet(self.config_values()))
+            self.emit(sipgen.config_packet(config_values(self)))
             self.counts["configs"] += 1
             return
         if cmd == ENCODER:
@@ -385,39 +319,17 @@ class Firmware:
 
     def build_sip(self, now: float, sonar_readings) -> bytes:
         """Framed SIP (+ ENCODERpac if requested) and advance the schedule."""
-        f, i, m = self.fleet, self.i, self.model
+        f, i = self.fleet, self.i
         self.next_sip += self.sip_cycle_s
         if self.next_sip <= now:
             self.next_sip = now + self.sip_cycle_s
-        vl, vr = f.wheel_vel_mm()
-        vl, vr = vl[i], vr[i]
-        track = f.fw_track_mm()[i]
         stall = 0
         if f.stalled[i]:
             stall = STALL_BITS | (FRONT_BUMP_BITS if f.v_prof[i] >= 0 else REAR_BUMP_BITS)
             if ((self.bumpstall & 1 and f.v_prof[i] > 0)
                     or (self.bumpstall & 2 and f.v_prof[i] < 0)):
                 f.estop(i)
-        flags = (sipgen.FLAG_MOTORS if f.enabled[i] else 0) | (
-            sipgen.FLAG_SONAR_ALL if self.sonar_on else 0)
-        th_units = int(round(f.odo_th[i] / m.angle_conv))
-        if th_units >= 2048:
-            th_units -= 4096
-        # CONTROL: the heading servo's setpoint in THPOS units (ARIA reports it
-        # as CONTROL - THPOS); with no heading goal the setpoint is the heading
-        control = th_units
-        if f.rmode[i] == MODE_POS:
-            control = int(round(wrap_pi(f.head_goal[i]) / m.angle_conv))
-            if control >= 2048:
-                control -= 4096
-        fields = sipgen.SipFields(
-            xpos=int(round(f.odo_x[i] / m.dist_conv)), ypos=int(round(f.odo_y[i] / m.dist_conv)),
-            thpos=th_units, lvel=int(round(vl / m.vel_conv)), rvel=int(round(vr / m.vel_conv)),
-            battery=m.battery_dv, stall_bumpers=stall, control=control, flags=flags,
-            sonars=sonar_readings, battery_x10=m.battery_dv,
-            rotvel=int(round((vr - vl) / track / DEG * 10)),
-            moving=bool(abs(vl) > 0.5 or abs(vr) > 0.5))
-        out = sipgen.sip_packet(fields)
+        out = sipgen.sip_packet(sip_fields(f, i, self.model, stall, self.sonar_on, sonar_readings))
         self.counts["sips"] += 1
         if self.encoder_mode:
             out += sipgen.encoder_packet(int(f.q_l[i]), int(f.q_r[i]))
@@ -425,23 +337,3 @@ class Firmware:
             if self.encoder_mode == 1:
                 self.encoder_mode = 0
         return out
-
-    def config_values(self) -> dict:
-        f, i, m = self.fleet, self.i, self.model
-        v = dict(
-            robot_class=m.robot_class, subclass=m.subclass, serial=self.serial,
-            rot_vel_top=m.rot_vel_top, trans_vel_top=m.trans_vel_top,
-            rot_accel_top=m.rot_accel_top, trans_accel_top=m.trans_accel_top,
-            pwm_max=1000, name=self.name, sip_cycle_ms=int(round(self.sip_cycle_s * 1000)),
-            host_baud=self.host_baud, has_gripper=0, front_sonar=m.front_sonar,
-            rear_sonar=m.rear_sonar, low_battery=115, rev_count=int(f.rev_count[i]),
-            watchdog_ms=int(round(self.watchdog_s * 1000)), normal_mpacs=0, stall_val=300,
-            stall_count=200, joy_vel=300, joy_rot_vel=50, rot_vel_max=int(f.rvmax[i]),
-            trans_vel_max=int(f.vmax[i]), rot_accel=int(f.racc[i]), rot_decel=int(f.rdec[i]),
-            trans_accel=int(f.acc[i]), trans_decel=int(f.dec[i]),
-            front_bumps=m.front_bumps, rear_bumps=m.rear_bumps, has_charger=0,
-            sonar_cycle=40, reset_baud=0, has_gyro=0, drift_factor=int(f.drift[i]),
-            ticks_mm=int(f.ticks_mm[i]), shutdown_voltage=105,
-            firmware_version=m.firmware_version, kinematics_delay=0)
-        v.update(self.pids)
-        return v

@@ -212,7 +212,7 @@ class Simulator:
             ranges = self.world.ray_ranges(np.concatenate(ox), np.concatenate(oy),
                                            np.concatenate(ang), np.concatenate(owner),
                                            f.x, f.y, f.radius, maxr)
-        scans = laser_scans(f, self.world, [fw for fw in due if fw.laser_on])
+        scans = laser_scans(f, self.world, [fw for fw in due if fw.sim_devices.laser_on])
         pos = 0
         for fw, nums in zip(due, batches):
             readings = []
@@ -225,9 +225,9 @@ class Simulator:
                 m = fw.model
                 pose = (int(round(f.odo_x[fw.i] / m.dist_conv)), int(round(f.odo_y[fw.i] / m.dist_conv)),
                         int(round(f.odo_th[fw.i] / m.angle_conv)))
-                out += sipgen.laser_packets(scans[fw.i], fw.laser_extended, pose)
-            if fw.simstat_mode:
-                out += fw.simstat_packet()
+                out += sipgen.laser_packets(scans[fw.i], fw.sim_devices.laser_extended, pose)
+            if fw.sim_devices.simstat_mode:
+                out += fw.sim_devices.simstat_packet(f, fw.i, fw.sip_cycle_s)
             self.links[fw.i].send(out, now)
 
     def publish_ground_truth(self):
@@ -330,7 +330,7 @@ def laser_scans(f, world, fws) -> dict:
     ox, oy, ang, owner, spans = [], [], [], [], []
     for fw in fws:
         i = fw.i
-        deg = np.radians(np.asarray(fw.laser_angles(), float))
+        deg = np.radians(np.asarray(fw.sim_devices.laser_angles(), float))
         lx = fw.model.laser_x_mm / 1000.0
         ox.append(np.full(len(deg), f.x[i] + lx * math.cos(f.th[i])))
         oy.append(np.full(len(deg), f.y[i] + lx * math.sin(f.th[i])))

@@ -24,10 +24,8 @@ ALLOWED = {
     "host/localizer/gauss_newton.py::refine_gn",
     "host/localizer/solver.py::_solve_batch_numpy",
     "host/localizer/solver.py::_from_triple",
-    # not split yet: the executor is being changed for several scanners (issue 21), the
-    # firmware emulator's command dispatch and SIP building want modules of their own
+    # not split yet: the executor is being changed for several scanners (issue 21)
     "host/rmmt/executor.py::ScanExecutor",
-    "sim/arcos/firmware.py::Firmware",
 }
 
 
