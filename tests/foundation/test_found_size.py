@@ -16,14 +16,6 @@ MAX_CLASS_LINES = 300
 # Over the limit and allowed for now, "path::qualified name". Remove an entry when its
 # split lands (test_every_allowed_entry_is_still_over says which have).
 ALLOWED = {
-    # being split on other branches (issue 24) when this guard was written:
-    "onboard/arcosd.py::ArcosDaemon",                       # link, commands, calibration
-    "onboard/drivers/arcos_link.py::ArcosLink._dispatch",
-    "host/localizer/identify.py::identify",
-    "host/localizer/gauss_newton.py::_terms",
-    "host/localizer/gauss_newton.py::refine_gn",
-    "host/localizer/solver.py::_solve_batch_numpy",
-    "host/localizer/solver.py::_from_triple",
     # not split yet: the executor is being changed for several scanners (issue 21)
     "host/rmmt/executor.py::ScanExecutor",
 }
