@@ -80,7 +80,7 @@ SLOW_TESTS = {
 # real-time daemons on two cores: `make test` runs them after the rest, one at a time
 # (marker `exclusive`).
 EXCLUSIVE_MODULES = {"test_rmmt_processes.py", "test_demo_deployment.py", "test_safe_rogue.py",
-                     "test_scanner_browser.py"}
+                     "test_scanner_browser.py", "test_multi_fleet.py"}
 
 
 def _is_slow(item) -> bool:

@@ -32,6 +32,8 @@ examples:
   python -m host.rmmt maps scans/site.sqlite --layout layouts/southbury.layout --out maps/
   python -m host.rmmt report scans/site.sqlite --layout layouts/southbury.layout --out report/
   python -m host.rmmt scan layouts/lab.layout --robot-id 0 --name lab-auto
+  python -m host.rmmt fleet layouts/southbury.layout --robot 0 --robot 1 --settle 1.5
+  python -m host.rmmt merge merged.sqlite r0.sqlite r1.sqlite --layout layouts/southbury.layout
 
 {EXIT_CODES_HELP}. See docs/rmmt_host.md."""
 
@@ -42,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="RMMT host tools: coverage plan of a layout, thermal "
                                             "maps and ASHRAE report of a scan dataset, the "
                                             "autonomous scan.")
-    sub = p.add_subparsers(dest="cmd", metavar="{plan,maps,report,scan,correct}")
+    sub = p.add_subparsers(dest="cmd", metavar="{plan,maps,report,scan,fleet,merge,correct}")
     sub.required = True
 
     q = sub.add_parser("plan", help="coverage path over a layout's free tiles",
@@ -108,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from host.rmmt.executor import add_scan_parser
     add_scan_parser(sub)
+    from host.rmmt.fleet_cli import add_parsers as add_fleet_parsers
+    add_fleet_parsers(sub)
     return p
 
 

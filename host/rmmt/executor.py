@@ -55,6 +55,7 @@ class Step:
     code: int
     pose: tuple                      # (x, y, heading) after the command
     acquire: bool
+    pose0: tuple | None = None       # (x, y, heading) before it
     seq: int = -1
     sent_t: float | None = None
     accepted: bool = False
@@ -64,11 +65,17 @@ class ScanFailed(Exception):
     pass
 
 
+def _at(shape, rc) -> np.ndarray:
+    m = np.zeros(shape, bool)
+    m[rc] = True
+    return m
+
+
 class ScanExecutor:
     def __init__(self, publisher, robot_id: int, layout, clock, *, name: str = "",
                  window: int = 2, resend_s: float = 1.0, max_replans: int = 50,
                  retry_errors: int = 3, step_timeout_s: float = 300.0, stop_at_end: bool = True,
-                 progress=None):
+                 progress=None, assigned=None, gate=None):
         self.pub = publisher
         self.robot_id = channels.check_robot_id(robot_id)
         self.layout = layout
@@ -88,6 +95,9 @@ class ScanExecutor:
         for x, y in layout.tiles("column"):          # fixed obstacles (and corrected layouts')
             self._forbid_turns_around(self._rc((x, y)))
         self.targets = None                         # set at the first plan (reachable free tiles)
+        self.assigned = None if assigned is None else np.asarray(assigned, bool)   # a fleet's part
+        self.gate = gate                            # gate(executor, step) -> may it be sent now
+        self.avoid = None                           # tiles avoided for one plan (another scanner's)
         self.discovered: list[tuple[int, int]] = []
         self.skipped: list[tuple[int, int]] = []
         self.status = None
@@ -193,13 +203,19 @@ class ScanExecutor:
             raise ScanFailed(f"{self.sent[0].word} (seq {self.sent[0].seq}) not done after "
                              f"{self.step_timeout_s:g} s")
         if (self.steps and len(self.sent) < self.window
-                and all(s.accepted for s in self.sent)):
+                and all(s.accepted for s in self.sent)
+                and (self.gate is None or self.gate(self, self.steps[0]))):
             s = self.steps.pop(0)
             s.seq = self.pub.next_seq()
             self.sent.append(s)
             self.commands += 1
             self._send(s, now)
         if not self.steps and not self.sent:
+            if self.avoid is not None:                # what the avoided tiles held back
+                self.avoid = None
+                self._plan(first=False)
+                if self.steps:
+                    return
             self._finish()
 
     def _send(self, s: Step, now):
@@ -324,8 +340,12 @@ class ScanExecutor:
         grid = Grid(self.free, self._rc((x, y)), float(h))
         if first:
             self.targets = self.free & coverage.reachable(self.free, grid.start)
+            if self.assigned is not None:
+                self.targets &= self.assigned
         tg = self.targets & self.free & ~self.done
-        p = coverage.plan(grid, tg, with_bounds=first,
+        if self.avoid is not None:
+            grid = Grid(self.free & ~self.avoid | _at(self.free.shape, grid.start), grid.start, float(h))
+        p = coverage.plan(grid, tg & grid.free, with_bounds=first,
                           no_turn=self.no_turn if self.no_turn.any() else None)
         if first:
             self.first_plan = p.report()
@@ -336,10 +356,54 @@ class ScanExecutor:
                 continue
             word = coverage.DAEMON_WORDS[(cmd, bool(acq) if cmd in (None, "f", "b") else False)]
             pose = (*self._xy(p.tiles[i]), HEADINGS_DEG[p.headings[i]])
-            self.steps.append(Step(word, cm.code_of(word), pose, bool(acq)))
+            pose0 = (*self._xy(p.tiles[max(0, i - 1)]), HEADINGS_DEG[p.headings[max(0, i - 1)]])
+            self.steps.append(Step(word, cm.code_of(word), pose, bool(acq), pose0))
         log.info("%s: %d commands for %d tiles (%d moves, %d turns) from %s heading %d",
                  "plan" if first else f"replan {self.replans}", len(self.steps), int(tg.sum()),
                  p.moves, p.turns, self._name((x, y)), h)
+
+    # -- a fleet's hooks (host.rmmt.fleet) -------------------------------------------------
+    def assign(self, mask):
+        """The tiles to acquire from now on (a fleet's new split), replanned once what was
+        sent is done; a scan that had finished without closing runs again."""
+        mask = np.asarray(mask, bool) & self.free
+        self.targets = mask | self.done if self.targets is None else (mask | (self.targets & self.done))
+        self._replan_when_idle()
+
+    def add_obstacles(self, tiles_rc):
+        """Tiles that are blocked from now on (a parked scanner): no turn next to them."""
+        for r, c in tiles_rc:
+            if 0 <= r < self.free.shape[0] and 0 <= c < self.free.shape[1]:
+                self.free[r, c] = False
+                self._forbid_turns_around((r, c))
+        self._replan_when_idle()
+
+    def detour(self, avoid_rc):
+        """Plan once around ``avoid_rc`` (another scanner's tiles); the targets it holds
+        back are planned when the rest is done."""
+        self.avoid = np.zeros_like(self.free)
+        for r, c in avoid_rc:
+            if 0 <= r < self.free.shape[0] and 0 <= c < self.free.shape[1]:
+                self.avoid[r, c] = True
+        self._replan_when_idle()
+
+    def give_way(self, steps):
+        """Run ``steps`` (moves and turns, no acquisition: clearing another scanner's way),
+        then plan the rest again from where they end."""
+        self.steps = list(steps)
+        self.avoid = np.zeros_like(self.free)
+
+    def _replan_when_idle(self):
+        if self.phase == "done" and not self.stop_at_end:
+            self.phase = "run"
+        self.steps.clear()
+        self.replan_when_idle = True
+
+    def close(self):
+        """Close the scan (CMD_STOP) of an executor run with ``stop_at_end=False``."""
+        if self.phase == "done":
+            self.session = (self.pub.next_seq(), None)
+            self.phase = "stop"
 
     # -- coordinates ------------------------------------------------------------------------
     def _rc(self, xy) -> tuple[int, int]:

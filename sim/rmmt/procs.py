@@ -77,6 +77,14 @@ class Child:
         return self.proc.returncode
 
 
+def truth_url(base: str, index: int) -> str:
+    """The ground-truth LCM URL of stack ``index`` of several: ``base`` (a udpm URL) on the
+    port ``index + 1`` above its own."""
+    head, _, query = base.partition("?")
+    addr, _, port = head.rpartition(":")
+    return f"{addr}:{int(port) + index + 1}" + (f"?{query}" if query else "")
+
+
 def robot_start(layout, tile, heading_deg: int, offset_m: float):
     """Robot pose (x m, y m, heading deg) that puts its cart on ``tile`` facing ``heading_deg``."""
     cx, cy = layout.tile_center(*tile)
@@ -88,12 +96,12 @@ class Stack:
     def __init__(self, out: Path, layout, layout_path: str, start, *, scale: float = 10.0,
                  robot_id: int = 0, offset_m: float = -0.75, dataset: Path | None = None,
                  sim_args=(), daq_args=(), ideal: bool = True, seed: int = 0, env=None,
-                 blocked=()):
+                 blocked=(), anchor: float | None = None, truth_url: str | None = None):
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.layout, self.layout_path, self.start = layout, str(layout_path), start
         self.robot_id, self.offset_m = robot_id, offset_m
-        self.env = scaled_env(scale, env=env)
+        self.env = scaled_env(scale, anchor, env=env)      # several stacks: one anchor, one clock
         self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq verifies and signs, arcosd verifies
@@ -107,6 +115,9 @@ class Stack:
         self.ideal, self.seed = ideal, seed
         self.blocked = [tuple(t) for t in blocked]       # tiles with an obstacle on the floor
         self.daq_starts = 0
+        # several stacks in one network: each simulator pair has its own ground-truth bus
+        # (each sim.arcos calls its one robot 0 on SIM_GROUND_TRUTH)
+        self.truth_url = truth_url
 
     def signer(self, sender: str, clock):
         """A command signer with the stack's key (operator commands are verified)."""
@@ -123,6 +134,8 @@ class Stack:
                         "--physics-hz", 50, "--seed", self.seed)
         if self.ideal:
             argv.append("--ideal")
+        if self.truth_url:
+            argv.append(f"--lcm-url={self.truth_url}")
         # the towed cart, and the obstacles it meets on blocked tiles
         argv.append(f"--cart={self.offset_m},{CART_CONTACT_M}")
         for box in tile_boxes(self.layout, self.blocked):
@@ -134,7 +147,8 @@ class Stack:
         argv = self._py("sim.rmmt", "--layout", self.layout_path, "--pty-dir", pty,
                         "--cart-offset", self.offset_m, "--start-tile", f"{sx},{sy},{sh}",
                         "--seed", self.seed, "--report", self.out / "sim_report.jsonl",
-                        "--summary", self.out / "sim_summary.json", *self.sim_args)
+                        "--summary", self.out / "sim_summary.json", *self.sim_args,
+                        *([f"--lcm-url={self.truth_url}"] if self.truth_url else []))
         self.children["sim_rmmt"] = Child("sim_rmmt", argv, self.env, self.out, ready=True)
         self.endpoints = self.children["sim_rmmt"].info[0]
         self.children["arcosd"] = Child("arcosd", self._py("onboard.arcosd", "--robot-id", self.robot_id,

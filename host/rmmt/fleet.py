@@ -1,0 +1,277 @@
+"""Several scanners in one room: k :class:`~host.rmmt.executor.ScanExecutor` on one loop
+with one online reservation table.
+
+1. Wait until every scanner's daemon is ready and reports its tile and heading; split
+   the layout's free tiles among them so that they finish together
+   (:func:`host.rmmt.split.split`, from where they stand).
+2. Each executor runs its part; before it sends a command the fleet's gate checks the
+   command's footprint against what every other scanner holds (where it stands and the
+   commands it has sent and not seen done, :class:`host.rmmt.reserve.Reservations`), so
+   a cart only enters tiles no other cart holds, whatever the carts' real speeds.
+3. A scanner waiting longer than ``detour_s`` for another that waits for it too gives
+   way (the one that gave way less often, else the higher robot id): it drives, without
+   acquiring, the fewest commands clear of the other's next command
+   (:func:`host.rmmt.reserve.retreat`), then plans its tiles again from there. One waiting
+   for a scanner that has finished plans once around it; what that holds back is planned
+   when the rest is done.
+4. A scanner whose status is silent for ``dead_s`` is dead: its cart stays where its last
+   status put it (with the command it reported running), an obstacle to the others (tiles
+   blocked, no turn next to them); its tiles not acquired are split again with the others'
+   remaining tiles among the live scanners, from where they stand. Tiles under the dead
+   cart cannot be scanned and are reported (``under_parked``).
+5. When every executor is done, the live scans are closed (CMD_STOP).
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+import lcmtypes
+from mrobot_common import channels
+
+from mrobot_common import rmmt_commands as cm
+
+from . import coverage
+from . import split as split_mod
+from .executor import ScanExecutor, Step
+from .footprint import Footprints
+from .grid import HEADINGS_DEG, heading_index
+from .reserve import Reservations, detour_avoid, retreat
+
+log = logging.getLogger("host.rmmt.fleet")
+S = lcmtypes.rmmt_status_t
+MOVING = (S.STATE_MOVING, S.STATE_TURNING)
+HOST_STALL_S = 2.0         # a gap between two ticks longer than this is the host's own
+
+
+class Fleet:
+    def __init__(self, publisher, layout, clock, robot_ids, *, settle_s: float, trigger_s: float,
+                 dead_s: float = 30.0, detour_s: float = 20.0, max_detours: int = 20,
+                 fp: Footprints | None = None, progress=None, **executor_args):
+        if len(set(robot_ids)) != len(robot_ids) or not robot_ids:
+            raise ValueError(f"robot ids must be distinct and at least one: {robot_ids}")
+        self.pub, self.layout, self.clock = publisher, layout, clock
+        self.ids = [channels.check_robot_id(r) for r in robot_ids]
+        self.settle_s, self.trigger_s = settle_s, trigger_s
+        self.dead_s, self.detour_s, self.max_detours = dead_s, detour_s, max_detours
+        self.fp = fp or Footprints(tile_m=layout.tile_m)
+        self.progress = progress
+        self.executor_args = executor_args
+        self.ny = layout.free_array().shape[0]
+        self.status: dict[int, object] = {}
+        self.heard: dict[int, float] = {}
+        self.ex: dict[int, ScanExecutor] = {}
+        self.res = Reservations()
+        self.dead: dict[int, str] = {}
+        self.under_parked: list[tuple[int, int]] = []
+        self.waiting: dict[int, float] = {}            # robot -> since when the gate refused it
+        self.blocked_by: dict[int, int] = {}
+        self.detours = {r: 0 for r in self.ids}
+        self.gate_waits = {r: 0 for r in self.ids}
+        self.reassigned: list[dict] = []
+        self.phase = "wait"                            # wait, run, stop, done
+        self.t_start = self.t_end = None
+        self.parts = None
+        self.t0 = self.last_tick = clock.monotonic()
+
+    # -- inputs --------------------------------------------------------------------------
+    def on_status(self, ch, m):
+        if m.robot_id not in self.ids or m.robot_id in self.dead:
+            return
+        self.status[m.robot_id] = m
+        self.heard[m.robot_id] = self.clock.monotonic()
+        ex = self.ex.get(m.robot_id)
+        if ex is not None:
+            ex.on_status(ch, m)
+        self.tick()
+
+    @property
+    def finished(self) -> bool:
+        return self.phase == "done"
+
+    # -- the loop ---------------------------------------------------------------------------
+    def tick(self):
+        now = self.clock.monotonic()
+        gap, self.last_tick = now - self.last_tick, now
+        if gap > HOST_STALL_S:                      # this process stalled (a split, a plan):
+            for r in self.heard:                   # the silence is its own, not the daemons'
+                self.heard[r] += gap
+        if self.phase == "wait":
+            if all(r in self.status and self.status[r].ready and self.status[r].pose_known
+                   for r in self.ids):
+                self._start(now)
+            return
+        for r, ex in self.ex.items():
+            if r in self.dead:
+                continue
+            if not ex.finished and now - self.heard.get(r, now) > self.dead_s:
+                self._died(r, f"no status for {now - self.heard[r]:.0f} s")
+                continue
+            self._hold(r)
+            ex.tick()
+        self._resolve_waits(now)
+        live = [ex for r, ex in self.ex.items() if r not in self.dead]
+        if self.phase == "run" and all(ex.finished for ex in live):
+            for ex in live:
+                ex.close()
+            self.phase = "stop"
+        if self.phase == "stop" and all(ex.finished for ex in live):
+            self.t_end = now
+            self.phase = "done"
+
+    def _start(self, now):
+        free = self.layout.free_array()
+        starts = [(self._rc((st.tile_x, st.tile_y)), heading_index(st.heading_deg))
+                  for st in (self.status[r] for r in self.ids)]
+        self.parts = split_mod.split(free, starts, self.settle_s, self.trigger_s)
+        for r, part in zip(self.ids, self.parts):
+            ex = ScanExecutor(self.pub, r, self.layout, self.clock, stop_at_end=False,
+                              assigned=part.targets, gate=self._gate, progress=self.progress,
+                              **self.executor_args)
+            self.ex[r] = ex
+            log.info("robot %d: %d tiles, estimated %.1f min", r, part.tiles, part.estimate_s / 60)
+        for r in self.ids:
+            self._hold(r)
+            self.ex[r].on_status(None, self.status[r])
+        self.t_start = now
+        self.phase = "run"
+
+    # -- reservations ---------------------------------------------------------------------
+    def _pose_rc(self, pose):
+        return self._rc(pose[:2]), heading_index(pose[2])
+
+    def _pose(self, r):
+        ex, st = self.ex.get(r), self.status[r]
+        return ex.pose if ex is not None and ex.pose is not None else (st.tile_x, st.tile_y,
+                                                                       st.heading_deg)
+
+    def _standing(self, r):
+        return set(self.fp.standing(*self._pose_rc(self._pose(r))))
+
+    def _step_tiles(self, s):
+        return self.fp.command(*self._pose_rc(s.pose0 or s.pose), *self._pose_rc(s.pose))
+
+    def _hold(self, r):
+        held = self._standing(r)
+        for s in self.ex[r].sent if r in self.ex else ():
+            held |= self._step_tiles(s)
+        self.res.hold(r, held)
+
+    def _gate(self, ex, step) -> bool:
+        r = ex.robot_id
+        tiles = self._step_tiles(step)
+        b = self.res.blocker(r, tiles)
+        if b is not None:
+            if r not in self.waiting:
+                self.waiting[r] = self.clock.monotonic()
+                self.gate_waits[r] += 1
+            self.blocked_by[r] = b
+            return False
+        self.waiting.pop(r, None)
+        self.blocked_by.pop(r, None)
+        self.res.hold(r, set(self.res.held.get(r, ())) | tiles)
+        return True
+
+    def _resolve_waits(self, now):
+        for r, since in list(self.waiting.items()):
+            b, ex = self.blocked_by.get(r), self.ex[r]
+            if (now - since < self.detour_s or b is None or r in self.dead or ex.sent
+                    or ex.replan_when_idle or self.detours[r] >= self.max_detours):
+                continue
+            other = self.ex.get(b)
+            if b in self.dead or (other is not None and other.finished):
+                held = self.res.parked.get(b) or self.res.held.get(b, frozenset())
+                log.warning("robot %d waited %.0f s for robot %d: planning around it", r,
+                            now - since, b)
+                ex.detour(detour_avoid(held))
+            elif self.blocked_by.get(b) == r and b in self.waiting and other.steps:
+                if (self.detours[r], -r) > (self.detours[b], -b):
+                    continue                               # the other one gives way
+                way = retreat(ex.free, self._pose_rc(self._pose(r)), self.fp, self.res.held[b],
+                              self._step_tiles(other.steps[0]))
+                if not way:
+                    continue
+                log.warning("robot %d gives way to robot %d: %d command(s)", r, b, len(way))
+                ex.give_way([self._way_step(w) for w in way])
+            else:
+                continue
+            self.detours[r] += 1
+            self.waiting[r] = now
+
+    def _way_step(self, w) -> Step:
+        rc0, k0, rc1, k1, cmd, _ = w
+        word = coverage.DAEMON_WORDS[(cmd, False)]
+        return Step(word, cm.code_of(word), (*self._xy(rc1), HEADINGS_DEG[k1]), False,
+                    (*self._xy(rc0), HEADINGS_DEG[k0]))
+
+    # -- a scanner dies -------------------------------------------------------------------
+    def _died(self, r, why):
+        ex, st = self.ex[r], self.status[r]
+        self.dead[r] = why
+        log.error("robot %d's scanner is dead (%s): its tiles go to the others", r, why)
+        parked = set(self.fp.standing(self._rc((st.tile_x, st.tile_y)), heading_index(st.heading_deg)))
+        if st.state in MOVING:                      # the command it reported running
+            for s in ex.sent:
+                if s.seq == st.current_cmd_seq:
+                    parked |= self._step_tiles(s)
+        self.res.park(r, parked)
+        self.waiting.pop(r, None)
+        ex.abort(f"scanner dead: {why}")
+        live = [q for q in self.ids if q not in self.dead]
+        left = ex.targets & ~ex.done if ex.targets is not None else np.zeros_like(ex.free)
+        inflight = {}
+        for q in live:                              # what a live scanner has sent stays its own
+            e = self.ex[q]
+            e.add_obstacles(parked)
+            inflight[q] = [self._rc(s.pose) for s in e.sent if s.acquire]
+            if e.targets is not None:
+                left |= e.targets & ~e.done & e.free
+        for q in live:
+            for rc in inflight[q]:
+                left[rc] = False
+        inside = {rc for rc in parked if 0 <= rc[0] < left.shape[0] and 0 <= rc[1] < left.shape[1]}
+        for rc in sorted(inside):
+            if left[rc]:
+                self.under_parked.append(self._xy(rc))
+                left[rc] = False
+        self.reassigned.append({"robot": r, "why": why, "tiles": int((ex.targets & ~ex.done).sum())
+                                if ex.targets is not None else 0,
+                                "under_parked": [list(t) for t in self.under_parked]})
+        if not live or not left.any():
+            return
+        free = self.ex[live[0]].free
+        starts = [self._pose_rc(self._pose(q)) for q in live]
+        parts = split_mod.split(free, starts, self.settle_s, self.trigger_s, targets=left)
+        for q, part in zip(live, parts):
+            mask = part.targets.copy()
+            for rc in inflight[q]:
+                mask[rc] = True
+            self.ex[q].assign(mask)
+            log.info("robot %d: %d tiles from now on (estimated %.1f min)", q, part.tiles,
+                     part.estimate_s / 60)
+
+    # -- coordinates and report -----------------------------------------------------------
+    def _rc(self, xy):
+        return self.ny - 1 - int(xy[1]), int(xy[0])
+
+    def _xy(self, rc):
+        return int(rc[1]), int(self.ny - 1 - rc[0])
+
+    def result(self) -> dict:
+        per = {str(r): ex.result() for r, ex in self.ex.items()}
+        sim_s = (self.t_end - self.t_start) if self.t_start is not None and self.t_end else None
+        acquired = sum(ex.acquired for ex in self.ex.values())
+        live_ok = all(per[str(r)]["ok"] for r in self.ids if r not in self.dead and str(r) in per)
+        return {"ok": self.phase == "done" and live_ok and bool(self.ex), "robots": self.ids,
+                "layout": self.layout.name, "acquired": acquired,
+                "simulated_s": round(sim_s, 1) if sim_s is not None else None,
+                "parts": [{"robot": r, "tiles": p.tiles, "estimate_s": round(p.estimate_s, 1),
+                           "moves": p.plan.moves, "turns": p.plan.turns}
+                          for r, p in zip(self.ids, self.parts or [])],
+                "dead": {str(r): why for r, why in self.dead.items()},
+                "reassigned": self.reassigned,
+                "under_parked": [list(t) for t in self.under_parked],
+                "gate_waits": {str(r): n for r, n in self.gate_waits.items()},
+                "detours": {str(r): n for r, n in self.detours.items()},
+                "scanners": per}
