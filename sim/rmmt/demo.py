@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=cliargs.float_range(0.0, 30.0), default=SETTLE_S, metavar="S",
                    help="the daemon's settle time before each trigger (default %(default)s s; the "
                         "maps estimate the settled values)")
+    p.add_argument("--scanners", type=cliargs.int_range(1, 4), default=1, metavar="K",
+                   help="scanners in the room (default %(default)s; K >= 2: one stack per robot, "
+                        "python -m host.rmmt fleet, the datasets merged: sim.rmmt.demo_fleet)")
     p.add_argument("--no-maps", action="store_true", help="skip the maps and the report")
     p.add_argument("--no-console", action="store_true",
                    help="do not start the web console and the simulated camera")
@@ -118,6 +121,9 @@ def run(args) -> int:
         return EXIT_USAGE
     out = args.out
     _clean(out)
+    if args.scanners > 1 and args.scripted:
+        print("demo: --scripted drives one scanner; --scanners must be 1", file=sys.stderr)
+        return EXIT_USAGE
     iso = os.environ.get("MROBOT_ISOLATION", "none")
     what = "scripted serpentine" if args.scripted else "autonomous scan"
     print(f"demo-rmmt: {what} of {lay.name} ({len(lay.free_tiles())} free tiles, "
@@ -126,6 +132,8 @@ def run(args) -> int:
           flush=True)
     if iso == "none":
         print("demo-rmmt: WARNING: not isolated; run it with `make demo-rmmt`", file=sys.stderr)
+    if args.scanners > 1:
+        return run_fleet(args, lay, out)
     stack = Stack(out, lay, args.layout, lay.start, scale=args.time_scale, seed=args.seed,
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
                   daq_args=["--settle", args.settle], blocked=args.block)
@@ -143,13 +151,7 @@ def run(args) -> int:
         print(f"demo-rmmt: {e}", file=sys.stderr)
         res = None
     finally:
-        for w in watchers:
-            w.terminate()
-        for w in watchers:
-            try:
-                w.wait(5)
-            except subprocess.TimeoutExpired:
-                w.kill()
+        _stop(watchers)
         codes = stack.stop_all()
     if res is None:
         broken = _sim_requirements(out)
@@ -161,13 +163,61 @@ def run(args) -> int:
     return finish(out, stack, lay, res, args)
 
 
-def start_console(args, stack, out: Path) -> list:
-    """The console on the layout for robot 0 and the cart's simulated camera; the console's
-    URL lines go to stdout as it prints them (its log: OUT/console.log)."""
+def run_fleet(args, lay, out: Path) -> int:
+    """K >= 2 scanners: K stacks, the fleet, the merge, maps and report of the merged dataset."""
+    from sim.rmmt import demo_fleet
+    stacks = demo_fleet.make_stacks(args, lay, out, time.time())
+    t_wall, watchers, res = time.monotonic(), [], None
+    try:
+        for s in stacks:
+            s.start_all()
+        if not args.no_console:
+            watchers = start_console(args, stacks[0], out, [s.robot_id for s in stacks])
+        res = demo_fleet.run_fleet(args, stacks, lay, out)
+    except RuntimeError as e:
+        print(f"demo-rmmt: {e}", file=sys.stderr)
+    finally:
+        _stop(watchers)
+        codes = [s.stop_all() for s in stacks]
+    if res is None:
+        broken = [t for s in stacks for t in _sim_requirements(s.out)]
+        for text in broken:
+            print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
+        return EXIT_REQUIREMENT if broken else EXIT_LINK
+    summary = demo_fleet.summarise(args, stacks, lay, res, out, ROBOT_LIMITS, TRIGGER_S,
+                                   MANUAL_CART_MIN, lambda s: dataset_checks(s.out, s))
+    summary.update(wall_s=round(time.monotonic() - t_wall, 1), exit_codes=codes)
+    maps_ok = True
+    if not args.no_maps:
+        maps_ok = _tool(["host.rmmt", "maps", str(out / "scan.sqlite"), "--layout", str(args.layout),
+                         "--out", str(out / "maps")], stacks[0].env, "maps")
+        maps_ok &= _tool(["host.rmmt", "report", str(out / "scan.sqlite"), "--layout",
+                          str(args.layout), "--out", str(out / "report")], stacks[0].env, "report")
+    broken = [t for c in summary["carts"] for t in c["requirements_broken"]]
+    code = demo_fleet.report(summary, demo_fleet.verdict(summary, args), out, maps_ok)
+    for text in broken:
+        print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
+    return EXIT_REQUIREMENT if broken else code
+
+
+def _stop(watchers):
+    for w in watchers:
+        w.terminate()
+    for w in watchers:
+        try:
+            w.wait(5)
+        except subprocess.TimeoutExpired:
+            w.kill()
+
+
+def start_console(args, stack, out: Path, scanners=(0,)) -> list:
+    """The console on the layout for the scanners' robots and robot 0's simulated camera;
+    the console's URL lines go to stdout as it prints them (its log: OUT/console.log)."""
     env = stack.env                   # the stack's key ($MROBOT_KEY_FILE) and time scale
     log = open(out / "console.log", "w")
     con = subprocess.Popen([sys.executable, "-m", "host.console", "--port", str(args.console_port),
-                            "--layout", str(args.layout), "--scanner", "0"], env=env, cwd=REPO,
+                            "--layout", str(args.layout),
+                            *[a for r in scanners for a in ("--scanner", str(r))]], env=env, cwd=REPO,
                            stdout=subprocess.PIPE, stderr=log, text=True, preexec_fn=die_with_parent)
 
     def read_line():

@@ -23,7 +23,7 @@ from mrobot_common import auth
 from mrobot_common import layout as L
 from sim.rmmt.procs import REPO, Stack, truth_url
 
-SCALE, SETTLE = 6.0, 1.5
+SCALE, SETTLE = 3.0, 1.5
 OFFSET, ROBOT_R, CART_R = -0.75, 0.3, 0.35
 
 
