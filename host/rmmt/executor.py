@@ -387,6 +387,11 @@ class ScanExecutor:
                 self.avoid[r, c] = True
         self._replan_when_idle()
 
+    def drop_targets(self, tiles_rc):
+        """Tiles this scan no longer tries (out of reach of any command that is clear)."""
+        for rc in tiles_rc:
+            self.targets[rc] = False
+
     def give_way(self, steps):
         """Run ``steps`` (moves and turns, no acquisition: clearing another scanner's way),
         then plan the rest again from where they end."""

@@ -35,9 +35,9 @@ from mrobot_common import rmmt_commands as cm
 from . import coverage
 from . import split as split_mod
 from .executor import ScanExecutor, Step
-from .footprint import Footprints
+from .footprint import Footprints, conflict, overlap
 from .grid import HEADINGS_DEG, heading_index
-from .reserve import Reservations, detour_avoid, retreat
+from .reserve import Reservations, cover_clear, detour_avoid, retreat
 
 log = logging.getLogger("host.rmmt.fleet")
 S = lcmtypes.rmmt_status_t
@@ -68,6 +68,8 @@ class Fleet:
         self.waiting: dict[int, float] = {}            # robot -> since when the gate refused it
         self.blocked_by: dict[int, int] = {}
         self.detours = {r: 0 for r in self.ids}
+        self.last_detour: dict[int, int] = {}          # robot -> the robot it last got round
+        self.out_of_reach: list[dict] = []             # tiles no command clear of a parked cart reaches
         self.gate_waits = {r: 0 for r in self.ids}
         self.reassigned: list[dict] = []
         self.phase = "wait"                            # wait, run, stop, done
@@ -181,10 +183,14 @@ class Fleet:
                 continue
             other = self.ex.get(b)
             if b in self.dead or (other is not None and other.finished):
-                held = self.res.parked.get(b) or self.res.held.get(b, frozenset())
-                log.warning("robot %d waited %.0f s for robot %d: planning around it", r,
-                            now - since, b)
-                ex.detour(detour_avoid(held))
+                if self.detours[r] and self.last_detour.get(r) == b:
+                    self._cover_clear(r, b)                # the tile plan could not get round
+                else:
+                    held = self.res.parked.get(b) or self.res.held.get(b, frozenset())
+                    log.warning("robot %d waited %.0f s for robot %d: planning around it", r,
+                                now - since, b)
+                    ex.detour(detour_avoid(held))
+                self.last_detour[r] = b
             elif self.blocked_by.get(b) == r and b in self.waiting and other.steps:
                 if (self.detours[r], -r) > (self.detours[b], -b):
                     continue                               # the other one gives way
@@ -199,10 +205,26 @@ class Fleet:
             self.detours[r] += 1
             self.waiting[r] = now
 
+    def _cover_clear(self, r, b):
+        """``r``'s remaining tiles by heading-aware nearest-first steps clear of ``b`` (which
+        no longer moves); the tiles no such steps reach are dropped and reported."""
+        ex = self.ex[r]
+        parked = self.res.parked.get(b)
+        other = parked or self.res.held.get(b, frozenset())
+        allowed = (lambda t: not overlap(t, other)) if parked else (lambda t: not conflict(t, other))
+        todo = {tuple(map(int, t)) for t in np.argwhere(ex.targets & ~ex.done & ex.free)}
+        steps, left = cover_clear(ex.free, self._pose_rc(self._pose(r)), self.fp, todo, allowed)
+        log.warning("robot %d: %d tile(s) in %d commands clear of robot %d; %d out of reach",
+                    r, len(todo) - len(left), len(steps), b, len(left))
+        for rc in sorted(left):
+            self.out_of_reach.append({"robot": r, "tile": list(self._xy(rc)), "near": b})
+        ex.drop_targets(left)
+        ex.give_way([self._way_step(w) for w in steps])
+
     def _way_step(self, w) -> Step:
-        rc0, k0, rc1, k1, cmd, _ = w
-        word = coverage.DAEMON_WORDS[(cmd, False)]
-        return Step(word, cm.code_of(word), (*self._xy(rc1), HEADINGS_DEG[k1]), False,
+        rc0, k0, rc1, k1, cmd, acq = w
+        word = coverage.DAEMON_WORDS[(cmd, acq if cmd in "fb" else False)]
+        return Step(word, cm.code_of(word), (*self._xy(rc1), HEADINGS_DEG[k1]), acq,
                     (*self._xy(rc0), HEADINGS_DEG[k0]))
 
     # -- a scanner dies -------------------------------------------------------------------
@@ -272,6 +294,7 @@ class Fleet:
                 "dead": {str(r): why for r, why in self.dead.items()},
                 "reassigned": self.reassigned,
                 "under_parked": [list(t) for t in self.under_parked],
+                "out_of_reach": self.out_of_reach,
                 "gate_waits": {str(r): n for r, n in self.gate_waits.items()},
                 "detours": {str(r): n for r, n in self.detours.items()},
                 "scanners": per}

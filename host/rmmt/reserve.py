@@ -130,10 +130,7 @@ def retreat(free: np.ndarray, pose, fp: Footprints, other_holds, other_needs) ->
             return out[::-1]
         if d >= RETREAT_DEPTH:
             continue
-        dr, dc = STEPS[k]
-        nxt = [((rc[0] + dr, rc[1] + dc), k, "f"), ((rc[0] - dr, rc[1] - dc), k, "b"),
-               (rc, (k + 1) % 4, "l"), (rc, (k + 3) % 4, "r")]
-        for rc1, k1, cmd in nxt:
+        for rc1, k1, cmd in _neighbours(rc, k):
             if not (0 <= rc1[0] < rows and 0 <= rc1[1] < cols and free[rc1]) or (rc1, k1) in prev:
                 continue
             if conflict(fp.command(rc, k, rc1, k1), other_holds):
@@ -141,6 +138,51 @@ def retreat(free: np.ndarray, pose, fp: Footprints, other_holds, other_needs) ->
             prev[(rc1, k1)] = ((rc, k), cmd)
             q.append(((rc1, k1), d + 1))
     return None
+
+
+def _neighbours(rc, k):
+    dr, dc = STEPS[k]
+    return [((rc[0] + dr, rc[1] + dc), k, "f"), ((rc[0] - dr, rc[1] - dc), k, "b"),
+            (rc, (k + 1) % 4, "l"), (rc, (k + 3) % 4, "r")]
+
+
+def cover_clear(free: np.ndarray, pose, fp: Footprints, targets, allowed) -> tuple[list, set]:
+    """Steps acquiring ``targets`` (tiles) from ``pose`` = ((row, col), k), every command's
+    footprint passing ``allowed(tiles)``: nearest target first, over (tile, heading) states
+    (so the robot's side of the footprint counts, unlike the tile planner's). Entering a
+    target tile by a move acquires it. Returns the steps and the targets it cannot reach."""
+    from collections import deque
+    rows, cols = free.shape
+    todo, out, cur = set(targets), [], pose
+    while todo:
+        prev, q, goal = {cur: None}, deque([cur]), None
+        while q and goal is None:
+            rc, k = q.popleft()
+            for rc1, k1, cmd in _neighbours(rc, k):
+                if (rc1, k1) in prev or not (0 <= rc1[0] < rows and 0 <= rc1[1] < cols
+                                             and free[rc1]):
+                    continue
+                if not allowed(fp.command(rc, k, rc1, k1)):
+                    continue
+                prev[(rc1, k1)] = ((rc, k), cmd)
+                if cmd in "fb" and rc1 in todo:
+                    goal = (rc1, k1)
+                    break
+                q.append((rc1, k1))
+        if goal is None:
+            break
+        path, s = [], goal
+        while prev[s] is not None:
+            p, cmd = prev[s]
+            path.append((p[0], p[1], s[0], s[1], cmd))
+            s = p
+        for rc0, k0, rc1, k1, cmd in reversed(path):
+            acq = cmd in "fb" and rc1 in todo
+            if acq:
+                todo.discard(rc1)
+            out.append((rc0, k0, rc1, k1, cmd, acq))
+        cur = goal
+    return out, todo
 
 
 class _Cart:

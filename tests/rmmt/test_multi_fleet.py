@@ -203,7 +203,11 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
             for ty in range(math.floor((py - rad) / lay.tile_m), math.floor((py + rad) / lay.tile_m) + 1):
                 cover.add((tx, ty))
     assert under <= cover, (under, cover)
+    # tiles no command clear of the dead cart reaches: next to it (within two tiles)
+    reach = {tuple(t["tile"]) for t in res["out_of_reach"]}
+    assert all(min(max(abs(x - a), abs(y - b)) for a, b in cover) <= 2 for x, y in reach)
     free = set(lay.free_tiles())
     assert set(cur) <= free and len(cur) == len(set(cur))     # every tile at most once ...
-    assert free - set(cur) <= under                           # ... and all but those under it
+    assert free - set(cur) <= under | reach                   # ... and all but those by it
+    assert len(free - set(cur)) <= 4
     assert sorted(tuple(t) for t in m["missing"]) == sorted(free - set(cur))
