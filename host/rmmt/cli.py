@@ -1,5 +1,5 @@
-"""``python -m host.rmmt plan|maps|report|scan``: the RMMT host tools on layout files
-and acquisition datasets.
+"""``python -m host.rmmt plan|maps|report|scan|fleet|merge|correct``: the RMMT host
+tools on layout files and acquisition datasets.
 
 * ``plan LAYOUT --json OUT.json``: a coverage path over the layout's free tiles from
   its start tile, with its moves and turns beside their lower bounds;
@@ -9,6 +9,9 @@ and acquisition datasets.
   (Markdown on stdout, or ``--out DIR`` / ``--md`` / ``--html`` / ``--json`` files);
 * ``scan LAYOUT --robot-id ID``: the autonomous scan: the plan fed to the acquisition
   daemon command by command, replanned around tiles found blocked (host.rmmt.executor).
+* ``fleet LAYOUT --robot ID --robot ID ...``: several scanners in one room, the tiles
+  split and reserved in time (host.rmmt.fleet); ``merge OUT DATASET...``: their datasets
+  into one (host.rmmt.merge).
 
 Exit codes: 0 done, 1 a dataset or file cannot be read or written (or the scan
 failed), 2 usage or configuration (a bad layout names file:line:column).

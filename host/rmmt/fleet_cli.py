@@ -2,7 +2,6 @@
 ``python -m host.rmmt merge`` (their datasets into one, :mod:`host.rmmt.merge`)."""
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
