@@ -35,7 +35,7 @@ from mrobot_common import rmmt_commands as cm
 from . import coverage
 from . import split as split_mod
 from .executor import ScanExecutor, Step
-from .footprint import Footprints, conflict, overlap
+from .footprint import Footprints, conflict
 from .grid import HEADINGS_DEG, heading_index
 from .reserve import Reservations, cover_clear, detour_avoid, retreat
 
@@ -209,9 +209,10 @@ class Fleet:
         """``r``'s remaining tiles by heading-aware nearest-first steps clear of ``b`` (which
         no longer moves); the tiles no such steps reach are dropped and reported."""
         ex = self.ex[r]
-        parked = self.res.parked.get(b)
-        other = parked or self.res.held.get(b, frozenset())
-        allowed = (lambda t: not overlap(t, other)) if parked else (lambda t: not conflict(t, other))
+        other = self.res.parked.get(b) or self.res.held.get(b, frozenset())
+
+        def allowed(tiles):
+            return not conflict(tiles, other)
         todo = {tuple(map(int, t)) for t in np.argwhere(ex.targets & ~ex.done & ex.free)}
         steps, left = cover_clear(ex.free, self._pose_rc(self._pose(r)), self.fp, todo, allowed)
         log.warning("robot %d: %d tile(s) in %d commands clear of robot %d; %d out of reach",

@@ -18,8 +18,8 @@ layout's picture, headings as heading indices k (:data:`host.rmmt.grid.STEPS`).
 Two scanners **conflict** when their footprints overlap or are adjacent (a tile of one
 within one tile, diagonals included, of a tile of the other): the one-tile margin holds
 the bodies' reach beyond their centre tiles (the cart's half-width, its swing's corners)
-and the tracking error apart. A parked scanner (its daemon dead) is an obstacle like a
-rack: overlap only, as the scan passes racks on the next tile.
+and the tracking error apart. A parked scanner (its daemon dead) keeps the same margin:
+where it really stopped is known only from its last status.
 """
 from __future__ import annotations
 
@@ -75,7 +75,3 @@ def conflict(a, b) -> bool:
         a, b = b, a
     bs = b if isinstance(b, (set, frozenset)) else set(b)
     return any(t in bs for t in dilate(a))
-
-
-def overlap(a, b) -> bool:
-    return bool(set(a) & set(b))

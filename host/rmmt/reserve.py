@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import coverage
-from .footprint import Footprints, conflict, dilate, overlap
+from .footprint import Footprints, conflict, dilate
 from .grid import HEADINGS_DEG, STEPS, Grid
 
 
@@ -34,7 +34,8 @@ class Reservations:
         self.held[cart] = frozenset(tiles)
 
     def park(self, cart: int, tiles):
-        """``cart`` will not move again: its tiles are an obstacle (overlap only)."""
+        """``cart`` will not move again (its daemon is dead): its tiles stay held for good,
+        with the same margin (where it really stopped is known only to a tile or so)."""
         self.held.pop(cart, None)
         self.parked[cart] = frozenset(tiles)
 
@@ -44,7 +45,7 @@ class Reservations:
             if other != cart and conflict(tiles, h):
                 return other
         for other, h in self.parked.items():
-            if other != cart and overlap(tiles, h):
+            if other != cart and conflict(tiles, h):
                 return other
         return None
 

@@ -34,7 +34,13 @@ def starts(lay, k) -> list[tuple]:
     return [(c, ny - 1 - r, 90 * h) for (r, c), h in fleet_starts(lay.free_array(), k)]
 
 
+STALE = ("scan.sqlite", "scan.sqlite-wal", "scan.sqlite-shm", "sim_report.jsonl", "sim_summary.json")
+
+
 def make_stacks(args, lay, out: Path, anchor: float) -> list[Stack]:
+    for i in range(args.scanners):                    # a new scan, not the last run's datasets
+        for f in STALE:
+            (out / f"r{i}" / f).unlink(missing_ok=True)
     key = out / "fleet.key"
     auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
     env = dict(os.environ, MROBOT_KEY_FILE=str(key))

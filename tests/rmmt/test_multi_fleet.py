@@ -189,13 +189,13 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     r0 = res["scanners"]["0"]
     assert r0["ok"] and r0["acquired"] >= res["parts"][0]["tiles"] + moved - len(res["under_parked"])
     clearance, sep = _truth_checks(truth, lay)                # ... done by the other, safely
-    assert sep >= 1 and clearance > 0.0
+    assert sep >= 2 and clearance > 0.0
     rows1, agree1 = _true_tiles_agree(stacks[1])
     rows0, agree0 = _true_tiles_agree(stacks[0])
     assert agree0 and agree1 and len(rows1) >= 12
     m, cur, db = _merge(tmp_path, stacks, path)
     under = {tuple(t) for t in res["under_parked"]}
-    # the tiles under the dead cart (by ground truth: its cart and robot discs at rest)
+    # the tiles under the dead cart (by ground truth: its cart and robot discs where it stopped)
     x, y, th = truth.poses[1][-1][1:]
     cover = set()
     for (px, py), rad in zip(_bodies(x, y, th), (CART_R, ROBOT_R)):
@@ -203,11 +203,39 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
             for ty in range(math.floor((py - rad) / lay.tile_m), math.floor((py + rad) / lay.tile_m) + 1):
                 cover.add((tx, ty))
     assert under <= cover, (under, cover)
-    # tiles no command clear of the dead cart reaches: next to it (within two tiles)
+    # tiles no command clear of the dead cart (with the one-tile margin) reaches: next to it
     reach = {tuple(t["tile"]) for t in res["out_of_reach"]}
     assert all(min(max(abs(x - a), abs(y - b)) for a, b in cover) <= 2 for x, y in reach)
     free = set(lay.free_tiles())
     assert set(cur) <= free and len(cur) == len(set(cur))     # every tile at most once ...
     assert free - set(cur) <= under | reach                   # ... and all but those by it
-    assert len(free - set(cur)) <= 4
     assert sorted(tuple(t) for t in m["missing"]) == sorted(free - set(cur))
+
+
+def test_demo_with_two_scanners_end_to_end(tmp_path, udpm_url, py_env):
+    """make demo-rmmt DEMO_ARGS="--scanners 2" at small scale: two stacks, the fleet, the
+    merge, the maps and the report of the merged dataset, the summary's time and map error."""
+    lay, path, _ = _room(tmp_path)
+    out = tmp_path / "demo"
+    res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(path), "--scanners",
+                          "2", "--out", str(out), "--time-scale", str(SCALE), "--no-console"],
+                         capture_output=True, text=True, env=py_env, timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    n = len(lay.free_tiles())
+    assert s["mode"] == "fleet" and s["scanners"] == 2 and s["samples"] == n
+    assert s["merge"]["tiles"] == n and s["merge"]["missing_names"] == [] and not s["dead"]
+    assert [c["robot_id"] for c in s["carts"]] == [0, 1]
+    assert all(c["true_tile_agrees"] == c["samples"] > 0.4 * n for c in s["carts"])
+    assert 0 < s["floor_min"] < s["simulated_min"] and s["manual_cart_min"] == 60.0
+    me = s["map_error"]["estimated"]["vs_air"]
+    assert me["tiles"] == len(maperror_inlets(lay)) and len(me["levels"]) == 8
+    assert "2 scanners" in res.stdout and "per level" in res.stdout
+    assert len(list((out / "maps").glob("level_*.png"))) == 8
+    rep = json.loads((out / "report" / "report.json").read_text())
+    assert rep["dataset"]["tiles"] == n
+
+
+def maperror_inlets(lay):
+    from sim.rmmt.maperror import inlet_tiles
+    return inlet_tiles(lay)

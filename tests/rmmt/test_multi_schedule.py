@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from host.rmmt import coverage, reserve, rooms, split
-from host.rmmt.footprint import Footprints, overlap
+from host.rmmt.footprint import Footprints, conflict
 from host.rmmt.grid import Grid
 from mrobot_common import layout as L
 from sim.rmmt.procs import REPO
@@ -193,20 +193,21 @@ def test_time_windows_per_tile_never_overlap_between_scanners_on_conflicting_til
 
 
 def test_a_parked_cart_is_scanned_around_by_heading_aware_steps():
-    """Next to a parked cart (a dead scanner) the tile planner cannot tell which way the
-    robot overhangs; cover_clear reaches every tile it can without any command's footprint
-    touching the parked one, and names the rest."""
+    """Near a parked cart (a dead scanner) the tile planner cannot tell which way the
+    robot overhangs; cover_clear reaches every tile it can with no command's footprint
+    on or next to the parked one's, and names the rest."""
     free = np.ones((6, 8), bool)
     fp = Footprints()
     parked = fp.standing((2, 3), 0)                          # cart on (2, 3) facing east
     todo = {(r, c) for r in range(6) for c in range(8)} - set(parked)
+    near = {(r + i, c + j) for r, c in parked for i in (-1, 0, 1) for j in (-1, 0, 1)}
     steps, left = reserve.cover_clear(free, ((5, 0), 0), fp, todo,
-                                      lambda t: not overlap(t, parked))
-    assert left == set()
+                                      lambda t: not conflict(t, parked))
+    assert left == near - set(parked)                     # only the tiles next to it
     got = [s[2] for s in steps if s[5]]
-    assert sorted(got) == sorted(todo) and len(got) == len(set(got))
+    assert sorted(got) == sorted(todo - left) and len(got) == len(set(got))
     for rc0, k0, rc1, k1, cmd, _ in steps:
-        assert not set(fp.command(rc0, k0, rc1, k1)) & set(parked)
+        assert not set(fp.command(rc0, k0, rc1, k1)) & near
         assert (rc0 == rc1) == (cmd in "lr")
     # a tile boxed in by the parked cart and the walls cannot be reached
     free2 = free.copy()
@@ -214,5 +215,5 @@ def test_a_parked_cart_is_scanned_around_by_heading_aware_steps():
     free2[3, :] = False
     free2[2, 7] = True
     _, left2 = reserve.cover_clear(free2, ((5, 0), 0), fp, {(2, 7)},
-                                   lambda t: not overlap(t, parked))
+                                   lambda t: not conflict(t, parked))
     assert left2 == {(2, 7)}
