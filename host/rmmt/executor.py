@@ -393,8 +393,8 @@ class ScanExecutor:
             self.targets[rc] = False
 
     def give_way(self, steps):
-        """Run ``steps`` (moves and turns, no acquisition: clearing another scanner's way),
-        then plan the rest again from where they end."""
+        """Run ``steps`` (clearing another scanner's way, or tiles taken by steps clear of
+        a cart that no longer moves), then plan the rest again from where they end."""
         self.steps = list(steps)
         self.avoid = np.zeros_like(self.free)
 

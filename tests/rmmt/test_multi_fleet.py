@@ -187,7 +187,8 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     moved = res["reassigned"][0]["tiles"]
     assert moved > 5                                          # its remaining tiles ...
     r0 = res["scanners"]["0"]
-    assert r0["ok"] and r0["acquired"] >= res["parts"][0]["tiles"] + moved - len(res["under_parked"])
+    lost = len(res["under_parked"]) + len(res["out_of_reach"])   # by the dead cart
+    assert r0["ok"] and r0["acquired"] >= res["parts"][0]["tiles"] + moved - lost
     clearance, sep = _truth_checks(truth, lay)                # ... done by the other, safely
     assert sep >= 2 and clearance > 0.0
     rows1, agree1 = _true_tiles_agree(stacks[1])
