@@ -1,5 +1,5 @@
-"""``python -m host.rmmt plan|maps|report|scan``: the RMMT host tools on layout files
-and acquisition datasets.
+"""``python -m host.rmmt plan|maps|report|scan|fleet|merge|correct``: the RMMT host
+tools on layout files and acquisition datasets.
 
 * ``plan LAYOUT --json OUT.json``: a coverage path over the layout's free tiles from
   its start tile, with its moves and turns beside their lower bounds;
@@ -9,6 +9,9 @@ and acquisition datasets.
   (Markdown on stdout, or ``--out DIR`` / ``--md`` / ``--html`` / ``--json`` files);
 * ``scan LAYOUT --robot-id ID``: the autonomous scan: the plan fed to the acquisition
   daemon command by command, replanned around tiles found blocked (host.rmmt.executor).
+* ``fleet LAYOUT --robot ID --robot ID ...``: several scanners in one room, the tiles
+  split and reserved in time (host.rmmt.fleet); ``merge OUT DATASET...``: their datasets
+  into one (host.rmmt.merge).
 
 Exit codes: 0 done, 1 a dataset or file cannot be read or written (or the scan
 failed), 2 usage or configuration (a bad layout names file:line:column).
@@ -32,6 +35,8 @@ examples:
   python -m host.rmmt maps scans/site.sqlite --layout layouts/southbury.layout --out maps/
   python -m host.rmmt report scans/site.sqlite --layout layouts/southbury.layout --out report/
   python -m host.rmmt scan layouts/lab.layout --robot-id 0 --name lab-auto
+  python -m host.rmmt fleet layouts/southbury.layout --robot 0 --robot 1 --settle 1.5
+  python -m host.rmmt merge merged.sqlite r0.sqlite r1.sqlite --layout layouts/southbury.layout
 
 {EXIT_CODES_HELP}. See docs/rmmt_host.md."""
 
@@ -42,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="RMMT host tools: coverage plan of a layout, thermal "
                                             "maps and ASHRAE report of a scan dataset, the "
                                             "autonomous scan.")
-    sub = p.add_subparsers(dest="cmd", metavar="{plan,maps,report,scan,correct}")
+    sub = p.add_subparsers(dest="cmd", metavar="{plan,maps,report,scan,fleet,merge,correct}")
     sub.required = True
 
     q = sub.add_parser("plan", help="coverage path over a layout's free tiles",
@@ -108,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from host.rmmt.executor import add_scan_parser
     add_scan_parser(sub)
+    from host.rmmt.fleet_cli import add_parsers as add_fleet_parsers
+    add_fleet_parsers(sub)
     return p
 
 
