@@ -120,6 +120,10 @@ _TABLE = [
             "true poses of every simulated robot"),
     Channel("PROCESS_STATUS", "process_status_t", 1.0, True, "launch",
             "state of every supervised process"),
+    Channel("SIM_CLOCK", "sim_clock_t", 0.0, False, "sim.clock",
+            "simulated time every bus-clock process follows (sim only; hundreds a second)"),
+    Channel("SIM_CLOCK_ACK", "sim_clock_ack_t", 0.0, False, "bus-clock participants",
+            "simulated time a participant has processed up to (sim only)"),
 ]
 
 REGISTRY: dict[str, Channel] = {c.pattern: c for c in _TABLE}

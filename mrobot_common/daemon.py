@@ -59,6 +59,31 @@ class Clock:
     def utime(self) -> int:
         return int(self.time() * 1e6)
 
+    def wall_wait(self, dt: float) -> float:
+        """Wall seconds a wait of ``dt`` clock seconds takes (at most: a bus clock's loop
+        is woken through its slot)."""
+        return max(0.0, dt) / self.rate
+
+    def sleep(self, dt: float) -> None:
+        """Block the calling thread ``dt`` clock seconds."""
+        time.sleep(self.wall_wait(dt))
+
+    def wait_until(self, mono: float, condition=None, poll_s: float = 0.05) -> bool:
+        """Block until ``monotonic() >= mono`` or ``condition()`` holds (checked every
+        ``poll_s`` clock seconds). True if the condition ended the wait."""
+        while True:
+            if condition is not None and condition():
+                return True
+            left = mono - self.monotonic()
+            if left <= 0:
+                return False
+            self.sleep(min(left, poll_s) if condition is not None else left)
+
+    def join_loop(self):
+        """A slot through which a :class:`Loop` reports progress and is woken, or None
+        (only :class:`mrobot_common.busclock.BusClock` has one)."""
+        return None
+
 
 class FakeClock(Clock):
     """Manually advanced clock for tests and replay."""
@@ -93,6 +118,7 @@ class Loop:
         os.set_blocking(self._wake_w, False)
         self._old_handlers = {}
         self._old_wakeup = None
+        self._slot = False          # the clock's LoopSlot once running (None: plain clock)
 
     # -- registration -----------------------------------------------------
     def add_reader(self, fd, callback: Callable[[], None]):
@@ -149,7 +175,8 @@ class Loop:
             pass
 
     # -- running ----------------------------------------------------------
-    def _run_due_timers(self):
+    def _run_due_timers(self) -> float:
+        """Run every timer due at the clock's time now; returns that time."""
         now = self.clock.monotonic()
         while self._timers and self._timers[0][0] <= now:
             entry = heapq.heappop(self._timers)
@@ -164,20 +191,36 @@ class Loop:
                 heapq.heappush(self._timers, entry)
             cb()
             if self.stopping:
-                return
+                return now
+        return now
+
+    def _clock_slot(self):
+        if self._slot is False:
+            self._slot = self.clock.join_loop()
+            if self._slot is not None:
+                self.add_reader(self._slot.fileno(), self._slot.drain)
+        return self._slot
 
     def run_once(self, max_wait: float = 1.0):
-        self._run_due_timers()
+        """One round: due timers, one select (at most ``max_wait`` clock seconds), the
+        ready readers, due timers again. On a bus clock the loop reports, before it
+        waits, the time it has processed up to and is woken when its next deadline comes."""
+        now = self._run_due_timers()
         if self.stopping:
             return
-        wait = max_wait
+        wait, cur = max_wait, self.clock.monotonic()
         if self._timers:
-            wait = max(0.0, min(wait, self._timers[0][0] - self.clock.monotonic()))
+            wait = max(0.0, min(wait, self._timers[0][0] - cur))
+        slot = self._clock_slot()
         fds = list(self._readers) + [self._wake_r]
+        if slot is not None:
+            slot.enter_idle(now, cur + wait)
         try:
-            ready, _, _ = select.select(fds, [], [], wait / self.clock.rate)
+            ready, _, _ = select.select(fds, [], [], self.clock.wall_wait(wait))
         except InterruptedError:
             ready = []
+        if slot is not None:
+            slot.leave_idle()
         for fd in ready:
             if fd == self._wake_r:
                 try:
@@ -199,6 +242,10 @@ class Loop:
 
     def close(self):
         self.restore_signal_handlers()
+        if self._slot:
+            self.remove_reader(self._slot.fileno())
+            self._slot.close()
+            self._slot = None
         for fd in (self._wake_r, self._wake_w):
             try:
                 os.close(fd)

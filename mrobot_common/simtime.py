@@ -18,11 +18,18 @@ Command lines: :func:`add_time_args` adds ``--time-scale K`` and ``--time-anchor
 builds the clock. A scale other than 1 needs an anchor (every cooperating process must
 use the same one), else it is a usage error naming the option. The demo and the tests
 set both variables once, so every child process inherits them.
+
+A scaled clock cannot hold back: a process the machine starves falls behind the others.
+``--time-source bus`` (``$MROBOT_TIME_SOURCE=bus``, :func:`bus_env`) makes
+:func:`clock_from_args` return a :class:`mrobot_common.busclock.BusClock` instead, which
+follows the time ``python -m sim.clock`` publishes in lock-step with every process's
+progress (see ``docs/foundation.md``, "Simulated time").
 """
 from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 
 from mrobot_common import cliargs
@@ -30,6 +37,8 @@ from mrobot_common.daemon import Clock, ConfigError
 
 ENV_SCALE = "MROBOT_TIME_SCALE"
 ENV_ANCHOR = "MROBOT_TIME_ANCHOR"
+ENV_SOURCE = "MROBOT_TIME_SOURCE"
+SOURCES = ("wall", "bus")
 MAX_SCALE = 1000.0
 
 
@@ -62,6 +71,11 @@ def add_time_args(parser) -> None:
     g.add_argument("--time-anchor", type=cliargs.nonneg_float, default=None, metavar="T",
                    help=f"epoch seconds the scaled clock is anchored at (default ${ENV_ANCHOR}; "
                         f"required when K != 1)")
+    g.add_argument("--time-source", choices=SOURCES, default=None,
+                   help=f"wall: the (scaled) wall clock; bus: follow the simulated time that "
+                        f"python -m sim.clock publishes on SIM_CLOCK, in lock-step (default "
+                        f"${ENV_SOURCE} or wall; with bus --time-scale/--time-anchor are the "
+                        f"master's)")
 
 
 def _env_float(env, name: str, check) -> float | None:
@@ -74,9 +88,30 @@ def _env_float(env, name: str, check) -> float | None:
         raise ConfigError(f"${name}: {e}") from None
 
 
-def clock_from_args(args, env=None) -> Clock:
-    """The process clock from ``--time-scale``/``--time-anchor`` (or the environment)."""
+def _process_name() -> str:
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    name = getattr(spec, "name", None) or os.path.basename(sys.argv[0] or "python")
+    return name.removesuffix(".__main__")
+
+
+def time_source(args, env=None) -> str:
     env = os.environ if env is None else env
+    src = getattr(args, "time_source", None) or env.get(ENV_SOURCE) or "wall"
+    if src not in SOURCES:
+        raise ConfigError(f"${ENV_SOURCE}: {src!r} is not one of {', '.join(SOURCES)}")
+    return src
+
+
+def clock_from_args(args, env=None, name: str | None = None) -> Clock:
+    """The process clock from ``--time-source``/``--time-scale``/``--time-anchor`` (or
+    the environment). A bus clock opens its own LCM instance on ``--lcm-url`` (else
+    ``$LCM_DEFAULT_URL``) and waits for the clock master; ``name`` (default: the running
+    module) is how the master lists this process."""
+    env = os.environ if env is None else env
+    if time_source(args, env) == "bus":
+        from mrobot_common.busclock import BusClock
+        from mrobot_common.lcmbus import resolve_url
+        return BusClock(resolve_url(getattr(args, "lcm_url", None), env), name or _process_name())
     scale = args.time_scale
     if scale is None:
         scale = _env_float(env, ENV_SCALE, cliargs.float_range(0.0, MAX_SCALE, lo_open=True))
@@ -96,4 +131,14 @@ def scaled_env(scale: float, anchor: float | None = None, env=None) -> dict:
     out = dict(os.environ if env is None else env)
     out[ENV_SCALE] = repr(float(scale))
     out[ENV_ANCHOR] = repr(float(time.time() if anchor is None else anchor))
+    out.pop(ENV_SOURCE, None)
+    return out
+
+
+def bus_env(env=None) -> dict:
+    """A copy of ``env`` whose processes follow ``python -m sim.clock`` (for children)."""
+    out = dict(os.environ if env is None else env)
+    out[ENV_SOURCE] = "bus"
+    out.pop(ENV_SCALE, None)
+    out.pop(ENV_ANCHOR, None)
     return out

@@ -158,3 +158,61 @@ def py_env() -> dict:
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
+
+
+class SimClockMaster:
+    """A ``python -m sim.clock`` child for a test, and the environment that makes the
+    test's child processes follow it (``env``: ``MROBOT_TIME_SOURCE=bus``)."""
+
+    def __init__(self, env: dict, args, log_path: Path):
+        import json
+        import subprocess
+        from mrobot_common.simtime import bus_env
+        from mrobot_common.subproc import die_with_parent
+        self.env = bus_env(env)
+        self.log = open(log_path, "a")
+        self.proc = subprocess.Popen([sys.executable, "-m", "sim.clock", *map(str, args)],
+                                     env=self.env, cwd=REPO, stdout=subprocess.PIPE,
+                                     stderr=self.log, text=True, preexec_fn=die_with_parent)
+        self.info = json.loads(self.proc.stdout.readline() or "null")
+        assert self.proc.stdout.readline().strip() == "ready", f"sim.clock did not start; {log_path}"
+        self._clock = None
+        self.summary = None
+
+    @property
+    def clock(self):
+        """A :class:`BusClock` in the test process (follows time, never holds it)."""
+        if self._clock is None:
+            from mrobot_common.busclock import BusClock
+            self._clock = BusClock(self.env["LCM_DEFAULT_URL"], "test")
+        return self._clock
+
+    def stop(self) -> dict:
+        import json
+        import signal
+        if self.summary is None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            out, _ = self.proc.communicate(timeout=10)
+            self.summary = json.loads(out.strip().splitlines()[-1])
+        if self._clock is not None:
+            self._clock.close()
+        self.log.close()
+        return self.summary
+
+
+@pytest.fixture
+def sim_clock(py_env, udpm_url, tmp_path):
+    """Factory: ``sim_clock("--scale", 20)`` starts a clock master; stopped at teardown."""
+    started = []
+
+    def start(*args) -> SimClockMaster:
+        m = SimClockMaster(py_env, args, tmp_path / f"sim_clock{len(started)}.log")
+        started.append(m)
+        return m
+
+    yield start
+    for m in started:
+        try:
+            m.stop()
+        except Exception:
+            m.proc.kill()

@@ -1,0 +1,289 @@
+"""A clock that follows simulated time published on LCM (``SIM_CLOCK``).
+
+:class:`BusClock` is the participant side of the lock-step simulated clock whose master
+is ``python -m sim.clock``. A receiver thread keeps the last published time; every
+process of one simulation reads the same sequence of times, whatever the machine's load.
+
+* ``time()`` = the master's ``utime`` / 1e6 (epoch seconds of simulated time);
+* ``monotonic()`` = :data:`MONO_BASE` + simulated seconds since the master started;
+* ``rate`` = simulated seconds per wall second measured over the last half second
+  (at least 1): code that still waits in wall time (an ``lc.handle_timeout``) divides by
+  it so that it polls about once per simulated wait.
+
+Progress (back-pressure): each :class:`mrobot_common.daemon.Loop` on this clock takes a
+:class:`LoopSlot`. Before it waits, the loop tells the slot the time it has processed up
+to and its next deadline (its earliest timer, or the end of its wait). While the loop is
+idle in ``select`` and that deadline has not come, the receiver thread acknowledges each
+new time on ``SIM_CLOCK_ACK`` at once; when the deadline comes it wakes the loop instead
+(the slot's pipe is one of the loop's readers), and the loop acknowledges once it has run
+the timers and waits again. Every ack carries the next deadline: the master stops time
+there until the loop has acknowledged it, so timers run at their simulated deadline, and it
+never runs time more than its lookahead past the slowest acknowledgement (a loop busy with
+input), so a process busy for 200 ms of wall time holds the whole simulation. A process with no Loop
+(a test driving commands, a command-line tool) acknowledges nothing: it follows time
+without holding it.
+"""
+from __future__ import annotations
+
+import atexit
+import itertools
+import logging
+import math
+import os
+import threading
+import time
+
+from mrobot_common import channels
+from mrobot_common.daemon import Clock, LinkError
+
+log = logging.getLogger(__name__)
+
+#: monotonic() at simulated time 0 (not 0, so "never" stamps of 0.0 stay in the past).
+MONO_BASE = 1000.0
+#: Longest wall wait of a loop on this clock when nothing wakes it (a fallback only).
+MAX_WALL_WAIT_S = 0.1
+_instances = itertools.count(1)
+
+
+class LoopSlot:
+    """One Loop's state on a :class:`BusClock` (used by ``Loop`` only)."""
+
+    def __init__(self, clock: "BusClock"):
+        self.clock = clock
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        os.set_blocking(self._w, False)
+        self.idle = False
+        self.processed_us = clock.sim_us
+        self.wake_us = math.inf
+        self.woken = False
+
+    def fileno(self) -> int:
+        return self._r
+
+    def drain(self) -> None:
+        try:
+            while os.read(self._r, 512):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def enter_idle(self, processed_mono: float, wake_mono: float) -> None:
+        """Every timer due up to ``processed_mono`` has run; wake me at ``wake_mono``."""
+        self.clock._slot_idle(self, processed_mono, wake_mono)
+
+    def leave_idle(self) -> None:
+        with self.clock._lock:
+            self.idle = False
+
+    def _wake(self) -> None:
+        if not self.woken:
+            self.woken = True
+            try:
+                os.write(self._w, b"\0")
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        self.clock._drop_slot(self)
+        for fd in (self._r, self._w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class BusClock(Clock):
+    """Simulated time from ``SIM_CLOCK``; see the module docstring."""
+
+    def __init__(self, url: str | None = None, name: str = "", wait_s: float = 10.0,
+                 lc=None, channel: str | None = None, ack_channel: str | None = None):
+        import lcm
+        import lcmtypes
+        from mrobot_common.lcmbus import open_lcm
+        self._types = lcmtypes
+        self.name = name or "process"
+        self.pid = os.getpid()
+        self.instance = next(_instances)
+        self.channel = channel or channels.channel("SIM_CLOCK")
+        self.ack_channel = ack_channel or channels.channel("SIM_CLOCK_ACK")
+        self._lc = lc if lc is not None else open_lcm(url)
+        self._lock = threading.Lock()
+        self._tick = threading.Condition(self._lock)
+        self._slots: list[LoopSlot] = []
+        self._send_lock = threading.Lock()
+        self._left = False
+        self.sim_us = -1
+        self.utime_us = 0
+        self.scale = 1.0
+        self.received = 0
+        self.decode_errors = 0
+        self.acks_sent = 0
+        self._ack_seq = 0
+        self._rate = 1.0
+        self._rate_mark = None
+        self._closed = False
+        self._sub = self._lc.subscribe(self.channel, self._on_clock)
+        self._thread = threading.Thread(target=self._receive, name=f"busclock-{self.name}",
+                                        daemon=True)
+        self._thread.start()
+        with self._tick:
+            if not self._tick.wait_for(lambda: self.sim_us >= 0, timeout=wait_s):
+                self._closed = True
+                raise LinkError(f"no simulated time on {self.channel} within {wait_s:g} s "
+                                "(start the clock master: python -m sim.clock)")
+        atexit.register(self.close)
+
+    # -- the clock ----------------------------------------------------------
+    def monotonic(self) -> float:
+        return MONO_BASE + self.sim_us / 1e6
+
+    def time(self) -> float:
+        return self.utime_us / 1e6
+
+    def utime(self) -> int:
+        return self.utime_us
+
+    @property
+    def rate(self) -> float:
+        return self._rate
+
+    def wall_wait(self, dt: float) -> float:
+        if dt <= 0:
+            return 0.0
+        return min(dt / self._rate, MAX_WALL_WAIT_S)
+
+    def sleep(self, dt: float) -> None:
+        """Block until ``dt`` simulated seconds have passed."""
+        self.wait_until(self.monotonic() + dt)
+
+    def wait_until(self, mono: float, condition=None, poll_s: float = 0.05) -> bool:
+        """Block until ``monotonic() >= mono`` or ``condition()`` is true (checked at least
+        every ``poll_s`` simulated seconds). True if the condition ended the wait."""
+        target_us = (mono - MONO_BASE) * 1e6
+        while True:
+            if condition is not None and condition():
+                return True
+            with self._tick:
+                if self.sim_us >= target_us:
+                    return False
+                step_us = self.sim_us + poll_s * 1e6 if condition is not None else target_us
+                self._tick.wait_for(lambda: self.sim_us >= min(step_us, target_us) or self._closed,
+                                    timeout=MAX_WALL_WAIT_S)
+                if self._closed:
+                    return False
+
+    def join_loop(self) -> LoopSlot:
+        slot = LoopSlot(self)
+        with self._lock:
+            self._slots.append(slot)
+        with self._send_lock:
+            self._left = False
+        return slot
+
+    # -- receiving ----------------------------------------------------------
+    def _receive(self) -> None:
+        while not self._closed:
+            try:
+                self._lc.handle_timeout(100)
+            except OSError as e:                # the bus went away: stop following it
+                log.warning("%s: clock receive failed: %s", self.name, e)
+                return
+
+    def _on_clock(self, channel, data) -> None:
+        try:
+            m = self._types.sim_clock_t.decode(data)
+        except Exception:                       # foreign or corrupt: counted, dropped
+            self.decode_errors += 1
+            return
+        with self._tick:
+            self.received += 1
+            if m.sim_us < self.sim_us:          # a stale repeat: time never goes back
+                return
+            self.sim_us, self.utime_us = m.sim_us, m.utime
+            self.scale = m.scale_milli / 1000 if m.scale_milli > 0 else 1.0
+            self._measure_rate()
+            self._tick.notify_all()
+            ack = self._ack_value()
+        if ack is not None:
+            self._send_ack(*ack)
+
+    def _measure_rate(self) -> None:
+        now = time.monotonic()
+        if self._rate_mark is None:
+            self._rate_mark = (now, self.sim_us)
+            return
+        w0, s0 = self._rate_mark
+        if now - w0 >= 0.5:
+            self._rate = max(1.0, min(self.scale, (self.sim_us - s0) / 1e6 / (now - w0)))
+            self._rate_mark = (now, self.sim_us)
+
+    def _ack_value(self):
+        """(time every slot has processed, earliest deadline of the slots) with the lock
+        held; None without a slot. An idle slot whose deadline has come is woken."""
+        if not self._slots:
+            return None
+        done = []
+        for s in self._slots:
+            if s.idle and self.sim_us < s.wake_us:
+                done.append(self.sim_us)
+            else:                               # busy, or a timer fell due: it runs first
+                if s.idle:
+                    s._wake()
+                done.append(s.processed_us)
+        nxt = min(s.wake_us for s in self._slots)
+        return min(done), (int(nxt) if math.isfinite(nxt) else -1)
+
+    def _slot_idle(self, slot: LoopSlot, processed_mono: float, wake_mono: float) -> None:
+        with self._lock:
+            slot.processed_us = int(round((processed_mono - MONO_BASE) * 1e6))
+            slot.wake_us = math.ceil((wake_mono - MONO_BASE) * 1e6)
+            slot.woken = False
+            slot.idle = True
+            ack = self._ack_value()
+        if ack is not None:
+            self._send_ack(*ack)
+
+    def _drop_slot(self, slot: LoopSlot) -> None:
+        with self._lock:
+            if slot in self._slots:
+                self._slots.remove(slot)
+            last = not self._slots
+        if last and self.acks_sent:
+            self._send_ack(self.sim_us, -1, leaving=True)
+
+    def _send_ack(self, sim_us: int, next_us: int, leaving: bool = False) -> None:
+        with self._send_lock:                   # one sender at a time; nothing after leaving
+            if self._left:
+                return
+            self._left = leaving
+            m = self._types.sim_clock_ack_t()
+            self._ack_seq += 1
+            m.utime, m.seq, m.sim_us, m.next_us = self.utime_us, self._ack_seq, int(sim_us), next_us
+            m.pid, m.name, m.instance, m.leaving = self.pid, self.name, self.instance, leaving
+            try:
+                self._lc.publish(self.ack_channel, m.encode())
+            except OSError as e:                # like a lost datagram: the next one follows
+                log.debug("%s: ack refused: %s", self.name, e)
+                return
+            self.acks_sent += 1
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        with self._lock:
+            slots = list(self._slots)
+        for s in slots:
+            self._drop_slot(s)
+        with self._tick:
+            self._closed = True
+            self._tick.notify_all()
+        if self._thread is not threading.current_thread():
+            self._thread.join(1.0)
+        try:
+            self._lc.unsubscribe(self._sub)
+        except Exception:
+            pass
+
+    def __repr__(self):
+        return f"BusClock({self.name}, t={self.sim_us / 1e6:.3f} s)"

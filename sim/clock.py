@@ -1,0 +1,275 @@
+"""``python -m sim.clock``: the master of simulated time (lock-step with back-pressure).
+
+Publishes ``sim_clock_t`` on ``SIM_CLOCK``; every process started with
+``MROBOT_TIME_SOURCE=bus`` (or ``--time-source bus``) follows it through a
+:class:`mrobot_common.busclock.BusClock` and acknowledges on ``SIM_CLOCK_ACK`` the time
+its loop has processed up to. Rules:
+
+* time never runs faster than ``--scale`` simulated seconds per wall second, in steps of
+  at least ``--step`` unless it stops at a participant's deadline;
+* it stops at each participant's next deadline (its earliest timer, which every ack
+  carries) until that participant has acknowledged it, so timers run at their deadlines;
+* it never runs more than ``--lookahead`` past the smallest acknowledgement of the live
+  participants (a loop busy with input): a slow or starved process holds everyone;
+* with ``--participants N`` time stays at 0 until N participants have acknowledged;
+* a participant is dropped when its process is gone (pid not running, or a zombie),
+  when it says it leaves, or when it has been silent ``--silence`` wall seconds; an ack
+  from it later makes it a participant again;
+* while time is held the last time is repeated every 50 ms of wall time, so newcomers
+  and lost datagrams catch up.
+
+Prints one JSON line with its channel and settings, then ``ready``; on SIGINT/SIGTERM a
+JSON summary (simulated and wall seconds, the largest lag it allowed, who was dropped)
+on stdout, and exits 0.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+import time
+
+from mrobot_common import channels, cliargs
+from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
+                                  setup_logging)
+from mrobot_common.lcmbus import add_lcm_args, open_lcm
+
+log = logging.getLogger("sim.clock")
+
+HEARTBEAT_S = 0.05
+PID_CHECK_S = 0.1
+
+
+def pid_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (a SIGKILLed child nobody has reaped)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+class Participant:
+    def __init__(self, key, name, pid, sim_us, wall):
+        self.key, self.name, self.pid = key, name, pid
+        self.sim_us, self.last_wall = sim_us, wall
+        self.next_us = -1
+        self.acks = 0
+
+    def bound_us(self, lookahead_us: int) -> int:
+        """How far time may go for this participant: its next deadline, its lookahead."""
+        b = self.sim_us + lookahead_us
+        return min(b, self.next_us) if self.next_us >= 0 else b
+
+    def label(self) -> str:
+        return f"{self.name}[{self.pid}]"
+
+
+class ClockMaster:
+    """The clock's state and rules, driven by :meth:`on_ack` and :meth:`tick`."""
+
+    def __init__(self, lc, *, scale: float, step_s: float = 0.01, lookahead_s: float = 0.05,
+                 anchor: float | None = None, silence_s: float = 10.0, participants: int = 0,
+                 wall=time.monotonic, alive=pid_alive):
+        if not step_s <= lookahead_s:
+            raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
+        import lcmtypes
+        self._types = lcmtypes
+        self.lc, self.scale, self.wall, self.alive = lc, scale, wall, alive
+        self.step_us, self.lookahead_us = int(round(step_s * 1e6)), int(round(lookahead_s * 1e6))
+        self.anchor_us = int(round((time.time() if anchor is None else anchor) * 1e6))
+        self.silence_s, self.needed = silence_s, participants
+        self.channel = channels.channel("SIM_CLOCK")
+        self.sim_us = 0
+        self.seq = 0
+        self.parts: dict[tuple, Participant] = {}
+        self.started = participants == 0
+        self.t_wall0 = wall()
+        self._base = (self.t_wall0, 0)          # (wall, sim_us) the rate limit counts from
+        self._last_pub = -math.inf
+        self._last_pid_check = -math.inf
+        self.max_lag_us = 0
+        self.held_by_acks = 0
+        self.dropped: list[dict] = []
+        self.ack_errors = 0
+        lc.subscribe(channels.channel("SIM_CLOCK_ACK"), self.on_ack)
+
+    # -- acknowledgements -----------------------------------------------------
+    def on_ack(self, channel, data) -> None:
+        try:
+            m = self._types.sim_clock_ack_t.decode(data)
+        except Exception:
+            self.ack_errors += 1
+            return
+        key = (m.pid, m.instance)
+        p = self.parts.get(key)
+        if m.leaving:
+            if p is not None:
+                self._drop(p, "left")
+            return
+        now = self.wall()
+        if p is None:
+            p = self.parts[key] = Participant(key, m.name, m.pid, m.sim_us, now)
+            log.info("participant %s joined at %.3f s", p.label(), m.sim_us / 1e6)
+            if not self.started and len(self.parts) >= self.needed:
+                self.started = True
+                self._base = (now, self.sim_us)
+        if m.sim_us >= p.sim_us:
+            p.sim_us, p.next_us = m.sim_us, m.next_us
+        p.last_wall = now
+        p.acks += 1
+
+    def _drop(self, p: Participant, why: str) -> None:
+        self.parts.pop(p.key, None)
+        self.dropped.append({"name": p.label(), "why": why, "at_s": round(self.sim_us / 1e6, 3)})
+        log.info("participant %s dropped at %.3f s: %s", p.label(), self.sim_us / 1e6, why)
+
+    def _check_participants(self, now: float) -> None:
+        if now - self._last_pid_check >= PID_CHECK_S:
+            self._last_pid_check = now
+            for p in list(self.parts.values()):
+                if not self.alive(p.pid):
+                    self._drop(p, "process gone")
+        for p in list(self.parts.values()):
+            if now - p.last_wall > self.silence_s:
+                self._drop(p, f"silent {now - p.last_wall:.1f} s")
+
+    def slowest(self) -> Participant | None:
+        return min(self.parts.values(), key=lambda p: p.sim_us, default=None)
+
+    # -- advancing -------------------------------------------------------------
+    def bound_us(self) -> float:
+        """How far the participants let time go (their deadlines and the lookahead)."""
+        return min((p.bound_us(self.lookahead_us) for p in self.parts.values()),
+                   default=math.inf)
+
+    def target_us(self, now: float) -> int:
+        """Where time may go now: a participant's deadline, or whole steps as the rate
+        limit and the lookahead allow."""
+        if not self.started:
+            return self.sim_us
+        w0, s0 = self._base
+        rate = s0 + self.scale * (now - w0) * 1e6
+        bound = self.bound_us()
+        if bound <= rate:
+            return max(self.sim_us, int(bound))
+        steps = int((rate - self.sim_us) // self.step_us)
+        return self.sim_us + max(0, steps) * self.step_us
+
+    def tick(self) -> float:
+        """Advance if the rules allow; returns the wall seconds until the next useful tick."""
+        now = self.wall()
+        self._check_participants(now)
+        target = self.target_us(now)
+        if target > self.sim_us:
+            self.sim_us = target
+            self._base = (now, target)
+            self._publish(now)
+        elif now - self._last_pub >= HEARTBEAT_S:
+            self._publish(now)
+        if self.started:
+            if self.bound_us() <= self.sim_us:
+                self.held_by_acks += 1
+                return HEARTBEAT_S                   # an ack wakes the loop before then
+            return min(HEARTBEAT_S, self.step_us / 1e6 / self.scale)
+        return HEARTBEAT_S
+
+    def _publish(self, now: float) -> None:
+        m = self._types.sim_clock_t()
+        self.seq += 1
+        slow = self.slowest()
+        m.utime, m.seq, m.sim_us = self.anchor_us + self.sim_us, self.seq, self.sim_us
+        m.scale_milli, m.lookahead_us = int(round(self.scale * 1000)), self.lookahead_us
+        m.participants = len(self.parts)
+        m.slowest_us, m.slowest = (slow.sim_us, slow.label()) if slow else (-1, "")
+        if slow is not None:
+            self.max_lag_us = max(self.max_lag_us, self.sim_us - slow.sim_us)
+        try:
+            self.lc.publish(self.channel, m.encode())
+        except OSError as e:                         # a refused datagram: the heartbeat repeats it
+            log.warning("publish refused: %s", e)
+        self._last_pub = now
+
+    def summary(self) -> dict:
+        wall = self.wall() - self.t_wall0
+        return {"sim_s": round(self.sim_us / 1e6, 3), "wall_s": round(wall, 3),
+                "ratio": round(self.sim_us / 1e6 / wall, 2) if wall > 0 else None,
+                "published": self.seq, "max_lag_s": round(self.max_lag_us / 1e6, 4),
+                "lookahead_s": self.lookahead_us / 1e6, "held_by_acks": self.held_by_acks,
+                "participants": sorted(p.label() for p in self.parts.values()),
+                "dropped": self.dropped, "ack_errors": self.ack_errors}
+
+
+def _drain(lc, most: int = 1000) -> None:
+    for _ in range(most):
+        if lc.handle_timeout(0) <= 0:
+            return
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sim.clock",
+        description="Master of simulated time: publishes SIM_CLOCK, lock-step with the "
+                    "acknowledgements of every bus-clock process (MROBOT_TIME_SOURCE=bus).",
+        epilog=EXIT_CODES_HELP)
+    p.add_argument("--scale", type=cliargs.float_range(0.0, 1e6, lo_open=True), default=10.0,
+                   metavar="K", help="at most K simulated seconds per wall second (default "
+                                     "%(default)s); less when a participant is slower")
+    p.add_argument("--step", type=cliargs.float_range(0.0, 1.0, lo_open=True), default=0.01,
+                   metavar="S", help="simulated seconds per published step (default %(default)s)")
+    p.add_argument("--lookahead", type=cliargs.float_range(0.0, 10.0, lo_open=True),
+                   default=0.05, metavar="S",
+                   help="how far time may run past the slowest participant (default %(default)s)")
+    p.add_argument("--participants", type=cliargs.nonneg_int, default=0, metavar="N",
+                   help="hold time at 0 until N participants have acknowledged (default 0)")
+    p.add_argument("--silence", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
+                   default=10.0, metavar="S",
+                   help="drop a participant silent this many wall seconds (default %(default)s)")
+    p.add_argument("--time-anchor", type=cliargs.nonneg_float, default=None, metavar="T",
+                   help="epoch seconds at simulated time 0 (default: now)")
+    add_lcm_args(p)
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, "sim.clock")
+
+    def body():
+        if args.step > args.lookahead:
+            raise ConfigError(f"--step {args.step:g} must not exceed --lookahead {args.lookahead:g}")
+        lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
+        master = ClockMaster(lc, scale=args.scale, step_s=args.step, lookahead_s=args.lookahead,
+                             anchor=args.time_anchor, silence_s=args.silence,
+                             participants=args.participants)
+        loop = Loop(Clock())
+        loop.add_reader(lc.fileno(), lambda: _drain(lc))
+        print(json.dumps({"channel": master.channel, "scale": args.scale, "step_s": args.step,
+                          "lookahead_s": args.lookahead, "anchor_us": master.anchor_us}), flush=True)
+        print("ready", flush=True)
+        loop.install_signal_handlers()
+        try:
+            wait = 0.0
+            while not loop.stopping:
+                loop.run_once(max_wait=wait)
+                wait = master.tick()
+        finally:
+            loop.close()
+        print(json.dumps(master.summary()), flush=True)
+        return 0
+
+    return run_main(body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
