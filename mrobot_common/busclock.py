@@ -12,12 +12,13 @@ process of one simulation reads the same sequence of times, whatever the machine
 
 Progress (back-pressure): each :class:`mrobot_common.daemon.Loop` on this clock takes a
 :class:`LoopSlot`. Before it waits, the loop tells the slot the time it has processed up
-to and its next deadline (its earliest timer, or the end of its wait). While the loop is
-idle in ``select`` and that deadline has not come, the receiver thread acknowledges each
-new time on ``SIM_CLOCK_ACK`` at once; when the deadline comes it wakes the loop instead
-(the slot's pipe is one of the loop's readers), and the loop acknowledges once it has run
-the timers and waits again. Every ack carries the next deadline: the master stops time
-there until the loop has acknowledged it, so timers run at their simulated deadline, and it
+to, when to wake it (its earliest timer, or the end of its ``max_wait``) and its next
+deadline (its earliest timer). While the loop is idle in ``select`` and that wake-up has
+not come, the receiver thread acknowledges each new time on ``SIM_CLOCK_ACK`` at once;
+when it comes the thread wakes the loop instead (the slot's pipe is one of the loop's
+readers), and the loop acknowledges once it has run its timers and waits again. Every ack
+carries the next deadline: the master stops time there until the loop has acknowledged
+it, so timers run at their simulated deadline (a ``max_wait`` is a poll, not a deadline), and it
 never runs time more than its lookahead past the slowest acknowledgement (a loop busy with
 input), so a process busy for 200 ms of wall time holds the whole simulation. A process with no Loop
 (a test driving commands, a command-line tool) acknowledges nothing: it follows time
@@ -30,6 +31,7 @@ import itertools
 import logging
 import math
 import os
+import re
 import threading
 import time
 
@@ -38,11 +40,27 @@ from mrobot_common.daemon import Clock, LinkError
 
 log = logging.getLogger(__name__)
 
+ENV_CLOCK_URL = "MROBOT_CLOCK_URL"
+#: Port offset of the clock's own udpm bus from the process's.
+CLOCK_PORT_OFFSET = 1000
 #: monotonic() at simulated time 0 (not 0, so "never" stamps of 0.0 stay in the past).
 MONO_BASE = 1000.0
 #: Longest wall wait of a loop on this clock when nothing wakes it (a fallback only).
 MAX_WALL_WAIT_S = 0.1
 _instances = itertools.count(1)
+
+
+def clock_url(url: str, env=None) -> str:
+    """The LCM URL the clock traffic uses beside the process bus ``url``: ``$MROBOT_CLOCK_URL``,
+    else the same udpm group on port + 1000 (so that the hundreds of clock messages a second
+    never wake the daemons' own LCM instances), else ``url`` itself."""
+    env = os.environ if env is None else env
+    if env.get(ENV_CLOCK_URL):
+        return env[ENV_CLOCK_URL]
+    m = re.fullmatch(r"(udpm://[0-9.]+):(\d+)(\?.*)?", url or "")
+    if not m:
+        return url
+    return f"{m.group(1)}:{int(m.group(2)) + CLOCK_PORT_OFFSET}{m.group(3) or ''}"
 
 
 class LoopSlot:
@@ -55,7 +73,8 @@ class LoopSlot:
         os.set_blocking(self._w, False)
         self.idle = False
         self.processed_us = clock.sim_us
-        self.wake_us = math.inf
+        self.wake_us = math.inf         # wake the loop then (its timer, or the end of its wait)
+        self.deadline_us = math.inf     # its next timer: the master stops time there
         self.woken = False
 
     def fileno(self) -> int:
@@ -68,9 +87,10 @@ class LoopSlot:
         except (BlockingIOError, OSError):
             pass
 
-    def enter_idle(self, processed_mono: float, wake_mono: float) -> None:
-        """Every timer due up to ``processed_mono`` has run; wake me at ``wake_mono``."""
-        self.clock._slot_idle(self, processed_mono, wake_mono)
+    def enter_idle(self, processed_mono: float, wake_mono: float, deadline_mono: float) -> None:
+        """Every timer due up to ``processed_mono`` has run; wake me at ``wake_mono``; my
+        next timer is due at ``deadline_mono`` (``inf``: none)."""
+        self.clock._slot_idle(self, processed_mono, wake_mono, deadline_mono)
 
     def leave_idle(self) -> None:
         with self.clock._lock:
@@ -98,16 +118,18 @@ class BusClock(Clock):
 
     def __init__(self, url: str | None = None, name: str = "", wait_s: float = 10.0,
                  lc=None, channel: str | None = None, ack_channel: str | None = None):
+        """``url``: the process's LCM URL (the clock uses :func:`clock_url` of it), or
+        ``lc``: an LCM instance of its own for the clock."""
         import lcm
         import lcmtypes
-        from mrobot_common.lcmbus import open_lcm
+        from mrobot_common.lcmbus import open_lcm, resolve_url
         self._types = lcmtypes
         self.name = name or "process"
         self.pid = os.getpid()
         self.instance = next(_instances)
         self.channel = channel or channels.channel("SIM_CLOCK")
         self.ack_channel = ack_channel or channels.channel("SIM_CLOCK_ACK")
-        self._lc = lc if lc is not None else open_lcm(url)
+        self._lc = lc if lc is not None else open_lcm(clock_url(resolve_url(url)))
         self._lock = threading.Lock()
         self._tick = threading.Condition(self._lock)
         self._slots: list[LoopSlot] = []
@@ -231,13 +253,16 @@ class BusClock(Clock):
                 if s.idle:
                     s._wake()
                 done.append(s.processed_us)
-        nxt = min(s.wake_us for s in self._slots)
+        nxt = min(s.deadline_us for s in self._slots)
         return min(done), (int(nxt) if math.isfinite(nxt) else -1)
 
-    def _slot_idle(self, slot: LoopSlot, processed_mono: float, wake_mono: float) -> None:
+    def _slot_idle(self, slot: LoopSlot, processed_mono: float, wake_mono: float,
+                   deadline_mono: float) -> None:
         with self._lock:
             slot.processed_us = int(round((processed_mono - MONO_BASE) * 1e6))
             slot.wake_us = math.ceil((wake_mono - MONO_BASE) * 1e6)
+            slot.deadline_us = math.ceil((deadline_mono - MONO_BASE) * 1e6) \
+                if math.isfinite(deadline_mono) else math.inf
             slot.woken = False
             slot.idle = True
             ack = self._ack_value()

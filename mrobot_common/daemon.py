@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import os
 import select
 import signal
@@ -214,7 +215,7 @@ class Loop:
         slot = self._clock_slot()
         fds = list(self._readers) + [self._wake_r]
         if slot is not None:
-            slot.enter_idle(now, cur + wait)
+            slot.enter_idle(now, cur + wait, self._timers[0][0] if self._timers else math.inf)
         try:
             ready, _, _ = select.select(fds, [], [], self.clock.wall_wait(wait))
         except InterruptedError:

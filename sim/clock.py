@@ -1,6 +1,7 @@
 """``python -m sim.clock``: the master of simulated time (lock-step with back-pressure).
 
-Publishes ``sim_clock_t`` on ``SIM_CLOCK``; every process started with
+Publishes ``sim_clock_t`` on ``SIM_CLOCK`` (on the clock's own bus beside ``--lcm-url``:
+``$MROBOT_CLOCK_URL``, else the same udpm group on port + 1000); every process started with
 ``MROBOT_TIME_SOURCE=bus`` (or ``--time-source bus``) follows it through a
 :class:`mrobot_common.busclock.BusClock` and acknowledges on ``SIM_CLOCK_ACK`` the time
 its loop has processed up to. Rules:
@@ -8,7 +9,8 @@ its loop has processed up to. Rules:
 * time never runs faster than ``--scale`` simulated seconds per wall second, in steps of
   at least ``--step`` unless it stops at a participant's deadline;
 * it stops at each participant's next deadline (its earliest timer, which every ack
-  carries) until that participant has acknowledged it, so timers run at their deadlines;
+  carries; plus ``--slack``) until that participant has acknowledged it, so timers run at
+  their deadlines (at most ``--slack`` late);
 * it never runs more than ``--lookahead`` past the smallest acknowledgement of the live
   participants (a loop busy with input): a slow or starved process holds everyone;
 * with ``--participants N`` time stays at 0 until N participants have acknowledged;
@@ -20,7 +22,7 @@ its loop has processed up to. Rules:
 
 Prints one JSON line with its channel and settings, then ``ready``; on SIGINT/SIGTERM a
 JSON summary (simulated and wall seconds, the largest lag it allowed, who was dropped)
-on stdout, and exits 0.
+on stdout (and to ``--summary``), and exits 0.
 """
 from __future__ import annotations
 
@@ -31,11 +33,13 @@ import math
 import os
 import sys
 import time
+from pathlib import Path
 
 from mrobot_common import channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                                   setup_logging)
-from mrobot_common.lcmbus import add_lcm_args, open_lcm
+from mrobot_common.busclock import clock_url
+from mrobot_common.lcmbus import add_lcm_args, open_lcm, resolve_url
 
 log = logging.getLogger("sim.clock")
 
@@ -65,10 +69,11 @@ class Participant:
         self.next_us = -1
         self.acks = 0
 
-    def bound_us(self, lookahead_us: int) -> int:
-        """How far time may go for this participant: its next deadline, its lookahead."""
+    def bound_us(self, lookahead_us: int, slack_us: int = 0) -> int:
+        """How far time may go for this participant: its next deadline (plus ``slack_us``),
+        its lookahead."""
         b = self.sim_us + lookahead_us
-        return min(b, self.next_us) if self.next_us >= 0 else b
+        return min(b, self.next_us + slack_us) if self.next_us >= 0 else b
 
     def label(self) -> str:
         return f"{self.name}[{self.pid}]"
@@ -78,14 +83,15 @@ class ClockMaster:
     """The clock's state and rules, driven by :meth:`on_ack` and :meth:`tick`."""
 
     def __init__(self, lc, *, scale: float, step_s: float = 0.01, lookahead_s: float = 0.05,
-                 anchor: float | None = None, silence_s: float = 10.0, participants: int = 0,
-                 wall=time.monotonic, alive=pid_alive):
+                 slack_s: float = 0.0, anchor: float | None = None, silence_s: float = 10.0,
+                 participants: int = 0, wall=time.monotonic, alive=pid_alive):
         if not step_s <= lookahead_s:
             raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
         import lcmtypes
         self._types = lcmtypes
         self.lc, self.scale, self.wall, self.alive = lc, scale, wall, alive
         self.step_us, self.lookahead_us = int(round(step_s * 1e6)), int(round(lookahead_s * 1e6))
+        self.slack_us = int(round(slack_s * 1e6))
         self.anchor_us = int(round((time.time() if anchor is None else anchor) * 1e6))
         self.silence_s, self.needed = silence_s, participants
         self.channel = channels.channel("SIM_CLOCK")
@@ -149,7 +155,7 @@ class ClockMaster:
     # -- advancing -------------------------------------------------------------
     def bound_us(self) -> float:
         """How far the participants let time go (their deadlines and the lookahead)."""
-        return min((p.bound_us(self.lookahead_us) for p in self.parts.values()),
+        return min((p.bound_us(self.lookahead_us, self.slack_us) for p in self.parts.values()),
                    default=math.inf)
 
     def target_us(self, now: float) -> int:
@@ -204,7 +210,8 @@ class ClockMaster:
         return {"sim_s": round(self.sim_us / 1e6, 3), "wall_s": round(wall, 3),
                 "ratio": round(self.sim_us / 1e6 / wall, 2) if wall > 0 else None,
                 "published": self.seq, "max_lag_s": round(self.max_lag_us / 1e6, 4),
-                "lookahead_s": self.lookahead_us / 1e6, "held_by_acks": self.held_by_acks,
+                "lookahead_s": self.lookahead_us / 1e6, "slack_s": self.slack_us / 1e6,
+                "held_by_acks": self.held_by_acks,
                 "participants": sorted(p.label() for p in self.parts.values()),
                 "dropped": self.dropped, "ack_errors": self.ack_errors}
 
@@ -229,11 +236,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lookahead", type=cliargs.float_range(0.0, 10.0, lo_open=True),
                    default=0.05, metavar="S",
                    help="how far time may run past the slowest participant (default %(default)s)")
+    p.add_argument("--slack", type=cliargs.float_range(0.0, 10.0), default=0.0, metavar="S",
+                   help="how late a participant's timer may run (default 0: time stops at "
+                        "every deadline until it has run; more needs fewer round trips)")
     p.add_argument("--participants", type=cliargs.nonneg_int, default=0, metavar="N",
                    help="hold time at 0 until N participants have acknowledged (default 0)")
     p.add_argument("--silence", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
                    default=10.0, metavar="S",
                    help="drop a participant silent this many wall seconds (default %(default)s)")
+    p.add_argument("--summary", type=Path, default=None, metavar="JSON",
+                   help="also write the summary printed on exit to this file")
     p.add_argument("--time-anchor", type=cliargs.nonneg_float, default=None, metavar="T",
                    help="epoch seconds at simulated time 0 (default: now)")
     add_lcm_args(p)
@@ -248,13 +260,14 @@ def main(argv=None) -> int:
     def body():
         if args.step > args.lookahead:
             raise ConfigError(f"--step {args.step:g} must not exceed --lookahead {args.lookahead:g}")
-        lc = open_lcm(args.lcm_url, args.lcm_recv_buf)
+        lc = open_lcm(clock_url(resolve_url(args.lcm_url)), args.lcm_recv_buf)
         master = ClockMaster(lc, scale=args.scale, step_s=args.step, lookahead_s=args.lookahead,
-                             anchor=args.time_anchor, silence_s=args.silence,
+                             slack_s=args.slack, anchor=args.time_anchor, silence_s=args.silence,
                              participants=args.participants)
         loop = Loop(Clock())
         loop.add_reader(lc.fileno(), lambda: _drain(lc))
-        print(json.dumps({"channel": master.channel, "scale": args.scale, "step_s": args.step,
+        print(json.dumps({"channel": master.channel, "url": clock_url(resolve_url(args.lcm_url)),
+                          "scale": args.scale, "step_s": args.step,
                           "lookahead_s": args.lookahead, "anchor_us": master.anchor_us}), flush=True)
         print("ready", flush=True)
         loop.install_signal_handlers()
@@ -265,7 +278,10 @@ def main(argv=None) -> int:
                 wait = master.tick()
         finally:
             loop.close()
-        print(json.dumps(master.summary()), flush=True)
+        summary = json.dumps(master.summary())
+        if args.summary:
+            args.summary.write_text(summary + "\n")
+        print(summary, flush=True)
         return 0
 
     return run_main(body)

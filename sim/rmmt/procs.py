@@ -1,9 +1,12 @@
 """Child processes of the multi-process RMMT runs (the demo, the crash tests).
 
 :class:`Stack` starts ``sim.arcos`` (one PatrolBot), ``sim.rmmt``, ``onboard.arcosd``
-and ``onboard.rmmt_daq`` as separate processes on one scaled clock (the
-``MROBOT_TIME_*`` variables), in whatever LCM network the caller is in (the demo and
-the tests run inside ``sim.isolate``). Output of each goes to ``OUT/<name>.log``.
+and ``onboard.rmmt_daq`` as separate processes on one clock, in whatever LCM network the
+caller is in (the demo and the tests run inside ``sim.isolate``): with
+``time_source="wall"`` a scaled wall clock (the ``MROBOT_TIME_SCALE``/``ANCHOR``
+variables), with ``"bus"`` the simulated time of a ``sim.clock`` master started first
+(``MROBOT_TIME_SOURCE=bus``; at most ``scale`` times real time, held back by the slowest
+of the four). Output of each goes to ``OUT/<name>.log``.
 """
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ import time
 from pathlib import Path
 
 from mrobot_common import auth
-from mrobot_common.simtime import scaled_env
+from mrobot_common.simtime import ScaledClock, bus_env, scaled_env
 from mrobot_common.subproc import die_with_parent
 from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
 
@@ -88,12 +91,15 @@ class Stack:
     def __init__(self, out: Path, layout, layout_path: str, start, *, scale: float = 10.0,
                  robot_id: int = 0, offset_m: float = -0.75, dataset: Path | None = None,
                  sim_args=(), daq_args=(), ideal: bool = True, seed: int = 0, env=None,
-                 blocked=()):
+                 blocked=(), time_source: str = "wall", clock_args=()):
+        if time_source not in ("wall", "bus"):
+            raise ValueError(f"time_source must be 'wall' or 'bus', got {time_source!r}")
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.layout, self.layout_path, self.start = layout, str(layout_path), start
         self.robot_id, self.offset_m = robot_id, offset_m
-        self.env = scaled_env(scale, env=env)
+        self.time_source, self.clock_args = time_source, list(clock_args)
+        self.env = bus_env(env) if time_source == "bus" else scaled_env(scale, env=env)
         self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq verifies and signs, arcosd verifies
@@ -116,7 +122,24 @@ class Stack:
     def _py(self, module, *args):
         return [sys.executable, "-m", module, *map(str, args)]
 
+    def clock(self, name: str = "operator"):
+        """A clock on the stack's time for the calling process (on the bus it follows
+        time and never holds it)."""
+        if self.time_source == "bus":
+            from mrobot_common.busclock import BusClock
+            return BusClock(self.env.get("LCM_DEFAULT_URL"), name)
+        return ScaledClock(float(self.env["MROBOT_TIME_SCALE"]), float(self.env["MROBOT_TIME_ANCHOR"]))
+
+    def start_clock(self):
+        """The clock master, before anything that follows it; time starts once the four
+        processes of the stack have joined."""
+        argv = self._py("sim.clock", "--scale", self.scale, "--participants", 4,
+                        "--summary", self.out / "sim_clock_summary.json", *self.clock_args)
+        self.children["sim_clock"] = Child("sim_clock", argv, self.env, self.out, ready=True)
+
     def start_all(self):
+        if self.time_source == "bus":
+            self.start_clock()
         x, y, h = robot_start(self.layout, self.start[:2], self.start[2], self.offset_m)
         argv = self._py("sim.arcos", "--robots", 1, "--models", "patrolbot", "--tcp-port", 0,
                         "--no-pty", "--start", f"{x},{y},{h}", "--startup-delay", 0,
@@ -153,7 +176,7 @@ class Stack:
 
     def stop_all(self) -> dict:
         codes = {}
-        for name in ("rmmt_daq", "arcosd", "sim_rmmt", "sim_arcos"):
+        for name in ("rmmt_daq", "arcosd", "sim_rmmt", "sim_arcos", "sim_clock"):
             c = self.children.get(name)
             if c is not None:
                 codes[name] = c.stop()

@@ -16,7 +16,7 @@ import lcm
 import pytest
 
 import lcmtypes
-from mrobot_common.busclock import MONO_BASE
+from mrobot_common.busclock import MONO_BASE, clock_url
 from mrobot_common.daemon import Loop
 from mrobot_common.subproc import die_with_parent
 
@@ -45,7 +45,7 @@ class Observer:
     amount by which published time ran ahead of each participant's acknowledgement."""
 
     def __init__(self, url):
-        self.lc = lcm.LCM(url)
+        self.lc = lcm.LCM(clock_url(url))
         self.acks: dict[int, int] = {}
         self.names: dict[int, str] = {}
         self.max_lead_us: dict[int, int] = {}

@@ -1,21 +1,22 @@
 """The real processes: sim.arcos, sim.rmmt, onboard.arcosd and onboard.rmmt_daq on one
-scaled clock, the data board through python-can's slcan driver on a pty. The
-acquisition daemon is killed with SIGKILL at 20 random moments of a scan; the scan
-resumes each time and loses or repeats nothing."""
+clock, the data board through python-can's slcan driver on a pty. The acquisition daemon
+is killed with SIGKILL at 20 random moments of a scan; the scan resumes each time and
+loses or repeats nothing. The crash test runs on the simulated clock of ``sim.clock``
+(every process in lock-step with the slowest, so its outcome does not depend on the
+machine's load) and waits in simulated seconds."""
 from __future__ import annotations
 
 import json
+import os
 import random
 import sqlite3
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 from mrobot_common import layout as L
 from mrobot_common.lcmbus import Bus, open_lcm
-from mrobot_common.simtime import ScaledClock
 from mrobot_common.rmmt_commands import C
 from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.procs import Stack
@@ -23,11 +24,11 @@ from sim.rmmt.script import serpentine
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
+BUS_SCALE = 40.0        # at most x40; the clock master goes only as fast as every process keeps up
 
 
 def _operator(stack):
-    env = stack.env
-    clock = ScaledClock(float(env["MROBOT_TIME_SCALE"]), float(env["MROBOT_TIME_ANCHOR"]))
+    clock = stack.clock("test@proc")
     return Operator(Bus(open_lcm(None), clock.monotonic, clock.utime), 0, clock, "test@proc",
                     timeout_s=300.0, retry_errors=5, signer=stack.signer("test@proc", clock)), clock
 
@@ -35,7 +36,8 @@ def _operator(stack):
 def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path, udpm_url):
     lay = L.load(LAB)
     cmds, tiles = serpentine(lay, (2, 2, 0), 8, 2, first_turn="left")
-    stack = Stack(tmp_path, lay, LAB, (2, 2, 0), scale=8.0, seed=3)
+    stack = Stack(tmp_path, lay, LAB, (2, 2, 0), scale=BUS_SCALE, seed=3, time_source="bus",
+                  clock_args=os.environ.get("XCLOCK", "").split())
     rnd = random.Random(20)
     result = {}
     try:
@@ -55,18 +57,18 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
         th = threading.Thread(target=scan, daemon=True)
         th.start()
         kills = 0
-        while kills < 20 and th.is_alive():
+        while kills < 20 and th.is_alive():                        # waits in simulated seconds
             st = op.status
             if st is None or not st.ready or not stack.children["rmmt_daq"].alive():
-                time.sleep(0.05)
+                clock.sleep(0.4)
                 continue
-            time.sleep(rnd.uniform(0.1, 1.2))                       # a random moment of the scan
+            clock.sleep(rnd.uniform(0.8, 9.6))                      # a random moment of the scan
             if not th.is_alive():
                 break
             stack.children["rmmt_daq"].kill9()
             kills += 1
             op.status = None                                        # wait for the new daemon
-            time.sleep(rnd.uniform(0.0, 0.3))
+            clock.sleep(rnd.uniform(0.0, 2.4))
             stack.start_daq()
         th.join(400)
         assert not th.is_alive(), "scan did not finish"
@@ -91,6 +93,9 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
     summary = json.loads((tmp_path / "sim_summary.json").read_text())
     assert summary["decoder"]["left"]["illegal"] == summary["decoder"]["right"]["illegal"] == 0
     assert op.resumes >= 1 and stack.daq_starts == 21
+    clk = json.loads((tmp_path / "sim_clock_summary.json").read_text())
+    assert clk["max_lag_s"] <= clk["lookahead_s"] and clk["sim_s"] > 100, clk
+    assert sum(d["why"] == "process gone" for d in clk["dropped"]) == 20, clk["dropped"]
     res = subprocess.run([sys.executable, "-m", "onboard.rmmt_daq", "info", str(stack.dataset), "--json"],
                          capture_output=True, text=True, env=stack.env)
     info = json.loads(res.stdout)
