@@ -50,17 +50,22 @@ MAX_WALL_WAIT_S = 0.1
 _instances = itertools.count(1)
 
 
-def clock_url(url: str, env=None) -> str:
-    """The LCM URL the clock traffic uses beside the process bus ``url``: ``$MROBOT_CLOCK_URL``,
-    else the same udpm group on port + 1000 (so that the hundreds of clock messages a second
-    never wake the daemons' own LCM instances), else ``url`` itself."""
-    env = os.environ if env is None else env
-    if env.get(ENV_CLOCK_URL):
-        return env[ENV_CLOCK_URL]
+def _port_plus(url: str, offset: int) -> str:
     m = re.fullmatch(r"(udpm://[0-9.]+):(\d+)(\?.*)?", url or "")
     if not m:
         return url
-    return f"{m.group(1)}:{int(m.group(2)) + CLOCK_PORT_OFFSET}{m.group(3) or ''}"
+    return f"{m.group(1)}:{int(m.group(2)) + offset}{m.group(3) or ''}"
+
+
+def clock_urls(url: str, env=None) -> tuple[str, str]:
+    """The LCM URLs of ``SIM_CLOCK`` and of ``SIM_CLOCK_ACK`` beside the process bus ``url``:
+    ``$MROBOT_CLOCK_URL`` (else the same udpm group on port + 1000) and that port + 1000.
+    Two ports of their own: the hundreds of clock messages a second never wake the daemons'
+    own LCM instances, and no participant is woken by the others' acks (an LCM instance
+    that only publishes receives nothing). Other URLs are used as they are."""
+    env = os.environ if env is None else env
+    base = env.get(ENV_CLOCK_URL) or _port_plus(url, CLOCK_PORT_OFFSET)
+    return base, _port_plus(base, CLOCK_PORT_OFFSET)
 
 
 class LoopSlot:
@@ -76,11 +81,15 @@ class LoopSlot:
         self.wake_us = math.inf         # wake the loop then (its timer, or the end of its wait)
         self.deadline_us = math.inf     # its next timer: the master stops time there
         self.woken = False
+        self.owner = False              # this loop reads the clock's LCM itself
 
     def fileno(self) -> int:
-        return self._r
+        return self.clock._lc.fileno() if self.owner else self._r
 
     def drain(self) -> None:
+        if self.owner:
+            self.clock._handle_pending()
+            return
         try:
             while os.read(self._r, 512):
                 pass
@@ -117,9 +126,8 @@ class BusClock(Clock):
     """Simulated time from ``SIM_CLOCK``; see the module docstring."""
 
     def __init__(self, url: str | None = None, name: str = "", wait_s: float = 10.0,
-                 lc=None, channel: str | None = None, ack_channel: str | None = None):
-        """``url``: the process's LCM URL (the clock uses :func:`clock_url` of it), or
-        ``lc``: an LCM instance of its own for the clock."""
+                 channel: str | None = None, ack_channel: str | None = None):
+        """``url``: the process's LCM URL (the clock uses :func:`clock_urls` of it)."""
         import lcm
         import lcmtypes
         from mrobot_common.lcmbus import open_lcm, resolve_url
@@ -129,7 +137,9 @@ class BusClock(Clock):
         self.instance = next(_instances)
         self.channel = channel or channels.channel("SIM_CLOCK")
         self.ack_channel = ack_channel or channels.channel("SIM_CLOCK_ACK")
-        self._lc = lc if lc is not None else open_lcm(clock_url(resolve_url(url)))
+        clock_at, ack_at = clock_urls(resolve_url(url))
+        self._lc = open_lcm(clock_at)
+        self._ack_lc = open_lcm(ack_at) if ack_at != clock_at else self._lc     # publishes only
         self._lock = threading.Lock()
         self._tick = threading.Condition(self._lock)
         self._slots: list[LoopSlot] = []
@@ -145,10 +155,12 @@ class BusClock(Clock):
         self._rate = 1.0
         self._rate_mark = None
         self._closed = False
+        self._owner: LoopSlot | None = None
+        self._in_owner = False
+        self._closing = False
+        self._thread = None
         self._sub = self._lc.subscribe(self.channel, self._on_clock)
-        self._thread = threading.Thread(target=self._receive, name=f"busclock-{self.name}",
-                                        daemon=True)
-        self._thread.start()
+        self._start_receiver()
         with self._tick:
             if not self._tick.wait_for(lambda: self.sim_us >= 0, timeout=wait_s):
                 self._closed = True
@@ -196,21 +208,53 @@ class BusClock(Clock):
                     return False
 
     def join_loop(self) -> LoopSlot:
+        """A slot for the calling thread's Loop. The first loop takes over reading the
+        clock's LCM from the receiver thread (one wake-up per clock message instead of
+        two; while it runs a callback, time stands still in this process too, within the
+        lookahead); other threads' waits keep being woken."""
         slot = LoopSlot(self)
+        take = False
         with self._lock:
             self._slots.append(slot)
+            if self._owner is None:
+                self._owner, take = slot, True
         with self._send_lock:
             self._left = False
+        if take:
+            self._stop_receiver()
+            slot.owner = True
         return slot
 
     # -- receiving ----------------------------------------------------------
+    def _start_receiver(self) -> None:
+        self._thread_stop = False
+        self._thread = threading.Thread(target=self._receive, name=f"busclock-{self.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    def _stop_receiver(self) -> None:
+        self._thread_stop = True
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join()
+        self._thread = None
+
     def _receive(self) -> None:
-        while not self._closed:
+        while not (self._closed or self._thread_stop):
             try:
-                self._lc.handle_timeout(100)
+                self._lc.handle_timeout(50)
             except OSError as e:                # the bus went away: stop following it
                 log.warning("%s: clock receive failed: %s", self.name, e)
                 return
+
+    def _handle_pending(self, most: int = 1000) -> None:
+        """The owning loop's reader: every clock message waiting, without blocking."""
+        self._in_owner = True
+        try:
+            for _ in range(most):
+                if self._lc.handle_timeout(0) <= 0:
+                    return
+        finally:
+            self._in_owner = False
 
     def _on_clock(self, channel, data) -> None:
         try:
@@ -226,7 +270,7 @@ class BusClock(Clock):
             self.scale = m.scale_milli / 1000 if m.scale_milli > 0 else 1.0
             self._measure_rate()
             self._tick.notify_all()
-            ack = self._ack_value()
+            ack = None if self._in_owner else self._ack_value()   # the owner acks when idle
         if ack is not None:
             self._send_ack(*ack)
 
@@ -274,6 +318,11 @@ class BusClock(Clock):
             if slot in self._slots:
                 self._slots.remove(slot)
             last = not self._slots
+            if slot is self._owner:
+                self._owner = None
+                slot.owner = False
+                if not self._closing:
+                    self._start_receiver()
         if last and self.acks_sent:
             self._send_ack(self.sim_us, -1, leaving=True)
 
@@ -287,7 +336,7 @@ class BusClock(Clock):
             m.utime, m.seq, m.sim_us, m.next_us = self.utime_us, self._ack_seq, int(sim_us), next_us
             m.pid, m.name, m.instance, m.leaving = self.pid, self.name, self.instance, leaving
             try:
-                self._lc.publish(self.ack_channel, m.encode())
+                self._ack_lc.publish(self.ack_channel, m.encode())
             except OSError as e:                # like a lost datagram: the next one follows
                 log.debug("%s: ack refused: %s", self.name, e)
                 return
@@ -298,12 +347,13 @@ class BusClock(Clock):
             return
         with self._lock:
             slots = list(self._slots)
+            self._closing = True
         for s in slots:
             self._drop_slot(s)
         with self._tick:
             self._closed = True
             self._tick.notify_all()
-        if self._thread is not threading.current_thread():
+        if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(1.0)
         try:
             self._lc.unsubscribe(self._sub)

@@ -1,7 +1,8 @@
 """``python -m sim.clock``: the master of simulated time (lock-step with back-pressure).
 
 Publishes ``sim_clock_t`` on ``SIM_CLOCK`` (on the clock's own bus beside ``--lcm-url``:
-``$MROBOT_CLOCK_URL``, else the same udpm group on port + 1000); every process started with
+``$MROBOT_CLOCK_URL``, else the same udpm group on port + 1000; the acks on port + 2000);
+every process started with
 ``MROBOT_TIME_SOURCE=bus`` (or ``--time-source bus``) follows it through a
 :class:`mrobot_common.busclock.BusClock` and acknowledges on ``SIM_CLOCK_ACK`` the time
 its loop has processed up to. Rules:
@@ -38,7 +39,7 @@ from pathlib import Path
 from mrobot_common import channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                                   setup_logging)
-from mrobot_common.busclock import clock_url
+from mrobot_common.busclock import clock_urls
 from mrobot_common.lcmbus import add_lcm_args, open_lcm, resolve_url
 
 log = logging.getLogger("sim.clock")
@@ -84,7 +85,7 @@ class ClockMaster:
 
     def __init__(self, lc, *, scale: float, step_s: float = 0.01, lookahead_s: float = 0.05,
                  slack_s: float = 0.0, anchor: float | None = None, silence_s: float = 10.0,
-                 participants: int = 0, wall=time.monotonic, alive=pid_alive):
+                 participants: int = 0, wall=time.monotonic, alive=pid_alive, ack_lc=None):
         if not step_s <= lookahead_s:
             raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
         import lcmtypes
@@ -107,7 +108,7 @@ class ClockMaster:
         self.held_by_acks = 0
         self.dropped: list[dict] = []
         self.ack_errors = 0
-        lc.subscribe(channels.channel("SIM_CLOCK_ACK"), self.on_ack)
+        (ack_lc or lc).subscribe(channels.channel("SIM_CLOCK_ACK"), self.on_ack)
 
     # -- acknowledgements -----------------------------------------------------
     def on_ack(self, channel, data) -> None:
@@ -260,13 +261,15 @@ def main(argv=None) -> int:
     def body():
         if args.step > args.lookahead:
             raise ConfigError(f"--step {args.step:g} must not exceed --lookahead {args.lookahead:g}")
-        lc = open_lcm(clock_url(resolve_url(args.lcm_url)), args.lcm_recv_buf)
+        clock_at, ack_at = clock_urls(resolve_url(args.lcm_url))
+        lc = open_lcm(clock_at)
+        ack_lc = open_lcm(ack_at, args.lcm_recv_buf) if ack_at != clock_at else lc
         master = ClockMaster(lc, scale=args.scale, step_s=args.step, lookahead_s=args.lookahead,
                              slack_s=args.slack, anchor=args.time_anchor, silence_s=args.silence,
-                             participants=args.participants)
+                             participants=args.participants, ack_lc=ack_lc)
         loop = Loop(Clock())
-        loop.add_reader(lc.fileno(), lambda: _drain(lc))
-        print(json.dumps({"channel": master.channel, "url": clock_url(resolve_url(args.lcm_url)),
+        loop.add_reader(ack_lc.fileno(), lambda: _drain(ack_lc))
+        print(json.dumps({"channel": master.channel, "url": clock_at, "ack_url": ack_at,
                           "scale": args.scale, "step_s": args.step,
                           "lookahead_s": args.lookahead, "anchor_us": master.anchor_us}), flush=True)
         print("ready", flush=True)

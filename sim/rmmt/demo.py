@@ -37,7 +37,6 @@ from mrobot_common import cliargs
 from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, EXIT_USAGE
 from mrobot_common.lcmbus import Bus, open_lcm
-from mrobot_common.simtime import ScaledClock
 from mrobot_common.subproc import die_with_parent
 from mrobot_common import rmmt_commands as cm
 from mrobot_launch import console_proc
@@ -84,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated seconds per wall second (default %(default)s; lower it on a "
                         "busy machine: the daemons hold the robot when its state is more than "
                         "1 simulated second late)")
+    p.add_argument("--time-source", choices=("wall", "bus"), default="wall",
+                   help="wall: every process on the wall clock sped up K times; bus: on the "
+                        "simulated time of python -m sim.clock, at most K times real time and "
+                        "in lock-step with the slowest process (default %(default)s)")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo-rmmt")
     p.add_argument("--seed", type=cliargs.nonneg_int, default=0)
     p.add_argument("--open-sensors", default="13", help="dead thermocouples of the cart (default 13)")
@@ -127,6 +130,7 @@ def run(args) -> int:
     if iso == "none":
         print("demo-rmmt: WARNING: not isolated; run it with `make demo-rmmt`", file=sys.stderr)
     stack = Stack(out, lay, args.layout, lay.start, scale=args.time_scale, seed=args.seed,
+                  time_source=args.time_source,
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
                   daq_args=["--settle", args.settle], blocked=args.block)
     t_wall = time.monotonic()
@@ -196,8 +200,7 @@ def _sim_requirements(out: Path) -> list[str]:
 def scripted(args, stack, lay) -> dict:
     lanes = math.ceil(args.tiles / args.lane_length)
     cmds, tiles = serpentine(lay, lay.start, args.lane_length, lanes)
-    env = stack.env
-    clock = ScaledClock(float(env["MROBOT_TIME_SCALE"]), float(env["MROBOT_TIME_ANCHOR"]))
+    clock = stack.clock("demo")
     bus = Bus(open_lcm(None), clock.monotonic, clock.utime)
     done = [0]
 

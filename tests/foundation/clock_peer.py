@@ -6,7 +6,8 @@ Roles, each one Loop on the clock ``clock_from_args`` gives it (``--time-source`
 * ``beat``: publishes a heartbeat (its simulated time, 8 bytes) on ``--channel`` every
   ``--period`` simulated seconds; every ``--stall-every``-th beat it then stalls
   ``--stall`` wall seconds (``--burn``: spinning the CPU, else sleeping), as a process the
-  machine does not schedule, and records how much simulated time passed meanwhile.
+  machine does not schedule, and records how much simulated time passed meanwhile (read
+  from a second clock of its own that no loop holds: its receiver thread follows the master).
 * ``watch``: a watchdog on those heartbeats: counts a trip whenever none came for more
   than ``--timeout`` simulated seconds, and records the largest gap.
 
@@ -52,15 +53,16 @@ def stall(seconds: float, burn: bool):
 
 def run_beat(args, lc, clock, loop, out):
     out.update(beats=0, stalls=0, max_stall_sim_s=0.0)
+    watch = clock_from_args(args, name="peer-beat-watch")       # a Clock() or a second BusClock
 
     def beat():
         lc.publish(args.channel, struct.pack(">d", clock.monotonic()))
         out["beats"] += 1
         if args.stall_every and out["beats"] % args.stall_every == 0:
-            t0 = clock.monotonic()
+            t0 = watch.monotonic()
             stall(args.stall, args.burn)
             out["stalls"] += 1
-            out["max_stall_sim_s"] = max(out["max_stall_sim_s"], clock.monotonic() - t0)
+            out["max_stall_sim_s"] = max(out["max_stall_sim_s"], watch.monotonic() - t0)
 
     loop.call_every(args.period, beat)
 

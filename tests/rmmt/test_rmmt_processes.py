@@ -1,13 +1,12 @@
 """The real processes: sim.arcos, sim.rmmt, onboard.arcosd and onboard.rmmt_daq on one
 clock, the data board through python-can's slcan driver on a pty. The acquisition daemon
 is killed with SIGKILL at 20 random moments of a scan; the scan resumes each time and
-loses or repeats nothing. The crash test runs on the simulated clock of ``sim.clock``
-(every process in lock-step with the slowest, so its outcome does not depend on the
-machine's load) and waits in simulated seconds."""
+loses or repeats nothing. Every test here runs on the simulated clock of ``sim.clock``
+(every process in lock-step with the slowest, so the outcome does not depend on the
+machine's load), and the crash test waits in simulated seconds."""
 from __future__ import annotations
 
 import json
-import os
 import random
 import sqlite3
 import subprocess
@@ -36,8 +35,7 @@ def _operator(stack):
 def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path, udpm_url):
     lay = L.load(LAB)
     cmds, tiles = serpentine(lay, (2, 2, 0), 8, 2, first_turn="left")
-    stack = Stack(tmp_path, lay, LAB, (2, 2, 0), scale=BUS_SCALE, seed=3, time_source="bus",
-                  clock_args=os.environ.get("XCLOCK", "").split())
+    stack = Stack(tmp_path, lay, LAB, (2, 2, 0), scale=BUS_SCALE, seed=3, time_source="bus")
     rnd = random.Random(20)
     result = {}
     try:
@@ -108,7 +106,8 @@ def test_demo_autonomous_scan_of_the_lab_end_to_end(tmp_path, udpm_url, py_env):
     then the maps and the report."""
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(LAB),
-                          "--block", "6,3", "--out", str(out), "--time-scale", "12", "--no-console"],
+                          "--block", "6,3", "--out", str(out), "--time-source", "bus",
+                          "--time-scale", str(BUS_SCALE), "--no-console"],
                          capture_output=True, text=True, env=py_env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
@@ -143,7 +142,8 @@ def test_demo_scripted_serpentine(tmp_path, udpm_url, py_env):
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--scripted", "--tiles", "6",
                           "--lane-length", "3", "--layout", str(LAB), "--out", str(out),
-                          "--time-scale", "10", "--no-maps", "--no-console"],
+                          "--time-source", "bus", "--time-scale", str(BUS_SCALE), "--no-maps",
+                          "--no-console"],
                          capture_output=True, text=True, env=py_env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
