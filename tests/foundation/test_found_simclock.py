@@ -23,6 +23,12 @@ from mrobot_common.subproc import die_with_parent
 PEER = Path(__file__).with_name("clock_peer.py")
 LOOKAHEAD = 0.05
 STEP = 0.01
+# What a peer may see beyond the lookahead: its second clock's receiver thread reads the
+# time a few steps late while the loop thread spins, and a heartbeat still in flight in
+# LCM's receive path when the watchdog acknowledges is handled a step or so later
+# (messages between participants are not counted). Measured at most 0.08 s / 0.1 s here;
+# a scaled clock is off by seconds.
+SLOP = 0.15
 
 
 class Peer:
@@ -132,9 +138,9 @@ def test_the_master_holds_time_for_a_participant_that_burns_the_cpu(sim_clock, u
         w, b = watch.stop(), beat.stop()
         summary = master.stop()
     assert b["stalls"] >= 7
-    assert b["max_stall_sim_s"] <= LOOKAHEAD + STEP + 1e-9, b      # time barely moved while it burnt
+    assert b["max_stall_sim_s"] <= LOOKAHEAD + SLOP, b             # x50 would be 10 s
     assert wall >= 0.2 * b["stalls"]                                # the master waited for it
-    assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + STEP + 1e-9, w
+    assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + SLOP, w
     assert set(obs.names.values()) == {"peer-beat", "peer-watch"}
     assert summary["max_lag_s"] <= LOOKAHEAD + 1e-9 and summary["held_by_acks"] > 0
 
@@ -163,7 +169,7 @@ def test_a_stalled_heartbeat_does_not_trip_the_watchdog_on_the_bus_clock(sim_clo
     b, w = _beat_and_watch(master.env, lambda: master.clock.wait_until(MONO_BASE + 3.0))
     master.stop()
     assert b["stalls"] >= 2 and w["beats"] >= 25, (b, w)
-    assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + STEP + 1e-9, w
+    assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + SLOP, w
 
 
 def _participants_now(obs):
