@@ -294,7 +294,7 @@ class BusClock(Clock):
             if s.idle and self.sim_us < s.wake_us:
                 done.append(self.sim_us)
             else:                               # busy, or a timer fell due: it runs first
-                if s.idle:
+                if s.idle and not s.owner:      # (the owner is woken by the clock's fd)
                     s._wake()
                 done.append(s.processed_us)
         nxt = min(s.deadline_us for s in self._slots)
