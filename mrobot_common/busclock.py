@@ -128,7 +128,6 @@ class BusClock(Clock):
     def __init__(self, url: str | None = None, name: str = "", wait_s: float = 10.0,
                  channel: str | None = None, ack_channel: str | None = None):
         """``url``: the process's LCM URL (the clock uses :func:`clock_urls` of it)."""
-        import lcm
         import lcmtypes
         from mrobot_common.lcmbus import open_lcm, resolve_url
         self._types = lcmtypes
