@@ -63,7 +63,9 @@ def test_role_signed_command_is_accepted_and_the_sender_id_is_plain_after_check(
     lambda m: setattr(m, "v_mps", 0.9),
     lambda m: setattr(m.auth, "counter", m.auth.counter + 1),
     lambda m: setattr(m.auth, "mac", bytes(32)),
-    lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1] + "A"),
+    # another canonical last character (it carries 4 bits: A, E, I, ...; never the same one)
+    lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1]
+                      + ("E" if m.auth.sender_id.endswith("A") else "A")),
     lambda m: setattr(m.auth, "sender_id", "planner@base"),          # signature removed
     lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1] + "!"),   # not base64url
     lambda m: setattr(m.auth, "sender_id", m.auth.sender_id[:-1]
