@@ -31,18 +31,20 @@ import argparse
 import json
 import logging
 import sys
-from dataclasses import dataclass
 
 import numpy as np
 
 import lcmtypes
 from mrobot_common import auth, channels, cliargs, cmdcheck
-from mrobot_common.layout import tile_name
 from mrobot_common import rmmt_commands as cm
 
-from . import coverage
 from .executor_hooks import FleetHooks
-from .grid import HEADINGS_DEG, Grid
+from .scan_replan import Replanner
+from .scan_result import ScanResult
+from .scan_step import ScanFailed, Step, TileFrame
+from .scan_window import CommandWindow
+
+__all__ = ["S", "SENDER", "ScanExecutor", "ScanFailed", "Step", "add_scan_parser", "cmd_scan"]
 
 log = logging.getLogger("host.rmmt.executor")
 C = lcmtypes.rmmt_cmd_t
@@ -50,29 +52,12 @@ S = lcmtypes.rmmt_status_t
 SENDER = "rmmt-scan@base"
 
 
-@dataclass
-class Step:
-    word: str                        # daemon command word
-    code: int
-    pose: tuple                      # (x, y, heading) after the command
-    acquire: bool
-    pose0: tuple | None = None       # (x, y, heading) before it
-    seq: int = -1
-    sent_t: float | None = None
-    accepted: bool = False
+class ScanExecutor(CommandWindow, Replanner, ScanResult, TileFrame, FleetHooks):
+    """The scan's phases (wait, start, run, stop) and its answer to daemon errors; the
+    command window (:mod:`.scan_window`), the planning (:mod:`.scan_replan`), the tally and
+    result (:mod:`.scan_result`) and a fleet's changes (:mod:`.executor_hooks`) are its
+    parts, all on this one state."""
 
-
-class ScanFailed(Exception):
-    pass
-
-
-def _at(shape, rc) -> np.ndarray:
-    m = np.zeros(shape, bool)
-    m[rc] = True
-    return m
-
-
-class ScanExecutor(FleetHooks):
     def __init__(self, publisher, robot_id: int, layout, clock, *, name: str = "",
                  window: int = 2, resend_s: float = 1.0, max_replans: int = 50,
                  retry_errors: int = 3, step_timeout_s: float = 300.0, stop_at_end: bool = True,
@@ -166,51 +151,20 @@ class ScanExecutor(FleetHooks):
         except ScanFailed as e:
             self._fail(str(e))
 
-    def _session(self, code, st, now, **fields):
-        seq, t = self.session
-        if t is None or now - t >= self.resend_s:
-            self._scanner(code, seq, **fields)
-            self.commands += t is None
-            self.resends += t is not None
-            self.session = (seq, now)
-
     def _run(self, st, now):
         if st is None:
             return
         self._account(st, now)
-        if self.phase != "run":
+        if self.phase != "run" or not self._replan_if_idle(st):
             return
-        if self.replan_when_idle:
-            if self.sent or st.current_cmd_seq != -1 or st.queue_depth:
-                return                                    # what was taken runs first
-            self.replan_when_idle = False
-            self.pose = (st.tile_x, st.tile_y, st.heading_deg)
-            self._plan(first=False)
         if st.state == S.STATE_ERROR or (st.state == S.STATE_PAUSED and st.resumable):
-            if now - self._last_resume_t > 3 * self.resend_s:
-                if self.resumes >= self.retry_errors:
-                    raise ScanFailed(f"daemon error: {st.last_error}")
-                self.resumes += 1
-                self._last_resume_t = now
-                log.warning("daemon %s (%s): sending RESUME", "error" if st.state == S.STATE_ERROR
-                            else "paused", st.last_error)
-                self._scanner(C.CMD_RESUME, self.pub.next_seq())
+            self._resume(st, now)
             return
-        for s in self.sent:          # re-send what is not taken yet (taken: rarely, a safety net)
-            if now - s.sent_t >= self.resend_s * (1 if not s.accepted else 10):
-                self._send(s, now)
-                self.resends += 1
+        self._resend(now)
         if self.sent and now - self.last_progress_t > self.step_timeout_s:
             raise ScanFailed(f"{self.sent[0].word} (seq {self.sent[0].seq}) not done after "
                              f"{self.step_timeout_s:g} s")
-        if (self.steps and len(self.sent) < self.window
-                and all(s.accepted for s in self.sent)
-                and (self.gate is None or self.gate(self, self.steps[0]))):
-            s = self.steps.pop(0)
-            s.seq = self.pub.next_seq()
-            self.sent.append(s)
-            self.commands += 1
-            self._send(s, now)
+        self._feed(now)
         if not self.steps and not self.sent:
             if self.avoid is not None:                # what the avoided tiles held back
                 self.avoid = None
@@ -219,102 +173,17 @@ class ScanExecutor(FleetHooks):
                     return
             self._finish()
 
-    def _send(self, s: Step, now):
-        self._scanner(s.code, s.seq)
-        s.sent_t = now
-
-    def _scanner(self, code, seq, **fields):
-        """Every command goes out here: its fields are checked before it is signed (a bad
-        one is counted and fails the scan instead of reaching the robot)."""
-        m = lcmtypes.rmmt_cmd_t()
-        m.robot_id, m.command, m.seq = self.robot_id, code, seq
-        for k, v in fields.items():
-            setattr(m, k, v)
-        p = self.field_refusals.check(m, channels.channel("RMMT_CMD", self.robot_id))
-        if p is not None:
-            log.error("refusing to send %s (seq %d): %s", cm.name(code), seq, p)
-            raise ScanFailed(f"refusing to send {cm.name(code)}: {p}")
-        self.pub.scanner(self.robot_id, code, seq, **fields)
-
-    def _account(self, st, now):
-        """What the daemon's status says about the commands in flight (oldest first)."""
-        for s in self.sent:
-            if not s.accepted and (st.last_accepted_seq >= s.seq or st.current_cmd_seq == s.seq):
-                s.accepted = True
-        hit = [i for i, s in enumerate(self.sent) if s.seq == st.blocked_seq]
-        if hit:                                   # the ones before it ran, it and the rest did not
-            for s in self.sent[:hit[0]]:
-                self._done(s, now)
-            s = self.sent[hit[0]]
-            self._blocked(st, s)
-            return
-        while self.sent:
-            s = self.sent[0]
-            if st.last_reject_seq == s.seq and not s.accepted:
-                if st.last_reject_reason.startswith("queue full"):
-                    return                                # taken when re-sent
-                self._refused(st, s)
-                return
-            if st.last_aborted_seq >= s.seq:
-                raise ScanFailed(f"{s.word} (seq {s.seq}) dropped by a stop: "
-                                 f"{st.last_error or 'CMD_STOP from another sender'}")
-            if st.last_done_seq >= s.seq and st.current_cmd_seq != s.seq:
-                self.sent.pop(0)
-                self._done(s, now)
-                continue
-            break
-
-    def _refused(self, st, s: Step):
-        """The daemon refused a command (its state or the layout): what it had taken runs
-        on; then the rest is replanned from where it says the cart is."""
-        self.refusals += 1
-        self.replans += 1
-        log.warning("%s (seq %d) refused: %s; replanning from the daemon's pose", s.word, s.seq,
-                    st.last_reject_reason)
-        if self.replans > self.max_replans:
-            raise ScanFailed(f"{s.word} (seq {s.seq}) refused: {st.last_reject_reason} "
-                             f"(more than {self.max_replans} replans)")
-        i = self.sent.index(s)
-        self.sent = self.sent[:i]                          # taken before it: still to be done
-        self.steps.clear()
-        self.replan_when_idle = True
-
-    def _done(self, s: Step, now):
-        self.pose = s.pose
-        self.executed.append(s.word)
-        self.last_progress_t = now
-        if s.code in cm.TILE_MOVES:
-            self.moves += 1
-            self.through += s.code in cm.THROUGH
-        elif s.code in cm.TURNS:
-            self.turns += 1
-        if s.acquire:
-            self.done[self._rc(s.pose)] = True
-            self.acquired += 1
-            if self.progress:
-                self.progress(self)
-
-    def _blocked(self, st, s: Step):
-        b = (st.blocked_tile_x, st.blocked_tile_y)
-        self.discovered.append(b)
-        log.warning("%s (seq %d) blocked: obstacle on %s (%s); replanning from %s",
-                    s.word, s.seq, self._name(b), st.blocked_reason,
-                    self._name((st.tile_x, st.tile_y)))
-        if self.layout.in_bounds(*b):
-            r, c = self._rc(b)
-            self.free[r, c] = False
-            self._forbid_turns_around((r, c))
-        self.pose = (st.tile_x, st.tile_y, st.heading_deg)
-        self.sent.clear()
-        self.steps.clear()
-        self.replans += 1
-        if self.replans > self.max_replans:
-            raise ScanFailed(f"more than {self.max_replans} replans")
-        self._plan(first=False)
-
-    def _forbid_turns_around(self, rc):
-        r, c = rc
-        self.no_turn[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
+    def _resume(self, st, now):
+        """A daemon error (or a resumable pause) answered with CMD_RESUME, at most
+        ``retry_errors`` times and not more often than each 3 ``resend_s``."""
+        if now - self._last_resume_t > 3 * self.resend_s:
+            if self.resumes >= self.retry_errors:
+                raise ScanFailed(f"daemon error: {st.last_error}")
+            self.resumes += 1
+            self._last_resume_t = now
+            log.warning("daemon %s (%s): sending RESUME", "error" if st.state == S.STATE_ERROR
+                        else "paused", st.last_error)
+            self._scanner(C.CMD_RESUME, self.pub.next_seq())
 
     def _finish(self):
         obstacles = set(self.discovered)
@@ -332,64 +201,6 @@ class ScanExecutor(FleetHooks):
         self.t_end = self.clock.monotonic()
         self.phase = "failed"
         log.error("autonomous scan failed: %s", why)
-
-    # -- planning ---------------------------------------------------------------------------
-    def _plan(self, first: bool):
-        x, y, h = self.pose
-        if not self.layout.is_free(x, y):
-            raise ScanFailed(f"the daemon's tile {self._name((x, y))} is not free floor")
-        grid = Grid(self.free, self._rc((x, y)), float(h))
-        if first:
-            self.targets = self.free & coverage.reachable(self.free, grid.start)
-            if self.assigned is not None:
-                self.targets &= self.assigned
-        tg = self.targets & self.free & ~self.done
-        if self.avoid is not None:
-            grid = Grid(self.free & ~self.avoid | _at(self.free.shape, grid.start), grid.start, float(h))
-        p = coverage.plan(grid, tg & grid.free, with_bounds=first,
-                          no_turn=self.no_turn if self.no_turn.any() else None)
-        if first:
-            self.first_plan = p.report()
-            self.first_plan["unreachable"] = [self._xy(t) for t in p.unreachable]
-        self.steps = []
-        for i, (cmd, acq) in enumerate(zip([None] + p.commands, p.acquire)):
-            if cmd is None and not acq:
-                continue
-            word = coverage.DAEMON_WORDS[(cmd, bool(acq) if cmd in (None, "f", "b") else False)]
-            pose = (*self._xy(p.tiles[i]), HEADINGS_DEG[p.headings[i]])
-            pose0 = (*self._xy(p.tiles[max(0, i - 1)]), HEADINGS_DEG[p.headings[max(0, i - 1)]])
-            self.steps.append(Step(word, cm.code_of(word), pose, bool(acq), pose0))
-        log.info("%s: %d commands for %d tiles (%d moves, %d turns) from %s heading %d",
-                 "plan" if first else f"replan {self.replans}", len(self.steps), int(tg.sum()),
-                 p.moves, p.turns, self._name((x, y)), h)
-
-    # -- coordinates ------------------------------------------------------------------------
-    def _rc(self, xy) -> tuple[int, int]:
-        return self.ny - 1 - int(xy[1]), int(xy[0])
-
-    def _xy(self, rc) -> tuple[int, int]:
-        return int(rc[1]), int(self.ny - 1 - rc[0])
-
-    @staticmethod
-    def _name(xy) -> str:
-        return tile_name(*xy) if min(xy) >= 0 else str(tuple(xy))
-
-    # -- report -----------------------------------------------------------------------------
-    def result(self) -> dict:
-        targets = int(self.targets.sum()) if self.targets is not None else 0
-        sim_s = (self.t_end - self.t_start) if self.t_start is not None and self.t_end else None
-        return {"ok": self.phase == "done", "error": self.error, "scan": self.name,
-                "layout": self.layout.name, "targets": targets, "acquired": self.acquired,
-                "skipped": [list(t) for t in self.skipped],
-                "skipped_names": [self._name(t) for t in self.skipped],
-                "obstacles": [list(t) for t in self.discovered],
-                "obstacle_names": [self._name(t) for t in self.discovered],
-                "replans": self.replans, "refusals": self.refusals,
-                "moves": self.moves, "turns": self.turns,
-                "moves_through": self.through, "commands": self.commands,
-                "resends": self.resends, "resumes": self.resumes,
-                "simulated_s": round(sim_s, 1) if sim_s is not None else None,
-                "plan": self.first_plan, "executed": list(self.executed)}
 
 
 # ---------------------------------------------------------------------------

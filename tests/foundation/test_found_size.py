@@ -15,10 +15,7 @@ MAX_CLASS_LINES = 300
 
 # Over the limit and allowed for now, "path::qualified name". Remove an entry when its
 # split lands (test_every_allowed_entry_is_still_over says which have).
-ALLOWED = {
-    # not split yet: the executor is being changed for several scanners (issue 21)
-    "host/rmmt/executor.py::ScanExecutor",
-}
+ALLOWED: set[str] = set()
 
 
 def oversized(rel: str, source: str) -> list[tuple[str, str]]:
