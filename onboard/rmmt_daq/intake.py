@@ -16,7 +16,7 @@ from onboard.drivers.mmt_box import BoxError
 from onboard.rmmt_daq import commands as cm
 from onboard.rmmt_daq.failures import Blocked, StepFailed
 from onboard.rmmt_daq.tasks import Cancelled
-from onboard.rmmt_daq.tile_steps import pose_after, step_target
+from onboard.rmmt_daq.tile_steps import pose_after, step_target, target_pose
 
 log = logging.getLogger("rmmt_daq")
 C = lcmtypes.rmmt_cmd_t
@@ -31,6 +31,7 @@ class CommandIntake:
         self.queue = collections.deque()
         self.task = None
         self.current = None             # (msg) running
+        self.current_to = None          # the pose the running command ends on
         self.pending = None             # journalled intent waiting for RESUME
         self.paused = False
         self.completed: list[int] = []  # seqs done lately (motion finished, session taken)
@@ -135,10 +136,18 @@ class CommandIntake:
         return ""
 
     def _last_queued_pose(self):
-        """Pose the cart will have when the running command and the queue have run, in
-        that order (for layout checks)."""
-        running = [self.current] if self.current is not None else []
-        return pose_after(self.sc.pose, running + list(self.queue))
+        """Pose the cart will have when the running command (or the interrupted intent
+        that runs first) and the queue have run, in that order (for layout checks). The
+        running command counts by the pose it ends on, fixed when it started, not by
+        applying it to the cart's pose again: a resumed move or turn may have updated
+        that pose before it was interrupted."""
+        if self.current is not None:
+            base = self.current_to
+        elif self.pending is not None:
+            base = tuple(self.pending["to"])
+        else:
+            base = self.sc.pose
+        return pose_after(base, self.queue)
 
     def _set_tile(self, msg) -> str:
         sc = self.sc
@@ -213,6 +222,7 @@ class CommandIntake:
     def _run(self, msg, resume):
         self.current = msg
         c = msg.command
+        self.current_to = tuple(resume["to"]) if resume is not None else target_pose(c, self.sc.pose)
         self.sc.mode = S.MODE_ACQUISITION if c in cm.ACQUISITION else S.MODE_ADJUSTMENT
         gen = self.sc.command_body(msg, resume)
         self.task = self.d.runner.start(gen, cm.name(c), lambda res, exc: self._finished(msg, exc))
