@@ -161,7 +161,9 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
             wait_until(lambda: tuple(_drawn(page)[1]["tile"]) == (7, 3), 10, "R1 drawn on (7, 3)")
             assert tuple(_drawn(page)[0]["tile"]) == STARTS[0][:2]
             assert not _api(port)["samples"].get("0")                # R0 scanned nothing
-            assert _panel(page, 1, "progress").startswith("2 / "), _panel(page, 1, "progress")
+            # the progress comes with R1's next status, which may follow its sample
+            wait_until(lambda: _panel(page, 1, "progress").startswith("2 / "), 10,
+                       "R1's panel at 2 tiles")
             page.click("#release-control")
             page.wait_for_timeout(500)
             page.screenshot(path=str(tmp_path / "scanner_carts_stack.png"))
