@@ -47,7 +47,7 @@ class Tour:
     def length(self, order, ways) -> float:
         ent = self.entry[order, ways]
         ext = self.exit[order, ways]
-        prev = np.r_[self.start, ext[:-1]]
+        prev = np.concatenate(([self.start], ext[:-1]))
         return float(self.cost[prev, ent].sum())
 
     def best_ways(self, order) -> tuple[np.ndarray, float]:
@@ -88,7 +88,7 @@ class Tour:
     def _edges(self, order, ways):
         ent = self.entry[order, ways]
         ext = self.exit[order, ways]
-        prev = np.r_[self.start, ext[:-1]]
+        prev = np.concatenate(([self.start], ext[:-1]))
         return ent, ext, self.cost[prev, ent]
 
     def _two_opt(self, order, ways):
@@ -98,11 +98,11 @@ class Tour:
             return None, None
         c = self.cost
         ent, ext, e = self._edges(order, ways)
-        prev_exit = np.r_[self.start, ext[:-1]]             # before position i
+        prev_exit = np.concatenate(([self.start], ext[:-1]))  # before position i
         # r[k]: from flipped line k+1 (it leaves at ent[k+1]) to flipped line k (enters at ext[k])
         r = c[ent[1:], ext[:-1]]
-        R = np.r_[0.0, np.cumsum(r)]                        # R[j] - R[i] = sum r[i..j-1]
-        E = np.r_[0.0, np.cumsum(e)]                        # E[j+1] - E[i] = sum e[i..j]
+        R = np.concatenate(([0.0], np.cumsum(r)))                      # R[j] - R[i] = sum r[i..j-1]
+        E = np.concatenate(([0.0], np.cumsum(e)))                      # E[j+1] - E[i] = sum e[i..j]
         i, j = np.triu_indices(n)
         old = E[j + 1] - E[i]
         new = c[prev_exit[i], ext[j]] + R[j] - R[i]
@@ -125,19 +125,18 @@ class Tour:
         """Moves of stretches of 1-3 lines to a better place, as they are or reversed (a
         single line in any of its ways), each taken as soon as it is found."""
         c = self.cost
+        cat = np.concatenate
         for s in (1, 2, 3):
             a = 0
+            ent, ext, e = self._edges(order, ways)
+            base = float(e.sum())
             while a + s <= len(order) and s < len(order):
-                base = self.length(order, ways)
                 seg_o, seg_w = order[a:a + s], ways[a:a + s]
-                rest_o = np.r_[order[:a], order[a + s:]]
-                rest_w = np.r_[ways[:a], ways[a + s:]]
-                ent, ext, e = self._edges(rest_o, rest_w)
-                rest_len = float(e.sum())
-                prev_exit = np.r_[self.start, ext]           # before insertion slot p
-                nxt_ent = np.r_[ent, 0]                       # after slot p (the last: none)
-                has_next = np.r_[np.ones(len(ent), bool), False]
-                old_e = np.r_[e, 0.0]                         # the edge the insertion breaks
+                r_ent, r_ext = cat((ent[:a], ent[a + s:])), cat((ext[:a], ext[a + s:]))
+                prev_exit = cat(([self.start], r_ext))        # before insertion slot p
+                r_e = c[prev_exit[:-1], r_ent]                # the edges without the stretch
+                rest_len = float(r_e.sum())
+                old_e = cat((r_e, [0.0]))                     # the edge the insertion breaks
                 if s == 1:
                     variants = [(np.array([w]), seg_o) for w in range(4)]
                 else:
@@ -146,8 +145,8 @@ class Tour:
                 for vw, vo in variants:
                     se, sx = self.entry[vo, vw], self.exit[vo, vw]
                     inner = float(c[sx[:-1], se[1:]].sum()) if len(vo) > 1 else 0.0
-                    ins = c[prev_exit, se[0]] + inner + np.where(
-                        has_next, c[sx[-1], nxt_ent], 0.0) - old_e
+                    # after slot p the next line's entry (the last slot: none)
+                    ins = c[prev_exit, se[0]] + inner + cat((c[sx[-1], r_ent], [0.0])) - old_e
                     p = int(np.argmin(ins))
                     gain = base - (rest_len + float(ins[p]))
                     if gain > best[0]:
@@ -156,6 +155,9 @@ class Tour:
                     a += 1
                     continue
                 p, vw, vo = best[1]
-                order = np.r_[rest_o[:p], vo, rest_o[p:]]
-                ways = np.r_[rest_w[:p], vw, rest_w[p:]]
+                rest_o, rest_w = cat((order[:a], order[a + s:])), cat((ways[:a], ways[a + s:]))
+                order = cat((rest_o[:p], vo, rest_o[p:]))
+                ways = cat((rest_w[:p], vw, rest_w[p:]))
+                ent, ext, e = self._edges(order, ways)
+                base = float(e.sum())
         return order, ways
