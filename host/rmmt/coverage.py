@@ -37,6 +37,10 @@ TOUR_ROUNDS = 3                # tours, each over the stretches the last one swe
 #: Manhattan distance (the plan then drives a shortest path found when it gets there)
 TOUR_REACH = 20.0
 NEAREST_START_TILES = 800      # above: tours from the greedy chains only (plan time)
+#: the tour's cost of a turn, as multiples of its true cost (TURN_S / MOVE_S moves): each
+#: gives another plan (a dearer turn steers the local search to other tours), all are
+#: judged at the true times; above NEAREST_START_TILES only the first (plan time)
+TURN_WEIGHTS = (1.0, 1.35, 2.0)
 MAX_LINES_X = 2.0              # line sets of more than this x the fewest lines are not tried
 #: the scan's time per command, measured on the firmware simulator (sim.arcos PatrolBot
 #: towing the cart 0.75 m behind, the acquisition daemon's motion, in-process rig): one
@@ -382,11 +386,15 @@ def reachable(free: np.ndarray, start) -> np.ndarray:
 
 
 def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True,
-         no_turn: np.ndarray | None = None, bound_time_s: float = 2.0) -> Plan:
+         no_turn: np.ndarray | None = None, bound_time_s: float = 10.0,
+         turn_weights: tuple = TURN_WEIGHTS) -> Plan:
     """A path from the grid's start visiting every reachable target (default: every
     free tile); unreachable targets are listed in ``Plan.unreachable``. ``no_turn``:
     tiles where the cart must not turn (next to an obstacle found during a scan: the
-    turn manoeuvre swings the cart over the neighbouring tiles)."""
+    turn manoeuvre swings the cart over the neighbouring tiles). ``bound_time_s``: HiGHS's
+    wall-clock limit on the turn bound (a safety stop: the benchmark's rooms solve in well
+    under a second of CPU, so the cover and the plan do not depend on the machine's load);
+    ``turn_weights``: :data:`TURN_WEIGHTS`."""
     t0 = time.perf_counter()
     free = grid.free
     tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
@@ -397,7 +405,6 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     k0 = heading_index(grid.heading_deg)
     tb = bounds.turn_bound(free, tg, bound_time_s, start_heading=k0) if tg.sum() > 1 else {
         "turns": 0, "cover_h": [], "cover_v": [], "exact": True}
-    floor = _Floor(free, TURN_S / MOVE_S, no_turn)
     cands = []
     for name, axes, cover in (("balanced", None, (tb["cover_h"], tb["cover_v"])),
                               ("rows", "h", None), ("columns", "v", None)):
@@ -406,18 +413,13 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
         lines = _hulls(_lines(free, tg, axes or "hv", cover), tg)
         if lines:
             cands.append((name, lines))
-    fewest = min((len(lines) for _, lines in cands), default=0)
+    small = int(tg.sum()) <= NEAREST_START_TILES
     best = None
-    for name, lines in cands:
-        if len(lines) > MAX_LINES_X * fewest:
-            continue                            # many more lines than the fewest: not tried
-        for greedy in (True, False) if int(tg.sum()) <= NEAREST_START_TILES else (True,):
-            for it, p in enumerate(_tour_plans(floor, tg, lines, grid.start, k0, greedy), 1 - greedy):
-                p.variant = f"{name} lines, " + (f"tour {it}" if it else "greedy chain") + (
-                    " from the greedy chain" if greedy and it else "")
-            score = p.moves * MOVE_S + p.turns * TURN_S
-            if best is None or score < best[0]:
-                best = (score, p)
+    for wt in turn_weights if small else turn_weights[:1]:
+        b = _best_tour_plan(_Floor(free, wt * TURN_S / MOVE_S, no_turn), tg, cands, grid.start, k0,
+                            small, "" if wt == 1.0 else f", turns weighted x{wt}")
+        if b is not None and (best is None or b[0] < best[0]):
+            best = b
     p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
     if with_bounds:
@@ -426,6 +428,24 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
                     "exact": tb["exact"]}
     p.plan_s = time.perf_counter() - t0
     return p
+
+
+def _best_tour_plan(floor, tg, cands, start, k0, nearest: bool, note: str = ""):
+    """(driving time, plan) of the quickest of the tour plans (every round, and the greedy
+    chain) over the line sets ``cands``."""
+    fewest = min((len(lines) for _, lines in cands), default=0)
+    best = None
+    for name, lines in cands:
+        if len(lines) > MAX_LINES_X * fewest:
+            continue                            # many more lines than the fewest: not tried
+        for greedy in (True, False) if nearest else (True,):
+            for it, p in enumerate(_tour_plans(floor, tg, lines, start, k0, greedy), 1 - greedy):
+                p.variant = f"{name} lines, " + (f"tour {it}" if it else "greedy chain") + (
+                    " from the greedy chain" if greedy and it else "") + note
+                score = p.moves * MOVE_S + p.turns * TURN_S
+                if best is None or score < best[0]:
+                    best = (score, p)
+    return best
 
 
 @dataclass
