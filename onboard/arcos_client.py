@@ -12,7 +12,11 @@ after a motion command a stop goes out instead). The auth block carries the send
 strictly increasing counter.
 
 Waiting is done by :meth:`ArcosClient.pump`: by default a select on the LCM fd; a test
-injects its own (e.g. one that also steps a simulator on a fake clock). Motion is
+injects its own (e.g. one that also steps a simulator on a fake clock). A tool started from
+its command line (:func:`client_from_args`) runs on the clock of its ``--time-source``/
+``--time-scale`` options and pumps through a :class:`mrobot_common.daemon.Loop`: on the
+simulated clock (``--time-source bus``) it is a participant like any daemon, so time waits
+for the tool's reaction to each state however loaded the machine is. Motion is
 commanded as continuous velocity set-points, one per SIP (thesis Ch. 2.7), so a tool
 that stops hearing ``R<id>_STATE`` stops commanding and arcosd's command watchdog
 stops the robot.
@@ -26,9 +30,10 @@ from collections import deque
 
 import lcmtypes
 from mrobot_common import auth, channels, cliargs, cmdcheck
-from mrobot_common.daemon import Clock, LinkError
+from mrobot_common.daemon import Clock, LinkError, Loop
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
+from mrobot_common.simtime import add_time_args, clock_from_args
 
 log = logging.getLogger(__name__)
 
@@ -70,15 +75,19 @@ def add_client_args(p) -> None:
                         "(default %(default)s)")
     add_lcm_args(p)
     auth.add_auth_args(p)
+    add_time_args(p)
 
 
 def client_from_args(args, sender: str) -> "ArcosClient":
     """The client of ``args.robot_id`` on the bus of :func:`add_client_args`'s options,
-    on the wall clock, signing as ``sender``."""
-    clock = Clock()
+    on the clock of its time options (the wall clock by default), signing as ``sender``."""
+    clock = clock_from_args(args, name=sender)
     bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
-    return ArcosClient(bus, args.robot_id, clock, connect_timeout_s=args.connect_timeout,
-                       sender=sender, signer=auth.signer_from_args(args, sender).sign)
+    loop = Loop(clock)
+    loop.add_reader(bus.fileno(), lambda: bus.drain(0))
+    signer = auth.signer_from_args(args, sender, mono=clock.monotonic, wall=clock.time)
+    return ArcosClient(bus, args.robot_id, clock, pump=lambda timeout: loop.run_once(timeout),
+                       connect_timeout_s=args.connect_timeout, sender=sender, signer=signer.sign)
 
 
 class RunAborted(Exception):

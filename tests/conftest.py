@@ -159,6 +159,10 @@ def repo_root() -> Path:
 @pytest.fixture
 def py_env() -> dict:
     """Environment for child Python processes that import the project."""
+    return _py_env()
+
+
+def _py_env() -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("PYTHONUNBUFFERED", "1")
@@ -205,13 +209,14 @@ class SimClockMaster:
         return self.summary
 
 
-@pytest.fixture
-def sim_clock(py_env, udpm_url, tmp_path):
-    """Factory: ``sim_clock("--scale", 20)`` starts a clock master; stopped at teardown."""
+def _clock_masters(env: dict, log_dir: Path):
+    """Start clock masters on ``env``'s bus, ``start(*args, lcm_url=None)``; stop them all
+    with the generator's end."""
     started = []
 
-    def start(*args) -> SimClockMaster:
-        m = SimClockMaster(py_env, args, tmp_path / f"sim_clock{len(started)}.log")
+    def start(*args, lcm_url: str | None = None) -> SimClockMaster:
+        e = env if lcm_url is None else dict(env, LCM_DEFAULT_URL=lcm_url)
+        m = SimClockMaster(e, args, log_dir / f"sim_clock{len(started)}.log")
         started.append(m)
         return m
 
@@ -221,3 +226,16 @@ def sim_clock(py_env, udpm_url, tmp_path):
             m.stop()
         except Exception:
             m.proc.kill()
+
+
+@pytest.fixture
+def sim_clock(py_env, udpm_url, tmp_path):
+    """Factory: ``sim_clock("--scale", 20)`` starts a clock master; stopped at teardown."""
+    yield from _clock_masters(py_env, tmp_path)
+
+
+@pytest.fixture(scope="module")
+def module_sim_clock(tmp_path_factory):
+    """:func:`sim_clock` for module-scoped stacks; ``lcm_url=`` a bus of the module's own
+    (the clock's ports are beside it)."""
+    yield from _clock_masters(_py_env(), tmp_path_factory.mktemp("sim_clock"))

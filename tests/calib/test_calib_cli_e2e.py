@@ -1,7 +1,10 @@
 """The command-line tools as processes: ``python -m sim.arcos`` (a miscalibrated robot with
 a start-up delay), ``python -m onboard.arcosd`` over TCP and ``python -m onboard.calibrate``
 / ``python -m onboard.motion_test`` on the udpm bus of the isolated namespace (a port of
-this module's own), in real time with short runs."""
+this module's own), with short runs, every process on the simulated clock of one
+``python -m sim.clock`` (at most x8): the tools too are participants, so the robot's
+answer to each set-point comes at the same simulated time however loaded the machine is,
+and every wait of the test is in simulated seconds."""
 from __future__ import annotations
 
 import json
@@ -21,6 +24,7 @@ from onboard import calibration_store as store
 
 CS = lcmtypes.calibration_status_t
 DELAY = 0.8
+SCALE = 8
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +60,12 @@ class Proc:
 class Stack:
     """Simulator + arcosd, and an LCM listener for the test."""
 
-    def __init__(self, tmp, env, url):
+    def __init__(self, tmp, env, url, clock):
         from mrobot_common import auth
         key = tmp / "team.key"                 # every process signs / verifies with it
         auth.write_keyring(key, auth.Keyring(key, {1: b"\x42" * 32}, 1))
         env = dict(env, MROBOT_KEY_FILE=str(key))
-        self.tmp, self.env, self.url = tmp, env, url
+        self.tmp, self.env, self.url, self.clock = tmp, env, url, clock
         self.calib_dir = tmp / "calib"
         world = tmp / "world.toml"
         world.write_text("[[robot]]\nstart = [0.0, 0.0, 0.0]\ntick_scale_error = 0.03\n"
@@ -100,8 +104,9 @@ class Stack:
                               capture_output=True, text=True, env=self.env, timeout=timeout)
 
     def wait(self, cond, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        """Until ``cond()``, at most ``timeout`` simulated seconds."""
+        end = self.clock.monotonic() + timeout
+        while self.clock.monotonic() < end:
             self.lc.handle_timeout(50)
             if cond():
                 return True
@@ -113,12 +118,11 @@ class Stack:
 
 
 @pytest.fixture(scope="module")
-def stack(tmp_path_factory, bus_url):
-    env = dict(os.environ)
-    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env["PYTHONPATH"] = repo + os.pathsep + env.get("PYTHONPATH", "")
+def stack(tmp_path_factory, bus_url, module_sim_clock):
+    master = module_sim_clock("--scale", SCALE, "--participants", 2, lcm_url=bus_url)
+    env = dict(master.env)
     env.pop("MROBOT_CALIB_DIR", None)
-    s = Stack(tmp_path_factory.mktemp("stack"), env, bus_url)
+    s = Stack(tmp_path_factory.mktemp("stack"), env, bus_url, master.clock)
     yield s
     s.close()
 
@@ -196,12 +200,13 @@ def test_motion_test_cli_delay(stack, tmp_path):
 
 
 def test_calibrate_cli_errors(stack, tmp_path):
-    # no arcosd for robot 7: a link error naming the channel, exit 1, quickly
-    t0 = time.monotonic()
+    # no arcosd for robot 7: a link error naming the channel, exit 1, after the 2 s asked
+    # for (simulated seconds), not the default 10
+    t0 = stack.clock.monotonic()
     r = stack.tool("onboard.calibrate", "--robot-id", "7", "--reference", "truth",
                    "--calib-dir", str(tmp_path), "--connect-timeout", "2", timeout=60)
     assert r.returncode == 1 and "R7_STATE" in r.stderr and "Traceback" not in r.stderr
-    assert time.monotonic() - t0 < 20
+    assert 2.0 <= stack.clock.monotonic() - t0 < 8.0
     assert not list(tmp_path.iterdir())
     bad = tmp_path / "rig.json"
     bad.write_text('{"mount_xyz_m": [1, 2]}')
