@@ -57,12 +57,13 @@ sysdeps:
 	else echo "sysdeps: as root, run: apt-get install $(SYSDEPS)"; exit 1; fi
 
 # Tests run side by side on every core (pytest-xdist; each worker has a udpm port of its
-# own inside the namespace) and print the 20 slowest; then the few heavy multi-process
+# own inside the namespace), whole modules at a time, the longest first (LONG_MODULES in
+# tests/conftest.py), and print the 20 slowest; then the few heavy multi-process
 # ones (marker exclusive, tests/conftest.py) one at a time. TEST_JOBS=1: all one at a time.
 # (pytest's exit 5, "no test selected", is fine for either half: a PYTEST_ARGS path may
 # hold tests of one kind only.)
 TEST_JOBS ?= auto
-XDIST = $(if $(filter 1,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist worksteal)
+XDIST = $(if $(filter 1,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder)
 OK5 = || [ $$? -eq 5 ]
 
 test: setup

@@ -87,6 +87,23 @@ EXCLUSIVE_MODULES = {"test_demo_deployment.py", "test_safe_rogue.py",
                      "test_scanner_browser.py", "test_multi_fleet.py"}
 
 
+# The modules that take longest (wall time in `make test`, longest first): they run first,
+# each on its own worker (`make test` hands out whole modules, in collection order:
+# `--dist loadfile --no-loadscope-reorder`), then the other modules that start processes,
+# then the in-process ones. Longest first keeps the end of the run to short modules, and
+# a module's fixtures are set up once.
+LONG_MODULES = ("test_multi_fleet.py", "test_rmmt_processes.py", "test_safe_faults.py",
+                "test_calib_cli_e2e.py", "test_demo_deployment.py", "test_scanner_browser.py",
+                "test_rmmt_correct.py", "test_rmmt_autoscan.py", "test_safe_identity_procs.py",
+                "test_console_browser.py", "test_console_access_browser.py")
+
+
+def _run_rank(item) -> int:
+    if item.path.name in LONG_MODULES:
+        return LONG_MODULES.index(item.path.name)
+    return len(LONG_MODULES) + (0 if item.get_closest_marker("multiprocess") else 1)
+
+
 def _is_slow(item) -> bool:
     return f"{item.path.name}::{item.originalname}" in SLOW_TESTS
 
@@ -113,7 +130,9 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     """Tests that start processes get the ``multiprocess`` marker, the slowest in-process
-    ones ``slow`` (``make test-fast`` runs ``-m 'not multiprocess and not slow'``). Hardware tests are deselected (not skipped) unless
+    ones ``slow`` (``make test-fast`` runs ``-m 'not multiprocess and not slow'``); the
+    longest modules are put first (:data:`LONG_MODULES`; a stable sort keeps each module's
+    tests together and in order). Hardware tests are deselected (not skipped) unless
     --hardware-port is given."""
     for item in items:
         if _starts_processes(item) and item.get_closest_marker("multiprocess") is None:
@@ -122,6 +141,7 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.slow)
         if item.path.name in EXCLUSIVE_MODULES:
             item.add_marker(pytest.mark.exclusive)
+    items.sort(key=_run_rank)
     if config.getoption("--hardware-port"):
         return
     keep, drop = [], []
