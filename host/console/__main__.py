@@ -27,6 +27,7 @@ from mrobot_common.simtime import add_time_args, clock_from_args
 from .access import Access, TokenError, is_loopback, load_or_make_token
 from .commands import CommandPublisher
 from .core import ConsoleCore, Settings
+from .dataclock import data_clock
 from .server import ConsoleServer
 
 log = logging.getLogger("host.console")
@@ -134,9 +135,10 @@ def access_from_args(args, ssl_context) -> Access:
 
 
 class StampClock(Clock):
-    """Wall time for the console's own timers (heartbeats, dead-man, staleness: people
-    use the pages), the simulation's time for message stamps (``--time-scale``: the
-    daemons judge a command's freshness on their scaled clock)."""
+    """Wall time for the console's own timers (heartbeats, dead-man, snapshots: people
+    use the pages), the simulation's time for message stamps (``--time-scale`` or
+    ``--time-source bus``: the daemons judge a command's freshness on their clock). The
+    robots' data is aged on :func:`host.console.dataclock.data_clock`."""
 
     def __init__(self, stamps: Clock):
         self.stamps = stamps
@@ -174,7 +176,8 @@ def main(argv=None) -> int:
                                        mono=clock.stamps.monotonic, wall=clock.stamps.time)
         core = ConsoleCore(bus, clock, settings, team,
                            publisher=CommandPublisher(bus, clock, signer=signer),
-                           layout=layout, scanners=args.scanner)
+                           layout=layout, scanners=args.scanner,
+                           data_clock=data_clock(clock.stamps))
         try:
             asyncio.run(serve(core, args.bind, args.port, access, ssl_context))
         finally:

@@ -61,11 +61,13 @@ class Settings:
 
 class ConsoleCore:
     def __init__(self, bus, clock, settings: Settings | None = None, team=None,
-                 publisher: CommandPublisher | None = None, layout=None, scanners=()):
+                 publisher: CommandPublisher | None = None, layout=None, scanners=(),
+                 data_clock=None):
         self.bus = bus
-        self.clock = clock
+        self.clock = clock                          # the console's own timers (people)
+        self.data_clock = data_clock or clock       # ages of the robots' data (dataclock.py)
         self.settings = settings or Settings()
-        self.view = TeamView(bus, clock, team, self.settings.stale_s)
+        self.view = TeamView(bus, self.data_clock, team, self.settings.stale_s)
         self.commands = publisher or CommandPublisher(bus, clock)
         self.arbiter = ControlArbiter(clock, self.settings.heartbeat_timeout_s)
         self.arbiter.add_resource(TEAM, self._team_lost)
@@ -82,7 +84,7 @@ class ConsoleCore:
         for rid in scanners:
             self.scanner.add_cart(rid)
         self.camera = CameraView(bus, clock)
-        self.stopcheck = StopCheck(bus, clock, self.view, self.commands.sender)
+        self.stopcheck = StopCheck(bus, self.data_clock, self.view, self.commands.sender)
 
     # -- events ----------------------------------------------------------------
     def event(self, text: str) -> None:

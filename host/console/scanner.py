@@ -206,7 +206,8 @@ class ScannerDesk:
     def __init__(self, core, layout=None):
         self.core = core
         self.layout = layout
-        self.view = ScannerView(core.bus, core.clock)
+        self.clock = core.data_clock              # the daemons' time: verdicts, stops
+        self.view = ScannerView(core.bus, self.clock)
         self.view.on_new_cart = self.add_cart
         self.stops: dict[int, dict] = {}          # robot -> pending dead-man stop
         self.scans: dict[int, object] = {}        # robot -> ScanExecutor
@@ -243,7 +244,7 @@ class ScannerDesk:
         code = cm.code_of(word)
         seq = self.core.commands.next_seq()
         self.core.commands.scanner(rid, code, seq, **fields)
-        self.waiting[(rid, seq)] = {"word": word, "sent": self.core.clock.monotonic(),
+        self.waiting[(rid, seq)] = {"word": word, "sent": self.clock.monotonic(),
                                     "by": self.core._name(cid)}
         if word == "stop" and rid in self.scans:
             self.scans[rid].abort("stop from the console")
@@ -271,7 +272,7 @@ class ScannerDesk:
         if running:
             return {"type": "reply", "ok": False, "text": "an autonomous scan is already running"}
         name = data.get("name") or f"{self.layout.name}-auto"
-        ex = ScanExecutor(self.core.commands, rid, self.layout, self.core.clock,
+        ex = ScanExecutor(self.core.commands, rid, self.layout, self.clock,
                           name=str(name)[:64])
         st = self.view.carts[rid].get("raw")
         if st is not None:
@@ -305,12 +306,12 @@ class ScannerDesk:
             ex.abort(why)
         seq = self.core.commands.next_seq()
         self.core.commands.scanner(rid, C.CMD_STOP, seq)
-        now = self.core.clock.monotonic()
+        now = self.clock.monotonic()
         self.stops[rid] = {"seq": seq, "sent": now, "since": now}
 
     # -- periodic ------------------------------------------------------------------------
     def tick(self):
-        now = self.core.clock.monotonic()
+        now = self.clock.monotonic()
         self._no_verdicts(now)
         for rid, p in list(self.stops.items()):
             c = self.view.carts.get(rid, {}).get("raw")

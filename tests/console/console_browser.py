@@ -39,6 +39,31 @@ def require_chromium() -> str:
 
 
 @contextlib.contextmanager
+def browser():
+    """One headless Chromium for a module's tests; each test takes a fresh context of it
+    (``browser.new_context()``: its own cookies and storage, milliseconds to make)."""
+    from playwright.sync_api import sync_playwright
+    exe = require_chromium()
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=exe, headless=True, args=FLAGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@contextlib.contextmanager
+def context(browser_, viewport=(1280, 900)):
+    """A fresh context of ``browser_`` (closed afterwards): what :func:`chromium` gives,
+    without starting a browser."""
+    ctx = browser_.new_context(viewport={"width": viewport[0], "height": viewport[1]})
+    try:
+        yield ctx
+    finally:
+        ctx.close()
+
+
+@contextlib.contextmanager
 def chromium(viewport=(1280, 900)):
     """A fresh browser context (its own --user-data-dir, removed afterwards)."""
     from playwright.sync_api import sync_playwright
@@ -98,11 +123,14 @@ def wait_until(pred, timeout, what, interval=0.1):
 
 class GroundTruth:
     """The simulator's SIM_GROUND_TRUTH over LCM, read on a thread of its own: an observer
-    independent of the console and the daemons.  ``speeds`` holds (monotonic time,
-    :meth:`speed`) per message that has robots in it; subclasses keep more in :meth:`record`."""
+    independent of the console and the daemons.  ``speeds`` holds (``clock.monotonic()``
+    at receipt, :meth:`speed`) per message that has robots in it; ``clock`` is the
+    simulation's (a stack on the simulated clock: ``Stack.clock()``), else the wall clock;
+    subclasses keep more in :meth:`record`."""
 
-    def __init__(self, url: str | None = None):
+    def __init__(self, url: str | None = None, clock=None):
         self.speeds: list[tuple[float, float]] = []
+        self.now = clock.monotonic if clock is not None else time.monotonic
         self.lc = lcm.LCM(url or os.environ["LCM_DEFAULT_URL"])
         self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
         self.stop = False
@@ -113,7 +141,7 @@ class GroundTruth:
         m = lcmtypes.sim_ground_truth_t.decode(data)
         if m.n:
             self.record(m)
-            self.speeds.append((time.monotonic(), self.speed(m)))
+            self.speeds.append((self.now(), self.speed(m)))
 
     def record(self, m) -> None:
         pass
@@ -130,6 +158,11 @@ class GroundTruth:
         vals = [v for t, v in self.speeds if t >= since and (until is None or t <= until)]
         assert vals, "no ground truth in the window"
         return max(vals)
+
+    def moving(self, window_s: float = 0.5, v_mps: float = 0.05) -> bool:
+        """A robot faster than ``v_mps`` in the last ``window_s`` (of the truth's clock)."""
+        since = self.now() - window_s
+        return any(v > v_mps for t, v in self.speeds if t >= since)
 
     def close(self):
         self.stop = True

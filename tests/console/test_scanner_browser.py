@@ -1,10 +1,15 @@
 """The Scanner page in a real browser (Debian's headless Chromium via Playwright) on the
 simulated RMMT stack in the isolated network: sim.arcos (the PatrolBot towing the
 cart), sim.rmmt (box, board, thermal field), onboard.arcosd, onboard.rmmt_daq, the
-simulated camera and the console, on one scaled clock. The test types the thesis's
-keys and checks against the simulator's ground truth that the cart moves a tile, that
-the samples arrive on the page, the camera's frames show, a gamepad drives the cart,
-a watcher is refused, and that closing the controlling page stops the cart (dead-man).
+simulated camera and the console. The four processes of the stack follow the
+simulated clock (``sim.clock``, lock-step: a loaded machine makes the run slower, not
+different); the console follows it too (its stamps and the ages of what the cart
+reports, docs/console.md); the camera simulator and the browser run in wall time. The
+test types the thesis's keys and checks against the simulator's ground truth (timed on
+the simulated clock) that the cart moves a tile, that the samples arrive on the page,
+the camera's frames show, a gamepad drives the cart, a watcher is refused, and that
+closing the controlling page stops the cart (dead-man). The page-side checks wait for
+what the page shows. One browser for the module, a fresh context per test.
 Screenshots go to the test's tmp dir."""
 from __future__ import annotations
 
@@ -12,30 +17,36 @@ import json
 import math
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
 import pytest
 
-from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
+from console_browser import (TOKEN, GroundTruth, browser, context, free_port, open_page,
                              require_isolation, wait_until, write_token)
 from mrobot_common import layout as L
 from sim.rmmt.procs import Stack
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
-SCALE = 6.0
+SCALE = 6.0         # at most x6 of the wall clock (the page's actions run in wall time)
 OFFSET = -0.75
+#: page-side waits (milliseconds, wall): what the page shows, on a loaded machine's browser
+UI_MS = 30000
+#: waits for the simulation (a move, a sample): simulated seconds at whatever pace the load allows
+SIM_MS = 90000
+#: the pages' dead-man (wall seconds of silence): a browser starved on a loaded machine
+#: missed heartbeats for 3 s; the dead-man tested here is the closed page's, at once
+DEADMAN_S = "20"
 
 
 class CartTruth(GroundTruth):
     """The cart's true tile and speed from SIM_GROUND_TRUTH (robot 0)."""
 
-    def __init__(self, lay):
+    def __init__(self, lay, clock):
         self.lay = lay
         self.pose = None
-        super().__init__()
+        super().__init__(clock=clock)
 
     def record(self, m):
         self.pose = (m.x_m[0], m.y_m[0], m.theta_rad[0])
@@ -53,21 +64,22 @@ def scanner(tmp_path_factory):
     require_isolation("the stack")
     d = tmp_path_factory.mktemp("scanner")
     lay = L.load(LAB)
-    stack = Stack(d, lay, LAB, lay.start, scale=SCALE, seed=1, sim_args=["--open-sensors", "13"])
+    stack = Stack(d, lay, LAB, lay.start, scale=SCALE, seed=1, sim_args=["--open-sensors", "13"],
+                  time_source="bus")
     procs = []
-    truth = CartTruth(lay)
+    truth = clock = None
     try:
         stack.start_all()
-        env = stack.env                      # PYTHONPATH and the time scale
+        clock = stack.clock("test@scanner")
+        truth = CartTruth(lay, clock)
+        env = stack.env                      # PYTHONPATH and the simulated clock
         port = free_port()
         token = write_token(d / "console.token")
 
         def start_console():
-            # dead-man after 3 s of silence: a page under a loaded machine can stall for 1 s
-            # (the dead-man tested here is the closed page's, immediate)
             return subprocess.Popen(
                 [sys.executable, "-m", "host.console", "--port", str(port), "--layout", str(LAB),
-                 "--scanner", "0", "--deadman-timeout", "3.0", "--token-file", str(token)],
+                 "--scanner", "0", "--deadman-timeout", DEADMAN_S, "--token-file", str(token)],
                 env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "console.log", "a"))
         procs.append(start_console())
         procs.append(subprocess.Popen(
@@ -83,12 +95,15 @@ def scanner(tmp_path_factory):
             c = j["carts"].get("0")
             return j if c and c["status"] and c["status"]["ready"] and j["camera"].get("0") else None
         wait_until(ready, 90, "the cart's daemon ready and camera frames in the console")
-        wait_until(lambda: truth.pose is not None, 10, "ground truth")
+        wait_until(lambda: truth.pose is not None, 30, "ground truth")
         yield {"url": f"http://127.0.0.1:{port}/scanner?token={TOKEN}", "port": port, "dir": d,
-               "truth": truth, "stack": stack, "lay": lay, "procs": procs,
+               "truth": truth, "stack": stack, "lay": lay, "procs": procs, "clock": clock,
                "start_console": start_console, "api": lambda: _api(port)}
     finally:
-        truth.close()
+        if truth is not None:
+            truth.close()
+        if clock is not None:
+            clock.close()
         for p in procs:
             p.terminate()
             try:
@@ -99,14 +114,20 @@ def scanner(tmp_path_factory):
         stack.stop_all()
 
 
+@pytest.fixture(scope="module")
+def chrome():
+    with browser() as b:
+        yield b
+
+
 def _api(port):
     with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/scanner", timeout=2) as r:
         return json.loads(r.read())
 
 
 def _open(ctx, url):
-    page = open_page(ctx, url, "window.scannerStats && scannerStats.snapshots > 2", 15000)
-    page.wait_for_function("document.getElementById('robot').value === '0'", timeout=5000)
+    page = open_page(ctx, url, "window.scannerStats && scannerStats.snapshots > 2", UI_MS)
+    page.wait_for_function("document.getElementById('robot').value === '0'", timeout=UI_MS)
     return page
 
 
@@ -114,68 +135,69 @@ def _status(page, key):
     return page.eval_on_selector(f"#status tr[data-key='{key}'] td:nth-child(2)", "e => e.textContent")
 
 
-def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner):
+def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner, chrome):
     truth = scanner["truth"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = _open(ctx, scanner["url"])
         a.click("#take-control")
-        a.wait_for_selector("#control-status.mine", timeout=5000)
+        a.wait_for_selector("#control-status.mine", timeout=UI_MS)
         a.fill("#scan-name", "browser")
         a.click("button[data-cmd='start']")
         a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === 'browser'", timeout=10000)
+                            ".textContent === 'browser'", timeout=UI_MS)
         a.click("button[data-cmd='acquire']")
-        a.wait_for_function("scannerStats.samples >= 1", timeout=30000)
+        a.wait_for_function("scannerStats.samples >= 1", timeout=SIM_MS)
         assert truth.tile() == (2, 2)
         # the thesis's key: f = one tile forward and acquire
         a.keyboard.press("f")
-        a.wait_for_function("scannerStats.samples >= 2", timeout=30000)
+        a.wait_for_function("scannerStats.samples >= 2", timeout=SIM_MS)
         assert truth.tile() == (3, 2)                          # the simulated cart moved a tile
         assert _status(a, "tile").startswith("D3 (3, 2) heading 0")
         # l = turn 90 deg in the tile; an arrow = a nudge
         a.keyboard.press("l")
         a.wait_for_function("document.querySelector(\"#status tr[data-key='tile'] td:nth-child(2)\")"
-                            ".textContent.includes('heading 90')", timeout=30000)
+                            ".textContent.includes('heading 90')", timeout=SIM_MS)
         assert truth.tile() == (3, 2)
         a.keyboard.press("ArrowRight")
-        a.wait_for_function("scannerStats.sent.includes('nudge-right')", timeout=5000)
+        a.wait_for_function("scannerStats.sent.includes('nudge-right')", timeout=UI_MS)
         # the camera's frames in the vision window
-        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
+        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         # a gamepad: button A = f (the page polls the Gamepad API; here a pad is handed in)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
-                            ".textContent === '-'", timeout=30000)
+                            ".textContent === '-'", timeout=SIM_MS)
         a.evaluate("scannerGamepad.poll([{id: 'test pad', connected: true, axes: [0, 0], "
                    "buttons: [{pressed: true, value: 1}]}], 1e9)")
         a.evaluate("scannerGamepad.poll([{id: 'test pad', connected: true, axes: [0, 0], "
                    "buttons: [{pressed: true, value: 1}]}], 1e9 + 100)")       # held: once
-        a.wait_for_function("scannerStats.samples >= 3", timeout=30000)
+        a.wait_for_function("scannerStats.samples >= 3", timeout=SIM_MS)
         assert truth.tile() == (3, 3)
         assert a.evaluate("scannerStats.sent.filter(c => c === 'forward').length") == 2
-        a.wait_for_function("scannerStats.draws > 5", timeout=5000)
+        a.wait_for_function("scannerStats.draws > 5", timeout=UI_MS)
         a.screenshot(path=str(scanner["dir"] / "scanner_page.png"), full_page=True)
         assert (scanner["dir"] / "scanner_page.png").stat().st_size > 30000
         # a second page watches: refused, the keys do nothing
         b = _open(ctx, scanner["url"])
         b.wait_for_function("document.getElementById('control-status').textContent.startsWith('watching (')",
-                            timeout=5000)
+                            timeout=UI_MS)
         b.click("#take-control")
-        b.wait_for_function("scannerStats.lastReply && scannerStats.lastReply.ok === false", timeout=5000)
+        b.wait_for_function("scannerStats.lastReply && scannerStats.lastReply.ok === false", timeout=UI_MS)
         b.keyboard.press("f")
-        b.wait_for_function("scannerStats.lastReply.text.includes('take control')", timeout=5000)
+        b.wait_for_function("scannerStats.lastReply.text.includes('take control')", timeout=UI_MS)
         b.screenshot(path=str(scanner["dir"] / "scanner_watcher.png"), full_page=True)
         # dead-man: the controlling page goes away while the cart moves (b: back to (3, 2);
         # (3, 4) ahead is a rack, which the daemon refuses)
         a.keyboard.press("b")
-        wait_until(lambda: truth.max_speed(time.monotonic() - 0.3) > 0.05, 20, "the cart moving")
+        wait_until(truth.moving, 60, "the cart moving")
         a.close()
         b.wait_for_function("[...document.querySelectorAll('#events li')].some(li => "
-                            "li.textContent.includes('dead-man'))", timeout=10000)
+                            "li.textContent.includes('dead-man'))", timeout=UI_MS)
         b.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === '(none open)'", timeout=10000)
-        t0 = time.monotonic()
-        time.sleep(1.5)
+                            ".textContent === '(none open)'", timeout=UI_MS)
+        clock = scanner["clock"]                            # simulated seconds from here
+        t0 = clock.monotonic()
+        clock.sleep(1.5)
         v = truth.max_speed(t0 + 0.5)
-        print(f"max ground-truth speed after the dead-man: {v:.4f} m/s")
+        print(f"max ground-truth speed 0.5-1.5 s after the dead-man: {v:.4f} m/s")
         assert v < 0.01
         b.screenshot(path=str(scanner["dir"] / "scanner_dead_man.png"), full_page=True)
         assert a.errors == [] and b.errors == []
@@ -200,58 +222,60 @@ def _free_move(scanner):
 def _controlling_page(ctx, scanner):
     a = _open(ctx, scanner["url"])
     a.click("#take-control")
-    a.wait_for_selector("#control-status.mine", timeout=10000)
+    a.wait_for_selector("#control-status.mine", timeout=UI_MS)
     return a
 
 
-def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner):
+def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner, chrome):
     """After the first test the scan is closed (the dead-man stopped it)."""
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = _controlling_page(ctx, scanner)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === '(none open)'", timeout=10000)
+                            ".textContent === '(none open)'", timeout=UI_MS)
         a.keyboard.press("f")               # before a scan is open: the daemon refuses
         a.wait_for_function("document.getElementById('events').textContent"
-                            ".includes('no scan open: press Start scan')", timeout=10000)
+                            ".includes('no scan open: press Start scan')", timeout=UI_MS)
         assert "R0 refused forward" in _events(a)
         a.click("#release-control")
         assert a.errors == []
 
 
-def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner):
+def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner, chrome):
     truth = scanner["truth"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = _controlling_page(ctx, scanner)
         sent = a.evaluate("scannerStats.sent.length")
         tile = truth.tile()
         for k in ("Control+f", "Control+b", "Alt+l", "Meta+f", "Control+ArrowUp"):
             a.keyboard.press(k)
-        a.wait_for_timeout(1500)
-        assert a.evaluate("scannerStats.sent.length") == sent, a.evaluate("scannerStats.sent")
+        # the same page's plain key does send; the page handles keys in order, so once it
+        # has sent this one, the ones before it sent nothing
+        a.keyboard.press("ArrowLeft")
+        a.wait_for_function(f"scannerStats.sent.length >= {sent + 1}", timeout=UI_MS)
+        assert a.evaluate(f"scannerStats.sent.slice({sent})") == ["nudge-left"]
         assert truth.tile() == tile
-        a.keyboard.press("ArrowLeft")       # the same page's plain key does send
-        a.wait_for_function(f"scannerStats.sent.length === {sent + 1}", timeout=5000)
         a.click("#release-control")
         assert a.errors == []
 
 
-def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner):
+def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, chrome):
     truth = scanner["truth"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = _controlling_page(ctx, scanner)
         a.fill("#scan-name", "release")
         a.click("button[data-cmd='start']")
         a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === 'release'", timeout=10000)
+                            ".textContent === 'release'", timeout=UI_MS)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
-                            ".textContent === '-'", timeout=30000)
+                            ".textContent === '-'", timeout=SIM_MS)
         go, back = _free_move(scanner)
         a.keyboard.press(go)
         a.keyboard.press(back)                                  # queued behind it
-        wait_until(lambda: truth.max_speed(time.monotonic() - 0.3) > 0.05, 20, "the cart moving")
+        wait_until(truth.moving, 60, "the cart moving")
         a.click("#release-control")
-        t0 = time.monotonic()
-        time.sleep(4.0)
+        clock = scanner["clock"]                                # simulated seconds
+        t0 = clock.monotonic()
+        clock.sleep(4.0)
         v = truth.max_speed(t0 + 0.7)
         print(f"max ground-truth speed 0.7-4 s after the release: {v:.4f} m/s")
         assert v < 0.01
@@ -262,43 +286,43 @@ def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner):
         assert a.errors == []
 
 
-def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner):
+def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner, chrome):
     procs = scanner["procs"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = _open(ctx, scanner["url"])
         n = len(scanner["api"]()["samples"]["0"])
         assert n >= 3
-        a.wait_for_function(f"scannerStats.samples >= {n}", timeout=10000)
-        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
+        a.wait_for_function(f"scannerStats.samples >= {n}", timeout=UI_MS)
+        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         a.click("#take-control")                                # the holder's page ...
-        a.wait_for_selector("#control-status.mine", timeout=10000)
+        a.wait_for_selector("#control-status.mine", timeout=UI_MS)
         procs[0].kill()                                         # ... when the console dies
         procs[0].wait()
-        a.wait_for_function("document.body.classList.contains('offline')", timeout=5000)
+        a.wait_for_function("document.body.classList.contains('offline')", timeout=UI_MS)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='state'] td:nth-child(2)\")"
-                            ".className === 'stale'", timeout=5000)
+                            ".className === 'stale'", timeout=UI_MS)
         ctl = a.inner_text("#control-status")            # never "someone else has control"
         assert "disconnected" in ctl and "has control" not in ctl, ctl
         for sel in ("#stop", "#take-control", "button[data-cmd='forward']", "#auto-start"):
             assert a.is_disabled(sel), sel
         assert "stale" in a.eval_on_selector("#vision", "e => e.className")
-        age = _status(a, "status age")
-        a.wait_for_timeout(1200)
-        assert _status(a, "status age") != age                 # the age keeps growing
+        age = _status(a, "status age")                          # the age keeps growing
+        a.wait_for_function("parseFloat(document.querySelector(\"#status tr[data-key='status age'] "
+                            f"td:nth-child(2)\").textContent) > parseFloat({json.dumps(age)})", timeout=UI_MS)
         a.screenshot(path=str(scanner["dir"] / "scanner_disconnected.png"), full_page=True)
         # the console comes back: events (numbered from 1 again), samples, video
         procs[0] = scanner["start_console"]()
-        a.wait_for_function("!document.body.classList.contains('offline')", timeout=30000)
+        a.wait_for_function("!document.body.classList.contains('offline')", timeout=SIM_MS)
         a.wait_for_function("document.getElementById('events').textContent.includes('console restarted')",
-                            timeout=5000)
+                            timeout=UI_MS)
         assert "mine" not in a.eval_on_selector("#control-status", "e => e.className")
         a.click("#take-control")
         a.wait_for_function("document.getElementById('events').textContent"
-                            ".includes('took control of scanner:R0')", timeout=5000)
-        a.wait_for_function(f"(st.samples[0] || []).length >= {n}", timeout=10000)
+                            ".includes('took control of scanner:R0')", timeout=UI_MS)
+        a.wait_for_function(f"(st.samples[0] || []).length >= {n}", timeout=UI_MS)
         assert "samples from the dataset" in (scanner["api"]()["carts"]["0"]["history"] or "")
-        wait_until(lambda: scanner["api"]()["mjpeg_streams"] >= 1, 10, "the video stream reopened")
-        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=15000)
+        wait_until(lambda: scanner["api"]()["mjpeg_streams"] >= 1, 30, "the video stream reopened")
+        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         assert not a.is_disabled("#stop")
         a.click("#release-control")
         a.screenshot(path=str(scanner["dir"] / "scanner_reconnected.png"), full_page=True)

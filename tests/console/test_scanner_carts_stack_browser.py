@@ -2,7 +2,10 @@
 PatrolBots each towing a cart, a ``sim.rmmt`` per cart (its own box, board and thermal
 field, pulled by its robot of SIM_GROUND_TRUTH), ``onboard.arcosd`` and
 ``onboard.rmmt_daq`` per robot (robot ids 0 and 1, one key), and the console, on the lab
-layout in the isolated network, on one scaled clock.
+layout in the isolated network. The seven processes of the two carts follow one
+simulated clock (a ``sim.clock`` master started first, lock-step: a loaded machine makes
+the run slower, not different), the console follows it too; the page-side checks wait
+for what the page shows.
 
 The page draws both carts at the tiles their daemons report, a panel each; control taken
 of R1 drives R1 a tile (the simulator's ground truth moves robot 1, robot 0 stays) and its
@@ -17,7 +20,6 @@ import os
 import secrets
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
@@ -27,19 +29,24 @@ from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
                              require_isolation, wait_until, write_token)
 from mrobot_common import auth
 from mrobot_common import layout as L
-from mrobot_common.simtime import scaled_env
+from mrobot_common.simtime import bus_env
 from sim.rmmt.obstacles import CART_CONTACT_M
 from sim.rmmt.procs import Child, robot_start
 
-# two carts' daemons and simulators, the console and Chromium: `make test` runs it alone
-pytestmark = pytest.mark.exclusive
-
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
-# slower than test_scanner_browser's 6: twice the real-time daemons on the shared cores (at 6
-# a starved rmmt_daq once overshot a tile)
-SCALE = 3.0
+# at most x6 of the wall clock: the page's actions run in wall time
+SCALE = 6.0
+#: the processes that hold the simulated clock: sim.arcos, and per cart sim.rmmt, arcosd, rmmt_daq
+PARTICIPANTS = 1 + 3 * 2
 OFFSET = -0.75
+#: page-side waits (milliseconds, wall): what the page shows, on a loaded machine's browser
+UI_MS = 30000
+#: waits for the simulation (a move, a sample): simulated seconds at whatever pace the load allows
+SIM_MS = 90000
+#: the pages' dead-man (wall seconds of silence): a browser starved on a loaded machine
+#: missed heartbeats for 3 s; the dead-man tested here is the closed page's, at once
+DEADMAN_S = "20"
 #: robot -> the tile its cart starts on and its heading
 STARTS = {0: (2, 2, 0), 1: (8, 3, 180)}
 
@@ -67,14 +74,18 @@ def _py(module, *args):
 
 
 def start_two_carts(d: Path, env: dict) -> dict:
-    """sim.arcos (two towing robots), then per robot sim.rmmt, arcosd and rmmt_daq."""
+    """The clock master, sim.arcos (two towing robots), then per robot sim.rmmt, arcosd and
+    rmmt_daq; time starts once all seven have joined the clock."""
     lay = L.load(LAB)
     starts = ";".join(",".join(f"{v:.4f}" for v in robot_start(lay, s[:2], s[2], OFFSET))
                       for s in STARTS.values())
-    kids = {"sim_arcos": Child("sim_arcos", _py(
+    kids = {"sim_clock": Child("sim_clock", _py(
+        "sim.clock", "--scale", SCALE, "--participants", PARTICIPANTS,
+        "--summary", d / "sim_clock_summary.json"), env, d, ready=True)}
+    kids["sim_arcos"] = Child("sim_arcos", _py(
         "sim.arcos", "--robots", 2, "--models", "patrolbot", "--tcp-port", 0, "--no-pty",
         "--start", starts, "--startup-delay", 0, "--physics-hz", 50, "--ideal",
-        f"--cart={OFFSET},{CART_CONTACT_M}"), env, d, ready=True)}
+        f"--cart={OFFSET},{CART_CONTACT_M}"), env, d, ready=True)
     for rid, (x, y, h) in STARTS.items():
         out = d / f"r{rid}"
         out.mkdir(exist_ok=True)
@@ -111,7 +122,7 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
     lay = L.load(LAB)
     key = tmp_path / "stack.key"
     auth.write_keyring(key, auth.Keyring(key, {1: secrets.token_bytes(auth.KEY_BYTES)}, 1))
-    env = scaled_env(SCALE)
+    env = bus_env()
     env.update(MROBOT_KEY_FILE=str(key), PYTHONUNBUFFERED="1",
                PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""))
     kids, console, truth = {}, None, None
@@ -120,7 +131,7 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
         port = free_port()
         console = subprocess.Popen(
             _py("host.console", "--port", port, "--layout", LAB, "--scanner", 0, "--scanner", 1,
-                "--deadman-timeout", "3.0", "--token-file", write_token(tmp_path / "console.token")),
+                "--deadman-timeout", DEADMAN_S, "--token-file", write_token(tmp_path / "console.token")),
             env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "console.log", "w"))
         truth = Truth()
 
@@ -128,11 +139,11 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
             c = _api(port)["carts"]
             return all(c.get(str(r), {}).get("status") and c[str(r)]["status"]["ready"] for r in STARTS)
         wait_until(ready, 120, "both carts' daemons ready in the console")
-        wait_until(lambda: len(truth.pose) == 2, 10, "both robots' ground truth")
+        wait_until(lambda: len(truth.pose) == 2, 30, "both robots' ground truth")
         with chromium(viewport=(1400, 1000)) as ctx:
             page = open_page(ctx, f"http://127.0.0.1:{port}/scanner?token={TOKEN}",
                              "window.scannerStats && document.querySelectorAll('#carts .cartpanel').length === 2",
-                             20000)
+                             UI_MS)
             wait_until(lambda: len(_drawn(page)) == 2 and all(d["tile"] for d in _drawn(page).values()),
                        10, "both carts drawn")
             for rid, (x, y, h) in STARTS.items():
@@ -145,33 +156,34 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
             page.click("#carts .cartpanel[data-robot='1']")
             page.click("#take-control")
             page.wait_for_function("document.getElementById('control-status').textContent === 'you control R1'",
-                                   timeout=10000)
+                                   timeout=UI_MS)
             page.fill("#scan-name", "two-carts")
             page.click("button[data-cmd='start']")
             page.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                                   ".textContent === 'two-carts'", timeout=15000)
+                                   ".textContent === 'two-carts'", timeout=UI_MS)
             page.click("button[data-cmd='acquire']")
-            page.wait_for_function("(st.samples[1] || []).length >= 1", timeout=40000)
+            page.wait_for_function("(st.samples[1] || []).length >= 1", timeout=SIM_MS)
             n0 = len(truth.v[0])
             page.keyboard.press("f")
-            page.wait_for_function("(st.samples[1] || []).length >= 2", timeout=40000)
+            page.wait_for_function("(st.samples[1] || []).length >= 2", timeout=SIM_MS)
             assert truth.tile(lay, 1) == (7, 3)
             assert truth.tile(lay, 0) == STARTS[0][:2]
             assert max(truth.v[0][n0:]) < 0.01, "robot 0 moved while only R1 was driven"
-            wait_until(lambda: tuple(_drawn(page)[1]["tile"]) == (7, 3), 10, "R1 drawn on (7, 3)")
+            wait_until(lambda: tuple(_drawn(page)[1]["tile"]) == (7, 3), 30, "R1 drawn on (7, 3)")
             assert tuple(_drawn(page)[0]["tile"]) == STARTS[0][:2]
             assert not _api(port)["samples"].get("0")                # R0 scanned nothing
             # the progress comes with R1's next status, which may follow its sample
-            wait_until(lambda: _panel(page, 1, "progress").startswith("2 / "), 10,
+            wait_until(lambda: _panel(page, 1, "progress").startswith("2 / "), 30,
                        "R1's panel at 2 tiles")
             page.click("#release-control")
-            page.wait_for_timeout(500)
+            page.wait_for_function("document.getElementById('events').textContent"
+                                   ".includes('released scanner:R1')", timeout=UI_MS)
             page.screenshot(path=str(tmp_path / "scanner_carts_stack.png"))
             # R0's daemon dies: R0 grey on the map and in its panel, R1 live
             kids["rmmt_daq0"].kill9()
             page.wait_for_function("/no status for [3-9] s/.test(document.querySelector(\"#carts "
                                    ".cartpanel[data-robot='0'] tr[data-key='freshness'] td:nth-child(2)\")"
-                                   ".textContent)", timeout=20000)
+                                   ".textContent)", timeout=UI_MS)
             assert "stale" in page.eval_on_selector("#carts .cartpanel[data-robot='0']", "e => e.className")
             assert "stale" not in page.eval_on_selector("#carts .cartpanel[data-robot='1']", "e => e.className")
             assert _panel(page, 1, "freshness") == "live"
