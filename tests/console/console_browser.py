@@ -53,10 +53,13 @@ def browser():
 
 
 @contextlib.contextmanager
-def context(browser_, viewport=(1280, 900)):
+def context(browser_, viewport=(1280, 900), timeout_ms: float | None = None):
     """A fresh context of ``browser_`` (closed afterwards): what :func:`chromium` gives,
-    without starting a browser."""
+    without starting a browser. ``timeout_ms``: how long its clicks and presses may wait
+    for a starved page (Playwright's default 30 s)."""
     ctx = browser_.new_context(viewport={"width": viewport[0], "height": viewport[1]})
+    if timeout_ms is not None:
+        ctx.set_default_timeout(timeout_ms)
     try:
         yield ctx
     finally:

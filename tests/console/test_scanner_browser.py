@@ -32,7 +32,7 @@ LAB = REPO / "layouts" / "lab.layout"
 SCALE = 6.0         # at most x6 of the wall clock (the page's actions run in wall time)
 OFFSET = -0.75
 #: page-side waits (milliseconds, wall): what the page shows, on a loaded machine's browser
-UI_MS = 30000
+UI_MS = 60000
 #: waits for the simulation (a move, a sample): simulated seconds at whatever pace the load allows
 SIM_MS = 90000
 #: the pages' dead-man (wall seconds of silence): a browser starved on a loaded machine
@@ -137,7 +137,7 @@ def _status(page, key):
 
 def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner, chrome):
     truth = scanner["truth"]
-    with context(chrome) as ctx:
+    with context(chrome, timeout_ms=UI_MS) as ctx:
         a = _open(ctx, scanner["url"])
         a.click("#take-control")
         a.wait_for_selector("#control-status.mine", timeout=UI_MS)
@@ -228,7 +228,7 @@ def _controlling_page(ctx, scanner):
 
 def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner, chrome):
     """After the first test the scan is closed (the dead-man stopped it)."""
-    with context(chrome) as ctx:
+    with context(chrome, timeout_ms=UI_MS) as ctx:
         a = _controlling_page(ctx, scanner)
         a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
                             ".textContent === '(none open)'", timeout=UI_MS)
@@ -242,7 +242,7 @@ def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner, chro
 
 def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner, chrome):
     truth = scanner["truth"]
-    with context(chrome) as ctx:
+    with context(chrome, timeout_ms=UI_MS) as ctx:
         a = _controlling_page(ctx, scanner)
         sent = a.evaluate("scannerStats.sent.length")
         tile = truth.tile()
@@ -260,7 +260,7 @@ def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner, chrome):
 
 def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, chrome):
     truth = scanner["truth"]
-    with context(chrome) as ctx:
+    with context(chrome, timeout_ms=UI_MS) as ctx:
         a = _controlling_page(ctx, scanner)
         a.fill("#scan-name", "release")
         a.click("button[data-cmd='start']")
@@ -288,7 +288,7 @@ def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, 
 
 def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner, chrome):
     procs = scanner["procs"]
-    with context(chrome) as ctx:
+    with context(chrome, timeout_ms=UI_MS) as ctx:
         a = _open(ctx, scanner["url"])
         n = len(scanner["api"]()["samples"]["0"])
         assert n >= 3

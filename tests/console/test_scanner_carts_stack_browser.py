@@ -41,7 +41,7 @@ SCALE = 6.0
 PARTICIPANTS = 1 + 3 * 2
 OFFSET = -0.75
 #: page-side waits (milliseconds, wall): what the page shows, on a loaded machine's browser
-UI_MS = 30000
+UI_MS = 60000
 #: waits for the simulation (a move, a sample): simulated seconds at whatever pace the load allows
 SIM_MS = 90000
 #: the pages' dead-man (wall seconds of silence): a browser starved on a loaded machine
@@ -141,6 +141,7 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
         wait_until(ready, 120, "both carts' daemons ready in the console")
         wait_until(lambda: len(truth.pose) == 2, 30, "both robots' ground truth")
         with chromium(viewport=(1400, 1000)) as ctx:
+            ctx.set_default_timeout(UI_MS)
             page = open_page(ctx, f"http://127.0.0.1:{port}/scanner?token={TOKEN}",
                              "window.scannerStats && document.querySelectorAll('#carts .cartpanel').length === 2",
                              UI_MS)
