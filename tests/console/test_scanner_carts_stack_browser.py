@@ -23,8 +23,6 @@ import sys
 import urllib.request
 from pathlib import Path
 
-import pytest
-
 from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
                              require_isolation, wait_until, write_token)
 from mrobot_common import auth
