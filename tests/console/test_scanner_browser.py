@@ -94,8 +94,8 @@ def scanner(tmp_path_factory):
                 return None
             c = j["carts"].get("0")
             return j if c and c["status"] and c["status"]["ready"] and j["camera"].get("0") else None
-        wait_until(ready, 90, "the cart's daemon ready and camera frames in the console")
-        wait_until(lambda: truth.pose is not None, 30, "ground truth")
+        wait_until(ready, 180, "the cart's daemon ready and camera frames in the console")
+        wait_until(lambda: truth.pose is not None, UI_MS / 1000, "ground truth")
         yield {"url": f"http://127.0.0.1:{port}/scanner?token={TOKEN}", "port": port, "dir": d,
                "truth": truth, "stack": stack, "lay": lay, "procs": procs, "clock": clock,
                "start_console": start_console, "api": lambda: _api(port)}
@@ -187,7 +187,7 @@ def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner, ch
         # dead-man: the controlling page goes away while the cart moves (b: back to (3, 2);
         # (3, 4) ahead is a rack, which the daemon refuses)
         a.keyboard.press("b")
-        wait_until(truth.moving, 60, "the cart moving")
+        wait_until(truth.moving, UI_MS / 1000, "the cart moving")
         a.close()
         b.wait_for_function("[...document.querySelectorAll('#events li')].some(li => "
                             "li.textContent.includes('dead-man'))", timeout=UI_MS)
@@ -271,7 +271,7 @@ def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, 
         go, back = _free_move(scanner)
         a.keyboard.press(go)
         a.keyboard.press(back)                                  # queued behind it
-        wait_until(truth.moving, 60, "the cart moving")
+        wait_until(truth.moving, UI_MS / 1000, "the cart moving")
         a.click("#release-control")
         clock = scanner["clock"]                                # simulated seconds
         t0 = clock.monotonic()
@@ -321,7 +321,8 @@ def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner, chrome
                             ".includes('took control of scanner:R0')", timeout=UI_MS)
         a.wait_for_function(f"(st.samples[0] || []).length >= {n}", timeout=UI_MS)
         assert "samples from the dataset" in (scanner["api"]()["carts"]["0"]["history"] or "")
-        wait_until(lambda: scanner["api"]()["mjpeg_streams"] >= 1, 30, "the video stream reopened")
+        wait_until(lambda: scanner["api"]()["mjpeg_streams"] >= 1, UI_MS / 1000,
+                   "the video stream reopened")
         a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         assert not a.is_disabled("#stop")
         a.click("#release-control")

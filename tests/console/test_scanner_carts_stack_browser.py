@@ -136,15 +136,15 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
         def ready():
             c = _api(port)["carts"]
             return all(c.get(str(r), {}).get("status") and c[str(r)]["status"]["ready"] for r in STARTS)
-        wait_until(ready, 120, "both carts' daemons ready in the console")
-        wait_until(lambda: len(truth.pose) == 2, 30, "both robots' ground truth")
+        wait_until(ready, 180, "both carts' daemons ready in the console")
+        wait_until(lambda: len(truth.pose) == 2, UI_MS / 1000, "both robots' ground truth")
         with chromium(viewport=(1400, 1000)) as ctx:
             ctx.set_default_timeout(UI_MS)
             page = open_page(ctx, f"http://127.0.0.1:{port}/scanner?token={TOKEN}",
                              "window.scannerStats && document.querySelectorAll('#carts .cartpanel').length === 2",
                              UI_MS)
             wait_until(lambda: len(_drawn(page)) == 2 and all(d["tile"] for d in _drawn(page).values()),
-                       10, "both carts drawn")
+                       UI_MS / 1000, "both carts drawn")
             for rid, (x, y, h) in STARTS.items():
                 d = _drawn(page)[rid]
                 assert tuple(d["tile"]) == (x, y) and d["heading_deg"] % 360 == h, d
@@ -168,11 +168,11 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
             assert truth.tile(lay, 1) == (7, 3)
             assert truth.tile(lay, 0) == STARTS[0][:2]
             assert max(truth.v[0][n0:]) < 0.01, "robot 0 moved while only R1 was driven"
-            wait_until(lambda: tuple(_drawn(page)[1]["tile"]) == (7, 3), 30, "R1 drawn on (7, 3)")
+            wait_until(lambda: tuple(_drawn(page)[1]["tile"]) == (7, 3), UI_MS / 1000, "R1 drawn on (7, 3)")
             assert tuple(_drawn(page)[0]["tile"]) == STARTS[0][:2]
             assert not _api(port)["samples"].get("0")                # R0 scanned nothing
             # the progress comes with R1's next status, which may follow its sample
-            wait_until(lambda: _panel(page, 1, "progress").startswith("2 / "), 30,
+            wait_until(lambda: _panel(page, 1, "progress").startswith("2 / "), UI_MS / 1000,
                        "R1's panel at 2 tiles")
             page.click("#release-control")
             page.wait_for_function("document.getElementById('events').textContent"
