@@ -43,7 +43,10 @@ def add_parsers(sub):
     q.add_argument("--resend", type=cliargs.float_range(0.05, 60.0), default=1.0, metavar="S")
     q.add_argument("--retry-errors", type=cliargs.int_range(0, 100), default=3, metavar="N")
     q.add_argument("--step-timeout", type=cliargs.float_range(1.0, 3600.0), default=300.0, metavar="S")
-    q.add_argument("--ready-timeout", type=cliargs.float_range(1.0, 3600.0), default=60.0, metavar="S")
+    q.add_argument("--ready-timeout", type=cliargs.float_range(1.0, 3600.0), default=60.0, metavar="S",
+                   help="wait this long for every daemon to be ready (default %(default)s s). "
+                        "Every time here is the process clock's: simulated seconds with "
+                        "--time-source bus or a --time-scale")
     q.add_argument("--json", default=None, metavar="OUT.json", help="write the result here")
     q.add_argument("-q", "--quiet", action="store_true")
     auth.add_auth_args(q)

@@ -170,9 +170,10 @@ def run(args) -> int:
 def run_fleet(args, lay, out: Path) -> int:
     """K >= 2 scanners: K stacks, the fleet, the merge, maps and report of the merged dataset."""
     from sim.rmmt import demo_fleet
-    stacks = demo_fleet.make_stacks(args, lay, out, time.time())
-    t_wall, watchers, res = time.monotonic(), [], None
+    t_wall, watchers, res, clock, stacks = time.monotonic(), [], None, None, []
     try:
+        clock = demo_fleet.shared_clock(args, out)
+        stacks = demo_fleet.make_stacks(args, lay, out, time.time(), clock)
         for s in stacks:
             s.start_all()
         if not args.no_console:
@@ -183,6 +184,8 @@ def run_fleet(args, lay, out: Path) -> int:
     finally:
         _stop(watchers)
         codes = [s.stop_all() for s in stacks]
+        if clock is not None:
+            codes.append({"sim_clock": clock.stop()})
     if res is None:
         broken = [t for s in stacks for t in _sim_requirements(s.out)]
         for text in broken:
@@ -190,7 +193,10 @@ def run_fleet(args, lay, out: Path) -> int:
         return EXIT_REQUIREMENT if broken else EXIT_LINK
     summary = demo_fleet.summarise(args, stacks, lay, res, out, ROBOT_LIMITS, TRIGGER_S,
                                    MANUAL_CART_MIN, lambda s: dataset_checks(s.out, s))
-    summary.update(wall_s=round(time.monotonic() - t_wall, 1), exit_codes=codes)
+    summary.update(wall_s=round(time.monotonic() - t_wall, 1), exit_codes=codes,
+                   time_source=args.time_source)
+    if clock is not None:
+        summary["sim_clock"] = clock.summary()
     maps_ok = True
     if not args.no_maps:
         maps_ok = _tool(["host.rmmt", "maps", str(out / "scan.sqlite"), "--layout", str(args.layout),

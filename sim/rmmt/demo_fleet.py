@@ -3,7 +3,8 @@ with K >= 2).
 
 K :class:`~sim.rmmt.procs.Stack` (robot ids 0 .. K-1, each its own simulators, daemons,
 ptys, box, data board and dataset under OUT/r<id>/, its own ground-truth bus; one key,
-one clock), started on the first tiles of K equal bands of the room
+one clock: the scaled wall clock with one anchor, or with ``--time-source bus`` one
+``sim.clock`` master for all of them, :class:`~sim.rmmt.procs.SharedClock`), started on the first tiles of K equal bands of the room
 (:func:`host.rmmt.split.fleet_starts`); ``python -m host.rmmt fleet`` runs the scan,
 ``python -m host.rmmt merge`` merges the K datasets into OUT/scan.sqlite, then the maps
 and the report of the merged dataset. The summary gives the scan time beside its floor
@@ -23,7 +24,7 @@ from mrobot_common import auth
 from mrobot_common.daemon import EXIT_LINK, EXIT_OK
 from mrobot_common.subproc import die_with_parent
 from sim.rmmt import maperror
-from sim.rmmt.procs import REPO, Stack, truth_url
+from sim.rmmt.procs import REPO, SharedClock, Stack, truth_url
 from sim.rmmt.script import path_floor_s
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -37,7 +38,14 @@ def starts(lay, k) -> list[tuple]:
 STALE = ("scan.sqlite", "scan.sqlite-wal", "scan.sqlite-shm", "sim_report.jsonl", "sim_summary.json")
 
 
-def make_stacks(args, lay, out: Path, anchor: float) -> list[Stack]:
+def shared_clock(args, out: Path) -> SharedClock | None:
+    """With ``--time-source bus``: the one clock master of every stack (before them)."""
+    if args.time_source != "bus":
+        return None
+    return SharedClock(out, args.scanners, scale=args.time_scale)
+
+
+def make_stacks(args, lay, out: Path, anchor: float, clock: SharedClock | None = None) -> list[Stack]:
     for i in range(args.scanners):                    # a new scan, not the last run's datasets
         for f in STALE:
             (out / f"r{i}" / f).unlink(missing_ok=True)
@@ -50,16 +58,23 @@ def make_stacks(args, lay, out: Path, anchor: float) -> list[Stack]:
     return [Stack(out / f"r{i}", lay, args.layout, st, scale=args.time_scale, robot_id=i,
                   seed=args.seed, env=env, anchor=anchor, truth_url=truth_url(base, i),
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
-                  daq_args=["--settle", args.settle], blocked=args.block)
+                  daq_args=["--settle", args.settle], blocked=args.block, clock=clock)
             for i, st in enumerate(starts(lay, args.scanners))]
+
+
+def ready_timeout_s(args) -> float:
+    """How long the fleet waits for the daemons: on the bus clock 60 simulated s (time
+    starts once every process has joined); on the scaled clock their start-up in wall
+    time, 60 s of it, scaled."""
+    return 60.0 if args.time_source == "bus" else 60.0 * args.time_scale
 
 
 def run_fleet(args, stacks, lay, out: Path) -> dict:
     argv = [sys.executable, "-m", "host.rmmt", "fleet", str(args.layout),
             *[a for s in stacks for a in ("--robot", str(s.robot_id))],
             "--name", f"{lay.name}-auto", "--settle", str(args.settle),
-            "--json", str(out / "scan_result.json"), "--ready-timeout", str(60.0 * args.time_scale),
-            "--retry-errors", "20"]
+            "--json", str(out / "scan_result.json"), "--ready-timeout", str(ready_timeout_s(args)),
+            "--retry-errors", "20", *stacks[0].time_args()]
     proc = subprocess.Popen(argv, env=stacks[0].env, cwd=REPO, stdout=subprocess.PIPE,
                             preexec_fn=die_with_parent, stderr=open(out / "scan.log", "w"), text=True)
     for line in proc.stdout:

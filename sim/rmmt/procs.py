@@ -7,6 +7,11 @@ caller is in (the demo and the tests run inside ``sim.isolate``): with
 variables), with ``"bus"`` the simulated time of a ``sim.clock`` master started first
 (``MROBOT_TIME_SOURCE=bus``; at most ``scale`` times real time, held back by the slowest
 of the four). Output of each goes to ``OUT/<name>.log``.
+
+Several stacks on one simulated clock (the fleet's runs): a :class:`SharedClock` started
+first with every stack's four processes as its participants, and ``Stack(...,
+clock=shared)`` for each; the host's tools (``host.rmmt fleet``) and the test's own
+clocks follow the same master through ``shared.env``.
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ import time
 from pathlib import Path
 
 from mrobot_common import auth
+from mrobot_common.busclock import ENV_CLOCK_URL, clock_urls
 from mrobot_common.simtime import ScaledClock, bus_env, scaled_env
 from mrobot_common.subproc import die_with_parent
 from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
@@ -80,12 +86,19 @@ class Child:
         return self.proc.returncode
 
 
+#: ground-truth buses of several stacks: port + TRUTH_PORT_OFFSET + TRUTH_PORT_STRIDE x
+#: (index + 1), clear of the clock's ports (+1000, +2000) and of the other pytest-xdist
+#: workers' buses (base + 100 + N): runs side by side never hear each other's truth
+TRUTH_PORT_OFFSET, TRUTH_PORT_STRIDE = 3000, 100
+
+
 def truth_url(base: str, index: int) -> str:
-    """The ground-truth LCM URL of stack ``index`` of several: ``base`` (a udpm URL) on the
-    port ``index + 1`` above its own."""
+    """The ground-truth LCM URL of stack ``index`` of several: ``base`` (a udpm URL) on a
+    port of its own (see :data:`TRUTH_PORT_OFFSET`)."""
     head, _, query = base.partition("?")
     addr, _, port = head.rpartition(":")
-    return f"{addr}:{int(port) + index + 1}" + (f"?{query}" if query else "")
+    port = int(port) + TRUTH_PORT_OFFSET + TRUTH_PORT_STRIDE * (index + 1)
+    return f"{addr}:{port}" + (f"?{query}" if query else "")
 
 
 def robot_start(layout, tile, heading_deg: int, offset_m: float):
@@ -95,12 +108,67 @@ def robot_start(layout, tile, heading_deg: int, offset_m: float):
     return (cx - offset_m * math.cos(th), cy - offset_m * math.sin(th), heading_deg)
 
 
+#: the processes of one stack that follow the clock and hold it (each with its Loop)
+PARTICIPANTS_PER_STACK = 4
+
+
+def clock_env(env=None) -> dict:
+    """``bus_env(env)`` with the clock's bus pinned (``$MROBOT_CLOCK_URL``) to the one beside
+    ``$LCM_DEFAULT_URL``: a simulator on a ground-truth bus of its own (``--lcm-url``) then
+    still follows the one master."""
+    out = bus_env(env)
+    if out.get("LCM_DEFAULT_URL"):
+        out.setdefault(ENV_CLOCK_URL, clock_urls(out["LCM_DEFAULT_URL"], out)[0])
+    return out
+
+
+def child_env(env: dict) -> dict:
+    """``env`` for the project's child processes (the repository on ``PYTHONPATH``)."""
+    out = dict(env)
+    if out.get("PYTHONPATH", "").split(os.pathsep)[0] != str(REPO):
+        out["PYTHONPATH"] = str(REPO) + os.pathsep + out.get("PYTHONPATH", "")
+    out.setdefault("PYTHONUNBUFFERED", "1")
+    return out
+
+
+class SharedClock:
+    """One ``sim.clock`` master for several stacks: time starts once ``stacks`` x 4
+    processes have joined; its summary goes to ``OUT/sim_clock_summary.json``."""
+
+    def __init__(self, out: Path, stacks: int, *, scale: float = 10.0, env=None, clock_args=()):
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.env, self.scale = child_env(clock_env(env)), scale
+        self.summary_path = self.out / "sim_clock_summary.json"
+        argv = [sys.executable, "-m", "sim.clock", "--scale", str(scale), "--participants",
+                str(PARTICIPANTS_PER_STACK * stacks), "--summary", str(self.summary_path),
+                *map(str, clock_args)]
+        self.child = Child("sim_clock", argv, self.env, self.out, ready=True)
+
+    def clock(self, name: str = "operator"):
+        """A clock on this time for the calling process (follows it, never holds it)."""
+        from mrobot_common.busclock import BusClock
+        return BusClock(self.env.get("LCM_DEFAULT_URL"), name)
+
+    def stop(self) -> int | None:
+        return self.child.stop()
+
+    def summary(self) -> dict:
+        """The master's summary (simulated and wall seconds, ratio, lag, drops) after stop."""
+        try:
+            return json.loads(self.summary_path.read_text())
+        except (OSError, ValueError):
+            return {}
+
+
 class Stack:
     def __init__(self, out: Path, layout, layout_path: str, start, *, scale: float = 10.0,
                  robot_id: int = 0, offset_m: float = -0.75, dataset: Path | None = None,
                  sim_args=(), daq_args=(), ideal: bool = True, seed: int = 0, env=None,
                  blocked=(), anchor: float | None = None, truth_url: str | None = None,
-                 time_source: str = "wall", clock_args=()):
+                 time_source: str = "wall", clock_args=(), clock: SharedClock | None = None):
+        if clock is not None:
+            time_source = "bus"
         if time_source not in ("wall", "bus"):
             raise ValueError(f"time_source must be 'wall' or 'bus', got {time_source!r}")
         self.out = Path(out)
@@ -108,10 +176,10 @@ class Stack:
         self.layout, self.layout_path, self.start = layout, str(layout_path), start
         self.robot_id, self.offset_m = robot_id, offset_m
         self.time_source, self.clock_args = time_source, list(clock_args)
-        # several stacks on the scaled clock: one anchor, one clock
-        self.env = bus_env(env) if time_source == "bus" else scaled_env(scale, anchor, env=env)
-        self.env["PYTHONPATH"] = str(REPO) + os.pathsep + self.env.get("PYTHONPATH", "")
-        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.shared = clock
+        # several stacks on the scaled clock: one anchor; on the bus: one master
+        self.env = child_env(clock_env(env) if time_source == "bus"
+                             else scaled_env(scale, anchor, env=env))
         if "MROBOT_KEY_FILE" not in self.env:     # rmmt_daq verifies and signs, arcosd verifies
             key = self.out / "stack.key"
             auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
@@ -138,6 +206,8 @@ class Stack:
     def clock(self, name: str = "operator"):
         """A clock on the stack's time for the calling process (on the bus it follows
         time and never holds it)."""
+        if self.shared is not None:
+            return self.shared.clock(name)
         if self.time_source == "bus":
             from mrobot_common.busclock import BusClock
             return BusClock(self.env.get("LCM_DEFAULT_URL"), name)
@@ -146,12 +216,12 @@ class Stack:
     def start_clock(self):
         """The clock master, before anything that follows it; time starts once the four
         processes of the stack have joined."""
-        argv = self._py("sim.clock", "--scale", self.scale, "--participants", 4,
+        argv = self._py("sim.clock", "--scale", self.scale, "--participants", PARTICIPANTS_PER_STACK,
                         "--summary", self.out / "sim_clock_summary.json", *self.clock_args)
         self.children["sim_clock"] = Child("sim_clock", argv, self.env, self.out, ready=True)
 
     def start_all(self):
-        if self.time_source == "bus":
+        if self.time_source == "bus" and self.shared is None:
             self.start_clock()
         x, y, h = robot_start(self.layout, self.start[:2], self.start[2], self.offset_m)
         argv = self._py("sim.arcos", "--robots", 1, "--models", "patrolbot", "--tcp-port", 0,
@@ -200,3 +270,7 @@ class Stack:
 
     def operator_env(self) -> dict:
         return self.env
+
+    def time_args(self) -> list[str]:
+        """The ``--time-source`` of a host tool on this stack's clock (its env has the rest)."""
+        return ["--time-source", "bus"] if self.time_source == "bus" else []

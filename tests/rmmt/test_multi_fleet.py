@@ -1,8 +1,11 @@
-"""Two scanners in one room through the real processes: two Stacks (sim.arcos, sim.rmmt,
-onboard.arcosd, onboard.rmmt_daq each; robot ids 0 and 1, their own ptys, box, data board
-and dataset, their own ground-truth bus), ``python -m host.rmmt fleet`` as a process, then
-``python -m host.rmmt merge``. Checked from the simulators' ground truth (SIM_GROUND_TRUTH
-of each sim.arcos, the true tile of every box scan in sim.rmmt's report)."""
+"""Two scanners in one room through the real processes, on one simulated clock: two Stacks
+(sim.arcos, sim.rmmt, onboard.arcosd, onboard.rmmt_daq each; robot ids 0 and 1, their own
+ptys, box, data board and dataset, their own ground-truth bus) following one ``sim.clock``
+master (:class:`sim.rmmt.procs.SharedClock`, eight participants), ``python -m host.rmmt
+fleet --time-source bus`` as a process, then ``python -m host.rmmt merge``. Checked from
+the simulators' ground truth (SIM_GROUND_TRUTH of each sim.arcos, the true tile of every
+box scan in sim.rmmt's report). Every process holds or follows the one clock, so the
+outcome does not depend on the machine's load; the kill test waits in simulated seconds."""
 from __future__ import annotations
 
 import json
@@ -12,7 +15,6 @@ import sqlite3
 import subprocess
 import sys
 import threading
-import time
 
 import lcm
 import numpy as np
@@ -21,10 +23,12 @@ import lcmtypes
 from host.rmmt import rooms, split
 from mrobot_common import auth
 from mrobot_common import layout as L
-from sim.rmmt.procs import REPO, Stack, truth_url
+from sim.rmmt.procs import REPO, SharedClock, Stack, truth_url
 
-SCALE, SETTLE = 3.0, 1.5
+BUS_SCALE, SETTLE = 20.0, 1.5       # at most x20: the master goes only as fast as all keep up
 OFFSET, ROBOT_R, CART_R = -0.75, 0.3, 0.35
+ROOM = (9, 7)                       # 57 free tiles: small, and the two carts still meet
+KILL_AT = 14                        # samples of scanner 1 when its rmmt_daq is killed
 
 
 class Truth(threading.Thread):
@@ -77,7 +81,7 @@ def _truth_checks(truth, lay):
 
 
 def _room(tmp_path):
-    lay = rooms.rack_room(10, 10, top=2, name="twin")
+    lay = rooms.rack_room(*ROOM, top=2, name="twin")
     path = tmp_path / "twin.layout"
     path.write_text(L.to_text(lay))
     lay = L.load(path)
@@ -86,27 +90,27 @@ def _room(tmp_path):
     return lay, path, starts
 
 
-def _stacks(tmp_path, lay, path, starts, base_url):
+def _stacks(tmp_path, lay, path, starts, base_url, clock):
     key = tmp_path / "fleet.key"
     auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
     env = dict(os.environ, MROBOT_KEY_FILE=str(key))
-    anchor = time.time()
-    return [Stack(tmp_path / f"r{i}", lay, path, st, scale=SCALE, robot_id=i, seed=4 + i, env=env,
-                  anchor=anchor, truth_url=truth_url(base_url, i), daq_args=["--settle", SETTLE])
+    return [Stack(tmp_path / f"r{i}", lay, path, st, robot_id=i, seed=4 + i, env=env, clock=clock,
+                  truth_url=truth_url(base_url, i), daq_args=["--settle", SETTLE])
             for i, st in enumerate(starts)]
 
 
 def _fleet(stacks, path, out, *extra):
     argv = [sys.executable, "-m", "host.rmmt", "fleet", str(path), "--robot", "0", "--robot", "1",
-            "--settle", str(SETTLE), "--json", str(out), "--ready-timeout", "600", *extra]
+            "--settle", str(SETTLE), "--json", str(out), "--ready-timeout", "60",
+            *stacks[0].time_args(), *extra]
     return subprocess.Popen(argv, env=stacks[0].env, cwd=REPO, stdout=subprocess.PIPE,
                             stderr=open(out.with_suffix(".log"), "w"), text=True)
 
 
-def _true_tiles_agree(stack):
-    db = sqlite3.connect(stack.dataset)
+def _true_tiles_agree(out):
+    db = sqlite3.connect(out / "scan.sqlite")
     rows = db.execute("SELECT box_scan, tile_x, tile_y FROM samples").fetchall()
-    reports = {r["scan"]: r for r in map(json.loads, (stack.out / "sim_report.jsonl").read_text()
+    reports = {r["scan"]: r for r in map(json.loads, (out / "sim_report.jsonl").read_text()
                                          .splitlines())}
     return rows, all(reports[s]["true_tile"] == [x, y] for s, x, y in rows)
 
@@ -123,29 +127,9 @@ def _merge(tmp_path, stacks, path):
     return json.loads((tmp_path / "merge.json").read_text()), cur, db
 
 
-def _run(tmp_path, udpm_url, kill_after=None):
-    lay, path, starts = _room(tmp_path)
-    stacks = _stacks(tmp_path, lay, path, starts, udpm_url)
-    truth = Truth([s.truth_url for s in stacks])
-    truth.start()
-    killed = {}
-    try:
-        for s in stacks:
-            s.start_all()
-        proc = _fleet(stacks, path, tmp_path / "fleet.json", "--dead-after", "15")
-        if kill_after is not None:
-            killed = _kill_when(stacks[1], kill_after, proc)
-        out, _ = proc.communicate(timeout=900)
-    finally:
-        truth.running = False
-        codes = [s.stop_all() for s in stacks]
-    assert proc.returncode == 0, out[-2000:] + (tmp_path / "fleet.log").read_text()[-3000:]
-    res = json.loads((tmp_path / "fleet.json").read_text())
-    return lay, path, stacks, truth, res, killed, codes
-
-
-def _kill_when(stack, n, proc):
-    """kill -9 the stack's rmmt_daq once its dataset has ``n`` samples."""
+def _kill_when(stack, n, proc, clock):
+    """kill -9 the stack's rmmt_daq once its dataset has ``n`` samples (looked at every
+    0.2 simulated s)."""
     while proc.poll() is None:
         try:
             k = sqlite3.connect(stack.dataset, timeout=1).execute("SELECT COUNT(*) FROM samples").fetchone()[0]
@@ -153,35 +137,95 @@ def _kill_when(stack, n, proc):
             k = 0
         if k >= n:
             stack.children["rmmt_daq"].kill9()
-            return {"samples": k}
-        time.sleep(0.2)
+            return {"samples": k, "at_s": clock.monotonic()}
+        clock.sleep(0.2)
     return {}
 
 
-def test_two_scanners_finish_without_conflict_and_merge_every_tile_once(tmp_path, udpm_url):
-    lay, path, stacks, truth, res, _, codes = _run(tmp_path, udpm_url)
+def _check_fleet_run(res, lay, truth):
+    """What the fleet reports and the ground truth say of a run without deaths."""
     assert res["ok"] and not res["dead"]
     free = lay.free_tiles()
     parts = [p["tiles"] for p in res["parts"]]
     assert sum(parts) == len(free) and min(parts) > 0.4 * len(free)
+    # the room makes them meet: the gate held one back for the other at least once
+    assert sum(res["gate_waits"].values()) >= 1, res["gate_waits"]
     clearance, sep = _truth_checks(truth, lay)
     assert sep >= 2, f"the carts were on neighbouring tiles (ground truth: {sep})"
     assert clearance > 0.0
-    for s, p in zip(stacks, res["parts"]):
-        rows, agree = _true_tiles_agree(s)
+
+
+def test_demo_with_two_scanners_on_one_clock_no_conflict_every_tile_once(tmp_path, udpm_url, py_env):
+    """make demo-rmmt DEMO_ARGS="--scanners 2 --time-source bus" on a small room, watched from
+    the simulators' ground truth: two stacks on one clock master, the fleet (no conflict
+    between the carts' true poses), the merge (every tile exactly once, on its true tile),
+    the maps and the report of the merged dataset, the summary's time and map error."""
+    lay, path, _ = _room(tmp_path)
+    out = tmp_path / "demo"
+    truth = Truth([truth_url(udpm_url, i) for i in range(2)])   # the demo's ground-truth buses
+    truth.start()
+    try:
+        run = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(path),
+                              "--scanners", "2", "--out", str(out), "--time-source", "bus",
+                              "--time-scale", str(BUS_SCALE), "--no-console"],
+                             capture_output=True, text=True, env=py_env, timeout=900)
+    finally:
+        truth.running = False
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    res = json.loads((out / "scan_result.json").read_text())
+    _check_fleet_run(res, lay, truth)
+    s = json.loads((out / "summary.json").read_text())
+    n = len(lay.free_tiles())
+    assert s["time_source"] == "bus" and s["sim_clock"]["sim_s"] >= s["simulated_s"] > 0
+    for i, p in enumerate(res["parts"]):                       # each cart's dataset, ground truth
+        rows, agree = _true_tiles_agree(out / f"r{i}")
         assert agree and len(rows) == p["tiles"]
-    assert all(c["rmmt_daq"] == 0 for c in codes)
-    m, cur, db = _merge(tmp_path, stacks, path)
-    assert sorted(cur) == sorted(free)                       # every tile exactly once
+    assert all(c["rmmt_daq"] == 0 for c in s["exit_codes"] if "rmmt_daq" in c)
+    assert sum("rmmt_daq" in c for c in s["exit_codes"]) == 2
+    db = sqlite3.connect(out / "scan.sqlite")                  # the merged dataset
+    cur = db.execute("SELECT tile_x, tile_y FROM current_samples").fetchall()
+    assert sorted(cur) == sorted(lay.free_tiles())             # every tile exactly once
     assert len(cur) == len(set(cur)) == db.execute("SELECT COUNT(*) FROM samples").fetchone()[0]
+    m = json.loads((out / "merge.json").read_text())
     assert m["missing"] == [] and m["duplicates"] == [] and m["integrity"] == "ok"
-    assert db.execute("SELECT COUNT(*) FROM readings").fetchone()[0] == 72 * len(free)
-    scans = [n for (n,) in db.execute("SELECT name FROM scans ORDER BY id")]
+    assert db.execute("SELECT COUNT(*) FROM readings").fetchone()[0] == 72 * n
+    scans = [name for (name,) in db.execute("SELECT name FROM scans ORDER BY id")]
     assert scans == ["twin-auto@R0", "twin-auto@R1"]
+    assert s["mode"] == "fleet" and s["scanners"] == 2 and s["samples"] == n
+    assert s["merge"]["tiles"] == n and s["merge"]["missing_names"] == [] and not s["dead"]
+    assert [c["robot_id"] for c in s["carts"]] == [0, 1]
+    assert all(c["true_tile_agrees"] == c["samples"] > 0.4 * n for c in s["carts"])
+    assert 0 < s["floor_min"] < s["simulated_min"] and s["manual_cart_min"] == 60.0
+    me = s["map_error"]["estimated"]["vs_air"]
+    assert me["tiles"] == len(maperror_inlets(lay)) and len(me["levels"]) == 8
+    assert "2 scanners" in run.stdout and "per level" in run.stdout
+    assert len(list((out / "maps").glob("level_*.png"))) == 8
+    rep = json.loads((out / "report" / "report.json").read_text())
+    assert rep["dataset"]["tiles"] == n
 
 
 def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udpm_url):
-    lay, path, stacks, truth, res, killed, _ = _run(tmp_path, udpm_url, kill_after=12)
+    lay, path, starts = _room(tmp_path)
+    clock = SharedClock(tmp_path, 2, scale=BUS_SCALE)
+    stacks = _stacks(tmp_path, lay, path, starts, udpm_url, clock)
+    truth = Truth([s.truth_url for s in stacks])
+    truth.start()
+    killed, proc = {}, None
+    try:
+        for s in stacks:
+            s.start_all()
+        proc = _fleet(stacks, path, tmp_path / "fleet.json", "--dead-after", "15")
+        killed = _kill_when(stacks[1], KILL_AT, proc, clock.clock("test@fleet"))
+        out, _ = proc.communicate(timeout=900)
+    finally:
+        truth.running = False
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        for s in stacks:
+            s.stop_all()
+        clock.stop()
+    assert proc.returncode == 0, out[-2000:] + (tmp_path / "fleet.log").read_text()[-3000:]
+    res = json.loads((tmp_path / "fleet.json").read_text())
     assert killed, "the scan ended before the kill"
     assert list(res["dead"]) == ["1"]
     moved = res["reassigned"][0]["tiles"]
@@ -191,9 +235,9 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     assert r0["ok"] and r0["acquired"] >= res["parts"][0]["tiles"] + moved - lost
     clearance, sep = _truth_checks(truth, lay)                # ... done by the other, safely
     assert sep >= 2 and clearance > 0.0
-    rows1, agree1 = _true_tiles_agree(stacks[1])
-    rows0, agree0 = _true_tiles_agree(stacks[0])
-    assert agree0 and agree1 and len(rows1) >= 12
+    rows1, agree1 = _true_tiles_agree(stacks[1].out)
+    rows0, agree0 = _true_tiles_agree(stacks[0].out)
+    assert agree0 and agree1 and len(rows1) >= KILL_AT
     m, cur, db = _merge(tmp_path, stacks, path)
     under = {tuple(t) for t in res["under_parked"]}
     # the tiles under the dead cart (by ground truth: its cart and robot discs where it stopped)
@@ -211,30 +255,6 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     assert set(cur) <= free and len(cur) == len(set(cur))     # every tile at most once ...
     assert free - set(cur) <= under | reach                   # ... and all but those by it
     assert sorted(tuple(t) for t in m["missing"]) == sorted(free - set(cur))
-
-
-def test_demo_with_two_scanners_end_to_end(tmp_path, udpm_url, py_env):
-    """make demo-rmmt DEMO_ARGS="--scanners 2" at small scale: two stacks, the fleet, the
-    merge, the maps and the report of the merged dataset, the summary's time and map error."""
-    lay, path, _ = _room(tmp_path)
-    out = tmp_path / "demo"
-    res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(path), "--scanners",
-                          "2", "--out", str(out), "--time-scale", str(SCALE), "--no-console"],
-                         capture_output=True, text=True, env=py_env, timeout=900)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    s = json.loads((out / "summary.json").read_text())
-    n = len(lay.free_tiles())
-    assert s["mode"] == "fleet" and s["scanners"] == 2 and s["samples"] == n
-    assert s["merge"]["tiles"] == n and s["merge"]["missing_names"] == [] and not s["dead"]
-    assert [c["robot_id"] for c in s["carts"]] == [0, 1]
-    assert all(c["true_tile_agrees"] == c["samples"] > 0.4 * n for c in s["carts"])
-    assert 0 < s["floor_min"] < s["simulated_min"] and s["manual_cart_min"] == 60.0
-    me = s["map_error"]["estimated"]["vs_air"]
-    assert me["tiles"] == len(maperror_inlets(lay)) and len(me["levels"]) == 8
-    assert "2 scanners" in res.stdout and "per level" in res.stdout
-    assert len(list((out / "maps").glob("level_*.png"))) == 8
-    rep = json.loads((out / "report" / "report.json").read_text())
-    assert rep["dataset"]["tiles"] == n
 
 
 def maperror_inlets(lay):
