@@ -28,7 +28,7 @@ from sim.rmmt.procs import REPO, SharedClock, Stack, truth_url
 BUS_SCALE, SETTLE = 20.0, 1.5       # at most x20: the master goes only as fast as all keep up
 OFFSET, ROBOT_R, CART_R = -0.75, 0.3, 0.35
 ROOM = (9, 7)                       # 57 free tiles: small, and the two carts still meet
-KILL_AT = 14                        # samples of scanner 1 when its rmmt_daq is killed
+KILL_AT = 18                        # samples of scanner 1 (of about 28) when its rmmt_daq is killed
 
 
 class Truth(threading.Thread):
