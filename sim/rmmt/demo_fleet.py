@@ -4,10 +4,10 @@ with K >= 2).
 K :class:`~sim.rmmt.procs.Stack` (robot ids 0 .. K-1, each its own simulators, daemons,
 ptys, box, data board and dataset under OUT/r<id>/, its own ground-truth bus; one key,
 one clock: the scaled wall clock with one anchor, or with ``--time-source bus`` one
-``sim.clock`` master for all of them, :class:`~sim.rmmt.procs.SharedClock`), started on the first tiles of K equal bands of the room
-(:func:`host.rmmt.split.fleet_starts`); ``python -m host.rmmt fleet`` runs the scan,
-``python -m host.rmmt merge`` merges the K datasets into OUT/scan.sqlite, then the maps
-and the report of the merged dataset. The summary gives the scan time beside its floor
+``sim.clock`` master for all of them, :class:`~sim.rmmt.procs.SharedClock`), started on
+the first tiles of K equal bands of the room (:func:`host.rmmt.split.fleet_starts`);
+``python -m host.rmmt fleet`` runs the scan, ``python -m host.rmmt merge`` merges the K
+datasets into OUT/scan.sqlite, then the maps and the report of the merged dataset. The summary gives the scan time beside its floor
 (the slowest cart's: its acquisitions and executed path at the robot's limits) and the
 60-minute manual cart, and the map error per level against the simulator's true field.
 """
