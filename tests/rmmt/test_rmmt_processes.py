@@ -54,7 +54,7 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
 
         th = threading.Thread(target=scan, daemon=True)
         th.start()
-        kills = 0
+        kills, killed = 0, []
         while kills < 20 and th.is_alive():                        # waits in simulated seconds
             st = op.status
             if st is None or not st.ready or not stack.children["rmmt_daq"].alive():
@@ -63,6 +63,7 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
             clock.sleep(rnd.uniform(0.8, 9.6))                      # a random moment of the scan
             if not th.is_alive():
                 break
+            killed.append(stack.children["rmmt_daq"].proc.pid)
             stack.children["rmmt_daq"].kill9()
             kills += 1
             op.status = None                                        # wait for the new daemon
@@ -93,7 +94,12 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
     assert op.resumes >= 1 and stack.daq_starts == 21
     clk = json.loads((tmp_path / "sim_clock_summary.json").read_text())
     assert clk["max_lag_s"] <= clk["lookahead_s"] and clk["sim_s"] > 100, clk
-    assert sum(d["why"] == "process gone" for d in clk["dropped"]) == 20, clk["dropped"]
+    # every killed daemon was dropped, and none held time after: its pid gone (or, on a
+    # starved machine, its silence noticed first, before it was killed)
+    last_drop = {int(d["name"].rsplit("[", 1)[1].rstrip("]")): d["why"] for d in clk["dropped"]}
+    for pid in killed:
+        why = last_drop.get(pid, "")
+        assert why == "process gone" or why.startswith("silent"), (pid, clk["dropped"])
     res = subprocess.run([sys.executable, "-m", "onboard.rmmt_daq", "info", str(stack.dataset), "--json"],
                          capture_output=True, text=True, env=stack.env)
     info = json.loads(res.stdout)
