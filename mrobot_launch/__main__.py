@@ -6,6 +6,7 @@ import json
 import logging
 import os
 import secrets
+import signal
 import sys
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from mrobot_launch import team as team_mod
 from mrobot_launch.supervisor import ProcSpec, Supervisor
 from mrobot_launch.table import DAEMONS, Ctx, build_argv
 from mrobot_common import isolation as isolate
+from mrobot_common.simtime import bus_env
 
 EPHEMERAL_KEY = "ephemeral.key"
 EPHEMERAL_KEY_DIR = "keys"            # roles = true, ephemeral: every role's key, trust.toml
@@ -54,12 +56,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--insecure", action="store_true",
                    help="run without command authentication (unsigned commands accepted); "
                         "unsafe next to real robots, announced loudly")
+    p.add_argument("--time-source", choices=("wall", "bus"), default="wall",
+                   help="wall: the wall clock (default); bus: start the simulated clock "
+                        "(python -m sim.clock) first and run every daemon that has a clock on "
+                        "it (MROBOT_TIME_SOURCE=bus), lock-step: --duration, restart back-off "
+                        "and start delays are simulated seconds, and a loaded machine makes "
+                        "the run slower, not different")
+    p.add_argument("--time-scale", type=TIME_SCALE, default=None, metavar="K",
+                   help="with --time-source bus: at most K simulated seconds per wall second "
+                        f"(the clock master's --scale; default {DEFAULT_BUS_SCALE:g})")
     p.add_argument("--dry-run", action="store_true", help="print the process table as JSON and exit")
     p.add_argument("-v", "--verbose", action="count", default=1)
     return p
 
 
 BACKOFF_MAX = cliargs.float_range(0.5)
+TIME_SCALE = cliargs.float_range(0.0, 1000.0, lo_open=True)
+DEFAULT_BUS_SCALE = 10.0
 
 
 def auth_args(team: team_mod.Team, spec, robot, name: str, log_dir: Path, host: str,
@@ -173,7 +186,7 @@ def plan(team: team_mod.Team, host: str, lcm_url: str, log_dir: Path,
                   auth_args(team, spec, robot, name, log_dir, host, key_file, insecure))
         specs.append(ProcSpec(name=name, argv=build_argv(spec, ctx, ov.args),
                               restart=ov.restart or spec.restart, env=ov.env,
-                              start_delay_s=ov.start_delay_s,
+                              start_delay_s=ov.start_delay_s, follows_clock=spec.clock,
                               log_path=log_dir / f"{name.replace('@', '_')}.log"))
     for cp in team.processes:
         if only and cp.name not in only:
@@ -246,30 +259,75 @@ def run(args, clock: Clock | None = None) -> int:
         return EXIT_OK
     if not specs:
         raise ConfigError(f"{team.path}: nothing to run on host {args.host!r}")
+    if args.time_scale is not None and args.time_source != "bus":
+        raise ConfigError("--time-scale: only with --time-source bus (the wall clock's scale "
+                          "comes from $MROBOT_TIME_SCALE/$MROBOT_TIME_ANCHOR)")
     log_dir.mkdir(parents=True, exist_ok=True)
     prepare_keys(team, specs, log_dir, args.insecure)
-    clock = clock or Clock()
-    bus = lcmbus.Bus(lcmbus.open_lcm(lcm_url, args.lcm_recv_buf), clock.monotonic)
     env = dict(os.environ)
     env["LCM_DEFAULT_URL"] = lcm_url
+    master = None
+    if args.time_source == "bus":
+        env = bus_env(env)
+        master, clock = start_clock(specs, env, log_dir, lcm_url,
+                                    args.time_scale or DEFAULT_BUS_SCALE)
+    clock = clock or Clock()
+    try:
+        return supervise(args, team, specs, clock, env, lcm_url, log_dir, master)
+    finally:
+        if master is not None:
+            clock.close()
+            summary = master.stop()
+            print(f"launch: simulated clock: {json.dumps(summary)}", file=sys.stderr, flush=True)
+
+
+def start_clock(specs: list[ProcSpec], env: dict, log_dir: Path, lcm_url: str, scale: float):
+    """The clock master, before every child: time starts once the clock-following
+    children started at time 0 and this launcher have joined it."""
+    from mrobot_common.busclock import BusClock
+    from mrobot_launch.simclock import MasterProc
+    at_start = sum(1 for s in specs if s.follows_clock and s.start_delay_s == 0)
+    master = MasterProc(env, log_dir, scale, at_start + 1)
+    print(f"launch: simulated clock (python -m sim.clock --scale {scale:g}, "
+          f"{at_start + 1} participants to start) on {master.info['url']}", file=sys.stderr,
+          flush=True)
+    try:
+        return master, BusClock(lcm_url, "launch")
+    except BaseException:
+        master.stop()
+        raise
+
+
+def supervise(args, team, specs, clock, env, lcm_url, log_dir, master) -> int:
+    bus = lcmbus.Bus(lcmbus.open_lcm(lcm_url, args.lcm_recv_buf), clock.monotonic)
     sup = Supervisor(specs, clock=clock, bus=bus, base_env=env, grace_s=args.grace,
-                     backoff_max_s=args.backoff_max)
+                     backoff_max_s=args.backoff_max,
+                     join_url=lcm_url if master is not None else None)
     loop = Loop(clock)
     loop.install_signal_handlers()
     print(f"launch: team {team.name}: {len(specs)} process(es) on {args.host}; "
           f"LCM {lcm_url}; logs in {log_dir}", file=sys.stderr, flush=True)
+    closed = False
     try:
         sup.start_all()
         loop.call_every(0.1, sup.tick)
         loop.call_every(1.0, sup.publish_all)
         loop.add_reader(bus.fileno(), lambda: bus.drain(0))
+        if master is not None:
+            loop.call_every(0.5, lambda: master.running() or loop.stop("the clock master exited"))
         if args.duration is not None:
             loop.call_later(args.duration, lambda: loop.stop("duration reached"))
         loop.run()
         print(f"launch: stopping ({loop.stop_reason})", file=sys.stderr, flush=True)
+        if master is not None:       # leave the clock: the children's shutdown runs on it
+            loop.close()
+            closed = True
+            for sig in (signal.SIGINT, signal.SIGTERM):   # already stopping, as before
+                signal.signal(sig, lambda signum, frame: None)
     finally:
         sup.stop_all()
-        loop.close()
+        if not closed:
+            loop.close()
     for row in sup.summary():
         log.info("%s", row)
     return EXIT_OK

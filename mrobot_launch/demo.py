@@ -22,10 +22,10 @@ import time
 from pathlib import Path
 
 from mrobot_common import cliargs, portforward
-from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, run_main
+from mrobot_common.daemon import EXIT_CODES_HELP, EXIT_LINK, EXIT_OK, EXIT_USAGE, run_main
 from mrobot_launch import console_proc
 from mrobot_launch import team as team_mod
-from mrobot_launch.__main__ import EPHEMERAL_KEY
+from mrobot_launch.__main__ import DEFAULT_BUS_SCALE, EPHEMERAL_KEY, TIME_SCALE
 from mrobot_launch.table import DAEMONS
 from mrobot_common import isolation as isolate
 
@@ -47,6 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-console", action="store_true", help="do not start the web console")
     p.add_argument("--console-port", type=cliargs.int_range(1, 65535), default=8080, metavar="PORT",
                    help="the console's port (default %(default)s)")
+    p.add_argument("--time-source", choices=("wall", "bus"), default="wall",
+                   help="the launcher's --time-source: wall (default) or bus (the simulated "
+                        "clock: --duration in simulated seconds, the result the same on a "
+                        "loaded machine)")
+    p.add_argument("--time-scale", type=TIME_SCALE, default=None, metavar="K",
+                   help="with --time-source bus: at most K simulated seconds per wall second "
+                        f"(default {DEFAULT_BUS_SCALE:g})")
     p.add_argument("--out", type=Path, default=REPO / "out" / "demo",
                    help="output folder for the log, process output and figures (default %(default)s)")
     return p
@@ -97,13 +104,19 @@ def run(args) -> int:
         log.unlink()
     team_path = args.team if args.no_console else with_console(team, args, out)
     cmd = [sys.executable, "-m", "mrobot_launch", str(team_path), "--duration", str(duration),
-           "--log-dir", str(out), "-v"]
+           "--log-dir", str(out), "-v", "--time-source", args.time_source]
+    if args.time_scale is not None:
+        if args.time_source != "bus":
+            print("demo: --time-scale: only with --time-source bus", file=sys.stderr)
+            return EXIT_USAGE
+        cmd += ["--time-scale", str(args.time_scale)]
     try:       # the launcher runs isolated whether or not the demo was started that way
         argv, env, mode = isolate.isolated_command(cmd, require=args.require_netns)
     except RuntimeError as e:
         print(f"demo: {e}", file=sys.stderr)
         return isolate.EXIT_CANNOT_ISOLATE
-    print(f"demo: team {team.name} ({len(team.robots)} robots), {duration:g} s, "
+    print(f"demo: team {team.name} ({len(team.robots)} robots), {duration:g} s "
+          f"({'simulated' if args.time_source == 'bus' else 'wall'} clock), "
           f"isolation={mode}, output {out}", flush=True)
     t0 = time.monotonic()
     if args.no_console:

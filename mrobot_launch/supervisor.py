@@ -7,6 +7,7 @@ import os
 import signal
 import socket
 import subprocess
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +24,7 @@ class ProcSpec:
     env: dict[str, str] = field(default_factory=dict)
     start_delay_s: float = 0.0
     log_path: Path | None = None
+    follows_clock: bool = False     # a participant of the simulated clock (--time-source bus)
 
 
 STARTING, RUNNING, BACKOFF, STOPPING, STOPPED, FAILED = range(6)
@@ -53,8 +55,12 @@ class Supervisor:
     def __init__(self, specs: list[ProcSpec], clock: Clock | None = None, bus=None,
                  base_env: dict | None = None, grace_s: float = 5.0,
                  backoff_initial_s: float = 0.5, backoff_max_s: float = 30.0,
-                 stable_s: float = 10.0, max_failures: int = 0):
+                 stable_s: float = 10.0, max_failures: int = 0, join_url: str | None = None):
+        """``join_url``: on the simulated clock, the process bus whose clock acks
+        :meth:`tick` waits for after starting a clock-following child
+        (:class:`mrobot_launch.simclock.JoinWatch`); None on the wall clock."""
         self.clock = clock or Clock()
+        self.join_url = join_url
         self.procs = [Proc(s) for s in specs]
         self.bus = bus
         self.base_env = dict(os.environ if base_env is None else base_env)
@@ -138,21 +144,49 @@ class Supervisor:
         self.publish(p)
 
     def tick(self):
-        """Reap exited children and start those whose back-off has elapsed."""
+        """Reap exited children and start those whose back-off has elapsed (on the
+        simulated clock: and wait until the clock-following ones have joined it)."""
         now = self.clock.monotonic()
+        due = []
         for p in self.procs:
             if p.popen is not None:
                 rc = p.popen.poll()
                 if rc is not None:
                     self._after_exit(p, rc)
             if p.state == BACKOFF and not self.stopping and now >= p.next_start:
-                if p.restarts:
-                    log.info("%s: restarting (restart %d)", p.spec.name, p.restarts)
-                self._spawn(p)
+                due.append(p)
+        if self.join_url and any(p.spec.follows_clock for p in due):
+            self._spawn_joined(due)
+            return
+        for p in due:
+            self._start(p)
+
+    def _start(self, p: Proc):
+        if p.restarts:
+            log.info("%s: restarting (restart %d)", p.spec.name, p.restarts)
+        self._spawn(p)
+
+    def _spawn_joined(self, due: list[Proc]):
+        """Start ``due`` and block until each clock-following one has acknowledged the
+        clock: this process holds simulated time meanwhile."""
+        from mrobot_launch.simclock import JoinWatch
+        with JoinWatch(self.join_url) as watch:
+            for p in due:
+                self._start(p)
+            started = {p.pid: p for p in due if p.spec.follows_clock and p.popen is not None}
+            t0 = time.monotonic()
+            late = watch.wait({pid: p.popen for pid, p in started.items()})
+        for pid in late:
+            log.warning("%s: not on the simulated clock after %.0f s; time goes on without it",
+                        started[pid].spec.name, time.monotonic() - t0)
+        if started:
+            log.info("%s joined the simulated clock in %.1f s of wall time",
+                     ", ".join(p.spec.name for p in started.values()), time.monotonic() - t0)
 
     def stop_all(self, sleep=None) -> None:
-        """SIGINT every child, wait up to the grace period, then SIGKILL the rest."""
-        import time
+        """SIGINT every child, wait up to the grace period (wall seconds: shutting down is
+        the machine's business, and on the simulated clock this process no longer holds
+        time), then SIGKILL the rest."""
         sleep = sleep or time.sleep
         self.stopping = True
         for p in self.procs:
@@ -166,8 +200,8 @@ class Supervisor:
                     pass
             elif p.state == BACKOFF:
                 p.state = STOPPED
-        deadline = self.clock.monotonic() + self.grace_s
-        while self.clock.monotonic() < deadline and any(
+        deadline = time.monotonic() + self.grace_s
+        while time.monotonic() < deadline and any(
                 p.popen is not None and p.popen.poll() is None for p in self.procs):
             sleep(0.05)
         for p in self.procs:

@@ -36,6 +36,7 @@ class DaemonSpec:
     takes_lcm_url: bool = True
     doc: str = ""
     auth: str = ""                  # "sign" (publishes commands), "verify" (obeys them), ""
+    clock: bool = False             # runs a Loop on clock_from_args: follows --time-source bus
 
 
 def _py(module: str, *args) -> list[str]:
@@ -111,29 +112,30 @@ def _logger(ctx: Ctx) -> list[str]:
 DAEMONS: dict[str, DaemonSpec] = {d.name: d for d in [
     DaemonSpec("arcosd", "robot",
                lambda c: _py("onboard.arcosd", "--robot-id", c.robot.id, "--port", _link(c, "arcos")),
-               restart="always", auth="verify",
+               restart="always", auth="verify", clock=True,
                doc="motor-controller link, encoder odometry, command watchdog"),
     DaemonSpec("camerad", "robot",
                lambda c: _py("onboard.camerad", "--robot-id", c.robot.id, "--source", _link(c, "camera")),
                doc="camera capture -> compressed frames"),
     DaemonSpec("planner", "base", lambda c: _py("host.planner", "--team", c.team.path),
-               restart="always", auth="sign", doc="deployment law, layer depths -> motion commands"),
+               restart="always", auth="sign", clock=True,
+               doc="deployment law, layer depths -> motion commands"),
     DaemonSpec("localizer", "base",
                lambda c: _py("host.localizer", "daemon", "--intrinsics", "thesis"),
                doc="landmark detection, camera pose, odometry fusion (thesis intrinsics unless "
                    "overridden with [daemon.localizer] args)"),
     DaemonSpec("foxglove", "base", lambda c: _py("host.foxglove", "--team", c.team.path),
-               doc="read-only Foxglove bridge (WebSocket ws://127.0.0.1:8765): every channel, "
+               clock=True, doc="read-only Foxglove bridge (WebSocket ws://127.0.0.1:8765): every channel, "
                    "the team scene, poses, camera images, scanner tiles"),
     DaemonSpec("logger", "base", _logger, restart="always", takes_lcm_url=False,
                doc="lcm-logger recording every logged channel to LOG_DIR/run.lcmlog"),
-    DaemonSpec("sim_arcos", "sim", _sim_arcos, restart="always",
+    DaemonSpec("sim_arcos", "sim", _sim_arcos, restart="always", clock=True,
                doc="ARCOS firmware simulator for every robot of the team, ground truth"),
     DaemonSpec("rmmt_daq", "robot",
                lambda c: _py("onboard.rmmt_daq", "--robot-id", c.robot.id, "--box", _link(c, "mmt"),
                              "--dio", _link(c, "dio"),
                              "--dataset", c.log_dir / f"rmmt-robot{c.robot.id}.sqlite"),
-               restart="always", auth="verify",     # operator commands; it also signs
+               restart="always", auth="verify", clock=True,   # operator commands; it also signs
                doc="thermal scanner: interface box (links.mmt), data board (links.dio), tile "
                    "dataset LOG_DIR/rmmt-robot<id>.sqlite; layout and start tile through "
                    "[daemon.rmmt_daq] args"),

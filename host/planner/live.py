@@ -59,6 +59,7 @@ from mrobot_common import auth, channels, cliargs, cmdcheck
 from mrobot_common.daemon import EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main, setup_logging
 from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
+from mrobot_common.simtime import add_time_args, clock_from_args
 from mrobot_common.team_correction import TeamCorrection
 
 from . import avoidance
@@ -584,6 +585,7 @@ def build_parser():
     ap.add_argument("--model", default="p3dx", help="model of discovered robots")
     ap.add_argument("--no-guard", action="store_true", help="thesis collision avoidance only")
     auth.add_auth_args(ap)
+    add_time_args(ap)
     ap.add_argument("-v", "--verbose", action="count", default=0)
     return ap
 
@@ -616,9 +618,11 @@ def main(argv=None) -> int:
             model(a.model)
         except ValueError as e:
             raise ConfigError(f"--model: {e}") from e
-        signer = auth.signer_from_args(a, SENDER)      # one planner per team
         lc = open_lcm(a.lcm_url, a.lcm_recv_buf)
-        core = run(lc, Clock(), dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
+        clock = clock_from_args(a)
+        signer = auth.signer_from_args(a, SENDER, mono=clock.monotonic,   # one planner per team
+                                       wall=clock.time)
+        core = run(lc, clock, dict(params=p, team=team, source=a.source, stale_s=a.stale_after,
                                      valid_for_s=a.valid_for, default_model=a.model,
                                      signer=signer, drain_every=a.drain_every,
                                      state_queue=a.state_queue,
