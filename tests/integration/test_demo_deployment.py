@@ -1,7 +1,9 @@
 """The demo through the full stack: the firmware simulator with 10 robots, one
 onboard.arcosd per robot over its own TCP link, the live planner and the log
 recorder, all in the isolated network (Ch. 4.3.3). The recorded log must show zero
-ground-truth collisions and convergence to the desired 1.3 m +- 5 %."""
+ground-truth collisions and convergence to the desired 1.3 m +- 5 %. The demo runs on the
+simulated clock (``--time-source bus``): its 60 s are simulated seconds, and a loaded
+machine makes it slower, not different."""
 import json
 import subprocess
 import sys
@@ -16,10 +18,14 @@ def test_demo_team_deploys_without_collisions(tmp_path, py_env):
     out = tmp_path / "demo"
     argv, env, mode = isolate.isolated_command(
         [sys.executable, "-m", "mrobot_launch.demo", "--team", str(REPO / "teams" / "demo.toml"),
-         "--duration", "60", "--out", str(out), "--no-console"], require=True)
+         "--duration", "60", "--out", str(out), "--no-console", "--time-source", "bus"],
+        require=True)
     env["PYTHONPATH"] = py_env["PYTHONPATH"]
-    res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=400)
+    res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=1500)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
+    clock = json.loads((out / "sim_clock_summary.json").read_text())
+    print(json.dumps({k: clock[k] for k in ("sim_s", "wall_s", "ratio", "max_lag_s")}))
+    assert clock["sim_s"] >= 60.0 and clock["max_lag_s"] <= clock["lookahead_s"]
     m = json.loads((out / "metrics.json").read_text())
     print(json.dumps({k: m[k] for k in ("max_simultaneous_collisions", "contact_events",
                                          "closest_gap_m", "settling_time_s",

@@ -14,7 +14,8 @@ sender out):
 * ``unknown_key``: signed under a key id the team does not have;
 * ``unsigned``: key id 0.
 
-Writes what it sent per robot and kind as JSON.
+Writes what it sent per robot and kind as JSON. ``--time-source bus``: ``--rate`` and the
+replay ages count simulated seconds (it follows the team's simulated clock, never holds it).
 """
 from __future__ import annotations
 
@@ -45,7 +46,9 @@ def sign_with(key: bytes, m) -> None:
 
 
 class Rogue:
-    def __init__(self, url, robots, rng):
+    def __init__(self, url, robots, rng, clock=None):
+        from mrobot_common.daemon import Clock
+        self.clock = clock or Clock()
         self.lc = lcm.LCM(url)
         self.robots = robots
         self.rng = rng
@@ -63,7 +66,7 @@ class Rogue:
         except Exception:
             return
         if m.auth.key_id != 0 and 0 <= m.robot_id < self.robots:
-            self.captured[m.robot_id].append((time.monotonic(), data, m))
+            self.captured[m.robot_id].append((self.clock.monotonic(), data, m))
 
     def publish(self, rid, data):
         self.mine.add(hashlib.blake2b(data, digest_size=16).digest())
@@ -75,7 +78,7 @@ class Rogue:
             return None
         t_last, data_last, last = cap[-1]
         if kind == "replayed":
-            now = time.monotonic()
+            now = self.clock.monotonic()
             old = [d for t, d, _ in cap if 0.3 <= now - t <= 2.0]
             return self.rng.choice(old) if old else None
         if kind == "altered":
@@ -105,12 +108,12 @@ class Rogue:
         return m.encode()
 
     def pump(self, seconds):
-        end = time.monotonic() + seconds
+        end = self.clock.monotonic() + seconds
         while True:
-            left = end - time.monotonic()
+            left = end - self.clock.monotonic()
             if left <= 0:
                 return
-            self.lc.handle_timeout(max(1, int(left * 1000)))
+            self.lc.handle_timeout(max(1, int(self.clock.wall_wait(left) * 1000)))
 
 
 def main(argv=None) -> int:
@@ -122,15 +125,20 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--wait", type=float, default=60.0, help="max seconds to wait for commands")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--time-source", choices=("wall", "bus"), default="wall")
     a = p.parse_args(argv)
-    rg = Rogue(a.url, a.robots, random.Random(a.seed))
+    clock = None
+    if a.time_source == "bus":
+        from mrobot_common.busclock import BusClock
+        clock = BusClock(a.url, "rogue")
+    rg = Rogue(a.url, a.robots, random.Random(a.seed), clock)
     end = time.monotonic() + a.wait
     while not all(len(rg.captured[r]) >= 10 for r in range(a.robots)):
         if time.monotonic() > end:
             print("rogue: no signed commands seen for every robot", file=sys.stderr)
             return 1
         rg.pump(0.05)
-    t0 = time.monotonic()
+    t0 = rg.clock.monotonic()
     n = k = 0
     period = 1.0 / a.rate
     while n < a.count:
@@ -143,9 +151,10 @@ def main(argv=None) -> int:
         rg.publish(rid, data)
         rg.sent[rid][kind] += 1
         n += 1
-        rg.pump(max(0.0, t0 + n * period - time.monotonic()))
-    a.out.write_text(json.dumps({"sent": rg.sent, "seconds": time.monotonic() - t0}))
-    print(f"rogue: sent {n} commands in {time.monotonic() - t0:.1f} s", file=sys.stderr)
+        rg.pump(max(0.0, t0 + n * period - rg.clock.monotonic()))
+    a.out.write_text(json.dumps({"sent": rg.sent, "seconds": rg.clock.monotonic() - t0}))
+    print(f"rogue: sent {n} commands in {rg.clock.monotonic() - t0:.1f} s ({a.time_source} "
+          f"clock)", file=sys.stderr)
     return 0
 
 

@@ -2,7 +2,12 @@
 one onboard.arcosd per robot and the live planner, in the isolated network of
 `make test`, with an LCM listener in the test process (process status, ground truth,
 auth status) and the recorded log analysed afterwards from the simulator's ground
-truth (never from what the stack believes)."""
+truth (never from what the stack believes).
+
+``TeamRun(..., time_source="bus")`` runs the team on the simulated clock (the launcher's
+``--time-source bus``): ``run.clock`` is then a follower of that clock in the test process
+(it never holds time), the listener's waits count simulated seconds, and instants the
+test takes with ``run.clock.time()`` are on the ground truth's own timeline."""
 from __future__ import annotations
 
 import json
@@ -20,6 +25,7 @@ import lcm
 
 import lcmtypes
 from mrobot_common import auth
+from mrobot_common.daemon import Clock
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_TEAM = REPO / "teams" / "demo.toml"
@@ -62,6 +68,11 @@ def write_team(tmp: Path, *, port_base: int = 0, n: int = 10, key_file: Path | N
     return path
 
 
+#: On the simulated clock, how many wall seconds per simulated second of a wait before it
+#: counts as stuck (the lock-step clock ran at 0.3x real time at load 20-30 here).
+WALL_BACKSTOP = 20.0
+
+
 @dataclass
 class Listener:
     """Background LCM listener: process status, auth status, ground truth (with the
@@ -71,6 +82,7 @@ class Listener:
     auth: dict = field(default_factory=dict)       # robot id -> last auth_status_t
     truth: list = field(default_factory=list)      # (wall_s, sim_ground_truth_t)
     links: dict = field(default_factory=dict)      # robot id -> last link_status_t
+    clock: Clock = field(default_factory=Clock)    # what the waits count (simulated or wall)
 
     def __post_init__(self):
         self.lc = lcm.LCM(self.url)
@@ -106,21 +118,30 @@ class Listener:
         self.thread.join(2)
 
     def pid(self, name: str, timeout=20.0) -> int:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        def running():
             m = self.procs.get(name)
-            if m is not None and m.pid > 0 and m.state == lcmtypes.process_status_t.STATE_RUNNING:
-                return m.pid
-            time.sleep(0.05)
-        raise AssertionError(f"{name} never reported running: {self.procs.get(name)}")
+            return m is not None and m.pid > 0 and m.state == lcmtypes.process_status_t.STATE_RUNNING
+        if not self._until(running, timeout):
+            raise AssertionError(f"{name} never reported running: {self.procs.get(name)}")
+        return self.procs[name].pid
 
     def wait(self, pred, timeout, what):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        if not self._until(pred, timeout):
+            raise AssertionError(f"timed out after {timeout} s ({self._kind()}) waiting for {what}")
+
+    def _kind(self) -> str:
+        return "simulated" if type(self.clock) is not Clock else "wall"
+
+    def _until(self, pred, timeout) -> bool:
+        """True once ``pred()``; False after ``timeout`` seconds of the clock (on the
+        simulated clock also after WALL_BACKSTOP times that in wall seconds: time stuck)."""
+        end = self.clock.monotonic() + timeout
+        wall_end = time.monotonic() + timeout * WALL_BACKSTOP
+        while self.clock.monotonic() < end and time.monotonic() < wall_end:
             if pred():
-                return
+                return True
             time.sleep(0.05)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        return pred()
 
     def sim_time_at(self, wall: float) -> float:
         """Simulated time at a wall-clock instant (from the ground-truth stamps)."""
@@ -140,15 +161,31 @@ class TeamRun:
     """``python -m mrobot_launch TEAM --duration S`` as a child process (own session, so
     the test can always clean up exactly what it started)."""
 
-    def __init__(self, team: Path, duration: float, env: dict, extra_args=()):
+    def __init__(self, team: Path, duration: float, env: dict, extra_args=(),
+                 time_source: str = "wall"):
         self.team = team
         self.out = team.parent / "out"
         self.url = env["LCM_DEFAULT_URL"]
+        self.time_source = time_source
         self.listener = Listener(self.url)
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "mrobot_launch", str(team), "--duration", str(duration),
-             "--grace", "3", *extra_args], env=env, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+             "--grace", "3", "--time-source", time_source, *extra_args], env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        self.clock = Clock()
+        if time_source == "bus":       # the launcher starts the master first thing
+            from mrobot_common.busclock import BusClock
+            try:
+                self.clock = BusClock(self.url, "test", wait_s=60.0)
+            except BaseException:
+                self.stop()
+                raise
+            self.listener.clock = self.clock
+
+    @property
+    def clock_summary(self) -> dict:
+        """The clock master's summary (simulated and wall seconds, ratio, who was dropped)."""
+        return json.loads((self.out / "sim_clock_summary.json").read_text())
 
     def wait(self, timeout: float) -> str:
         try:
@@ -166,6 +203,8 @@ class TeamRun:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
         self.listener.close()
+        if hasattr(self.clock, "close"):
+            self.clock.close()
 
     @property
     def log(self) -> Path:

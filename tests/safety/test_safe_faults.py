@@ -1,7 +1,12 @@
 """Faults against the real daemons and the firmware simulator in the isolated network:
 kill -9 of one robot's arcosd and of the planner mid-deployment, 20 % datagram loss on the
 namespace's loopback, serial faults from the simulator's knobs. Each asserts no crash, no
-collision (from the simulator's ground truth) and the recovery times, and prints them."""
+collision (from the simulator's ground truth) and the recovery times, and prints them.
+
+The three team tests run on the simulated clock (the launcher's ``--time-source bus``):
+every time they wait for or measure (``run.clock``) is simulated, so the bounds hold
+however loaded the machine is. The serial-fault test drives the simulator in-process on
+the wall clock."""
 from __future__ import annotations
 
 import json
@@ -59,23 +64,23 @@ def test_kill9_arcosd_robot_stops_daemon_restarts_resyncs_team_carries_on(tmp_pa
     team = write_team(tmp_path, pty=True, key_file=make_key(tmp_path / "team.key"),
                       sim_args=["--gt-rate", "50"])
     env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
-    run = TeamRun(team, 40.0, env)
-    L = run.listener
+    run = TeamRun(team, 40.0, env, time_source="bus")
+    L, clock = run.listener, run.clock
     try:
         pid = L.pid("arcosd@r4")
         L.wait(lambda: 4 in L.auth and L.auth[4].accepted > 20, 30, "robot 4 obeying the planner")
-        time.sleep(4.0)
-        t_kill = time.time()
+        clock.sleep(4.0)
+        t_kill = clock.time()
         os.kill(pid, signal.SIGKILL)
         L.wait(lambda: _restarted(L, "arcosd@r4", pid), 15, "the launcher restarting arcosd@r4")
-        t_restart = time.time()
+        t_restart = clock.time()
         L.wait(lambda: L.links.get(4) is not None and L.links[4].state == 2
                and L.links[4].utime / 1e6 > t_restart, 15, "robot 4's link up again")
-        t_up = time.time()
+        t_up = clock.time()
         accepted_before = L.auth[4].accepted if 4 in L.auth else 0
         L.wait(lambda: L.auth[4].utime / 1e6 > t_up and L.auth[4].accepted > 10, 15,
                "robot 4 obeying the planner again")
-        out = run.wait(120)
+        out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
     assert run.proc.returncode == 0, out[-3000:]
@@ -100,18 +105,18 @@ def test_kill9_planner_every_robot_at_rest_within_0_6s_then_team_resumes(tmp_pat
     team = write_team(tmp_path, port_base=8701, key_file=make_key(tmp_path / "team.key"),
                       sim_args=["--gt-rate", "50"])
     env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
-    run = TeamRun(team, 40.0, env)
-    L = run.listener
+    run = TeamRun(team, 40.0, env, time_source="bus")
+    L, clock = run.listener, run.clock
     try:
         pid = L.pid("planner")
         L.wait(lambda: len(L.auth) == 10 and all(a.accepted > 20 for a in L.auth.values()), 30,
                "every robot obeying the planner")
-        time.sleep(3.0)
-        t_kill = time.time()
+        clock.sleep(3.0)
+        t_kill = clock.time()
         os.kill(pid, signal.SIGKILL)
         L.wait(lambda: _restarted(L, "planner", pid), 15, "the launcher restarting the planner")
-        t_restart = time.time()
-        out = run.wait(120)
+        t_restart = clock.time()
+        out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
     assert run.proc.returncode == 0, out[-3000:]
@@ -136,10 +141,13 @@ def test_20pct_datagram_loss_no_collision_and_convergence(tmp_path, py_env, udpm
     team = write_team(tmp_path, port_base=8801, key_file=make_key(tmp_path / "team.key"))
     env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
     port = int(udpm_url.split(":")[2].split("?")[0])
+    # lossy: the team's own bus (states, commands, statuses: UDP to `port`); not lossy: the
+    # simulated clock's messages and acks, on ports of their own (busclock.clock_urls:
+    # port + 1000 and + 2000), which DatagramLoss's rule (udp dport == port) leaves alone
     with DatagramLoss(20, port) as loss:
-        run = TeamRun(team, 45.0, env)
+        run = TeamRun(team, 45.0, env, time_source="bus")
         try:
-            out = run.wait(150)
+            out = run.wait(900)        # wall seconds: a backstop only
         finally:
             run.stop()
         dropped, _ = loss.counters()

@@ -2,7 +2,9 @@
 unknown-key and unsigned motion commands while the signed demo team deploys: none is
 obeyed, none of the planner's is rejected, and every arcosd's published counters account
 for each rogue command by reason. Collisions and convergence from the simulator's ground
-truth."""
+truth. The team and the rogue run on the simulated clock (the launcher's ``--time-source
+bus``): the rogue's 500 commands per second and the team's 36 s are simulated seconds, so a
+loaded machine slows the run down instead of changing it."""
 from __future__ import annotations
 
 import json
@@ -41,14 +43,14 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
     key = auth.load_keyring(key_path).keys[1]
     team = write_team(tmp_path, port_base=8401, key_file=key_path)
     env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
-    run = TeamRun(team, 36.0, env)
+    run = TeamRun(team, 36.0, env, time_source="bus")
     try:
         rogue = subprocess.run([sys.executable, str(HERE / "rogue.py"), "--url", udpm_url,
-                                "--count", str(N_ROGUE), "--rate", "500",
+                                "--count", str(N_ROGUE), "--rate", "500", "--time-source", "bus",
                                 "--out", str(tmp_path / "rogue.json")],
-                               env=env, capture_output=True, text=True, timeout=150)
+                               env=env, capture_output=True, text=True, timeout=900)
         assert rogue.returncode == 0, rogue.stderr[-2000:]
-        out = run.wait(120)
+        out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
     assert run.proc.returncode == 0, out[-3000:]
@@ -76,6 +78,8 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
         # may drop a few datagrams more (LCM is at-most-once)
         assert st.accepted >= legit[rid] - max(25, legit[rid] // 20), report[rid]
     print(json.dumps(report))
+    print(json.dumps({"sim_clock": {k: run.clock_summary[k] for k in ("sim_s", "wall_s", "ratio")}}))
+    assert run.clock_summary["sim_s"] >= 36.0      # the team ran its 36 s on the simulated clock
     gt = truth_samples(run.log)
     contacts, closest = no_collisions(gt)
     m = metrics(run.log, py_env)
