@@ -220,13 +220,15 @@ def test_demo_team_with_role_keys_deploys_and_a_robot_key_cannot_steer_another(t
     """teams/demo.toml as shipped (per-role keys made by the launcher for this run): every
     robot's arcosd accepts the planner's commands and nothing else is rejected, while a
     process holding robot 5's rmmt_daq key (what robot 5's laptop holds) sends robot 3
-    commands claiming to be the planner, and as itself: all counted, none obeyed."""
+    commands claiming to be the planner, and as itself: all counted, none obeyed. The team
+    runs on the simulated clock (the launcher's --time-source bus); the waits are simulated
+    seconds."""
     from team_rig import DEMO_TEAM, TeamRun
     out = tmp_path / "out"
     team = tmp_path / "team.toml"
     team.write_text(DEMO_TEAM.read_text().replace('log_dir = "out/demo"', f'log_dir = "{out}"'))
-    run = TeamRun(team, 30.0, dict(py_env, LCM_DEFAULT_URL=udpm_url))
-    L = run.listener
+    run = TeamRun(team, 30.0, dict(py_env, LCM_DEFAULT_URL=udpm_url), time_source="bus")
+    L, clock = run.listener, run.clock
     try:
         L.wait(lambda: len(L.auth) == 10 and all(s.accepted > 5 for s in L.auth.values()), 25,
                "every arcosd accepting the planner's commands")
@@ -234,24 +236,24 @@ def test_demo_team_with_role_keys_deploys_and_a_robot_key_cannot_steer_another(t
         assert oct(os.stat(key5).st_mode & 0o777) == "0o600"
         forged = tmp_path / "forged.key"
         auth.write_keyring(forged, auth.load_keyring(key5))
-        forger = auth.Signer("x", auth.KeySource(forged))
+        forger = auth.Signer("x", auth.KeySource(forged), wall=clock.time, mono=clock.monotonic)
         forger.sender_id = "planner@base"
-        robot5 = auth.Signer("x", auth.KeySource(key5))
+        robot5 = auth.Signer("x", auth.KeySource(key5), wall=clock.time, mono=clock.monotonic)
         lc = lcm.LCM(udpm_url)
         for _ in range(20):
             for s in (forger, robot5):
                 m = MC()
-                m.utime, m.robot_id, m.mode, m.v_mps = int(time.time() * 1e6), 3, \
+                m.utime, m.robot_id, m.mode, m.v_mps = clock.utime(), 3, \
                     MC.MODE_VELOCITY, 0.9
                 lc.publish("R3_MOTION_CMD", s.sign(m).encode())
-            time.sleep(0.05)
+            clock.sleep(0.05)
         L.wait(lambda: "wrong_key=20 not_allowed=20" in L.auth[3].last_rejection, 5,
                "robot 3's arcosd counting the forgeries")
         before = {r: s.accepted for r, s in L.auth.items()}
         L.wait(lambda: all(L.auth[r].accepted > before[r] for r in before), 5,
                "the planner's commands still accepted")
     finally:
-        text = run.wait(60)
+        text = run.wait(600)           # wall seconds: a backstop only
     for r, s in L.auth.items():
         assert (s.bad_mac, s.unknown_key, s.replayed, s.stale, s.unsigned_rejected,
                 s.malformed) == (0,) * 6, (r, counts(s))
