@@ -81,10 +81,11 @@ SLOW_TESTS = {
 # Multi-process tests heavy enough that two of them side by side starve each other's
 # real-time daemons on two cores: `make test` runs them after the rest, one at a time
 # (marker `exclusive`).
-# (tests/rmmt/test_rmmt_processes.py runs its stack on the simulated clock, sim.clock: a
-# loaded machine makes it slower, not different, so it runs side by side with the rest)
-EXCLUSIVE_MODULES = {"test_demo_deployment.py", "test_safe_rogue.py",
-                     "test_scanner_browser.py", "test_multi_fleet.py"}
+# (tests/rmmt/test_rmmt_processes.py runs its stack on the simulated clock, sim.clock, and
+# so does tests/integration/test_demo_deployment.py, the team through the launcher's
+# --time-source bus: a loaded machine makes them slower, not different, so they run side by
+# side with the rest)
+EXCLUSIVE_MODULES = {"test_safe_rogue.py", "test_scanner_browser.py", "test_multi_fleet.py"}
 
 
 def _is_slow(item) -> bool:
