@@ -82,10 +82,10 @@ SLOW_TESTS = {
 # real-time daemons on two cores: `make test` runs them after the rest, one at a time
 # (marker `exclusive`).
 # (tests/rmmt/test_rmmt_processes.py runs its stack on the simulated clock, sim.clock, and
-# so does tests/integration/test_demo_deployment.py, the team through the launcher's
-# --time-source bus: a loaded machine makes them slower, not different, so they run side by
-# side with the rest)
-EXCLUSIVE_MODULES = {"test_safe_rogue.py", "test_scanner_browser.py", "test_multi_fleet.py"}
+# so do tests/integration/test_demo_deployment.py and tests/safety/test_safe_rogue.py, the
+# team through the launcher's --time-source bus: a loaded machine makes them slower, not
+# different, so they run side by side with the rest)
+EXCLUSIVE_MODULES = {"test_scanner_browser.py", "test_multi_fleet.py"}
 
 
 def _is_slow(item) -> bool:
