@@ -81,11 +81,11 @@ SLOW_TESTS = {
 # Multi-process tests heavy enough that two of them side by side starve each other's
 # real-time daemons on two cores: `make test` runs them after the rest, one at a time
 # (marker `exclusive`).
-# (tests/rmmt/test_rmmt_processes.py and test_multi_fleet.py run their stacks on the
-# simulated clock, sim.clock: a loaded machine makes them slower, not different, so they
-# run side by side with the rest)
-EXCLUSIVE_MODULES = {"test_demo_deployment.py", "test_safe_rogue.py",
-                     "test_scanner_browser.py"}
+# (the RMMT process tests, the two-scanner fleet, and the demo team's deployment, the
+# rogue process and the team fault tests through the launcher's --time-source bus run
+# on the simulated clock, sim.clock: a loaded machine makes them slower, not different,
+# so they run side by side with the rest)
+EXCLUSIVE_MODULES = {"test_scanner_browser.py"}
 
 
 # The modules that take longest (wall time in `make test`, longest first): they run first,
