@@ -35,17 +35,21 @@ class Acquisition:
         if moves.end_t is None:
             moves.end_t = clock.monotonic()
         settle_end = moves.end_t + self.set.settle_s
+        tl = self.sc.timeline
         yield from self._pulses_out()
-        board = self.d.board
+        tl.mark("pulses out", clock.monotonic())
         before = yield from box.scan_info()
         wait = settle_end - clock.monotonic()
         if wait > 0:
             yield Sleep(wait)
+        yield from self._at_rest()
         self.sc.state = S.STATE_TRIGGERING
         t_trig = clock.monotonic()
-        board.pulse_trigger(self.set.trigger_s)
+        self.d.board.pulse_trigger(self.set.trigger_s)
+        tl.mark("trigger", t_trig)
         self.last_settle_s = t_trig - moves.end_t
         scan = yield from self._new_scan(before, t_trig)
+        tl.mark("scan", clock.monotonic())
         left = self.set.trigger_s - (clock.monotonic() - t_trig)
         if left > 0:
             yield Sleep(left)
@@ -54,7 +58,18 @@ class Acquisition:
         errs = yield from box.check_errors()
         if errs:
             log.warning("box reported: %s", errs)
+        tl.mark("read", clock.monotonic())
         self._register(msg, target, scan, readings)
+
+    def _at_rest(self):
+        """Never trigger while the cart moves: a fresh robot state must show the wheels
+        still (a drive is done once braking, docs/rmmt.md; it is still by now)."""
+        d = self.d
+        ok = yield Until(lambda: d.robot_fresh() and d.motion.at_rest(d.robot.v, d.robot.w),
+                         self.set.rest_wait_s)
+        if not ok:
+            raise StepFailed(f"the robot is not at rest {self.set.rest_wait_s:g} s after the "
+                             "settle; not triggering")
 
     def _new_scan(self, before, t_trig):
         """The box's scan the trigger at ``t_trig`` made (its number past ``before``'s)."""
@@ -103,9 +118,11 @@ class Acquisition:
                         premature=self.last_settle_s < self.set.premature_below_s,
                         values=readings.values, status=readings.status,
                         cmd_sender=msg.auth.sender_id, cmd_seq=msg.seq)
+        sc.timeline.mark("done", self.d.clock.monotonic())
         done = {"seq": msg.seq, "sender": msg.auth.sender_id, "cmd": msg.command, "pose": [tx, ty, h],
                 "base": list(self.d.pulses.account.base),
-                "state_seq": self.d.robot.seq if self.d.robot else None}
+                "state_seq": self.d.robot.seq if self.d.robot else None,
+                "timing": sc.timeline.as_json()}
         sid = self.d.dataset.add_sample(sc.scan["id"], sample, done)
         self.samples += 1
         self.last_sample = (sample, sid)

@@ -24,17 +24,22 @@ class CartMoves:
         self.d = scanner.d              # clock, motion controller, pulses
         self.geo = scanner.geo
         self.set = scanner.set
-        self.end_t = None               # monotonic time the last drive came to rest
+        self.end_t = None               # monotonic time the last drive stopped (done)
 
     def drive(self, goal_fn, what: str):
         """Run the motion goal ``goal_fn()`` makes until it is done."""
+        tl, now = self.sc.timeline, self.d.clock.monotonic
         goal = goal_fn()
+        tl.mark(f"drive {what}", now())
         ok = yield Until(lambda: goal.done, goal.timeout_s + 5.0)
+        if goal.reached_t is not None:
+            tl.mark("reached", goal.reached_t)
         if ok and goal.blocked:
             raise Blocked(f"{what}: {goal.failed}", self._obstacle_tile(goal))
         if not ok or goal.failed:
             raise StepFailed(f"{what}: {goal.failed or 'no progress'}")
-        self.end_t = self.d.clock.monotonic()
+        self.end_t = now()
+        tl.mark("stopped", self.end_t)
 
     def _obstacle_tile(self, goal):
         """The tile the cart was moving into when it was stopped: 0.3 m ahead of the

@@ -11,8 +11,12 @@ set-points from the robot's pose in the floor frame:
   rate from the heading error and the cross-track error (line following);
 * **spin**: turn in place to a heading with the same profile on the angle left.
 
-A goal is done when the remaining error is within tolerance and the robot has come
-to rest; it fails on a timeout. When robot states stop arriving the robot is stopped
+A goal is done when the remaining error is within tolerance (the stop sent) and the
+robot's reported speed has fallen below ``stop_mps`` / ``stop_degps``: the firmware
+brakes the last millimetre by itself (from 2 cm/s at its 0.3 m/s^2: 70 ms, 0.7 mm),
+while the next goal starts or the sensors settle; waiting for ``rest_mps`` (the wheels
+still, :meth:`MotionController.at_rest`) took one to three more robot states per drive.
+The acquisition waits for rest before it triggers. A goal fails on a timeout. When robot states stop arriving the robot is stopped
 and the goal waits (:meth:`MotionController.hold`); the daemon gives it up after
 ``robot_lost_s``.
 
@@ -50,8 +54,10 @@ class MotionLimits:
     heading_gain: float = 2.0           # 1/s
     track_gain: float = 3.0             # rad/s per m of cross-track error (times v)
     max_track_degps: float = 15.0
-    rest_mps: float = 0.002
+    rest_mps: float = 0.002             # at rest: the trigger may be raised
     rest_degps: float = 0.5
+    stop_mps: float = 0.02              # a reached goal is done (the firmware brakes the rest)
+    stop_degps: float = 2.0
     valid_for_s: float = 0.4            # each set-point's validity at arcosd
     stall_s: float = 0.3                # wheel stall reported this long: blocked
     progress_s: float = 2.5             # no progress for this long: blocked
@@ -83,6 +89,7 @@ class Goal:
     timeout_s: float = 30.0
     started: float = 0.0
     reached: bool = False        # within tolerance, stop sent
+    reached_t: float | None = None   # when it was reached
     done: bool = False
     failed: str = ""
     rest_since: float | None = None
@@ -129,6 +136,11 @@ class MotionController:
                          progress_s=self.lim.progress_s * (3.0 if backing else 1.0))
         return self.goal
 
+    def at_rest(self, v: float, w: float) -> bool:
+        """A robot state's speeds (m/s, rad/s) show the wheels still (below ``rest_mps``
+        and ``rest_degps``)."""
+        return abs(v) < self.lim.rest_mps and abs(w) < math.radians(self.lim.rest_degps)
+
     def hold(self):
         """Robot states stopped arriving: stop the robot and wait (the goal goes on
         from wherever the robot is when they come back)."""
@@ -163,7 +175,7 @@ class MotionController:
         if not g.reached and self._obstructed(g, x, y, th, now, stalled):
             return
         if g.reached:
-            if abs(v) < lim.rest_mps and abs(w) < math.radians(lim.rest_degps):
+            if abs(v) < lim.stop_mps and abs(w) < math.radians(lim.stop_degps):
                 if g.rest_since is None:
                     g.rest_since = now
                 g.done = True
@@ -219,7 +231,7 @@ class MotionController:
         e = -(x - g.x) * hy + (y - g.y) * hx
         psi = wrap(g.heading - th)
         if abs(s) <= lim.tol_m:
-            g.reached = True
+            g.reached, g.reached_t = True, g.last_t
             self.stop()
             return
         vc = self._profile(s, v, lim.max_speed_mps, lim.accel_mps2, lim.creep_mps, lim.creep_zone_m)
@@ -244,7 +256,7 @@ class MotionController:
         lim = self.lim
         psi = wrap(g.heading - th)
         if abs(psi) <= math.radians(lim.tol_deg):
-            g.reached = True
+            g.reached, g.reached_t = True, g.last_t
             self.stop()
             return
         wc = self._profile(psi, w, math.radians(lim.max_turn_degps), math.radians(lim.turn_accel_degps2),

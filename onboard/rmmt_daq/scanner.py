@@ -42,6 +42,7 @@ from onboard.rmmt_daq.intake import CommandIntake
 from onboard.rmmt_daq.mimicker import MOVE
 from onboard.rmmt_daq.settings import ScanSettings
 from onboard.rmmt_daq.tile_steps import target_pose
+from onboard.rmmt_daq.timeline import CommandTimeline
 
 __all__ = ["Blocked", "ScanSettings", "Scanner", "StepFailed"]
 
@@ -63,6 +64,7 @@ class Scanner:
         self.intake = CommandIntake(self)
         self.moves = CartMoves(self)
         self.acquisition = Acquisition(self)
+        self.timeline = CommandTimeline(0.0)    # the running command's marks
 
     # -- restore -------------------------------------------------------------
     def restore(self, st, state_seq_now: int | None):
@@ -109,6 +111,7 @@ class Scanner:
         """What command ``msg`` does; ``resume``: its journalled intent after a crash."""
         c = msg.command
         start = self.pose
+        self.timeline = CommandTimeline(self.d.clock.monotonic())
         if resume is None:
             target = target_pose(c, start)
             if c in cm.ACQUISITION or c in cm.TURNS or c in cm.THROUGH:
@@ -135,8 +138,10 @@ class Scanner:
             self._done(msg, self.pose, snapped=False)
 
     def _done(self, msg, pose, snapped: bool):
+        self.timeline.mark("done", self.d.clock.monotonic())
         data = {"seq": msg.seq, "sender": msg.auth.sender_id, "cmd": msg.command, "pose": list(pose),
-                "state_seq": self.d.robot.seq if self.d.robot else None}
+                "state_seq": self.d.robot.seq if self.d.robot else None,
+                "timing": self.timeline.as_json()}
         if snapped:
             data["base"] = list(self.d.pulses.account.base)
         self.d.dataset.journal("done", data, self.d.clock.utime())

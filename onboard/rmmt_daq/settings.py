@@ -16,4 +16,5 @@ class ScanSettings:
     scan_wait_s: float = 4.0           # trigger to a new box scan
     drain_timeout_s: float = 30.0     # the board plays a movement's pulses (NI: 50 cycles/s)
     count_wait_s: float = 2.0         # then the box's counts must equal the target
+    rest_wait_s: float = 5.0          # the robot at rest before the trigger
     auto_resume: bool = False
