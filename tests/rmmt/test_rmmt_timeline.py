@@ -93,3 +93,61 @@ def test_the_breakdown_adds_up_to_the_commands(tmp_path, capsys):
     assert abs(parts["drive floor"] * 60 - floor_s) < 0.1
     assert main([path, "--settle", "3", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["commands"] == len(CMDS)
+
+
+def test_a_drive_is_done_braking_but_the_trigger_waits_until_the_wheels_are_still(tmp_path):
+    """The robot is pushed on (set-points to arcosd) through the end of the settle: the
+    daemon raises the trigger only after the robot has truly stopped (ground truth)."""
+    S = lcmtypes.rmmt_status_t
+    r = Rig(tmp_path)
+    rises, truth = [], []
+    node = r.world.node
+    on_trigger = node.on_trigger
+
+    def trigger(level, t):
+        if level:
+            rises.append(t)
+        on_trigger(level, t)
+    node.on_trigger = trigger
+    try:
+        r.wait_ready()
+        r.do(C.CMD_START, argument="push", timeout=5)
+        r.do(C.CMD_ACQUIRE)
+        r.send(C.CMD_FORWARD)
+        r.run_until(lambda: r.status.state == S.STATE_SETTLING, 30.0, "settling")
+        stopped = r.clock.monotonic()
+        assert abs(r.sim.truth(0)["v_mps"]) < 0.02          # done while braking
+        end, next_push = stopped + 3.4, stopped + 0.2        # past the end of the 3 s settle
+        while r.clock.monotonic() < stopped + 12.0 and len(rises) < 2:
+            t = r.clock.monotonic()
+            if next_push <= t < end:
+                r.daq.motion_out.velocity(0.05, 0.0)
+                next_push = t + 0.1
+            r.step()
+            g = r.sim.truth(0)
+            truth.append((r.clock.monotonic(), abs(g["v_mps"]) + abs(g["omega_radps"])))
+        assert len(rises) == 2, "no trigger after the push"
+        moving = [t for t, s in truth if s > 1e-3]
+        assert max(s for _, s in truth) > 0.03                # it was pushed on
+        assert rises[1] > max(moving), "triggered while the robot moved"
+        assert rises[1] - stopped < 3.4 + 1.5                 # the push, then its stop
+    finally:
+        r.close()
+
+
+def test_the_stop_rule_of_a_goal():
+    """Reached: done once the reported speed is below the stop speed, not before; rest is
+    the stricter rule the trigger waits for."""
+    from onboard.rmmt_daq.motion import MotionController, MotionLimits
+    lim = MotionLimits()
+    mc = MotionController(lambda v, w: None, lambda: None, lim)
+    mc.on_state(0.6, 0.0, 0.0, 0.0, 0.0, 0.0)
+    g = mc.straight(0.6096, 0.0, 0.0, 0.0)
+    mc.on_state(0.6093, 0.0, 0.0, 0.036, 0.0, 0.1)           # within tolerance, creeping
+    assert g.reached and g.reached_t == 0.1 and not g.done
+    mc.on_state(0.6095, 0.0, 0.0, lim.stop_mps * 1.2, 0.0, 0.2)
+    assert not g.done
+    mc.on_state(0.6096, 0.0, 0.0, lim.stop_mps * 0.8, 0.0, 0.3)
+    assert g.done and not g.failed
+    assert not mc.at_rest(lim.stop_mps * 0.8, 0.0) and mc.at_rest(lim.rest_mps / 2, 0.0)
+    assert not mc.at_rest(0.0, 2 * lim.rest_degps * 3.14159 / 180)
