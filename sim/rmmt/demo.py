@@ -42,7 +42,7 @@ from mrobot_common import rmmt_commands as cm
 from mrobot_launch import console_proc
 from onboard.rmmt_daq.scanner import ScanSettings
 from onboard.rmmt_daq.send import CommandFailed, Operator
-from sim.rmmt import maperror
+from sim.rmmt import maperror, timeline
 from sim.rmmt.obstacles import parse_tile
 from sim.rmmt.procs import REPO, Stack
 from sim.rmmt.requirements import EXIT_REQUIREMENT, failures
@@ -199,6 +199,7 @@ def run_fleet(args, lay, out: Path) -> int:
                           str(args.layout), "--out", str(out / "report")], stacks[0].env, "report")
     broken = [t for c in summary["carts"] for t in c["requirements_broken"]]
     code = demo_fleet.report(summary, demo_fleet.verdict(summary, args), out, maps_ok)
+    print("demo-rmmt: where the time went: " + timeline.format_breakdown(summary["timeline"]), flush=True)
     for text in broken:
         print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
     return EXIT_REQUIREMENT if broken else code
@@ -352,6 +353,8 @@ def finish(out, stack, lay, res, args) -> int:
     summary = {"layout": lay.name, "room_sqft": round(lay.room_area_sqft), **res, **checks}
     dead = [int(v) for v in args.open_sensors.split(",") if v.strip().isdigit()]
     summary["map_error"] = maperror.summary(stack.dataset, lay, seed=args.seed, open_sensors=dead)
+    summary["timeline"] = timeline.breakdown(stack.dataset, ROBOT_LIMITS, lay.tile_m, stack.offset_m,
+                                             args.settle, TRIGGER_S)
     summary.pop("executed", None)
     if res["mode"] == "autonomous":
         floor = path_floor_s(res["executed"], ROBOT_LIMITS, lay.tile_m, stack.offset_m,
@@ -392,6 +395,7 @@ def finish(out, stack, lay, res, args) -> int:
           f"simulated air: RMS {me['estimated']['vs_air']['rms_c']} C, worst "
           f"{me['estimated']['vs_air']['worst_c']} C (raw readings: RMS {me['raw']['vs_air']['rms_c']} C, "
           f"worst {me['raw']['vs_air']['worst_c']} C)", flush=True)
+    print("demo-rmmt: where the time went: " + timeline.format_breakdown(summary["timeline"]), flush=True)
     for text in broken:
         print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
     print(f"demo-rmmt: {'OK' if good else 'PROBLEMS'}: dataset {stack.dataset}, CSV {out / 'scan.csv'}"
