@@ -32,22 +32,26 @@ class Acquisition:
         """Settle, trigger, read and register the tile ``target`` for command ``msg``."""
         clock, box, moves = self.d.clock, self.d.box, self.sc.moves
         self.sc.state = S.STATE_SETTLING
+        tl = self.sc.timeline
         if moves.end_t is None:
             moves.end_t = clock.monotonic()
-        settle_end = moves.end_t + self.set.settle_s
-        tl = self.sc.timeline
+        if moves.still_t is None or moves.still_t < moves.end_t:    # the settle runs from
+            yield from self._at_rest("settling")                     # the real stop
+            moves.still_t = clock.monotonic()
+            tl.mark("still", moves.still_t)
+        settle_end = moves.still_t + self.set.settle_s
         yield from self._pulses_out()
         tl.mark("pulses out", clock.monotonic())
         before = yield from box.scan_info()
         wait = settle_end - clock.monotonic()
         if wait > 0:
             yield Sleep(wait)
-        yield from self._at_rest()
+        yield from self._at_rest("triggering")
         self.sc.state = S.STATE_TRIGGERING
         t_trig = clock.monotonic()
         self.d.board.pulse_trigger(self.set.trigger_s)
         tl.mark("trigger", t_trig)
-        self.last_settle_s = t_trig - moves.end_t
+        self.last_settle_s = t_trig - moves.still_t
         scan = yield from self._new_scan(before, t_trig)
         tl.mark("scan", clock.monotonic())
         left = self.set.trigger_s - (clock.monotonic() - t_trig)
@@ -61,15 +65,16 @@ class Acquisition:
         tl.mark("read", clock.monotonic())
         self._register(msg, target, scan, readings)
 
-    def _at_rest(self):
-        """Never trigger while the cart moves: a fresh robot state must show the wheels
-        still (a drive is done once braking, docs/rmmt.md; it is still by now)."""
+    def _at_rest(self, what: str):
+        """A fresh robot state must show the wheels still: the settle counts from the real
+        stop (a drive is done while the firmware brakes its last millimetre, docs/rmmt.md),
+        and never a trigger while the cart moves."""
         d = self.d
         ok = yield Until(lambda: d.robot_fresh() and d.motion.at_rest(d.robot.v, d.robot.w),
                          self.set.rest_wait_s)
         if not ok:
-            raise StepFailed(f"the robot is not at rest {self.set.rest_wait_s:g} s after the "
-                             "settle; not triggering")
+            raise StepFailed(f"the robot is not at rest within {self.set.rest_wait_s:g} s "
+                             f"({what}); not triggering")
 
     def _new_scan(self, before, t_trig):
         """The box's scan the trigger at ``t_trig`` made (its number past ``before``'s)."""

@@ -25,6 +25,7 @@ class CartMoves:
         self.geo = scanner.geo
         self.set = scanner.set
         self.end_t = None               # monotonic time the last drive stopped (done)
+        self.still_t = None             # when the wheels were seen still after it (acquisition)
 
     def drive(self, goal_fn, what: str):
         """Run the motion goal ``goal_fn()`` makes until it is done."""

@@ -3,7 +3,8 @@
 breakdown (``sim.rmmt.timeline``).
 
 Marks: ``drive <what>`` (a motion goal sent), ``reached`` (within tolerance, the stop
-sent), ``stopped`` (a robot state below the stop speed: the drive is done), ``pulses out`` (the board
+sent), ``stopped`` (a robot state below the stop speed: the drive is done), ``still`` (a robot state at rest: the settle
+starts), ``pulses out`` (the board
 has played the movement and the box counts it), ``trigger`` (the line raised),
 ``scan`` (the box's new scan seen), ``read`` (its readings fetched and the error queue
 checked), ``done``."""

@@ -10,7 +10,8 @@ in minutes:
   beyond that; ``stop``: reached (the stop sent) to the drive's end (a robot state below the stop
   speed);
 * ``between drives``: a drive's end to the next drive of the same command (a turn's phases);
-* ``settle``: the drive's end to the trigger, up to the settle asked; ``settle above``: the rest
+* ``until still``: the drive's end to a robot state at rest (the settle's start);
+* ``settle``: the wheels still (or the drive's end) to the trigger, up to the settle asked; ``settle above``: the rest
   of it (the pulses not yet out, the box's counts, the wheels not yet still);
 * ``trigger``: the trigger's own length; ``read above trigger``: trigger to done
   beyond it (the scan awaited, fetched, registered);
@@ -29,7 +30,7 @@ from collections import defaultdict
 
 from sim.rmmt.script import move_floor_s
 
-PARTS = ("idle", "drive floor", "drive above floor", "stop", "between drives", "settle",
+PARTS = ("idle", "drive floor", "drive above floor", "stop", "between drives", "until still", "settle",
          "settle above", "trigger", "read above trigger", "other")
 NAMES = {1: "forward", 2: "backward", 3: "turn-left", 4: "turn-right", 9: "acquire",
          15: "move-forward", 16: "move-backward"}
@@ -49,6 +50,7 @@ def _split(marks, total_s, lim, tile_m, offset_m, settle_s, trigger_s, out):
     """Add one command's marks (``[[name, s], ...]``, ``total_s`` long) to ``out``."""
     covered, last_rest, drive = 0.0, None, None
     t = dict((n, s) for n, s in marks if n in ("pulses out", "trigger", "scan", "read", "done"))
+    marks_d = dict(marks)
     for name, s in marks:
         if name.startswith("drive "):
             if last_rest is not None:
@@ -68,6 +70,10 @@ def _split(marks, total_s, lim, tile_m, offset_m, settle_s, trigger_s, out):
             last_rest, drive = s, None
     if "trigger" in t:
         rest = last_rest if last_rest is not None else 0.0
+        if "still" in marks_d:
+            out["until still"] += marks_d["still"] - rest
+            covered += marks_d["still"] - rest
+            rest = marks_d["still"]
         st = t["trigger"] - rest
         out["settle"] += min(st, settle_s)
         out["settle above"] += max(0.0, st - settle_s)

@@ -66,9 +66,10 @@ def test_marks_agree_with_the_ground_truth_and_the_cart_stands_still_through_eve
         at = dict(marks)
         t0 = t_rise - at["trigger"]                     # the node saw the trigger at its mark
         assert at["read"] - at["trigger"] >= 2.0 - 1e-6
-        if "stopped" in at:                                # a move: settled from its stop
-            assert at["trigger"] - at["stopped"] >= 1.5 - 1e-6
-            assert at["reached"] < at["stopped"]
+        if "stopped" in at:                                # a move: settled from its real stop
+            assert at["reached"] < at["stopped"] <= at["still"]
+            assert at["trigger"] - at["still"] >= 3.0 - 1e-6
+            assert max(v for t, v, _ in truth if t0 + at["still"] <= t <= t0 + at["trigger"]) < 2e-3
             moving = [v for t, v, _ in truth if t0 + at["reached"] - 0.5 <= t <= t0 + at["reached"]]
             assert max(moving) > 0.01                   # the robot was arriving
         still = [(v, w) for t, v, w in truth if t0 + at["trigger"] <= t <= t0 + at["read"]]
