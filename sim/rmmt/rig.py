@@ -45,7 +45,7 @@ class Rig:
     def __init__(self, workdir, layout="lab.layout", start=None, offset_m=-0.75, via="virtual",
                  scan: ScanSettings | None = None, seed=0, sim_kw=None, truth_errors=False,
                  dataset=None, key_file=None, robot_id=0, settings_kw=None, blocked=(),
-                 dio_query="fd=1"):
+                 dio_query="fd=1", limits: MotionLimits | None = None):
         self.clock = FakeClock()
         self.loop = Loop(self.clock)
         self.lc = lcm.LCM("memq://")
@@ -77,6 +77,7 @@ class Rig:
                                  dataset=self.dataset_path, layout=self.layout, start_tile=start,
                                  offset_m=offset_m, **(settings_kw or {}))
         self.scan_settings = scan or ScanSettings()
+        self.limits = limits or MotionLimits()
         # with a key file the daemon verifies operator commands and the rig signs them;
         # without one both run unsigned (the daemon's default, insecure verifier)
         keys = auth.KeySource(key_file, self.clock.monotonic) if key_file else None
@@ -102,7 +103,7 @@ class Rig:
         if self.key_source is not None:        # a fresh verifier per boot, as a restarted process
             verifier = auth.Verifier(self.key_source, clock=self.clock.monotonic, window_s=2.0,
                                      name="rmmt_daq")
-        self.daq = RmmtDaemon(self._bus(), self.settings, self.scan_settings, MotionLimits(),
+        self.daq = RmmtDaemon(self._bus(), self.settings, self.scan_settings, self.limits,
                               self.clock, loop=self.daq_loop, verifier=verifier)
         self.daq.start()
 
