@@ -51,7 +51,7 @@ class Acquisition:
         t_trig = clock.monotonic()
         self.d.board.pulse_trigger(self.set.trigger_s)
         tl.mark("trigger", t_trig)
-        self.last_settle_s = t_trig - moves.still_t
+        self.last_settle_s = round(t_trig - moves.still_t, 6)     # to the microsecond
         scan = yield from self._new_scan(before, t_trig)
         tl.mark("scan", clock.monotonic())
         left = self.set.trigger_s - (clock.monotonic() - t_trig)
