@@ -305,7 +305,8 @@ def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner, chrome
         assert "disconnected" in ctl and "has control" not in ctl, ctl
         for sel in ("#stop", "#take-control", "button[data-cmd='forward']", "#auto-start"):
             assert a.is_disabled(sel), sel
-        assert "stale" in a.eval_on_selector("#vision", "e => e.className")
+        a.wait_for_function("document.getElementById('vision').classList.contains('stale')",
+                            timeout=UI_MS)                  # its age passes the limit too
         age = _status(a, "status age")                          # the age keeps growing
         a.wait_for_function("parseFloat(document.querySelector(\"#status tr[data-key='status age'] "
                             f"td:nth-child(2)\").textContent) > parseFloat({json.dumps(age)})", timeout=UI_MS)

@@ -14,6 +14,7 @@ const st = {
 const fmtAge = (a) => a === null ? "never" : `${a.toFixed(1)} s`;
 const stats = window.scannerStats = {
   snapshots: 0, samples: 0, sent: [], lastReply: null, draws: 0, keys: 0, gamepad: null,
+  videoErrors: 0,
 };
 const LEVELS = ["0.5", "1.5", "2.5", "3.5", "4.5", "5.5", "6.5", "7.5"];
 
@@ -285,6 +286,9 @@ $("floor").addEventListener("mousemove", (e) => {
   else $("hover").hidden = true;
 });
 $("floor").addEventListener("mouseleave", () => { hover.at = null; $("hover").hidden = true; });
+// a video stream that fails (opened while the console was still coming back, a dropped
+// link) is opened again by the next status render, while the console has camera frames
+$("video").addEventListener("error", () => { st.lastVideo = null; stats.videoErrors++; });
 window.addEventListener("gamepadconnected", (e) => addEvent(`gamepad connected: ${e.gamepad.id}`, true));
 
 function frame() {
