@@ -11,7 +11,7 @@ its loop has processed up to. Rules:
   at least ``--step`` unless it stops at a participant's deadline;
 * it stops at each participant's next deadline (its earliest timer, which every ack
   carries; plus ``--slack``) until that participant has acknowledged it, so timers run at
-  their deadlines (at most ``--slack`` late);
+  their deadlines (at most ``--slack`` late, 10 ms by default);
 * it never runs more than ``--lookahead`` past the smallest acknowledgement of the live
   participants (a loop busy with input): a slow or starved process holds everyone;
 * with ``--participants N`` time stays at 0 until N participants have acknowledged;
@@ -45,7 +45,22 @@ from mrobot_common.lcmbus import add_lcm_args, open_lcm, resolve_url
 log = logging.getLogger("sim.clock")
 
 HEARTBEAT_S = 0.05
+ENV_SLACK = "MROBOT_CLOCK_SLACK"
+#: How late a timer may run by default: deadlines within 10 ms of each other are one step
+#: (a 10-robot team: 4x less CPU per simulated second than stopping at every deadline),
+#: and no daemon's period is shorter than 20 ms.
+DEFAULT_SLACK_S = 0.01
 PID_CHECK_S = 0.1
+
+
+def _env_slack() -> float:
+    text = os.environ.get(ENV_SLACK, "")
+    if text == "":
+        return DEFAULT_SLACK_S
+    try:
+        return cliargs.float_range(0.0, 10.0)(text)
+    except Exception as e:                      # argparse's type errors name no option here
+        raise SystemExit(f"sim.clock: ${ENV_SLACK}: {e}") from None
 
 
 def pid_alive(pid: int) -> bool:
@@ -237,9 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lookahead", type=cliargs.float_range(0.0, 10.0, lo_open=True),
                    default=0.05, metavar="S",
                    help="how far time may run past the slowest participant (default %(default)s)")
-    p.add_argument("--slack", type=cliargs.float_range(0.0, 10.0), default=0.0, metavar="S",
-                   help="how late a participant's timer may run (default 0: time stops at "
-                        "every deadline until it has run; more needs fewer round trips)")
+    p.add_argument("--slack", type=cliargs.float_range(0.0, 10.0),
+                   default=_env_slack(), metavar="S",
+                   help=f"how late a participant's timer may run (default ${ENV_SLACK} or "
+                        f"{DEFAULT_SLACK_S:g}; 0: time stops at every deadline until it has "
+                        "run; more: deadlines close together are one step, fewer round trips)")
     p.add_argument("--participants", type=cliargs.nonneg_int, default=0, metavar="N",
                    help="hold time at 0 until N participants have acknowledged (default 0)")
     p.add_argument("--silence", type=cliargs.float_range(0.0, 3600.0, lo_open=True),

@@ -101,7 +101,8 @@ def _wait_wall(cond, timeout_s=20.0):
 
 def test_a_loop_on_the_bus_clock_follows_the_master(sim_clock, udpm_url):
     obs = Observer(udpm_url)
-    master = sim_clock("--scale", 50, "--step", STEP, "--lookahead", LOOKAHEAD, "--participants", 1)
+    master = sim_clock("--scale", 50, "--step", STEP, "--lookahead", LOOKAHEAD, "--participants", 1,
+                       "--slack", 0)
     clock = master.clock
     loop = Loop(clock)          # time is held until it acknowledges: the first tick is on time too
     seen = []
@@ -139,7 +140,8 @@ def test_the_master_holds_time_for_a_participant_that_burns_the_cpu(sim_clock, u
         summary = master.stop()
     assert b["stalls"] >= 7
     assert b["max_stall_sim_s"] <= LOOKAHEAD + SLOP, b             # x50 would be 10 s
-    assert wall >= 0.2 * b["stalls"]                                # the master waited for it
+    assert wall >= 0.2 * (b["stalls"] - 1)         # the master waited for it (the last stall
+    #                                                may still run when time reaches 4 s)
     assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + SLOP, w
     assert set(obs.names.values()) == {"peer-beat", "peer-watch"}
     assert summary["max_lag_s"] <= LOOKAHEAD + 1e-9 and summary["held_by_acks"] > 0
