@@ -58,17 +58,14 @@ sysdeps:
 
 # Tests run side by side on every core (pytest-xdist; each worker has a udpm port of its
 # own inside the namespace), whole modules at a time, the longest first (LONG_MODULES in
-# tests/conftest.py), and print the 20 slowest; then the few heavy multi-process
-# ones (marker exclusive, tests/conftest.py) one at a time. TEST_JOBS=1: all one at a time.
-# (pytest's exit 5, "no test selected", is fine for either half: a PYTEST_ARGS path may
-# hold tests of one kind only.)
+# tests/conftest.py), and print the 20 slowest and the 20 most CPU-costly. The heavy
+# multi-process tests follow the simulated clock (sim.clock), so they run beside the
+# others. TEST_JOBS=1: all one at a time.
 TEST_JOBS ?= auto
 XDIST = $(if $(filter 1,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder)
-OK5 = || [ $$? -eq 5 ]
 
 test: setup
-	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not exclusive" --durations=20 --cpu-top=20 $(PYTEST_ARGS) $(OK5)
-	$(PY) -m sim.isolate -- $(PY) -m pytest -p no:xdist -m exclusive --durations=5 --cpu-top=5 $(PYTEST_ARGS) $(OK5)
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) --durations=20 --cpu-top=20 $(PYTEST_ARGS)
 
 # The edit loop: every test that starts no other process (no daemons, simulators or
 # browser) and runs no minutes of simulated scan or deployment (tests/conftest.py).

@@ -78,25 +78,16 @@ SLOW_TESTS = {
 }
 
 
-# Multi-process tests heavy enough that two of them side by side starve each other's
-# real-time daemons on two cores: `make test` runs them after the rest, one at a time
-# (marker `exclusive`).
-# (the RMMT process tests, the two-scanner fleet, and the demo team's deployment, the
-# rogue process and the team fault tests through the launcher's --time-source bus run
-# on the simulated clock, sim.clock: a loaded machine makes them slower, not different,
-# so they run side by side with the rest)
-EXCLUSIVE_MODULES = {"test_scanner_browser.py"}
-
-
 # The modules that take longest (wall time in `make test`, longest first): they run first,
 # each on its own worker (`make test` hands out whole modules, in collection order:
 # `--dist loadfile --no-loadscope-reorder`), then the other modules that start processes,
 # then the in-process ones. Longest first keeps the end of the run to short modules, and
 # a module's fixtures are set up once.
-LONG_MODULES = ("test_multi_fleet.py", "test_rmmt_processes.py", "test_safe_faults.py",
-                "test_calib_cli_e2e.py", "test_demo_deployment.py", "test_scanner_browser.py",
-                "test_rmmt_correct.py", "test_rmmt_autoscan.py", "test_safe_identity_procs.py",
-                "test_console_browser.py", "test_console_access_browser.py")
+LONG_MODULES = ("test_multi_fleet.py", "test_safe_faults.py", "test_rmmt_processes.py",
+                "test_demo_deployment.py", "test_scanner_browser.py",
+                "test_safe_identity_procs.py", "test_safe_rogue.py", "test_calib_cli_e2e.py",
+                "test_rmmt_correct.py", "test_rmmt_autoscan.py", "test_console_browser.py",
+                "test_console_access_browser.py", "test_scanner_carts_stack_browser.py")
 
 
 def _run_rank(item) -> int:
@@ -124,9 +115,6 @@ def pytest_configure(config):
     config.addinivalue_line(
         "markers", "slow: an in-process test of minutes of simulated time; `make test-fast` "
                    "leaves these out")
-    config.addinivalue_line(
-        "markers", "exclusive: a heavy multi-process test that `make test` runs alone, after "
-                   "the others")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -140,8 +128,6 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.multiprocess)
         if _is_slow(item):
             item.add_marker(pytest.mark.slow)
-        if item.path.name in EXCLUSIVE_MODULES:
-            item.add_marker(pytest.mark.exclusive)
     items.sort(key=_run_rank)
     if config.getoption("--hardware-port"):
         return
