@@ -197,6 +197,9 @@ def run_fleet(args, lay, out: Path) -> int:
                    time_source=args.time_source)
     if clock is not None:
         summary["sim_clock"] = clock.summary()
+    summary["timeline"] = {str(s.robot_id): timeline.breakdown(s.dataset, ROBOT_LIMITS, lay.tile_m,
+                                                                s.offset_m, args.settle, TRIGGER_S)
+                           for s in stacks}
     maps_ok = True
     if not args.no_maps:
         maps_ok = _tool(["host.rmmt", "maps", str(out / "scan.sqlite"), "--layout", str(args.layout),
@@ -205,7 +208,8 @@ def run_fleet(args, lay, out: Path) -> int:
                           str(args.layout), "--out", str(out / "report")], stacks[0].env, "report")
     broken = [t for c in summary["carts"] for t in c["requirements_broken"]]
     code = demo_fleet.report(summary, demo_fleet.verdict(summary, args), out, maps_ok)
-    print("demo-rmmt: where the time went: " + timeline.format_breakdown(summary["timeline"]), flush=True)
+    for rid, b in summary["timeline"].items():
+        print(f"demo-rmmt: where R{rid}'s time went: " + timeline.format_breakdown(b), flush=True)
     for text in broken:
         print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
     return EXIT_REQUIREMENT if broken else code

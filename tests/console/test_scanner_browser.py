@@ -273,11 +273,15 @@ def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, 
         a.keyboard.press(back)                                  # queued behind it
         wait_until(truth.moving, UI_MS / 1000, "the cart moving")
         a.click("#release-control")
+        # the click reaches the console in wall time while simulated time runs on: the
+        # stop is timed from when the console says it has stopped the cart
+        a.wait_for_function("document.getElementById('events').textContent"
+                            ".includes('released scanner:R0: stopping the cart')", timeout=UI_MS)
         clock = scanner["clock"]                                # simulated seconds
         t0 = clock.monotonic()
         clock.sleep(4.0)
         v = truth.max_speed(t0 + 0.7)
-        print(f"max ground-truth speed 0.7-4 s after the release: {v:.4f} m/s")
+        print(f"max ground-truth speed 0.7-4 s after the console's release: {v:.4f} m/s")
         assert v < 0.01
         st = scanner["api"]()["carts"]["0"]["status"]
         assert st["queue"] == 0 and st["current"] is None, st

@@ -194,6 +194,9 @@ def test_demo_with_two_scanners_on_one_clock_no_conflict_every_tile_once(tmp_pat
     assert s["mode"] == "fleet" and s["scanners"] == 2 and s["samples"] == n
     assert s["merge"]["tiles"] == n and s["merge"]["missing_names"] == [] and not s["dead"]
     assert [c["robot_id"] for c in s["carts"]] == [0, 1]
+    for i in range(len(res["parts"])):                         # where each cart's time went
+        assert s["timeline"][str(i)]["commands"] > 0 and s["timeline"][str(i)]["total_min"] > 0
+        assert f"where R{i}'s time went" in run.stdout
     assert all(c["true_tile_agrees"] == c["samples"] > 0.4 * n for c in s["carts"])
     assert 0 < s["floor_min"] < s["simulated_min"] and s["manual_cart_min"] == 60.0
     me = s["map_error"]["estimated"]["vs_air"]
