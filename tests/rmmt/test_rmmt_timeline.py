@@ -16,11 +16,9 @@ C = lcmtypes.rmmt_cmd_t
 CMDS = (C.CMD_ACQUIRE, C.CMD_FORWARD, C.CMD_TURN_LEFT, C.CMD_FORWARD, C.CMD_BACKWARD)
 
 
-def _scan(tmp_path):
-    """Run CMDS; return the rig's dataset, the trigger rises and the true speeds."""
-    r = Rig(tmp_path)
-    rises, truth = [], []
-    node = r.world.node
+def _trigger_rises(r) -> list:
+    """The simulated times the rig's board raises the trigger at (filled as it runs)."""
+    rises, node = [], r.world.node
     on_trigger = node.on_trigger
 
     def trigger(level, t):
@@ -28,6 +26,13 @@ def _scan(tmp_path):
             rises.append(t)
         on_trigger(level, t)
     node.on_trigger = trigger
+    return rises
+
+
+def _scan(tmp_path):
+    """Run CMDS; return the rig's dataset, the trigger rises and the true speeds."""
+    r = Rig(tmp_path)
+    rises, truth = _trigger_rises(r), []
     step = r.step
 
     def logged_step(dt_max=0.005):
@@ -101,15 +106,7 @@ def test_a_drive_is_done_braking_but_the_trigger_waits_until_the_wheels_are_stil
     daemon raises the trigger only after the robot has truly stopped (ground truth)."""
     S = lcmtypes.rmmt_status_t
     r = Rig(tmp_path)
-    rises, truth = [], []
-    node = r.world.node
-    on_trigger = node.on_trigger
-
-    def trigger(level, t):
-        if level:
-            rises.append(t)
-        on_trigger(level, t)
-    node.on_trigger = trigger
+    rises, truth = _trigger_rises(r), []
     try:
         r.wait_ready()
         r.do(C.CMD_START, argument="push", timeout=5)
