@@ -50,7 +50,7 @@ class MotionLimits:
     creep_degps: float = 3.0
     creep_zone_deg: float = 2.0
     tol_deg: float = 0.3
-    latency_s: float = 0.12             # command to effect (SIP cycle and servo)
+    latency_s: float = 0.16             # state to effect (SIP age, hold, transport)
     heading_gain: float = 2.0           # 1/s
     track_gain: float = 3.0             # rad/s per m of cross-track error (times v)
     max_track_degps: float = 15.0

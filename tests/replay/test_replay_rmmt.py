@@ -43,8 +43,9 @@ def _decoded(outputs, channel, cls):
 
 def test_replay_reproduces_the_recorded_scan(replay):
     """The recorded run's own tile samples: the same tiles, headings and cart poses; times
-    within 20 ms and temperatures within 0.05 degC (the replay starts the daemon at the
-    first record, 20 ms after the rig booted it; the sensors lag the air by 2.6 s)."""
+    within 21 ms and temperatures within 0.05 degC (the replay starts the daemon at the
+    first record, 20 ms after the rig booted it, and its pty reads land up to a ms
+    apart; the sensors lag the air by 2.6 s)."""
     out, _, warnings = replay
     assert warnings == []                   # no pty byte ever went missing
     mine = _decoded(out, "R0_TILE_SAMPLE", T)
@@ -54,7 +55,7 @@ def test_replay_reproduces_the_recorded_scan(replay):
         [(m.tile_id, m.tile_col, m.tile_row, m.heading_rad) for m in rec]
     for a, b in zip(mine, rec):
         assert (a.x_m, a.y_m) == pytest.approx((b.x_m, b.y_m), abs=1e-9)
-        assert abs(a.utime - b.utime) < 20_000
+        assert abs(a.utime - b.utime) < 21_000
         ta, tb = np.array(a.temperature_c), np.array(b.temperature_c)
         assert np.all(np.isfinite(ta)) and np.max(np.abs(ta - tb)) < 0.05
         assert (a.valid_mask_lo, a.valid_mask_mid, a.valid_mask_hi) == \

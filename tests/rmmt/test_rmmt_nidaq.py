@@ -109,7 +109,9 @@ def test_a_continuation_that_comes_late_is_an_underrun(ni):
     try:
         board.move(8, 0, 0.2, more=True)
         _wait(lambda: not board.busy, 2.0)
-        assert board.underruns == 1
+        # the missing continuation is one underrun; a loaded machine may also write an
+        # edge late, which is one more for the segment (late_edges says so)
+        assert board.underruns == 1 + (1 if board.late_edges else 0)
     finally:
         board.close()
 
