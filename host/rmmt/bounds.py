@@ -6,9 +6,16 @@ along one axis (a reversal along the line, driving backward, stays in the group;
 changing axis is one 90 deg turn). ``turns = groups - 1``.
 
 Moves. The path has M + 1 positions; every visited tile is one of them, so
-``M >= N - 1``. Tiles alternate colours on a checkerboard, so at most
-``ceil((M + 1) / 2)`` positions have one colour; visiting all ``max(B, W)``
-tiles of the larger class needs ``M >= 2 max(B, W) - 2``. Dead ends: a *dead-end
+``M >= N - 1`` (``M >= N`` if the start is not a target: ``t_0`` holds none). Tiles
+alternate colours on a checkerboard, so at most ``ceil((M + 1) / 2)`` positions have
+one colour; visiting all ``max(B, W)`` tiles of the larger class needs
+``M >= 2 max(B, W) - 2``. From a known start the colours are fixed: the positions of
+the start's colour are ``t_0, t_2, ...``, ``floor(M / 2) + 1`` of them, ``t_0`` the
+start itself, and those of the other colour ``t_1, t_3, ...``, ``ceil(M / 2)``. So
+the S target tiles of the start's colour other than the start need
+``S <= floor(M / 2)``, ``M >= 2 S``, and the O of the other colour
+``O <= ceil(M / 2)``, ``M >= 2 O - 1`` (one move more than the colour-blind bound
+when the other colour is the larger class). Dead ends: a *dead-end
 chain* is a run of L tiles from a target tile with one free neighbour, through tiles
 with two, up to a junction. Unless the path starts or ends in it, it enters the chain
 from the junction, reaches the dead end and comes back the same way: the L positions
@@ -34,8 +41,11 @@ a horizontal one) or ``turns >= groups``; both give ``turns >= max(h + v, 2h - 1
 minimum is the minimum vertex cover of the bipartite graph (horizontal
 segments, vertical segments, one edge per tile), equal to its maximum
 matching (Konig), computed exactly; the balanced minimum is a small integer
-programme solved with HiGHS (``scipy.optimize.milp``); if HiGHS stops at its
-time limit its proven dual bound is used, so the figure is always a bound.
+programme solved with HiGHS (``scipy.optimize.milp``); if HiGHS stops early its
+proven dual bound is used, so the figure is always a bound. HiGHS stops at
+``NODE_LIMIT`` branch-and-bound nodes (a count of work, so the figure and the cover do
+not depend on the machine's load); its wall-clock limit is only a safety stop far
+beyond what the rooms need (which of the two stopped it is reported).
 """
 from __future__ import annotations
 
@@ -45,6 +55,12 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import Bounds, LinearConstraint, milp
 from scipy.sparse.csgraph import maximum_bipartite_matching
+
+#: branch-and-bound nodes HiGHS may explore in the bounds' integer programmes (the
+#: benchmark's rooms, up to 1237 tiles, solve at the root: 0-1 nodes)
+NODE_LIMIT = 5000
+#: the wall-clock safety stop (s) of those programmes when the caller gives none
+SAFETY_TIME_S = 120.0
 
 
 def segments(free: np.ndarray):
@@ -113,33 +129,55 @@ def dead_end_chains(free: np.ndarray, targets: np.ndarray, start=None) -> list[i
 
 
 def move_bound(targets: np.ndarray, free: np.ndarray | None = None, start=None) -> int:
-    """``max(N - 1 + sum(L) - max(L), 2 max(B, W) - 2)``, L the dead-end chain lengths
+    """``max(N - 1 + sum(L) - max(L), colour, postman)``, L the dead-end chain lengths
     (:func:`dead_end_chains`; needs ``free``): a path leaves a dead-end chain of L tiles
-    the way it came, L positions repeated, except in the chain where it ends."""
+    the way it came, L positions repeated, except in the chain where it ends; the
+    checkerboard term :func:`colour_bound` (sharper from a known ``start``); the
+    postman term :func:`postman_bound` (needs ``free`` and ``start``, every reachable
+    tile a target)."""
     n = int(targets.sum())
     if n <= 1:
-        return 0
-    rr, cc = np.nonzero(targets)
-    black = int(((rr + cc) % 2 == 0).sum())
+        return colour_bound(targets, start) if start is not None else 0
     chains = dead_end_chains(free, targets, start) if free is not None else []
     extra = sum(chains) - max(chains) if chains else 0
     postman = 0
     if free is not None and start is not None and np.array_equal(targets, _reach(free, start)):
         postman = postman_bound(free, start)
-    return max(n - 1 + extra, 2 * max(black, n - black) - 2, postman)
+    return max(n - 1 + extra, colour_bound(targets, start), postman)
 
 
-def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0,
-               start_heading: int | None = None) -> dict:
+def colour_bound(targets: np.ndarray, start=None) -> int:
+    """The checkerboard term of :func:`move_bound` (proof in the module's docstring):
+    ``2 max(B, W) - 2`` without a start; from ``start`` ``max(2 S, 2 O - 1)``, S the
+    target tiles of the start's colour other than the start, O those of the other
+    colour; and ``N - 1`` (``N`` when the start is not a target)."""
+    rr, cc = np.nonzero(targets)
+    n = len(rr)
+    if n == 0:
+        return 0
+    if start is None:
+        black = int(((rr + cc) % 2 == 0).sum())
+        return max(0, 2 * max(black, n - black) - 2, n - 1)
+    sr, sc = map(int, start)
+    own = int(((rr + cc) % 2 == (sr + sc) % 2).sum())
+    at_start = bool(targets[sr, sc])
+    s_other = own - at_start                   # start's colour, the start left out
+    return max(2 * s_other, 2 * (n - own) - 1, n - at_start)
+
+
+def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = SAFETY_TIME_S,
+               start_heading: int | None = None, node_limit: int = NODE_LIMIT) -> dict:
     """Lower bounds on turns; also returns the balanced cover found (for the planner).
     ``start_heading`` (index 0..3): the first group along the other axis costs a turn
-    more, so ``z >= 2v`` (``2h``) instead of ``2v - 1`` when the cart starts along x (y)."""
+    more, so ``z >= 2v`` (``2h``) instead of ``2v - 1`` when the cart starts along x (y).
+    HiGHS stops at ``node_limit`` nodes or, as a safety stop, ``time_limit_s`` wall
+    seconds; ``stop`` says which ("optimal", "node limit", "time limit")."""
     hseg, vseg, hlen, vlen = segments(free)
     rr, cc = np.nonzero(targets)
     n = len(rr)
     if n <= 1:
         return {"turns": 0, "line_cover": 0, "balanced": 0, "exact": True,
-                "cover_h": [], "cover_v": []}
+                "cover_h": [], "cover_v": [], "stop": "optimal"}
     hs, vs = hseg[rr, cc], vseg[rr, cc]
     hok, vok = hlen[hs] >= 2, vlen[vs] >= 2
     if not np.all(hok | vok):
@@ -184,7 +222,7 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0,
                bounds=Bounds(np.zeros(nx + 1), ub),
                constraints=[LinearConstraint(cover, lb=1.0),
                             LinearConstraint(a, ub=[0.0, 1.0 - sh, 1.0 - sv])],
-               options={"time_limit": time_limit_s})
+               options={"time_limit": time_limit_s, "node_limit": int(node_limit)})
     exact = res.status == 0
     if res.x is not None:
         dual = getattr(res, "mip_dual_bound", None)
@@ -197,10 +235,21 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = 2.0,
         balanced, cover_h, cover_v = line_cover, [], []
     turns = max(line_cover, balanced) - 1
     return {"turns": int(turns), "line_cover": line_cover, "balanced": int(balanced),
-            "exact": exact, "cover_h": cover_h, "cover_v": cover_v}
+            "exact": exact, "cover_h": cover_h, "cover_v": cover_v,
+            "stop": _stop(res, node_limit)}
 
 
-def postman_bound(free: np.ndarray, start, time_limit_s: float = 1.0) -> int:
+def _stop(res, node_limit: int) -> str:
+    """Why HiGHS stopped: "optimal", "node limit", "time limit" (or its message)."""
+    if res.status == 0:
+        return "optimal"
+    if (getattr(res, "mip_node_count", None) or 0) >= node_limit:
+        return "node limit"
+    return "time limit" if res.status == 1 else str(res.message)
+
+
+def postman_bound(free: np.ndarray, start, time_limit_s: float = SAFETY_TIME_S,
+                  node_limit: int = NODE_LIMIT) -> int:
     """A Chinese-postman bound on the moves of a path from ``start`` visiting every tile
     it can reach (proof in the module's docs: docs/rmmt_host.md, "Move bound").
 
@@ -214,7 +263,8 @@ def postman_bound(free: np.ndarray, start, time_limit_s: float = 1.0) -> int:
     visited too). Every node but the path's ends has an even count, so the odd chains
     join the start to the end: a T-join. Cheapest: all chains as cheap as they can be,
     then the parity put right along shortest paths (a minimum perfect matching, HiGHS,
-    its dual bound at the time limit), the end free (a dummy node matched at no cost),
+    its dual bound if it stops at ``node_limit`` nodes or, a safety stop, ``time_limit_s``
+    wall seconds), the end free (a dummy node matched at no cost),
     less one move (the end inside a chain saves one)."""
     reach = _reach(free, start)
     rows, cols = free.shape
@@ -245,7 +295,8 @@ def postman_bound(free: np.ndarray, start, time_limit_s: float = 1.0) -> int:
         key = (min(a, b), max(a, b))
         edges[key] = min(edges.get(key, abs(delta)), abs(delta))
     odd = set(np.nonzero(odd_count % 2)[0].tolist()) ^ {int(ids[start])}
-    return max(0, total + _matching(sorted(odd), edges, len(odd_count), time_limit_s) - 1)
+    return max(0, total + _matching(sorted(odd), edges, len(odd_count), time_limit_s,
+                                    node_limit) - 1)
 
 
 def _reach(free, start):
@@ -284,7 +335,8 @@ def _chains(reach, node, ids):
     return out
 
 
-def _matching(odd: list, edges: dict, n_nodes: int, time_limit_s: float) -> int:
+def _matching(odd: list, edges: dict, n_nodes: int, time_limit_s: float,
+              node_limit: int = NODE_LIMIT) -> int:
     """Least cost of pairing the ``odd`` nodes (and a dummy, free to pair with any) along
     shortest paths over ``edges`` ((a, b) -> weight >= 0); a lower bound if HiGHS stops."""
     if len(odd) <= 1:
@@ -305,7 +357,7 @@ def _matching(odd: list, edges: dict, n_nodes: int, time_limit_s: float) -> int:
         return 0                                              # cannot happen: the T-join has even size
     res = milp(cost, integrality=np.ones(len(pairs)), bounds=Bounds(0, 1),
                constraints=[LinearConstraint(inc, lb=1.0, ub=1.0)],
-               options={"time_limit": time_limit_s})
+               options={"time_limit": time_limit_s, "node_limit": int(node_limit)})
     if res.status == 0:
         return int(round(res.fun))
     dual = getattr(res, "mip_dual_bound", None)

@@ -59,9 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--start", type=layout_mod.tile_heading_arg, default=None,
                    metavar="X,Y,HEADING",
                    help="start tile and heading (default: the layout's start)")
-    q.add_argument("--bound-time", type=cliargs.float_range(0.05, 120.0), default=10.0, metavar="S",
-                   help="wall-clock limit of the turn bound's integer programme (default %(default)s s, "
-                        "a safety stop; at the limit its proven bound is used)")
+    q.add_argument("--bound-time", type=cliargs.float_range(0.05, 120.0), default=120.0, metavar="S",
+                   help="wall-clock safety stop of the turn bound's integer programme (default "
+                        "%(default)s s; it stops at a node limit first, so the plan does not depend "
+                        "on the machine's load; at a limit its proven bound is used)")
     q.set_defaults(func=cmd_plan)
 
     q = sub.add_parser("maps", help="per-level thermal maps (PNG, CSV) and 3-D inlet faces",

@@ -75,7 +75,8 @@ class Plan:
                 "move_ratio": self.moves / b["moves"] if b.get("moves") else 1.0,
                 "turn_ratio": self.turns / b["turns"] if b.get("turns") else
                 (1.0 if self.turns == 0 else float("inf")),
-                "turn_bound_exact": b.get("exact"), "unreachable": self.unreachable,
+                "turn_bound_exact": b.get("exact"), "turn_bound_stop": b.get("stop"),
+                "unreachable": self.unreachable,
                 "variant": self.variant, "plan_s": self.plan_s,
                 "drive_s": round(self.moves * MOVE_S + self.turns * TURN_S, 1)}
 
@@ -386,15 +387,15 @@ def reachable(free: np.ndarray, start) -> np.ndarray:
 
 
 def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True,
-         no_turn: np.ndarray | None = None, bound_time_s: float = 10.0,
+         no_turn: np.ndarray | None = None, bound_time_s: float = bounds.SAFETY_TIME_S,
          turn_weights: tuple = TURN_WEIGHTS) -> Plan:
     """A path from the grid's start visiting every reachable target (default: every
     free tile); unreachable targets are listed in ``Plan.unreachable``. ``no_turn``:
     tiles where the cart must not turn (next to an obstacle found during a scan: the
     turn manoeuvre swings the cart over the neighbouring tiles). ``bound_time_s``: HiGHS's
-    wall-clock limit on the turn bound (a safety stop: the benchmark's rooms solve in well
-    under a second of CPU, so the cover and the plan do not depend on the machine's load);
-    ``turn_weights``: :data:`TURN_WEIGHTS`."""
+    wall-clock safety stop on the turn bound (it stops at ``bounds.NODE_LIMIT`` nodes, a
+    count of work, so the cover and the plan do not depend on the machine's load; the
+    benchmark's rooms solve at the root); ``turn_weights``: :data:`TURN_WEIGHTS`."""
     t0 = time.perf_counter()
     free = grid.free
     tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
@@ -404,7 +405,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     tg &= reach
     k0 = heading_index(grid.heading_deg)
     tb = bounds.turn_bound(free, tg, bound_time_s, start_heading=k0) if tg.sum() > 1 else {
-        "turns": 0, "cover_h": [], "cover_v": [], "exact": True}
+        "turns": 0, "cover_h": [], "cover_v": [], "exact": True, "stop": "optimal"}
     cands = []
     for name, axes, cover in (("balanced", None, (tb["cover_h"], tb["cover_v"])),
                               ("rows", "h", None), ("columns", "v", None)):
@@ -425,7 +426,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     if with_bounds:
         p.bounds = {"moves": bounds.move_bound(tg, free, grid.start), "turns": tb["turns"],
                     "line_cover": tb.get("line_cover"), "balanced": tb.get("balanced"),
-                    "exact": tb["exact"]}
+                    "exact": tb["exact"], "stop": tb["stop"]}
     p.plan_s = time.perf_counter() - t0
     return p
 

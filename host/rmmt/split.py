@@ -19,7 +19,6 @@ from .grid import HEADINGS_DEG, Grid
 
 ROUNDS = 4
 BALANCED = 1.03           # stop re-balancing an axis when the longest part is within 3 % of the shortest
-BOUND_TIME_S = 0.3           # the planner's turn-bound time limit per part (a split plans often)
 TURN_WEIGHTS = (1.0,)        # the planner's tours at the true turn cost only (the same reason)
 
 
@@ -78,7 +77,7 @@ def _parts(free, starts, order, sizes, settle_s, trigger_s, rank) -> list[Part]:
         pos += sizes[slot]
         rc, k = starts[cart]
         p = coverage.plan(Grid(free, rc, HEADINGS_DEG[k]), mask, with_bounds=False,
-                          bound_time_s=BOUND_TIME_S, turn_weights=TURN_WEIGHTS)
+                          turn_weights=TURN_WEIGHTS)
         out.append(Part(cart, mask, p, estimate_s(p, settle_s, trigger_s), (rc, k)))
     return sorted(out, key=lambda p: p.cart)
 

@@ -205,7 +205,9 @@ def test_plan_cli_on_the_shipped_layouts(tmp_path, name, capsys):
     lay = L.load(path)
     _check_layout_plan(lay, plan)
     assert plan["layout"] == name and plan["free_tiles"] == len(lay.free_tiles())
-    assert plan["move_bound"] == bounds.move_bound(lay.free_array())
+    g = from_layout(lay)
+    assert plan["move_bound"] == bounds.move_bound(g.free, g.free, g.start) >= \
+        bounds.move_bound(lay.free_array())
     assert plan["moves"] >= plan["move_bound"] and plan["turns"] >= plan["turn_bound"]
     assert plan["unreachable"] == []
     assert f"{len(lay.free_tiles())} tiles" in capsys.readouterr().out
@@ -330,3 +332,41 @@ def test_postman_bound_never_exceeds_the_optimum_on_random_floors(seed):
     moves_opt, _ = brute_force_from(free, start, int(rng.integers(4)))
     assert bounds.postman_bound(free, start) <= moves_opt
     assert bounds.move_bound(free, free, start) <= moves_opt
+
+
+def test_start_colour_sharpens_the_move_bound():
+    # from the centre of a plus the path alternates centre, arm, centre, ...: the four
+    # arms (the other colour) need 7 moves; the colour-blind term says 2 * 4 - 2 = 6
+    g = from_text("#.#\n.S.\n#.#")
+    assert 2 * 4 - 2 == 6 == bounds.colour_bound(g.free)
+    assert bounds.colour_bound(g.free, g.start) == 7 == brute_force_from(g.free, g.start, 0)[0]
+    assert bounds.move_bound(g.free, g.free, g.start) == 7
+    # the start not a target: its tile holds none of them
+    line = from_text("S..")
+    tg = line.free.copy()
+    tg[line.start] = False
+    assert bounds.colour_bound(tg, line.start) == 2 == bounds.move_bound(tg, line.free, line.start)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_colour_bound_never_exceeds_the_optimum_from_the_start(seed):
+    rng = np.random.default_rng(5000 + seed)
+    free, start = _random_floor(rng, int(rng.integers(2, 5)), int(rng.integers(3, 5)), 0.8)
+    moves_opt, _ = brute_force_from(free, start, 0)
+    assert bounds.colour_bound(free, start) <= moves_opt
+    assert bounds.colour_bound(free) <= bounds.colour_bound(free, start)
+
+
+def test_turn_bound_stops_at_a_node_count_not_at_the_clock():
+    from host.rmmt.rooms import random_room
+    g = from_layout(random_room("scattered columns", 0))
+    full = bounds.turn_bound(g.free, g.free, start_heading=0)
+    assert full["stop"] == "optimal" and full["exact"]
+    # no node allowed: HiGHS stops before the root's branch and bound, with its proven
+    # dual bound, the same figure every time, whatever the load
+    cut = [bounds.turn_bound(g.free, g.free, start_heading=0, node_limit=0) for _ in range(2)]
+    assert cut[0]["stop"] == "node limit" and not cut[0]["exact"]
+    assert cut[0]["turns"] == cut[1]["turns"] < full["turns"]
+    assert cut[0]["cover_h"] == cut[1]["cover_h"] and cut[0]["cover_v"] == cut[1]["cover_v"]
+    p = coverage.plan(g)
+    assert p.report()["turn_bound_stop"] == "optimal" and p.bounds["turns"] == full["turns"]
