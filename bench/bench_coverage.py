@@ -11,7 +11,9 @@ all horizontal segments); the planning time (CPU) for a 1200-tile room.
 Goals (issue 21): moves <= 1.05 x the move bound, turns <= 1.3 x the turn bound on
 every room; a plan in <= 1 s CPU for 1200 tiles. ``drive`` is the plan's driving time
 (moves x 3.3 s + turns x 9.75 s, measured on the firmware simulator), the planner's
-objective.
+objective. ``t/bound``: the drive against ``move bound x 3.3 s + turn bound x 9.75 s``,
+a lower bound on the driving time of any covering path (each term bounds its own
+count), so it says how far from the time optimum a plan can at most be.
 """
 from __future__ import annotations
 
@@ -60,7 +62,7 @@ def main(argv=None) -> int:
     ok = True
     rows = []
     print(f"{'layout':32s} {'N':>4s} {'moves':>6s} {'bound':>6s} {'ratio':>6s} {'turns':>6s} "
-          f"{'bound':>6s} {'ratio':>6s} {'drive':>7s} | baseline rows: {'moves':>6s} {'turns':>6s} "
+          f"{'bound':>6s} {'ratio':>6s} {'drive':>7s} {'t/bound':>7s} | baseline rows: {'moves':>6s} {'turns':>6s} "
           f"{'drive':>7s}   goal")
     rooms = [(name, rack_rows(**kw)) for name, kw in LAYOUTS.items()]
     rooms += [(f"{kind} #{seed}", from_layout(random_room(kind, seed)))
@@ -74,13 +76,16 @@ def main(argv=None) -> int:
         good = r["move_ratio"] <= 1.05 and r["turn_ratio"] <= 1.3
         ok &= good
         bdrive = base.moves * coverage.MOVE_S + base.turns * coverage.TURN_S
+        tbound = r["move_bound"] * coverage.MOVE_S + r["turn_bound"] * coverage.TURN_S
+        tratio = r["drive_s"] / tbound if tbound else 1.0
         print(f"{name:32s} {int(g.free.sum()):4d} {r['moves']:6d} {r['move_bound']:6d} "
               f"{r['move_ratio']:6.3f} {r['turns']:6d} {r['turn_bound']:6d} {r['turn_ratio']:6.2f} "
-              f"{r['drive_s'] / 60:6.1f}m | {'':15s}{base.moves:6d} {base.turns:6d} {bdrive / 60:6.1f}m"
+              f"{r['drive_s'] / 60:6.1f}m {tratio:7.3f} | {'':15s}{base.moves:6d} {base.turns:6d} {bdrive / 60:6.1f}m"
               f"   {'PASS' if good else 'FAIL'}", flush=True)
         rows.append({"layout": name, "tiles": int(g.free.sum()), **{k: v for k, v in r.items()
                      if k != "unreachable"}, "baseline_moves": base.moves, "baseline_turns": base.turns,
-                     "baseline_drive_s": round(bdrive, 1)})
+                     "baseline_drive_s": round(bdrive, 1),
+                     "drive_bound_s": round(tbound, 1), "drive_ratio": round(tratio, 4)})
     g = from_layout(random_room(*BIG))
     n = int(g.free.sum())
     reps = 1 if args.quick else 5

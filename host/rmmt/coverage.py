@@ -343,7 +343,37 @@ def _nearest_order(tour: line_tour.Tour) -> np.ndarray:
     return np.array(order, dtype=np.int64)
 
 
+def _no_reversals(states):
+    """The states with every run of turns on one tile cut to what it needs: a net 0 or
+    180 deg none (after a half turn the cart drives the rest of the plan the other way
+    round, forward for backward: the same tiles, headings turned by 180 deg, the same
+    turn commands), a net 90 deg one; turns after the last move dropped."""
+    out = [states[0]]
+    flip = 0                                    # 2: the rest is driven turned by 180 deg
+    i, n = 1, len(states)
+    while i < n:
+        r, c, _ = states[i]
+        if (r, c) != out[-1][:2]:
+            out.append((r, c, (states[i][2] + flip) % 4))
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and states[j + 1][:2] == (r, c):
+            j += 1                              # states i..j: turns on this tile
+        if j + 1 == n:
+            break                               # turns after the last move: not needed
+        k_from, k_to = out[-1][2], (states[j][2] + flip) % 4
+        net = (k_to - k_from) % 4
+        if net % 2:
+            out.append((r, c, k_to))
+        elif net == 2:
+            flip = (flip + 2) % 4
+        i = j + 1
+    return out
+
+
 def _plan_from_states(states, targets):
+    states = _no_reversals(states)
     seen = np.zeros_like(targets)
     tiles, heads, cmds, acq = [], [], [], []
     moves = turns = 0

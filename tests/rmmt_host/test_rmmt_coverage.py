@@ -370,3 +370,21 @@ def test_turn_bound_stops_at_a_node_count_not_at_the_clock():
     assert cut[0]["cover_h"] == cut[1]["cover_h"] and cut[0]["cover_v"] == cut[1]["cover_v"]
     p = coverage.plan(g)
     assert p.report()["turn_bound_stop"] == "optimal" and p.bounds["turns"] == full["turns"]
+
+
+def test_half_turns_on_a_tile_become_driving_the_other_way_round():
+    # f, then l, l (a half turn), then f back: the same tiles driven backward, no turn
+    free = np.ones((1, 3), bool)
+    states = [(0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 1, 2), (0, 0, 2), (0, 0, 3)]
+    p = coverage._plan_from_states(states, free)
+    assert p.commands == ["f", "b"] and p.turns == 0          # the last turn: not needed
+    assert p.tiles == [(0, 0), (0, 1), (0, 0)] and p.headings == [0, 0, 0]
+    # a net quarter turn stays one turn; after a half turn the turns keep their sense
+    grid = Grid(np.ones((2, 2), bool), (0, 0), 0.0)
+    states = [(0, 0, 0), (0, 0, 1), (0, 0, 2), (0, 0, 3), (1, 0, 3), (1, 0, 0), (1, 1, 0),
+              (1, 1, 1), (1, 1, 2), (1, 0, 2), (1, 0, 1), (0, 0, 1)]
+    tg = grid.free.copy()
+    tg[0, 1] = False
+    p = coverage._plan_from_states(states, tg)
+    assert p.commands == ["r", "f", "l", "f", "b", "r", "b"] and p.turns == 3
+    check_path(grid, p, tg)
