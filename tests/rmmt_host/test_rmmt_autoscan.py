@@ -41,7 +41,8 @@ def test_the_lab_scanned_autonomously_around_two_obstacles(tmp_path):
         assert res["obstacle_names"] == [tile_name(*t) for t in res["obstacles"]]
         assert res["skipped"] == [] and res["acquired"] == len(free) - 2
         assert res["replans"] == 2 and rig.status.obstacles == 2
-        assert res["plan"]["tiles"] == 55 and res["plan"]["move_bound"] == 54
+        # move bound: 28 tiles not of the start's colour need 2 x 28 - 1 moves
+        assert res["plan"]["tiles"] == 55 and res["plan"]["move_bound"] == 55
         # what the daemon registered: every reachable tile once, nothing on an obstacle,
         # each where IBM's software (from the pulses) and the ground truth put it
         db = sqlite3.connect(rig.dataset_path)
