@@ -210,8 +210,7 @@ class _Cart:
         tg = np.zeros_like(f)
         for rc in self.todo:
             tg[rc] = f[rc]
-        p = coverage.plan(Grid(f, self.pose[0], HEADINGS_DEG[self.pose[1]]), tg, with_bounds=False,
-                          bound_time_s=0.3)
+        p = coverage.plan(Grid(f, self.pose[0], HEADINGS_DEG[self.pose[1]]), tg, with_bounds=False)
         self.steps, self.i = plan_steps(p), 0
         self.deferred = bool(avoid) and len({s[2] for s in self.steps if s[5]}) < len(self.todo)
 
