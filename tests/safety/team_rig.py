@@ -43,6 +43,18 @@ def make_key(path: Path) -> Path:
     return path
 
 
+def team_env() -> dict:
+    """The environment of a team's processes for a module-scoped run: the repository on
+    PYTHONPATH, this test's isolated udpm bus (what the ``py_env`` and ``udpm_url`` fixtures
+    give a single test)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    url = env["LCM_DEFAULT_URL"]
+    assert url.startswith("udpm://239.") and "ttl=0" in url, url
+    return env
+
+
 def write_team(tmp: Path, *, port_base: int = 0, n: int = 10, key_file: Path | None = None,
                planner_args=(), sim_args=(), arcosd_args=(), extra="", pty: bool = False) -> Path:
     """The demo team (first ``n`` robots) with its own ports (or ptys: links that behave

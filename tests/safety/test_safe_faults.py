@@ -3,9 +3,11 @@ kill -9 of one robot's arcosd and of the planner mid-deployment, 20 % datagram l
 namespace's loopback, serial faults from the simulator's knobs. Each asserts no crash, no
 collision (from the simulator's ground truth) and the recovery times, and prints them.
 
-The three team tests run on the simulated clock (the launcher's ``--time-source bus``):
-every time they wait for or measure (``run.clock``) is simulated, so the bounds hold
-however loaded the machine is. The serial-fault test drives the simulator in-process on
+The two kill tests look at one team run (a module fixture: the planner killed while the
+team spreads out, then a robot's arcosd once the new planner drives it again); it and the
+loss test's run are on the simulated clock (the launcher's ``--time-source bus``): every
+time they wait for or measure (``run.clock``) is simulated, so the bounds hold however
+loaded the machine is. The serial-fault test drives the simulator in-process on
 the wall clock."""
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ import pytest
 import lcmtypes
 from mrobot_common import auth
 from team_rig import (DatagramLoss, TeamRun, first_at_rest, make_key, metrics, nft_available,
-                      no_collisions, truth_samples, write_team)
+                      no_collisions, team_env, truth_samples, write_team)
 
 MC = lcmtypes.motion_cmd_t
 
@@ -58,77 +60,100 @@ def _converged(run, env, report):
     return gt
 
 
-def test_kill9_arcosd_robot_stops_daemon_restarts_resyncs_team_carries_on(tmp_path, py_env, udpm_url):
-    """Robot 4's link is a pty (a serial port: the controller keeps its last set-point
-    when the daemon dies, until the firmware watchdog, 2 s, or the new daemon's resync)."""
-    team = write_team(tmp_path, pty=True, key_file=make_key(tmp_path / "team.key"),
-                      sim_args=["--gt-rate", "50"])
-    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
-    run = TeamRun(team, 40.0, env, time_source="bus")
-    L, clock = run.listener, run.clock
-    try:
-        pid = L.pid("arcosd@r4")
-        L.wait(lambda: 4 in L.auth and L.auth[4].accepted > 20, 30, "robot 4 obeying the planner")
-        clock.sleep(4.0)
-        t_kill = clock.time()
-        os.kill(pid, signal.SIGKILL)
-        L.wait(lambda: _restarted(L, "arcosd@r4", pid), 15, "the launcher restarting arcosd@r4")
-        t_restart = clock.time()
-        L.wait(lambda: L.links.get(4) is not None and L.links[4].state == 2
-               and L.links[4].utime / 1e6 > t_restart, 15, "robot 4's link up again")
-        t_up = clock.time()
-        accepted_before = L.auth[4].accepted if 4 in L.auth else 0
-        L.wait(lambda: L.auth[4].utime / 1e6 > t_up and L.auth[4].accepted > 10, 15,
-               "robot 4 obeying the planner again")
-        out = run.wait(900)            # wall seconds: a backstop only
-    finally:
-        run.stop()
-    assert run.proc.returncode == 0, out[-3000:]
-    gt = truth_samples(run.log)
-    tk = L.sim_time_at(t_kill)
-    rest = first_at_rest(gt, tk, robots={4})
-    moving = _moving_after(gt, rest, robots={4})
-    report = dict(robot4_at_rest_after_kill_s=round(rest - tk, 3),
-                  restart_after_kill_s=round(t_restart - t_kill, 3),
-                  link_up_after_kill_s=round(t_up - t_kill, 3),
-                  robot4_moving_again_after_kill_s=round(moving - tk, 3) if moving else None,
-                  accepted_before=accepted_before)
-    # at rest no later than the firmware watchdog (2 s) + stopping; moving again later
-    assert rest - tk <= 2.3, report
-    assert t_restart - t_kill <= 5.0 and moving is not None, report
-    planner_log = (run.out / "planner.log").read_text()
-    assert "robot 4: state stream restarted" in planner_log, "planner did not re-anchor robot 4"
-    _converged(run, py_env, report)
+#: the robot whose arcosd is killed: a P3-DX that the restarted planner sends on its way
+#: at about 0.05 m/s a few seconds after its restart (robot 4, the P3-DX killed when the
+#: kill had a run of its own, stays nearly still after the planner's restart)
+KILLED = 6
 
 
-def test_kill9_planner_every_robot_at_rest_within_0_6s_then_team_resumes(tmp_path, py_env, udpm_url):
-    team = write_team(tmp_path, port_base=8701, key_file=make_key(tmp_path / "team.key"),
+def _speed(m, rid) -> float:
+    ids = list(m.robot_id[:m.n])
+    return abs(m.v_mps[ids.index(rid)]) if rid in ids else 0.0
+
+
+@pytest.fixture(scope="module")
+def kills(tmp_path_factory):
+    """One team run, two faults one after the other: kill -9 of the planner while the team
+    spreads out (every robot obeying it), then, once the restarted planner drives robot
+    :data:`KILLED` again and it is on its way, kill -9 of that robot's arcosd. Every
+    robot's link is a pty (a serial port: the controller keeps its last set-point when the
+    daemon dies, until the firmware watchdog, 2 s, or the new daemon's resync). The
+    instants are simulated (``run.clock``), the analysis is the tests'."""
+    tmp = tmp_path_factory.mktemp("kills")
+    env = team_env()
+    team = write_team(tmp, pty=True, key_file=make_key(tmp / "team.key"),
                       sim_args=["--gt-rate", "50"])
-    env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
-    run = TeamRun(team, 40.0, env, time_source="bus")
+    run = TeamRun(team, 45.0, env, time_source="bus")
     L, clock = run.listener, run.clock
+    ev, r = {}, KILLED
     try:
         pid = L.pid("planner")
         L.wait(lambda: len(L.auth) == 10 and all(a.accepted > 20 for a in L.auth.values()), 30,
                "every robot obeying the planner")
         clock.sleep(3.0)
-        t_kill = clock.time()
+        ev["planner_kill"] = clock.time()
         os.kill(pid, signal.SIGKILL)
         L.wait(lambda: _restarted(L, "planner", pid), 15, "the launcher restarting the planner")
-        t_restart = clock.time()
+        ev["planner_restart"] = clock.time()
+        # the robot obeying the new planner, and on its way
+        pid = L.pid(f"arcosd@r{r}")
+        base = L.auth[r].accepted
+        L.wait(lambda: L.auth[r].accepted > base + 20, 15, f"robot {r} obeying the restarted planner")
+        L.wait(lambda: L.truth and _speed(L.truth[-1][1], r) > 0.04, 20, f"robot {r} on its way")
+        ev["arcosd_kill"] = clock.time()
+        os.kill(pid, signal.SIGKILL)
+        L.wait(lambda: _restarted(L, f"arcosd@r{r}", pid), 15, f"the launcher restarting arcosd@r{r}")
+        ev["arcosd_restart"] = clock.time()
+        L.wait(lambda: L.links.get(r) is not None and L.links[r].state == 2
+               and L.links[r].utime / 1e6 > ev["arcosd_restart"], 15, f"robot {r}'s link up again")
+        ev["link_up"] = clock.time()
+        ev["accepted_before"] = L.auth[r].accepted if r in L.auth else 0
+        L.wait(lambda: L.auth[r].utime / 1e6 > ev["link_up"] and L.auth[r].accepted > 10, 15,
+               f"robot {r} obeying the planner again")
         out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
     assert run.proc.returncode == 0, out[-3000:]
-    gt = truth_samples(run.log)
-    tk, tr = L.sim_time_at(t_kill), L.sim_time_at(t_restart)
+    ev["sim"] = {k: L.sim_time_at(ev[k]) for k in ("planner_kill", "planner_restart", "arcosd_kill")}
+    yield run, truth_samples(run.log), ev
+
+
+def test_kill9_planner_every_robot_at_rest_within_0_6s_then_team_resumes(kills, py_env):
+    run, gt, ev = kills
+    tk, tr = ev["sim"]["planner_kill"], ev["sim"]["planner_restart"]
+    fastest = max((max(abs(v) for v in m.v_mps[:m.n]) for m in gt if tk - 0.5 <= m.sim_time_s <= tk),
+                  default=0.0)
     rest = first_at_rest(gt, tk)
     moving = _moving_after(gt, tr)
-    report = dict(all_at_rest_after_kill_s=round(rest - tk, 3),
-                  restart_after_kill_s=round(t_restart - t_kill, 3),
+    report = dict(fastest_before_kill_mps=round(fastest, 3), all_at_rest_after_kill_s=round(rest - tk, 3),
+                  restart_after_kill_s=round(ev["planner_restart"] - ev["planner_kill"], 3),
                   moving_again_after_restart_s=round(moving - tr, 3) if moving else None)
+    print(json.dumps(report))
+    assert fastest > 0.05, report            # the team was on its way when the planner died
     assert rest - tk <= 0.6, report
     assert moving is not None, report
+    _converged(run, py_env, report)
+
+
+def test_kill9_arcosd_robot_stops_daemon_restarts_resyncs_team_carries_on(kills, py_env):
+    run, gt, ev = kills
+    tk = ev["sim"]["arcosd_kill"]
+    at_kill = [_speed(m, KILLED) for m in gt if tk - 0.2 <= m.sim_time_s <= tk]
+    rest = first_at_rest(gt, tk, robots={KILLED})
+    moving = _moving_after(gt, rest, robots={KILLED})
+    report = dict(robot=KILLED, speed_at_kill_mps=round(max(at_kill, default=0.0), 3),
+                  at_rest_after_kill_s=round(rest - tk, 3),
+                  restart_after_kill_s=round(ev["arcosd_restart"] - ev["arcosd_kill"], 3),
+                  link_up_after_kill_s=round(ev["link_up"] - ev["arcosd_kill"], 3),
+                  moving_again_after_kill_s=round(moving - tk, 3) if moving else None,
+                  accepted_before=ev["accepted_before"])
+    print(json.dumps(report))
+    assert max(at_kill, default=0.0) > 0.03, report      # it was moving when its daemon died
+    # at rest no later than the firmware watchdog (2 s) + stopping; moving again later
+    assert rest - tk <= 2.3, report
+    assert ev["arcosd_restart"] - ev["arcosd_kill"] <= 5.0 and moving is not None, report
+    planner_log = (run.out / "planner.log").read_text()
+    assert f"robot {KILLED}: state stream restarted" in planner_log, "planner did not re-anchor it"
     _converged(run, py_env, report)
 
 
