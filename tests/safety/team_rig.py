@@ -206,6 +206,12 @@ class TeamRun:
             self.stop()
         return out
 
+    def end(self):
+        """Stop the team now, as at the end of ``--duration`` (SIGTERM to the launcher: it
+        stops its processes and exits 0); for a test whose checks are done before then."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+
     def stop(self):
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGTERM)

@@ -222,7 +222,7 @@ def test_demo_team_with_role_keys_deploys_and_a_robot_key_cannot_steer_another(t
     process holding robot 5's rmmt_daq key (what robot 5's laptop holds) sends robot 3
     commands claiming to be the planner, and as itself: all counted, none obeyed. The team
     runs on the simulated clock (the launcher's --time-source bus); the waits are simulated
-    seconds."""
+    seconds, and the team is stopped once they are done (its 30 s are a backstop)."""
     from team_rig import DEMO_TEAM, TeamRun
     out = tmp_path / "out"
     team = tmp_path / "team.toml"
@@ -253,10 +253,12 @@ def test_demo_team_with_role_keys_deploys_and_a_robot_key_cannot_steer_another(t
         L.wait(lambda: all(L.auth[r].accepted > before[r] for r in before), 5,
                "the planner's commands still accepted")
     finally:
+        run.end()                      # the checks are done (or one failed): no idle tail
         text = run.wait(600)           # wall seconds: a backstop only
     for r, s in L.auth.items():
         assert (s.bad_mac, s.unknown_key, s.replayed, s.stale, s.unsigned_rejected,
                 s.malformed) == (0,) * 6, (r, counts(s))
         if r != 3:
             assert s.last_rejection == "", (r, s.last_rejection)
+    assert run.proc.returncode == 0, text[-3000:]
     assert "signed with a key per role" in text, text[-3000:]
