@@ -14,7 +14,7 @@ import urllib.request
 
 import pytest
 
-from console_browser import (TOKEN, CommandObserver, chromium, free_port, open_page,
+from console_browser import (TOKEN, CommandObserver, browser, context, free_port, open_page,
                              publish_robots, require_isolation, start_console, stop_procs,
                              wait_until, write_token)
 
@@ -53,6 +53,13 @@ def console(tmp_path_factory):
     finally:
         obs.close()
         stop_procs(procs)
+
+
+@pytest.fixture(scope="module")
+def chrome():
+    """One headless Chromium for the module; each test takes fresh contexts of it."""
+    with browser() as b:
+        yield b
 
 
 def _snapshot(port):
@@ -97,9 +104,9 @@ def _release_all(page):
     page.click("#release-control")
 
 
-def test_a_page_from_another_origin_controls_nothing(console):
+def test_a_page_from_another_origin_controls_nothing(console, chrome):
     port, obs = console["port"], console["obs"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         # the operator's own page, logged in with the token: the browser holds the session
         own = open_page(ctx, f"{console['url']}/team?token={TOKEN}",
                         "window.consoleStats && consoleStats.snapshots > 2", 10000)
@@ -164,9 +171,9 @@ def _try_everything(ctx, url):
     return page
 
 
-def test_a_page_without_the_token_or_with_a_wrong_one_controls_nothing(console):
+def test_a_page_without_the_token_or_with_a_wrong_one_controls_nothing(console, chrome):
     port, obs, url = console["port"], console["obs"], console["url"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         n0 = obs.count()
         page = _try_everything(ctx, url)                       # no token at all
         # a wrong token: the page says so, and no session is made
@@ -185,7 +192,7 @@ def test_a_page_without_the_token_or_with_a_wrong_one_controls_nothing(console):
         assert "token" in text, text
         assert _snapshot(port)["rejects"].get("no token", 0) >= 4
     # the token printed at start gives control
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         page = open_page(ctx, f"{url}/team?token={TOKEN}",
                          "window.consoleStats && consoleStats.snapshots > 2", 10000)
         assert "token=" not in page.url          # exchanged for a cookie, dropped from the URL

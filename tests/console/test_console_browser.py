@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
+from console_browser import (TOKEN, GroundTruth, browser, context, free_port, open_page,
                              require_isolation, start_console, stop_procs, wait_until,
                              write_token)
 
@@ -125,6 +125,13 @@ def team(tmp_path_factory):
             launcher.wait()
 
 
+@pytest.fixture(scope="module")
+def chrome():
+    """One headless Chromium for the module; each test takes fresh contexts of it."""
+    with browser() as b:
+        yield b
+
+
 def _open(ctx, url):
     return open_page(ctx, url, "window.consoleStats && consoleStats.snapshots > 2", 10000)
 
@@ -142,9 +149,9 @@ def _release_stop(page):
                            timeout=5000)
 
 
-def test_stop_all_stops_every_robot(team):
+def test_stop_all_stops_every_robot(team, chrome):
     truth = team["truth"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         page = _open(ctx, team["url"])
         # the planner is spreading the compact start: someone is moving
         wait_until(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
@@ -161,8 +168,8 @@ def test_stop_all_stops_every_robot(team):
         assert page.errors == []
 
 
-def test_team_page_shows_every_robot_of_the_running_team(team):
-    with chromium() as ctx:
+def test_team_page_shows_every_robot_of_the_running_team(team, chrome):
+    with context(chrome) as ctx:
         page = _open(ctx, team["url"])
         page.wait_for_function(f"document.querySelectorAll('#robots tbody tr').length === {len(ROBOTS)}",
                                timeout=10000)
@@ -191,9 +198,9 @@ def test_team_page_shows_every_robot_of_the_running_team(team):
         print(f"screenshot {shot}; {stats}")
 
 
-def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
+def test_one_operator_controls_and_the_dead_man_stops_the_team(team, chrome):
     truth = team["truth"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = _open(ctx, team["url"])
         b = _open(ctx, team["url"])
         a.click("#take-control")
@@ -244,7 +251,7 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team):
         assert a.errors == []
 
 
-def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(team):
+def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(team, chrome):
     """The console started --insecure (no key) beside a team whose arcosds verify: every
     stop it sends is refused, and its page says so instead of "STOPPED"."""
     d, port = team["dir"], free_port()
@@ -254,7 +261,7 @@ def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(te
     try:
         wait_until(lambda: len(_snapshot(port)["robots"]) == len(ROBOTS), 30,
                    "the unsigned console up")
-        with chromium() as ctx:
+        with context(chrome) as ctx:
             page = _open(ctx, f"http://127.0.0.1:{port}/team?token={TOKEN}")
             page.click("#stop-all")
             page.wait_for_timeout(3000)

@@ -15,7 +15,7 @@ import lcm
 import pytest
 
 import lcmtypes
-from console_browser import (TOKEN, chromium, free_port, open_page, require_isolation,
+from console_browser import (TOKEN, browser, context, free_port, open_page, require_isolation,
                              start_console, stop_procs, wait_until, write_token)
 
 
@@ -65,6 +65,13 @@ def console(tmp_path):
         stop_procs(procs)
 
 
+@pytest.fixture(scope="module")
+def chrome():
+    """One headless Chromium for the module; each test takes fresh contexts of it."""
+    with browser() as b:
+        yield b
+
+
 def _row(page, rid):
     return page.evaluate(f"""() => {{
         const tr = document.querySelector('#robots tbody tr[data-robot="{rid}"]');
@@ -72,8 +79,8 @@ def _row(page, rid):
                  ageCls: tr.cells[11].className}}; }}""")
 
 
-def test_stale_values_grey_per_robot_and_all_at_once_on_disconnect(console):
-    with chromium() as ctx:
+def test_stale_values_grey_per_robot_and_all_at_once_on_disconnect(console, chrome):
+    with context(chrome) as ctx:
         page = open_page(ctx, console["url"], "window.consoleStats && consoleStats.snapshots > 2",
                          10000)
         page.wait_for_function("document.querySelectorAll('#robots tbody tr').length === 2",
@@ -106,9 +113,9 @@ def test_stale_values_grey_per_robot_and_all_at_once_on_disconnect(console):
         assert page.errors == []
 
 
-def test_an_explicit_hand_over_gives_control_and_the_dead_man_to_the_named_page(console):
+def test_an_explicit_hand_over_gives_control_and_the_dead_man_to_the_named_page(console, chrome):
     port = console["port"]
-    with chromium() as ctx:
+    with context(chrome) as ctx:
         a = open_page(ctx, console["url"], "window.consoleStats && consoleStats.snapshots > 2",
                       10000)
         b = open_page(ctx, console["url"], "window.consoleStats && consoleStats.snapshots > 2",
