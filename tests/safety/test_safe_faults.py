@@ -124,6 +124,7 @@ def test_kill9_planner_every_robot_at_rest_within_0_6s_then_team_resumes(kills, 
     fastest = max((max(abs(v) for v in m.v_mps[:m.n]) for m in gt if tk - 0.5 <= m.sim_time_s <= tk),
                   default=0.0)
     rest = first_at_rest(gt, tk)
+    assert rest is not None, f"the team never came to rest after the planner's kill at {tk:.2f} s"
     moving = _moving_after(gt, tr)
     report = dict(fastest_before_kill_mps=round(fastest, 3), all_at_rest_after_kill_s=round(rest - tk, 3),
                   restart_after_kill_s=round(ev["planner_restart"] - ev["planner_kill"], 3),
@@ -140,6 +141,7 @@ def test_kill9_arcosd_robot_stops_daemon_restarts_resyncs_team_carries_on(kills,
     tk = ev["sim"]["arcosd_kill"]
     at_kill = [_speed(m, KILLED) for m in gt if tk - 0.2 <= m.sim_time_s <= tk]
     rest = first_at_rest(gt, tk, robots={KILLED})
+    assert rest is not None, f"robot {KILLED} never came to rest after its arcosd's kill at {tk:.2f} s"
     moving = _moving_after(gt, rest, robots={KILLED})
     report = dict(robot=KILLED, speed_at_kill_mps=round(max(at_kill, default=0.0), 3),
                   at_rest_after_kill_s=round(rest - tk, 3),
