@@ -84,10 +84,10 @@ SLOW_TESTS = {
 # then the in-process ones. Longest first keeps the end of the run to short modules, and
 # a module's fixtures are set up once.
 LONG_MODULES = ("test_multi_fleet.py", "test_safe_faults.py", "test_rmmt_processes.py",
-                "test_demo_deployment.py", "test_scanner_browser.py",
-                "test_safe_identity_procs.py", "test_safe_rogue.py", "test_calib_cli_e2e.py",
-                "test_rmmt_correct.py", "test_rmmt_autoscan.py", "test_console_browser.py",
-                "test_console_access_browser.py", "test_scanner_carts_stack_browser.py")
+                "test_demo_deployment.py", "test_scanner_browser.py", "test_safe_rogue.py",
+                "test_calib_cli_e2e.py", "test_rmmt_correct.py", "test_rmmt_autoscan.py",
+                "test_console_browser.py", "test_console_access_browser.py",
+                "test_safe_identity_procs.py", "test_scanner_carts_stack_browser.py")
 
 
 def _run_rank(item) -> int:

@@ -29,7 +29,7 @@ from sim.rmmt.procs import Stack
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
-SCALE = 6.0         # at most x6 of the wall clock (the page's actions run in wall time)
+SCALE = 3.0         # at most x3 of the wall clock (the page's actions run in wall time)
 OFFSET = -0.75
 #: page-side waits (milliseconds, wall): what the page shows, on a loaded machine's browser
 UI_MS = 60000
