@@ -33,8 +33,9 @@ from sim.rmmt.procs import Child, robot_start
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
-# at most x6 of the wall clock: the page's actions run in wall time
-SCALE = 6.0
+# at most x3 of the wall clock: the page's actions run in wall time, and the idle
+# stack's simulated seconds cost CPU
+SCALE = 3.0
 #: the processes that hold the simulated clock: sim.arcos, and per cart sim.rmmt, arcosd, rmmt_daq
 PARTICIPANTS = 1 + 3 * 2
 OFFSET = -0.75
