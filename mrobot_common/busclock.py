@@ -47,7 +47,18 @@ CLOCK_PORT_OFFSET = 1000
 MONO_BASE = 1000.0
 #: Longest wall wait of a loop on this clock when nothing wakes it (a fallback only).
 MAX_WALL_WAIT_S = 0.1
+#: Longest wall time between two acks of a participant whose acks change nothing (well
+#: inside the master's default 10 s silence rule).
+ACK_KEEPALIVE_S = 1.0
 _instances = itertools.count(1)
+
+
+def _sim_us_ceil(mono: float) -> int:
+    """The first whole simulated microsecond at which a timer due at ``mono`` runs: a
+    deadline a float rounding above a whole microsecond (1000.0 + 0.1 + 0.1 + ...) is due
+    at that microsecond (``Loop`` runs timers up to :data:`~mrobot_common.daemon.DUE_EPS_S`
+    early), so it costs no extra step of the master."""
+    return math.ceil((mono - MONO_BASE) * 1e6 - 0.05)
 
 
 def _port_plus(url: str, offset: int) -> str:
@@ -150,7 +161,11 @@ class BusClock(Clock):
         self.received = 0
         self.decode_errors = 0
         self.acks_sent = 0
+        self.acks_saved = 0
         self._ack_seq = 0
+        self._acked: tuple[int, int, float] | None = None   # (sim_us, next_us, wall) last sent
+        self._repeat = False            # the last time was the master's repeat: time is held
+        self._lookahead_us = 0
         self._rate = 1.0
         self._rate_mark = None
         self._closed = False
@@ -219,6 +234,7 @@ class BusClock(Clock):
                 self._owner, take = slot, True
         with self._send_lock:
             self._left = False
+            self._acked = None                  # (re)joining: the first ack always goes
         if take:
             self._stop_receiver()
             slot.owner = True
@@ -265,6 +281,8 @@ class BusClock(Clock):
             self.received += 1
             if m.sim_us < self.sim_us:          # a stale repeat: time never goes back
                 return
+            self._repeat = m.sim_us == self.sim_us
+            self._lookahead_us = m.lookahead_us
             self.sim_us, self.utime_us = m.sim_us, m.utime
             self.scale = m.scale_milli / 1000 if m.scale_milli > 0 else 1.0
             self._measure_rate()
@@ -303,9 +321,9 @@ class BusClock(Clock):
                    deadline_mono: float) -> None:
         with self._lock:
             slot.processed_us = int(round((processed_mono - MONO_BASE) * 1e6))
-            slot.wake_us = math.ceil((wake_mono - MONO_BASE) * 1e6)
-            slot.deadline_us = math.ceil((deadline_mono - MONO_BASE) * 1e6) \
-                if math.isfinite(deadline_mono) else math.inf
+            slot.wake_us = _sim_us_ceil(wake_mono)
+            slot.deadline_us = _sim_us_ceil(deadline_mono) if math.isfinite(deadline_mono) \
+                else math.inf
             slot.woken = False
             slot.idle = True
             ack = self._ack_value()
@@ -325,9 +343,27 @@ class BusClock(Clock):
         if last and self.acks_sent:
             self._send_ack(self.sim_us, -1, leaving=True)
 
+    def _ack_news(self, sim_us: int, next_us: int) -> bool:
+        """Whether an ack of (``sim_us``, ``next_us``) can let the master go further than
+        the last one sent (send lock held). The master lets time go to the smaller of
+        this process's next deadline (plus its slack) and its acknowledged time plus the
+        lookahead: a new deadline changes that, a time at least half the lookahead later
+        moves the second before the master reaches it, and a repeated time (the master
+        holds time, perhaps for this process) or :data:`ACK_KEEPALIVE_S` of wall time
+        without an ack (the master's silence rule) are answered too."""
+        last = self._acked
+        if last is None or next_us != last[1] or self._repeat:
+            return True
+        if sim_us - last[0] >= self._lookahead_us // 2:
+            return True
+        return time.monotonic() - last[2] >= ACK_KEEPALIVE_S
+
     def _send_ack(self, sim_us: int, next_us: int, leaving: bool = False) -> None:
         with self._send_lock:                   # one sender at a time; nothing after leaving
             if self._left:
+                return
+            if not leaving and not self._ack_news(sim_us, next_us):
+                self.acks_saved += 1
                 return
             self._left = leaving
             m = self._types.sim_clock_ack_t()
@@ -340,6 +376,7 @@ class BusClock(Clock):
                 log.debug("%s: ack refused: %s", self.name, e)
                 return
             self.acks_sent += 1
+            self._acked = (int(sim_us), next_us, time.monotonic())
 
     def close(self) -> None:
         if self._closed:

@@ -29,6 +29,10 @@ EXIT_OK = 0
 EXIT_LINK = 1
 EXIT_USAGE = 2
 
+#: A timer is due this much before its deadline: float sums of periods (1000.0 + 0.1 +
+#: ...) land a rounding off whole microseconds, and a simulated clock steps in those.
+DUE_EPS_S = 1e-7
+
 EXIT_CODES_HELP = ("exit codes: 0 clean shutdown, 1 link or I/O error, "
                    "2 usage or configuration error")
 
@@ -179,14 +183,15 @@ class Loop:
     def _run_due_timers(self) -> float:
         """Run every timer due at the clock's time now; returns that time."""
         now = self.clock.monotonic()
-        while self._timers and self._timers[0][0] <= now:
+        due = now + DUE_EPS_S
+        while self._timers and self._timers[0][0] <= due:
             entry = heapq.heappop(self._timers)
             deadline, tid, cb, period, active = entry
             if not active:
                 continue
             if period is not None:
                 nxt = deadline + period
-                if nxt <= now:  # we fell behind: skip missed ticks, keep the phase
+                if nxt <= due:  # we fell behind: skip missed ticks, keep the phase
                     nxt += period * (int((now - nxt) / period) + 1)
                 entry[0] = nxt
                 heapq.heappush(self._timers, entry)
