@@ -18,6 +18,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+import bytecache  # noqa: E402
 import cpureport  # noqa: E402
 from mrobot_common.isolation import worker_url  # noqa: E402
 from mrobot_common.lcmbus import SIM_FALLBACK_URL  # noqa: E402
@@ -108,6 +109,7 @@ def _starts_processes(item) -> bool:
 
 
 def pytest_configure(config):
+    bytecache.compile_project(config)
     cpureport.register(config)
     config.addinivalue_line(
         "markers", "multiprocess: starts other processes (daemons, simulators, a browser); "
