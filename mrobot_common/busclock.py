@@ -37,6 +37,7 @@ import time
 
 from mrobot_common import channels
 from mrobot_common.daemon import Clock, LinkError
+from mrobot_common.udpm import ChannelReader
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +96,7 @@ class LoopSlot:
         self.owner = False              # this loop reads the clock's LCM itself
 
     def fileno(self) -> int:
-        return self.clock._lc.fileno() if self.owner else self._r
+        return self.clock._input.fileno() if self.owner else self._r
 
     def drain(self) -> None:
         if self.owner:
@@ -148,8 +149,9 @@ class BusClock(Clock):
         self.channel = channel or channels.channel("SIM_CLOCK")
         self.ack_channel = ack_channel or channels.channel("SIM_CLOCK_ACK")
         clock_at, ack_at = clock_urls(resolve_url(url))
-        self._lc = open_lcm(clock_at)
-        self._ack_lc = open_lcm(ack_at) if ack_at != clock_at else self._lc     # publishes only
+        self._input = ChannelReader(clock_at, self.channel, self._on_clock)
+        self._ack_lc = (open_lcm(ack_at) if ack_at != clock_at or self._input.lc is None
+                        else self._input.lc)                                  # publishes only
         self._lock = threading.Lock()
         self._tick = threading.Condition(self._lock)
         self._slots: list[LoopSlot] = []
@@ -173,7 +175,6 @@ class BusClock(Clock):
         self._in_owner = False
         self._closing = False
         self._thread = None
-        self._sub = self._lc.subscribe(self.channel, self._on_clock)
         self._start_receiver()
         with self._tick:
             if not self._tick.wait_for(lambda: self.sim_us >= 0, timeout=wait_s):
@@ -256,7 +257,7 @@ class BusClock(Clock):
     def _receive(self) -> None:
         while not (self._closed or self._thread_stop):
             try:
-                self._lc.handle_timeout(50)
+                self._input.wait(0.05)
             except OSError as e:                # the bus went away: stop following it
                 log.warning("%s: clock receive failed: %s", self.name, e)
                 return
@@ -265,9 +266,7 @@ class BusClock(Clock):
         """The owning loop's reader: every clock message waiting, without blocking."""
         self._in_owner = True
         try:
-            for _ in range(most):
-                if self._lc.handle_timeout(0) <= 0:
-                    return
+            self._input.handle_pending(most)
         finally:
             self._in_owner = False
 
@@ -391,10 +390,7 @@ class BusClock(Clock):
             self._tick.notify_all()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(1.0)
-        try:
-            self._lc.unsubscribe(self._sub)
-        except Exception:
-            pass
+        self._input.close()
 
     def __repr__(self):
         return f"BusClock({self.name}, t={self.sim_us / 1e6:.3f} s)"

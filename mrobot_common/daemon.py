@@ -220,13 +220,12 @@ class Loop:
         slot = self._clock_slot()
         fds = list(self._readers) + [self._wake_r]
         if slot is not None:
-            slot.enter_idle(now, cur + wait, self._timers[0][0] if self._timers else math.inf)
-        try:
-            ready, _, _ = select.select(fds, [], [], self.clock.wall_wait(wait))
-        except InterruptedError:
-            ready = []
-        if slot is not None:
-            slot.leave_idle()
+            ready = self._wait_on_clock(slot, fds, now, cur + wait)
+        else:
+            try:
+                ready, _, _ = select.select(fds, [], [], self.clock.wall_wait(wait))
+            except InterruptedError:
+                ready = []
         for fd in ready:
             if fd == self._wake_r:
                 try:
@@ -241,6 +240,29 @@ class Loop:
             if self.stopping:
                 return
         self._run_due_timers()
+
+    def _wait_on_clock(self, slot, fds, processed: float, wake: float) -> list:
+        """The select of a loop on a bus clock: until a reader is ready, a timer falls due
+        or simulated time reaches ``wake``. A clock message that brings none of these is
+        handled here (the slot is told the new time and acknowledges it if that lets the
+        master go on) without a round of the loop; returns the ready fds (none when time
+        woke it: the clock's are drained)."""
+        deadline = self._timers[0][0] if self._timers else math.inf
+        due = min(wake, deadline) - DUE_EPS_S
+        clock_fd = slot.fileno()
+        while True:
+            slot.enter_idle(processed, wake, deadline)
+            try:
+                ready, _, _ = select.select(fds, [], [], self.clock.wall_wait(wake - processed))
+            except InterruptedError:
+                ready = []
+            slot.leave_idle()
+            if len(ready) != 1 or ready[0] != clock_fd:
+                return ready
+            slot.drain()
+            processed = self.clock.monotonic()
+            if processed >= due or self.stopping:
+                return []
 
     def run(self, until: Callable[[], bool] | None = None, max_wait: float = 1.0):
         while not self.stopping and not (until and until()):

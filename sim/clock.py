@@ -40,7 +40,8 @@ from mrobot_common import channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                                   setup_logging)
 from mrobot_common.busclock import clock_urls
-from mrobot_common.lcmbus import add_lcm_args, open_lcm, resolve_url
+from mrobot_common.lcmbus import add_lcm_args, open_lcm, resolve_url, with_recv_buf
+from mrobot_common.udpm import ChannelReader
 
 log = logging.getLogger("sim.clock")
 
@@ -100,7 +101,8 @@ class ClockMaster:
 
     def __init__(self, lc, *, scale: float, step_s: float = 0.01, lookahead_s: float = 0.05,
                  slack_s: float = 0.0, anchor: float | None = None, silence_s: float = 10.0,
-                 participants: int = 0, wall=time.monotonic, alive=pid_alive, ack_lc=None):
+                 participants: int = 0, wall=time.monotonic, alive=pid_alive):
+        """``lc`` publishes the time; acks go to :meth:`on_ack` (wired by the caller)."""
         if not step_s <= lookahead_s:
             raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
         import lcmtypes
@@ -123,7 +125,6 @@ class ClockMaster:
         self.held_by_acks = 0
         self.dropped: list[dict] = []
         self.ack_errors = 0
-        (ack_lc or lc).subscribe(channels.channel("SIM_CLOCK_ACK"), self.on_ack)
 
     # -- acknowledgements -----------------------------------------------------
     def on_ack(self, channel, data) -> None:
@@ -156,13 +157,15 @@ class ClockMaster:
         log.info("participant %s dropped at %.3f s: %s", p.label(), self.sim_us / 1e6, why)
 
     def _check_participants(self, now: float) -> None:
-        if now - self._last_pid_check >= PID_CHECK_S:
-            self._last_pid_check = now
-            for p in list(self.parts.values()):
-                if not self.alive(p.pid):
-                    self._drop(p, "process gone")
+        """Every :data:`PID_CHECK_S`: drop the participants whose process is gone or that
+        have been silent ``silence_s``."""
+        if now - self._last_pid_check < PID_CHECK_S:
+            return
+        self._last_pid_check = now
         for p in list(self.parts.values()):
-            if now - p.last_wall > self.silence_s:
+            if not self.alive(p.pid):
+                self._drop(p, "process gone")
+            elif now - p.last_wall > self.silence_s:
                 self._drop(p, f"silent {now - p.last_wall:.1f} s")
 
     def slowest(self) -> Participant | None:
@@ -174,14 +177,13 @@ class ClockMaster:
         return min((p.bound_us(self.lookahead_us, self.slack_us) for p in self.parts.values()),
                    default=math.inf)
 
-    def target_us(self, now: float) -> int:
+    def target_us(self, now: float, bound: float) -> int:
         """Where time may go now: a participant's deadline, or whole steps as the rate
-        limit and the lookahead allow."""
+        limit and the lookahead (``bound``: :meth:`bound_us`) allow."""
         if not self.started:
             return self.sim_us
         w0, s0 = self._base
         rate = s0 + self.scale * (now - w0) * 1e6
-        bound = self.bound_us()
         if bound <= rate:
             return max(self.sim_us, int(bound))
         steps = int((rate - self.sim_us) // self.step_us)
@@ -191,7 +193,8 @@ class ClockMaster:
         """Advance if the rules allow; returns the wall seconds until the next useful tick."""
         now = self.wall()
         self._check_participants(now)
-        target = self.target_us(now)
+        bound = self.bound_us()
+        target = self.target_us(now, bound)
         if target > self.sim_us:
             self.sim_us = target
             self._base = (now, target)
@@ -199,7 +202,7 @@ class ClockMaster:
         elif now - self._last_pub >= HEARTBEAT_S:
             self._publish(now)
         if self.started:
-            if self.bound_us() <= self.sim_us:
+            if bound <= self.sim_us:
                 self.held_by_acks += 1
                 return HEARTBEAT_S                   # an ack wakes the loop before then
             return min(HEARTBEAT_S, self.step_us / 1e6 / self.scale)
@@ -230,12 +233,6 @@ class ClockMaster:
                 "held_by_acks": self.held_by_acks,
                 "participants": sorted(p.label() for p in self.parts.values()),
                 "dropped": self.dropped, "ack_errors": self.ack_errors}
-
-
-def _drain(lc, most: int = 1000) -> None:
-    for _ in range(most):
-        if lc.handle_timeout(0) <= 0:
-            return
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -280,12 +277,14 @@ def main(argv=None) -> int:
             raise ConfigError(f"--step {args.step:g} must not exceed --lookahead {args.lookahead:g}")
         clock_at, ack_at = clock_urls(resolve_url(args.lcm_url))
         lc = open_lcm(clock_at)
-        ack_lc = open_lcm(ack_at, args.lcm_recv_buf) if ack_at != clock_at else lc
         master = ClockMaster(lc, scale=args.scale, step_s=args.step, lookahead_s=args.lookahead,
                              slack_s=args.slack, anchor=args.time_anchor, silence_s=args.silence,
-                             participants=args.participants, ack_lc=ack_lc)
+                             participants=args.participants)
+        acks = ChannelReader(with_recv_buf(ack_at, args.lcm_recv_buf),
+                             channels.channel("SIM_CLOCK_ACK"), master.on_ack,
+                             lc=lc if ack_at == clock_at else None)
         loop = Loop(Clock())
-        loop.add_reader(ack_lc.fileno(), lambda: _drain(ack_lc))
+        loop.add_reader(acks.fileno(), acks.handle_pending)
         print(json.dumps({"channel": master.channel, "url": clock_at, "ack_url": ack_at,
                           "scale": args.scale, "step_s": args.step,
                           "lookahead_s": args.lookahead, "anchor_us": master.anchor_us}), flush=True)
@@ -298,6 +297,7 @@ def main(argv=None) -> int:
                 wait = master.tick()
         finally:
             loop.close()
+            acks.close()
         summary = json.dumps(master.summary())
         if args.summary:
             args.summary.write_text(summary + "\n")
