@@ -14,10 +14,10 @@ Progress (back-pressure): each :class:`mrobot_common.daemon.Loop` on this clock 
 :class:`LoopSlot`. Before it waits, the loop tells the slot the time it has processed up
 to, when to wake it (its earliest timer, or the end of its ``max_wait``) and its next
 deadline (its earliest timer). While the loop is idle in ``select`` and that wake-up has
-not come, the receiver thread acknowledges each new time on ``SIM_CLOCK_ACK`` at once;
-when it comes the thread wakes the loop instead (the slot's pipe is one of the loop's
-readers), and the loop acknowledges once it has run its timers and waits again. Every ack
-carries the next deadline: the master stops time there until the loop has acknowledged
+not come, a new time is acknowledged on ``SIM_CLOCK_ACK`` at once (by the loop itself,
+which reads the clock's socket, or by the receiver thread) when the ack can let the master
+go further (:meth:`BusClock._ack_news`); when the wake-up comes the loop runs its timers
+and acknowledges once it waits again. Every ack carries the next deadline: the master stops time there until the loop has acknowledged
 it, so timers run at their simulated deadline (a ``max_wait`` is a poll, not a deadline), and it
 never runs time more than its lookahead past the slowest acknowledgement (a loop busy with
 input), so a process busy for 200 ms of wall time holds the whole simulation. A process with no Loop

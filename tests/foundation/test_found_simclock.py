@@ -54,8 +54,10 @@ class Observer:
         clock_at, ack_at = clock_urls(url)
         self.lc, self.ack_lc = lcm.LCM(clock_at), lcm.LCM(ack_at)
         self.acks: dict[int, int] = {}
+        self.ack_count: dict[int, int] = {}
         self.names: dict[int, str] = {}
         self.sim_us = 0
+        self.times: set[int] = set()
         self.participants = []
         self._stop = False
         self.lc.subscribe("SIM_CLOCK", self._clock)
@@ -75,6 +77,7 @@ class Observer:
     def _clock(self, ch, data):
         m = lcmtypes.sim_clock_t.decode(data)
         self.sim_us = m.sim_us
+        self.times.add(m.sim_us)
         self.participants.append(m.participants)
 
     def _ack(self, ch, data):
@@ -83,6 +86,7 @@ class Observer:
             self.acks.pop(m.pid, None)
             return
         self.acks[m.pid] = max(self.acks.get(m.pid, 0), m.sim_us)
+        self.ack_count[m.pid] = self.ack_count.get(m.pid, 0) + 1
         self.names[m.pid] = m.name
 
     def close(self):
@@ -145,6 +149,29 @@ def test_the_master_holds_time_for_a_participant_that_burns_the_cpu(sim_clock, u
     assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + SLOP, w
     assert set(obs.names.values()) == {"peer-beat", "peer-watch"}
     assert summary["max_lag_s"] <= LOOKAHEAD + 1e-9 and summary["held_by_acks"] > 0
+
+
+def test_a_participant_acknowledges_only_what_lets_time_go_on(sim_clock, udpm_url):
+    """A 50 Hz peer makes a step every 20 ms; a peer whose timer is 1 s away need not
+    answer each: it acknowledges every half lookahead (0.1 s here) and at its deadline,
+    and time runs as far (an ack for every step would be one per step, as the fast peer
+    sends)."""
+    master = sim_clock("--scale", 50, "--step", STEP, "--lookahead", 0.2, "--participants", 2,
+                       "--slack", 0)
+    obs = Observer(udpm_url)
+    fast = Peer(master.env, "beat", "--period", 0.02)
+    slow = Peer(master.env, "beat", "--period", 1.0, "--channel", "TEST_BEAT_SLOW")
+    try:
+        assert not master.clock.wait_until(MONO_BASE + 4.0)
+    finally:
+        obs.close()
+        f, sl = fast.stop(), slow.stop()
+        summary = master.stop()
+    steps = len(obs.times)
+    assert steps >= 150 and f["beats"] >= 190 and sl["beats"] >= 3, (steps, f, sl)
+    slow_acks, fast_acks = obs.ack_count[slow.proc.pid], obs.ack_count[fast.proc.pid]
+    assert slow_acks <= 0.4 * steps < fast_acks, (slow_acks, fast_acks, steps)
+    assert summary["max_lag_s"] <= 0.2 + 1e-9
 
 
 def _beat_and_watch(env, stop_when):
