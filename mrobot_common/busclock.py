@@ -167,6 +167,7 @@ class BusClock(Clock):
         self._ack_seq = 0
         self._acked: tuple[int, int, float] | None = None   # (sim_us, next_us, wall) last sent
         self._repeat = False            # the last time was the master's repeat: time is held
+        self._step_us = 0               # the master's last step
         self._lookahead_us = 0
         self._rate = 1.0
         self._rate_mark = None
@@ -281,6 +282,8 @@ class BusClock(Clock):
             if m.sim_us < self.sim_us:          # a stale repeat: time never goes back
                 return
             self._repeat = m.sim_us == self.sim_us
+            if not self._repeat and self.sim_us >= 0:
+                self._step_us = m.sim_us - self.sim_us
             self._lookahead_us = m.lookahead_us
             self.sim_us, self.utime_us = m.sim_us, m.utime
             self.scale = m.scale_milli / 1000 if m.scale_milli > 0 else 1.0
@@ -346,14 +349,16 @@ class BusClock(Clock):
         """Whether an ack of (``sim_us``, ``next_us``) can let the master go further than
         the last one sent (send lock held). The master lets time go to the smaller of
         this process's next deadline (plus its slack) and its acknowledged time plus the
-        lookahead: a new deadline changes that, a time at least half the lookahead later
-        moves the second before the master reaches it, and a repeated time (the master
-        holds time, perhaps for this process) or :data:`ACK_KEEPALIVE_S` of wall time
-        without an ack (the master's silence rule) are answered too."""
+        lookahead: a new deadline changes that; a later time moves the second, and is sent
+        once it is within two of the master's last steps of it (earlier, and the master
+        would stop there for the ack: one more step that wakes every participant, where
+        an ack wakes only the master); a repeated time (the master holds time, perhaps for
+        this process) or :data:`ACK_KEEPALIVE_S` of wall time without an ack (the master's
+        silence rule) are answered too."""
         last = self._acked
         if last is None or next_us != last[1] or self._repeat:
             return True
-        if sim_us - last[0] >= self._lookahead_us // 2:
+        if sim_us > last[0] and last[0] + self._lookahead_us - sim_us <= 2 * self._step_us:
             return True
         return time.monotonic() - last[2] >= ACK_KEEPALIVE_S
 

@@ -54,7 +54,7 @@ class Observer:
         clock_at, ack_at = clock_urls(url)
         self.lc, self.ack_lc = lcm.LCM(clock_at), lcm.LCM(ack_at)
         self.acks: dict[int, int] = {}
-        self.ack_count: dict[int, int] = {}
+        self.ack_times: dict[int, list] = {}
         self.names: dict[int, str] = {}
         self.sim_us = 0
         self.times: set[int] = set()
@@ -86,7 +86,7 @@ class Observer:
             self.acks.pop(m.pid, None)
             return
         self.acks[m.pid] = max(self.acks.get(m.pid, 0), m.sim_us)
-        self.ack_count[m.pid] = self.ack_count.get(m.pid, 0) + 1
+        self.ack_times.setdefault(m.pid, []).append(m.sim_us)
         self.names[m.pid] = m.name
 
     def close(self):
@@ -167,10 +167,13 @@ def test_a_participant_acknowledges_only_what_lets_time_go_on(sim_clock, udpm_ur
         obs.close()
         f, sl = fast.stop(), slow.stop()
         summary = master.stop()
-    steps = len(obs.times)
-    assert steps >= 150 and f["beats"] >= 190 and sl["beats"] >= 3, (steps, f, sl)
-    slow_acks, fast_acks = obs.ack_count[slow.proc.pid], obs.ack_count[fast.proc.pid]
-    assert slow_acks <= 0.4 * steps < fast_acks, (slow_acks, fast_acks, steps)
+    assert f["beats"] >= 190 and sl["beats"] >= 3, (f, sl)
+
+    def in_span(times):                 # from 1 s on: not the repeated time 0 of the start
+        return sum(1_000_000 <= t <= 4_000_000 for t in times)
+    steps = in_span(obs.times)
+    slow_acks, fast_acks = (in_span(obs.ack_times[p.proc.pid]) for p in (slow, fast))
+    assert steps >= 140 and slow_acks <= 0.4 * steps < fast_acks, (slow_acks, fast_acks, steps)
     assert summary["max_lag_s"] <= 0.2 + 1e-9
 
 
