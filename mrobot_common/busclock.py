@@ -55,11 +55,8 @@ _instances = itertools.count(1)
 
 
 def _sim_us_ceil(mono: float) -> int:
-    """The first whole simulated microsecond at which a timer due at ``mono`` runs: a
-    deadline a float rounding above a whole microsecond (1000.0 + 0.1 + 0.1 + ...) is due
-    at that microsecond (``Loop`` runs timers up to :data:`~mrobot_common.daemon.DUE_EPS_S`
-    early), so it costs no extra step of the master."""
-    return math.ceil((mono - MONO_BASE) * 1e6 - 0.05)
+    """The first whole simulated microsecond at which a timer due at ``mono`` runs."""
+    return math.ceil((mono - MONO_BASE) * 1e6)
 
 
 def _port_plus(url: str, offset: int) -> str:

@@ -29,10 +29,6 @@ EXIT_OK = 0
 EXIT_LINK = 1
 EXIT_USAGE = 2
 
-#: A timer is due this much before its deadline: float sums of periods (1000.0 + 0.1 +
-#: ...) land a rounding off whole microseconds, and a simulated clock steps in those.
-DUE_EPS_S = 1e-7
-
 EXIT_CODES_HELP = ("exit codes: 0 clean shutdown, 1 link or I/O error, "
                    "2 usage or configuration error")
 
@@ -183,15 +179,14 @@ class Loop:
     def _run_due_timers(self) -> float:
         """Run every timer due at the clock's time now; returns that time."""
         now = self.clock.monotonic()
-        due = now + DUE_EPS_S
-        while self._timers and self._timers[0][0] <= due:
+        while self._timers and self._timers[0][0] <= now:
             entry = heapq.heappop(self._timers)
             deadline, tid, cb, period, active = entry
             if not active:
                 continue
             if period is not None:
                 nxt = deadline + period
-                if nxt <= due:  # we fell behind: skip missed ticks, keep the phase
+                if nxt <= now:  # we fell behind: skip missed ticks, keep the phase
                     nxt += period * (int((now - nxt) / period) + 1)
                 entry[0] = nxt
                 heapq.heappush(self._timers, entry)
@@ -248,7 +243,7 @@ class Loop:
         master go on) without a round of the loop; returns the ready fds (none when time
         woke it: the clock's are drained)."""
         deadline = self._timers[0][0] if self._timers else math.inf
-        due = min(wake, deadline) - DUE_EPS_S
+        due = min(wake, deadline)
         clock_fd = slot.fileno()
         while True:
             slot.enter_idle(processed, wake, deadline)

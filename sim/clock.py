@@ -86,11 +86,15 @@ class Participant:
         self.next_us = -1
         self.acks = 0
 
-    def bound_us(self, lookahead_us: int, slack_us: int = 0) -> int:
+    def bound_us(self, lookahead_us: int, slack_us: int, now_us: int) -> int:
         """How far time may go for this participant: its next deadline (plus ``slack_us``),
-        its lookahead."""
+        its lookahead; ``now_us`` once that deadline has come (its timer runs at this time:
+        a step into the slack before its ack would only wake every participant again,
+        as deadlines a float rounding apart, 2100000 and 2100001 us, did)."""
         b = self.sim_us + lookahead_us
-        return min(b, self.next_us + slack_us) if self.next_us >= 0 else b
+        if self.next_us < 0:
+            return b
+        return now_us if self.next_us <= now_us else min(b, self.next_us + slack_us)
 
     def label(self) -> str:
         return f"{self.name}[{self.pid}]"
@@ -174,8 +178,8 @@ class ClockMaster:
     # -- advancing -------------------------------------------------------------
     def bound_us(self) -> float:
         """How far the participants let time go (their deadlines and the lookahead)."""
-        return min((p.bound_us(self.lookahead_us, self.slack_us) for p in self.parts.values()),
-                   default=math.inf)
+        return min((p.bound_us(self.lookahead_us, self.slack_us, self.sim_us)
+                    for p in self.parts.values()), default=math.inf)
 
     def target_us(self, now: float, bound: float) -> int:
         """Where time may go now: a participant's deadline, or whole steps as the rate
