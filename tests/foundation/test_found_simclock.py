@@ -153,9 +153,9 @@ def test_the_master_holds_time_for_a_participant_that_burns_the_cpu(sim_clock, u
 
 def test_a_participant_acknowledges_only_what_lets_time_go_on(sim_clock, udpm_url):
     """A 50 Hz peer makes a step every 20 ms; a peer whose timer is 1 s away need not
-    answer each: it acknowledges every half lookahead (0.1 s here) and at its deadline,
-    and time runs as far (an ack for every step would be one per step, as the fast peer
-    sends)."""
+    answer each: it acknowledges when the 0.2 s lookahead left is within two steps, and at
+    its deadline, and time runs as far (an ack for every step would be one per step, as
+    the fast peer sends)."""
     master = sim_clock("--scale", 50, "--step", STEP, "--lookahead", 0.2, "--participants", 2,
                        "--slack", 0)
     obs = Observer(udpm_url)
