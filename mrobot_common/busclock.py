@@ -14,10 +14,10 @@ Progress (back-pressure): each :class:`mrobot_common.daemon.Loop` on this clock 
 :class:`LoopSlot`. Before it waits, the loop tells the slot the time it has processed up
 to, when to wake it (its earliest timer, or the end of its ``max_wait``) and its next
 deadline (its earliest timer). While the loop is idle in ``select`` and that wake-up has
-not come, the receiver thread acknowledges each new time on ``SIM_CLOCK_ACK`` at once;
-when it comes the thread wakes the loop instead (the slot's pipe is one of the loop's
-readers), and the loop acknowledges once it has run its timers and waits again. Every ack
-carries the next deadline: the master stops time there until the loop has acknowledged
+not come, a new time is acknowledged on ``SIM_CLOCK_ACK`` at once (by the loop itself,
+which reads the clock's socket, or by the receiver thread) when the ack can let the master
+go further (:meth:`BusClock._ack_news`); when the wake-up comes the loop runs its timers
+and acknowledges once it waits again. Every ack carries the next deadline: the master stops time there until the loop has acknowledged
 it, so timers run at their simulated deadline (a ``max_wait`` is a poll, not a deadline), and it
 never runs time more than its lookahead past the slowest acknowledgement (a loop busy with
 input), so a process busy for 200 ms of wall time holds the whole simulation. A process with no Loop
@@ -37,6 +37,7 @@ import time
 
 from mrobot_common import channels
 from mrobot_common.daemon import Clock, LinkError
+from mrobot_common.udpm import ChannelReader
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +48,15 @@ CLOCK_PORT_OFFSET = 1000
 MONO_BASE = 1000.0
 #: Longest wall wait of a loop on this clock when nothing wakes it (a fallback only).
 MAX_WALL_WAIT_S = 0.1
+#: Longest wall time between two acks of a participant whose acks change nothing (well
+#: inside the master's default 10 s silence rule).
+ACK_KEEPALIVE_S = 1.0
 _instances = itertools.count(1)
+
+
+def _sim_us_ceil(mono: float) -> int:
+    """The first whole simulated microsecond at which a timer due at ``mono`` runs."""
+    return math.ceil((mono - MONO_BASE) * 1e6)
 
 
 def _port_plus(url: str, offset: int) -> str:
@@ -84,7 +93,7 @@ class LoopSlot:
         self.owner = False              # this loop reads the clock's LCM itself
 
     def fileno(self) -> int:
-        return self.clock._lc.fileno() if self.owner else self._r
+        return self.clock._input.fileno() if self.owner else self._r
 
     def drain(self) -> None:
         if self.owner:
@@ -137,8 +146,9 @@ class BusClock(Clock):
         self.channel = channel or channels.channel("SIM_CLOCK")
         self.ack_channel = ack_channel or channels.channel("SIM_CLOCK_ACK")
         clock_at, ack_at = clock_urls(resolve_url(url))
-        self._lc = open_lcm(clock_at)
-        self._ack_lc = open_lcm(ack_at) if ack_at != clock_at else self._lc     # publishes only
+        self._input = ChannelReader(clock_at, self.channel, self._on_clock)
+        self._ack_lc = (open_lcm(ack_at) if ack_at != clock_at or self._input.lc is None
+                        else self._input.lc)                                  # publishes only
         self._lock = threading.Lock()
         self._tick = threading.Condition(self._lock)
         self._slots: list[LoopSlot] = []
@@ -150,7 +160,12 @@ class BusClock(Clock):
         self.received = 0
         self.decode_errors = 0
         self.acks_sent = 0
+        self.acks_saved = 0
         self._ack_seq = 0
+        self._acked: tuple[int, int, float] | None = None   # (sim_us, next_us, wall) last sent
+        self._repeat = False            # the last time was the master's repeat: time is held
+        self._step_us = 0               # the master's last step
+        self._lookahead_us = 0
         self._rate = 1.0
         self._rate_mark = None
         self._closed = False
@@ -158,7 +173,6 @@ class BusClock(Clock):
         self._in_owner = False
         self._closing = False
         self._thread = None
-        self._sub = self._lc.subscribe(self.channel, self._on_clock)
         self._start_receiver()
         with self._tick:
             if not self._tick.wait_for(lambda: self.sim_us >= 0, timeout=wait_s):
@@ -219,6 +233,7 @@ class BusClock(Clock):
                 self._owner, take = slot, True
         with self._send_lock:
             self._left = False
+            self._acked = None                  # (re)joining: the first ack always goes
         if take:
             self._stop_receiver()
             slot.owner = True
@@ -240,7 +255,7 @@ class BusClock(Clock):
     def _receive(self) -> None:
         while not (self._closed or self._thread_stop):
             try:
-                self._lc.handle_timeout(50)
+                self._input.wait(0.05)
             except OSError as e:                # the bus went away: stop following it
                 log.warning("%s: clock receive failed: %s", self.name, e)
                 return
@@ -249,9 +264,7 @@ class BusClock(Clock):
         """The owning loop's reader: every clock message waiting, without blocking."""
         self._in_owner = True
         try:
-            for _ in range(most):
-                if self._lc.handle_timeout(0) <= 0:
-                    return
+            self._input.handle_pending(most)
         finally:
             self._in_owner = False
 
@@ -265,6 +278,10 @@ class BusClock(Clock):
             self.received += 1
             if m.sim_us < self.sim_us:          # a stale repeat: time never goes back
                 return
+            self._repeat = m.sim_us == self.sim_us
+            if not self._repeat and self.sim_us >= 0:
+                self._step_us = m.sim_us - self.sim_us
+            self._lookahead_us = m.lookahead_us
             self.sim_us, self.utime_us = m.sim_us, m.utime
             self.scale = m.scale_milli / 1000 if m.scale_milli > 0 else 1.0
             self._measure_rate()
@@ -303,9 +320,9 @@ class BusClock(Clock):
                    deadline_mono: float) -> None:
         with self._lock:
             slot.processed_us = int(round((processed_mono - MONO_BASE) * 1e6))
-            slot.wake_us = math.ceil((wake_mono - MONO_BASE) * 1e6)
-            slot.deadline_us = math.ceil((deadline_mono - MONO_BASE) * 1e6) \
-                if math.isfinite(deadline_mono) else math.inf
+            slot.wake_us = _sim_us_ceil(wake_mono)
+            slot.deadline_us = _sim_us_ceil(deadline_mono) if math.isfinite(deadline_mono) \
+                else math.inf
             slot.woken = False
             slot.idle = True
             ack = self._ack_value()
@@ -325,9 +342,29 @@ class BusClock(Clock):
         if last and self.acks_sent:
             self._send_ack(self.sim_us, -1, leaving=True)
 
+    def _ack_news(self, sim_us: int, next_us: int) -> bool:
+        """Whether an ack of (``sim_us``, ``next_us``) can let the master go further than
+        the last one sent (send lock held). The master lets time go to the smaller of
+        this process's next deadline (plus its slack) and its acknowledged time plus the
+        lookahead: a new deadline changes that; a later time moves the second, and is sent
+        once it is within two of the master's last steps of it (earlier, and the master
+        would stop there for the ack: one more step that wakes every participant, where
+        an ack wakes only the master); a repeated time (the master holds time, perhaps for
+        this process) or :data:`ACK_KEEPALIVE_S` of wall time without an ack (the master's
+        silence rule) are answered too."""
+        last = self._acked
+        if last is None or next_us != last[1] or self._repeat:
+            return True
+        if sim_us > last[0] and last[0] + self._lookahead_us - sim_us <= 2 * self._step_us:
+            return True
+        return time.monotonic() - last[2] >= ACK_KEEPALIVE_S
+
     def _send_ack(self, sim_us: int, next_us: int, leaving: bool = False) -> None:
         with self._send_lock:                   # one sender at a time; nothing after leaving
             if self._left:
+                return
+            if not leaving and not self._ack_news(sim_us, next_us):
+                self.acks_saved += 1
                 return
             self._left = leaving
             m = self._types.sim_clock_ack_t()
@@ -340,6 +377,7 @@ class BusClock(Clock):
                 log.debug("%s: ack refused: %s", self.name, e)
                 return
             self.acks_sent += 1
+            self._acked = (int(sim_us), next_us, time.monotonic())
 
     def close(self) -> None:
         if self._closed:
@@ -354,10 +392,7 @@ class BusClock(Clock):
             self._tick.notify_all()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(1.0)
-        try:
-            self._lc.unsubscribe(self._sub)
-        except Exception:
-            pass
+        self._input.close()
 
     def __repr__(self):
         return f"BusClock({self.name}, t={self.sim_us / 1e6:.3f} s)"
