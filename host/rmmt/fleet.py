@@ -9,7 +9,8 @@ with one online reservation table.
    commands it has sent and not seen done, :class:`host.rmmt.reserve.Reservations`), so
    a cart only enters tiles no other cart holds, whatever the carts' real speeds.
 3. A scanner waiting longer than ``detour_s`` for another that waits for it too gives
-   way (the one that gave way less often, else the higher robot id): it drives, without
+   way (of each pair always the same one: at their first meeting the one that gave way
+   less often, else the higher robot id; the other one when it finds no way out): it drives, without
    acquiring, the fewest commands clear of the other's next command
    (:func:`host.rmmt.reserve.retreat`), then plans its tiles again from there. One waiting
    for a scanner that has finished plans once around it; what that holds back is planned
@@ -45,6 +46,14 @@ MOVING = (S.STATE_MOVING, S.STATE_TURNING)
 HOST_STALL_S = 2.0         # a gap between two ticks longer than this is the host's own
 
 
+def yielder(chosen: dict, r: int, b: int, detours: dict) -> int:
+    """Which of two scanners waiting for each other gives way: the one ``chosen`` for the
+    pair, else (their first meeting, and from then on) the one that gave way less often,
+    else the higher robot id. Always the same one, so that the other gets through: taking
+    turns, two carts head-on in an aisle stepped back and forth for ever."""
+    return chosen.setdefault(frozenset((r, b)), r if (detours[r], -r) < (detours[b], -b) else b)
+
+
 class Fleet:
     def __init__(self, publisher, layout, clock, robot_ids, *, settle_s: float, trigger_s: float,
                  dead_s: float = 30.0, detour_s: float = 20.0, max_detours: int = 20,
@@ -69,6 +78,7 @@ class Fleet:
         self.blocked_by: dict[int, int] = {}
         self.detours = {r: 0 for r in self.ids}
         self.last_detour: dict[int, int] = {}          # robot -> the robot it last got round
+        self.yielder: dict[frozenset, int] = {}        # {r, b} -> which gives way (yielder())
         self.out_of_reach: list[dict] = []             # tiles no command clear of a parked cart reaches
         self.gate_waits = {r: 0 for r in self.ids}
         self.reassigned: list[dict] = []
@@ -192,11 +202,12 @@ class Fleet:
                     ex.detour(detour_avoid(held))
                 self.last_detour[r] = b
             elif self.blocked_by.get(b) == r and b in self.waiting and other.steps:
-                if (self.detours[r], -r) > (self.detours[b], -b):
+                if yielder(self.yielder, r, b, self.detours) != r:
                     continue                               # the other one gives way
                 way = retreat(ex.free, self._pose_rc(self._pose(r)), self.fp, self.res.held[b],
                               self._step_tiles(other.steps[0]))
                 if not way:
+                    self.yielder[frozenset((r, b))] = b    # no way out: the other one tries
                     continue
                 log.warning("robot %d gives way to robot %d: %d command(s)", r, b, len(way))
                 ex.give_way([self._way_step(w) for w in way])
