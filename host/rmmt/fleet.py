@@ -46,12 +46,17 @@ MOVING = (S.STATE_MOVING, S.STATE_TURNING)
 HOST_STALL_S = 2.0         # a gap between two ticks longer than this is the host's own
 
 
-def yielder(chosen: dict, r: int, b: int, detours: dict) -> int:
+def yielder(chosen: dict, r: int, b: int, detours: dict, most: int) -> int:
     """Which of two scanners waiting for each other gives way: the one ``chosen`` for the
     pair, else (their first meeting, and from then on) the one that gave way less often,
     else the higher robot id. Always the same one, so that the other gets through: taking
-    turns, two carts head-on in an aisle stepped back and forth for ever."""
-    return chosen.setdefault(frozenset((r, b)), r if (detours[r], -r) < (detours[b], -b) else b)
+    turns, two carts head-on in an aisle stepped back and forth for ever. Once it has
+    given way ``most`` times (a scanner's limit) the other one does."""
+    pair = frozenset((r, b))
+    y = chosen.setdefault(pair, r if (detours[r], -r) < (detours[b], -b) else b)
+    if detours[y] >= most:
+        y = chosen[pair] = b if y == r else r
+    return y
 
 
 class Fleet:
@@ -202,7 +207,7 @@ class Fleet:
                     ex.detour(detour_avoid(held))
                 self.last_detour[r] = b
             elif self.blocked_by.get(b) == r and b in self.waiting and other.steps:
-                if yielder(self.yielder, r, b, self.detours) != r:
+                if yielder(self.yielder, r, b, self.detours, self.max_detours) != r:
                     continue                               # the other one gives way
                 way = retreat(ex.free, self._pose_rc(self._pose(r)), self.fp, self.res.held[b],
                               self._step_tiles(other.steps[0]))
