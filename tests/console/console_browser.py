@@ -133,9 +133,13 @@ class GroundTruth:
 
     def __init__(self, url: str | None = None, clock=None):
         self.speeds: list[tuple[float, float]] = []
+        #: (the message's own stamp ``utime`` in s, :meth:`speed`): the simulator's time of
+        #: each state, whenever this thread got to read it
+        self.stamped: list[tuple[float, float]] = []
         self.now = clock.monotonic if clock is not None else time.monotonic
         self.lc = lcm.LCM(url or os.environ["LCM_DEFAULT_URL"])
         self.lc.subscribe("SIM_GROUND_TRUTH", self._on)
+        self.subscribe(self.lc)
         self.stop = False
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
@@ -144,10 +148,15 @@ class GroundTruth:
         m = lcmtypes.sim_ground_truth_t.decode(data)
         if m.n:
             self.record(m)
-            self.speeds.append((self.now(), self.speed(m)))
+            v = self.speed(m)
+            self.speeds.append((self.now(), v))
+            self.stamped.append((m.utime / 1e6, v))
 
     def record(self, m) -> None:
         pass
+
+    def subscribe(self, lc) -> None:
+        """More channels for a subclass to read on the same thread."""
 
     def speed(self, m) -> float:
         """The fastest robot's speed (m/s)."""
@@ -159,6 +168,15 @@ class GroundTruth:
 
     def max_speed(self, since: float, until: float | None = None) -> float:
         vals = [v for t, v in self.speeds if t >= since and (until is None or t <= until)]
+        assert vals, "no ground truth in the window"
+        return max(vals)
+
+    def max_speed_stamped(self, since: float, until: float) -> float:
+        """The fastest speed in the states the simulator stamped ``since`` .. ``until``
+        (``utime`` in s), once it has published past ``until``."""
+        wait_until(lambda: self.stamped and self.stamped[-1][0] > until, 120,
+                   f"ground truth stamped past {until:.1f}")
+        vals = [v for t, v in self.stamped if since <= t <= until]
         assert vals, "no ground truth in the window"
         return max(vals)
 

@@ -20,6 +20,7 @@ import sys
 import urllib.request
 from pathlib import Path
 
+import lcmtypes
 import pytest
 
 from console_browser import (TOKEN, GroundTruth, browser, context, free_port, open_page,
@@ -38,6 +39,11 @@ SIM_MS = 90000
 #: the pages' dead-man (wall seconds of silence): a browser starved on a loaded machine
 #: missed heartbeats for 3 s; the dead-man tested here is the closed page's, at once
 DEADMAN_S = "20"
+#: after the console's CMD_STOP, the cart brakes within this (simulated s: the daemon's and
+#: arcosd's reaction, measured 0.01-0.02 s, and the firmware's next cycles) ...
+REACT_S = 0.4
+#: ... at least this hard (m/s^2; the firmware's TransDecel is 0.3, its velocity loop lags)
+DECEL_MPS2 = 0.25
 
 
 class CartTruth(GroundTruth):
@@ -46,7 +52,33 @@ class CartTruth(GroundTruth):
     def __init__(self, lay, clock):
         self.lay = lay
         self.pose = None
+        #: the console's CMD_STOPs to the cart as they went out: their own stamps (s)
+        self.stops: list[float] = []
         super().__init__(clock=clock)
+
+    def subscribe(self, lc):
+        lc.subscribe("R0_RMMT_CMD", self._on_cmd)
+
+    def _on_cmd(self, ch, data):
+        m = lcmtypes.rmmt_cmd_t.decode(data)
+        if m.command == m.CMD_STOP:
+            self.stops.append(m.utime / 1e6)
+
+    def speed_after_stop(self, n_before: int, until_s: float = 3.0):
+        """The cart's fastest true speed after it should be at rest, until ``until_s`` after
+        the first CMD_STOP the console sent after ``n_before`` of them. At rest: the
+        reaction, then braking from its speed at the stop at :data:`DECEL_MPS2` (a page
+        closed later in a move stops a faster cart). The times are stamps of the simulated
+        clock, so neither the page's wall time nor this thread's lag moves them."""
+        wait_until(lambda: len(self.stops) > n_before, UI_MS / 1000, "the console's CMD_STOP")
+        t = self.stops[n_before]
+        v0 = self.max_speed_stamped(t - 0.2, t + REACT_S)
+        at_rest = REACT_S + v0 / DECEL_MPS2
+        assert at_rest < until_s - 0.5, f"the cart was at {v0:.3f} m/s at the stop"
+        v = self.max_speed_stamped(t + at_rest, t + until_s)
+        print(f"max ground-truth speed {at_rest:.2f}-{until_s} s after the CMD_STOP (at "
+              f"{v0:.3f} m/s then): {v:.4f} m/s")
+        return v
 
     def record(self, m):
         self.pose = (m.x_m[0], m.y_m[0], m.theta_rad[0])
@@ -188,17 +220,13 @@ def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner, ch
         # (3, 4) ahead is a rack, which the daemon refuses)
         a.keyboard.press("b")
         wait_until(truth.moving, UI_MS / 1000, "the cart moving")
+        n_stops = len(truth.stops)
         a.close()
         b.wait_for_function("[...document.querySelectorAll('#events li')].some(li => "
                             "li.textContent.includes('dead-man'))", timeout=UI_MS)
         b.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
                             ".textContent === '(none open)'", timeout=UI_MS)
-        clock = scanner["clock"]                            # simulated seconds from here
-        t0 = clock.monotonic()
-        clock.sleep(1.5)
-        v = truth.max_speed(t0 + 0.5)
-        print(f"max ground-truth speed 0.5-1.5 s after the dead-man: {v:.4f} m/s")
-        assert v < 0.01
+        assert truth.speed_after_stop(n_stops) < 0.01
         b.screenshot(path=str(scanner["dir"] / "scanner_dead_man.png"), full_page=True)
         assert a.errors == [] and b.errors == []
 
@@ -272,17 +300,12 @@ def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, 
         a.keyboard.press(go)
         a.keyboard.press(back)                                  # queued behind it
         wait_until(truth.moving, UI_MS / 1000, "the cart moving")
+        n_stops = len(truth.stops)
         a.click("#release-control")
-        # the click reaches the console in wall time while simulated time runs on: the
-        # stop is timed from when the console says it has stopped the cart
         a.wait_for_function("document.getElementById('events').textContent"
                             ".includes('released scanner:R0: stopping the cart')", timeout=UI_MS)
-        clock = scanner["clock"]                                # simulated seconds
-        t0 = clock.monotonic()
-        clock.sleep(4.0)
-        v = truth.max_speed(t0 + 0.7)
-        print(f"max ground-truth speed 0.7-4 s after the console's release: {v:.4f} m/s")
-        assert v < 0.01
+        # the queued move must not start either: at rest until 4 s after the stop
+        assert truth.speed_after_stop(n_stops, until_s=4.0) < 0.01
         st = scanner["api"]()["carts"]["0"]["status"]
         assert st["queue"] == 0 and st["current"] is None, st
         assert "released scanner:R0: stopping the cart" in _events(a)
