@@ -30,6 +30,11 @@ TEAM_URL = "udpm://239.255.76.67:7667?ttl=1"
 #: another group and port than the team's, and ttl=0 so nothing leaves the host.
 SIM_FALLBACK_URL = "udpm://239.255.76.68:7668?ttl=0"
 DEFAULT_RECV_BUF = 2 * 1024 * 1024
+#: commands LCM keeps for a daemon's command subscription until its loop handles them.
+#: LCM's default (30) drops the rest of a burst without a word: a flood of rogue commands
+#: arriving while the loop was busy went partly uncounted, and could push the legitimate
+#: commands out with it. Each one is verified (and counted) when handled.
+COMMAND_QUEUE = 2000
 
 
 def resolve_url(arg: str | None = None, env: dict | None = None) -> str:

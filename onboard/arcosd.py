@@ -45,7 +45,7 @@ import lcmtypes
 from mrobot_common import auth, channels, cliargs
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                                   setup_logging)
-from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.lcmbus import COMMAND_QUEUE, Bus, add_lcm_args, open_lcm
 from mrobot_common.simtime import add_time_args, clock_from_args
 from onboard.arcosd_calib import CalibrationKeeper
 from onboard.arcosd_gate import CommandGate
@@ -146,7 +146,8 @@ class ArcosDaemon:
     # -- lifecycle ---------------------------------------------------------
     def start(self):
         r = self.robot_id
-        self.bus.subscribe(channels.channel("MOTION_CMD", r), guard(self.motion.on_motion_cmd), MC)
+        self.bus.subscribe(channels.channel("MOTION_CMD", r), guard(self.motion.on_motion_cmd), MC,
+                           queue_capacity=COMMAND_QUEUE)
         self.bus.subscribe(channels.channel("CALIB_WRITE", r), guard(self.calib.on_calib_write),
                            lcmtypes.calibration_write_t)
         self.bus.subscribe(channels.channel("MOTOR_ENABLE", r), guard(self.motion.on_motor_enable),

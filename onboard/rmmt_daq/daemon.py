@@ -20,7 +20,7 @@ from mrobot_common import auth, channels, cliargs
 from mrobot_common import layout as layout_mod
 from mrobot_common.daemon import (EXIT_CODES_HELP, ConfigError, LinkError, Loop, run_main,
                                   setup_logging)
-from mrobot_common.lcmbus import Bus, add_lcm_args, open_lcm
+from mrobot_common.lcmbus import COMMAND_QUEUE, Bus, add_lcm_args, open_lcm
 from mrobot_common.robot_pose import robot_pose
 from mrobot_common.simtime import add_time_args, clock_from_args
 from onboard.drivers import dio_board
@@ -128,7 +128,8 @@ class RmmtDaemon:
     # -- lifecycle ------------------------------------------------------------
     def start(self):
         self.bus.subscribe(self.ch["STATE"], self._guard(self._on_state), lcmtypes.robot_state_t)
-        self.bus.subscribe(self.ch["RMMT_CMD"], self._guard(self.accept_command), lcmtypes.rmmt_cmd_t)
+        self.bus.subscribe(self.ch["RMMT_CMD"], self._guard(self.accept_command), lcmtypes.rmmt_cmd_t,
+                           queue_capacity=COMMAND_QUEUE)
         self.loop.add_reader(self.bus.fileno(), self._guard(self._on_lcm))
         self.loop.call_every(0.05, self._guard(self._tick))
         self.loop.call_every(0.5, self._guard(self.status.publish_status))

@@ -4,7 +4,6 @@ import random
 import signal
 import struct
 import subprocess
-import sys
 import time
 import tracemalloc
 from pathlib import Path
@@ -67,13 +66,15 @@ def test_lcm_logger_writes_what_eventlog_and_the_reader_read(tmp_path, udpm_url)
     """The real recorder (lcm-logger from the lcm wheel) on the isolated bus: its file
     reads the same with lcm.EventLog and with our reader, and rewriting its events with
     lcm.EventLog gives the same bytes."""
-    logger = Path(sys.executable).parent / "lcm-logger"
+    # the recorder itself, not the wheel's Python wrapper script around it: a SIGINT that
+    # reached the wrapper while it was starting the binary left the binary running
+    logger = Path(lcm.LCM_BIN_DIR) / "lcm-logger"
     path = tmp_path / "rec.lcmlog"
     proc = subprocess.Popen([str(logger), "--quiet", "--force", f"--lcm-url={udpm_url}",
                              "--channel=R[0-9]+_STATE", str(path)])
     try:
         lc = lcm.LCM(udpm_url)
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60          # the recorder started and writing
         i = 0
         while time.monotonic() < deadline and (not path.exists() or path.stat().st_size == 0):
             lc.publish("R1_STATE", _state(i))
@@ -85,7 +86,12 @@ def test_lcm_logger_writes_what_eventlog_and_the_reader_read(tmp_path, udpm_url)
         time.sleep(0.5)
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=60)       # a loaded machine may be slow to schedule it
+        try:
+            proc.wait(timeout=60)       # a loaded machine may be slow to schedule it
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
     by_lcm = [(e.eventnum, e.timestamp, e.channel, e.data) for e in lcm.EventLog(str(path))]
     ours, st = read(path)
     assert len(by_lcm) >= 20 and ours == by_lcm and not st.damaged
