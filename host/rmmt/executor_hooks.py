@@ -43,6 +43,13 @@ class FleetHooks:
         a cart that no longer moves), then plan the rest again from where they end."""
         self.steps = list(steps)
         self.avoid = np.zeros_like(self.free)
+        if self.phase == "done" and not self.stop_at_end:   # done, and moving out of the way
+            self.phase = "run"
+
+    def give_up(self, why: str):
+        """The fleet ends this scan: no way on for this cart (it stays where it stands)."""
+        self.steps.clear()
+        self._fail(why)
 
     def _replan_when_idle(self):
         if self.phase == "done" and not self.stop_at_end:

@@ -12,9 +12,12 @@ with one online reservation table.
    way (of each pair always the same one: at their first meeting the one that gave way
    less often, else the higher robot id; the other one when it finds no way out): it drives, without
    acquiring, the fewest commands clear of the other's next command
-   (:func:`host.rmmt.reserve.retreat`), then plans its tiles again from there. One waiting
-   for a scanner that has finished plans once around it; what that holds back is planned
-   when the rest is done.
+   (:func:`host.rmmt.reserve.retreat`), then plans its tiles again from there, and keeps
+   out of the other's next commands until it has passed. One waiting for a scanner that
+   has finished plans once around it; what that holds back is planned when the rest is
+   done. One that has given way ``max_detours`` times and waits again drives its remaining
+   tiles by steps clear of the other (what they do not reach is reported); waiting once
+   more, its scan ends with the reason: the fleet finishes, it never waits for ever.
 4. A scanner whose status is silent for ``dead_s`` is dead: its cart stays where its last
    status put it (with the command it reported running), an obstacle to the others (tiles
    blocked, no turn next to them); its tiles not acquired are split again with the others'
@@ -44,6 +47,9 @@ log = logging.getLogger("host.rmmt.fleet")
 S = lcmtypes.rmmt_status_t
 MOVING = (S.STATE_MOVING, S.STATE_TURNING)
 HOST_STALL_S = 2.0         # a gap between two ticks longer than this is the host's own
+#: commands of the other scanner's plan (besides those it has sent) that one which gave way
+#: to it keeps out of, until it has passed
+AHEAD = 3
 
 
 def yielder(chosen: dict, r: int, b: int, detours: dict, most: int) -> int:
@@ -84,6 +90,8 @@ class Fleet:
         self.detours = {r: 0 for r in self.ids}
         self.last_detour: dict[int, int] = {}          # robot -> the robot it last got round
         self.yielder: dict[frozenset, int] = {}        # {r, b} -> which gives way (yielder())
+        self.gave_way: dict[int, int] = {}             # robot -> the one it last gave way to
+        self.stuck: set[int] = set()                   # no give-way left: cleared round once
         self.out_of_reach: list[dict] = []             # tiles no command clear of a parked cart reaches
         self.gate_waits = {r: 0 for r in self.ids}
         self.reassigned: list[dict] = []
@@ -178,7 +186,9 @@ class Fleet:
     def _gate(self, ex, step) -> bool:
         r = ex.robot_id
         tiles = self._step_tiles(step)
-        b = self.res.blocker(r, tiles)
+        b = self.res.blocker(r, tiles - self._standing(r))     # where it stands is no news
+        if b is None and not step.clears:
+            b = self._in_the_way(r, tiles)
         if b is not None:
             if r not in self.waiting:
                 self.waiting[r] = self.clock.monotonic()
@@ -190,36 +200,101 @@ class Fleet:
         self.res.hold(r, set(self.res.held.get(r, ())) | tiles)
         return True
 
+    def _in_the_way(self, r, tiles) -> int | None:
+        """The scanner ``r`` gave way to, if ``tiles`` are on its next commands: a scanner
+        that gave way keeps out of the other's way until it has passed. (Planned again the
+        moment its give-way was done, it drove straight back into the tiles the other had
+        been waiting for, and the two met again: twenty times in one run.)"""
+        b = self.gave_way.get(r)
+        other = self.ex.get(b)
+        if b is None or b in self.dead or other is None or other.finished:
+            self.gave_way.pop(r, None)
+            return None
+        ahead = set()
+        for s in list(other.sent) + other.steps[:AHEAD]:
+            ahead |= self._step_tiles(s)
+        return b if conflict(tiles, ahead) else None
+
     def _resolve_waits(self, now):
         for r, since in list(self.waiting.items()):
             b, ex = self.blocked_by.get(r), self.ex[r]
             if (now - since < self.detour_s or b is None or r in self.dead or ex.sent
-                    or ex.replan_when_idle or self.detours[r] >= self.max_detours):
+                    or ex.replan_when_idle):
                 continue
             other = self.ex.get(b)
+            mutual = (b not in self.dead and self.blocked_by.get(b) == r and b in self.waiting
+                      and bool(other.steps))
+            if self.detours[r] >= self.max_detours:
+                if not (mutual and self.detours[b] < self.max_detours):   # else b gives way
+                    self._no_give_way_left(r, b, now)
+                continue
             if b in self.dead or (other is not None and other.finished):
-                if self.detours[r] and self.last_detour.get(r) == b:
-                    self._cover_clear(r, b)                # the tile plan could not get round
-                else:
-                    held = self.res.parked.get(b) or self.res.held.get(b, frozenset())
-                    log.warning("robot %d waited %.0f s for robot %d: planning around it", r,
-                                now - since, b)
-                    ex.detour(detour_avoid(held))
-                self.last_detour[r] = b
-            elif self.blocked_by.get(b) == r and b in self.waiting and other.steps:
+                if not self._finished_gives_way(r, b):
+                    self._around_parked(r, b, now - since)
+            elif mutual:
                 if yielder(self.yielder, r, b, self.detours, self.max_detours) != r:
                     continue                               # the other one gives way
-                way = retreat(ex.free, self._pose_rc(self._pose(r)), self.fp, self.res.held[b],
-                              self._step_tiles(other.steps[0]))
-                if not way:
+                if not self._give_way(r, b, other.steps[0]):
                     self.yielder[frozenset((r, b))] = b    # no way out: the other one tries
+                    self.detours[r] += 1                   # (a try: neither waits for ever)
+                    self.waiting[r] = now
                     continue
-                log.warning("robot %d gives way to robot %d: %d command(s)", r, b, len(way))
-                ex.give_way([self._way_step(w) for w in way])
             else:
                 continue
             self.detours[r] += 1
             self.waiting[r] = now
+
+    def _give_way(self, r, b, step) -> bool:
+        """``r`` drives the fewest commands clear of ``b``'s ``step`` (False: none), then
+        keeps out of ``b``'s next commands."""
+        way = retreat(self.ex[r].free, self._pose_rc(self._pose(r)), self.fp, self.res.held[b],
+                      self._step_tiles(step))
+        if not way:
+            return False
+        log.warning("robot %d gives way to robot %d: %d command(s)", r, b, len(way))
+        self.ex[r].give_way([self._way_step(w) for w in way])
+        self.gave_way[r] = b
+        if self.gave_way.get(b) == r:
+            del self.gave_way[b]
+        return True
+
+    def _finished_gives_way(self, r, b) -> bool:
+        """A live scanner ``b`` that has done its tiles and stands in ``r``'s way drives
+        out of it (it has nothing left to lose); False when it cannot (or is dead)."""
+        ex = self.ex[r]
+        if b in self.dead or not ex.steps:
+            return False
+        return self._give_way(b, r, ex.steps[0])
+
+    def _around_parked(self, r, b, waited):
+        """``r`` plans once around ``b`` (dead, or done and unable to move away); the
+        second time, its tiles by steps clear of ``b``."""
+        if self.detours[r] and self.last_detour.get(r) == b:
+            self._cover_clear(r, b)                # the tile plan could not get round
+        else:
+            held = self.res.parked.get(b) or self.res.held.get(b, frozenset())
+            log.warning("robot %d waited %.0f s for robot %d: planning around it", r, waited, b)
+            self.ex[r].detour(detour_avoid(held))
+        self.last_detour[r] = b
+
+    def _no_give_way_left(self, r, b, now):
+        """``r`` has used its ``max_detours`` and still waits for ``b``: once, its
+        remaining tiles by steps clear of where ``b`` stands (those out of reach dropped and
+        reported); if it waits again, its scan ends with the reason, so the fleet finishes
+        instead of waiting for ever."""
+        ex = self.ex[r]
+        if r not in self.stuck:
+            self.stuck.add(r)
+            log.warning("robot %d waited %.0f s for robot %d after %d give-ways: its tiles "
+                        "clear of it", r, now - self.waiting[r], b, self.detours[r])
+            self.gave_way.pop(r, None)
+            self._cover_clear(r, b)
+            self.waiting[r] = now
+            return
+        ex.give_up(f"waiting for robot {b} after {self.detours[r]} give-ways and the tiles "
+                 f"clear of it")
+        self.waiting.pop(r, None)
+        self.res.hold(r, self._standing(r))
 
     def _cover_clear(self, r, b):
         """``r``'s remaining tiles by heading-aware nearest-first steps clear of ``b`` (which
@@ -242,7 +317,7 @@ class Fleet:
         rc0, k0, rc1, k1, cmd, acq = w
         word = coverage.DAEMON_WORDS[(cmd, acq if cmd in "fb" else False)]
         return Step(word, cm.code_of(word), (*self._xy(rc1), HEADINGS_DEG[k1]), acq,
-                    (*self._xy(rc0), HEADINGS_DEG[k0]))
+                    (*self._xy(rc0), HEADINGS_DEG[k0]), clears=True)
 
     # -- a scanner dies -------------------------------------------------------------------
     def _died(self, r, why):

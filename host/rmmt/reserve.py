@@ -115,9 +115,12 @@ RETREAT_DEPTH = 40       # commands a scanner giving way may drive
 def retreat(free: np.ndarray, pose, fp: Footprints, other_holds, other_needs) -> list | None:
     """The fewest commands (no acquisition) from ``pose`` = ((row, col), k) to a pose whose
     footprint leaves ``other_needs`` (the other scanner's next command) free, every command
-    clear of ``other_holds`` (what it holds now): a scanner giving way. None: no such way."""
+    clear of ``other_holds`` (what it holds now): a scanner giving way. None: no such way.
+    The tiles the cart stands on at ``pose`` do not count against a command (the fleet's
+    gate does the same): two carts that start too close can still move apart."""
     from collections import deque
     rows, cols = free.shape
+    here = fp.standing(*pose)
     prev = {pose: None}
     q = deque([(pose, 0)])
     while q:
@@ -134,7 +137,7 @@ def retreat(free: np.ndarray, pose, fp: Footprints, other_holds, other_needs) ->
         for rc1, k1, cmd in _neighbours(rc, k):
             if not (0 <= rc1[0] < rows and 0 <= rc1[1] < cols and free[rc1]) or (rc1, k1) in prev:
                 continue
-            if conflict(fp.command(rc, k, rc1, k1), other_holds):
+            if conflict(fp.command(rc, k, rc1, k1) - here, other_holds):
                 continue
             prev[(rc1, k1)] = ((rc, k), cmd)
             q.append(((rc1, k1), d + 1))

@@ -19,6 +19,7 @@ class Step:
     seq: int = -1
     sent_t: float | None = None
     accepted: bool = False
+    clears: bool = False             # a fleet's step that clears another scanner's way
 
 
 class ScanFailed(Exception):

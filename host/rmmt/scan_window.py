@@ -44,6 +44,8 @@ class CommandWindow:
                 and (self.gate is None or self.gate(self, self.steps[0]))):
             s = self.steps.pop(0)
             s.seq = self.pub.next_seq()
+            if not self.sent:               # the step timeout runs while commands are out,
+                self.last_progress_t = now  # not while the gate held them back
             self.sent.append(s)
             self.commands += 1
             self._send(s, now)

@@ -83,3 +83,36 @@ def test_abort_stops_the_cart_and_closes_the_scan(tmp_path):
         assert rig.status.queue_depth == 0 and rig.status.last_aborted_seq > 0
     finally:
         rig.close()
+
+
+def test_a_wait_at_the_gate_longer_than_the_step_timeout_is_not_a_stuck_command(tmp_path):
+    """A fleet's gate holds the next command back (another cart in the way) for longer than
+    the step timeout; the timeout is for a command the daemon has and does not finish, so
+    the scan goes on once the gate opens. (It used to count from the last command done,
+    and failed the first command sent after such a wait at once.)"""
+    rig = Rig(tmp_path, layout="lab.layout")
+    try:
+        rig.wait_ready()
+        pub = CommandPublisher(rig._bus(), rig.clock, sender="rmmt-scan@test")
+        held = {"from": None, "n": 0}
+
+        def gate(ex, step):
+            now = rig.clock.monotonic()
+            if ex.acquired < 2:
+                return True
+            if held["from"] is None:
+                held["from"] = now
+            held["n"] += 1
+            return now - held["from"] > 25.0            # closed 25 s, then open
+        assigned = np.zeros_like(rig.layout.free_array())
+        free = np.argwhere(rig.layout.free_array())
+        for rc in free[:5]:
+            assigned[tuple(rc)] = True
+        ex = ScanExecutor(pub, 0, rig.layout, rig.clock, name="lab-gate", step_timeout_s=20.0,
+                          assigned=assigned, gate=gate)
+        res = _run(rig, ex, 400.0)
+        assert held["n"] > 10                             # the gate did hold commands back
+        assert res["ok"], res["error"]
+        assert res["acquired"] == res["targets"] > 2
+    finally:
+        rig.close()
