@@ -36,7 +36,7 @@ TOUR_ROUNDS = 3                # tours, each over the stretches the last one swe
 #: how far (in moves) the tour's costs are searched; beyond, the cost is this + the
 #: Manhattan distance (the plan then drives a shortest path found when it gets there)
 TOUR_REACH = 20.0
-NEAREST_START_TILES = 800      # above: tours from the greedy chains only (plan time)
+NEAREST_START_TILES = 800      # above: fewer tours (plan time; see _tours)
 #: the tour's cost of a turn, as multiples of its true cost (TURN_S / MOVE_S moves): each
 #: gives another plan (a dearer turn steers the local search to other tours), all are
 #: judged at the true times; above NEAREST_START_TILES only the first (plan time)
@@ -446,9 +446,9 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
             cands.append((name, lines))
     small = int(tg.sum()) <= NEAREST_START_TILES
     best = None
-    for wt in turn_weights if small else turn_weights[:1]:
-        b = _best_tour_plan(_Floor(free, wt * TURN_S / MOVE_S, no_turn), tg, cands, grid.start, k0,
-                            small, "" if wt == 1.0 else f", turns weighted x{wt}")
+    for wt, sets, orders in _tours(turn_weights, cands, small):
+        b = _best_tour_plan(_Floor(free, wt * TURN_S / MOVE_S, no_turn), tg, sets, grid.start, k0,
+                            orders, "" if wt == 1.0 else f", turns weighted x{wt}")
         if b is not None and (best is None or b[0] < best[0]):
             best = b
     p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
@@ -461,15 +461,30 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     return p
 
 
-def _best_tour_plan(floor, tg, cands, start, k0, nearest: bool, note: str = ""):
+def _tours(turn_weights, cands, small: bool):
+    """(turn weight, line sets, first orders) of the tours to try: on a room of up to
+    ``NEAREST_START_TILES`` targets every weight, every set, both first orders (the greedy
+    chain's and nearest-first); above, the greedy chain at the first weight over every
+    set, and nearest-first at the second weight over the set of fewest
+    lines (plan time)."""
+    if small:
+        return [(wt, cands, (True, False)) for wt in turn_weights]
+    out = [(turn_weights[0], cands, (True,))]
+    if len(turn_weights) > 1 and cands:
+        out.append((turn_weights[1], [min(cands, key=lambda c: len(c[1]))], (False,)))
+    return out
+
+
+def _best_tour_plan(floor, tg, cands, start, k0, orders=(True, False), note: str = ""):
     """(driving time, plan) of the quickest of the tour plans (every round, and the greedy
-    chain) over the line sets ``cands``."""
+    chain) over the line sets ``cands``; ``orders``: the first orders tried (True: the
+    greedy chain's, False: nearest-first)."""
     fewest = min((len(lines) for _, lines in cands), default=0)
     best = None
     for name, lines in cands:
         if len(lines) > MAX_LINES_X * fewest:
             continue                            # many more lines than the fewest: not tried
-        for greedy in (True, False) if nearest else (True,):
+        for greedy in orders:
             for it, p in enumerate(_tour_plans(floor, tg, lines, start, k0, greedy), 1 - greedy):
                 p.variant = f"{name} lines, " + (f"tour {it}" if it else "greedy chain") + (
                     " from the greedy chain" if greedy and it else "") + note
