@@ -6,7 +6,11 @@ room; ``--seeds`` each) and on the shipped layouts, beside their lower bounds
 row-by-row sweep (the baseline, planned in the same run by the same chaining over
 all horizontal segments); the planning time (CPU) for a 1200-tile room.
 
-    python -m bench.bench_coverage [--quick] [--seeds N] [--json OUT.json]
+    python -m bench.bench_coverage [--quick] [--seeds N] [--exact] [--json OUT.json]
+
+``--exact``: a second table, on small floors cut out of every room (12-15 tiles,
+``bench.coverage_exact.crops``), of the plan and the bounds against the exact optima
+(``bench.coverage_exact.optima``, an exhaustive search): which of the two is loose.
 
 Goals (issue 21): moves <= 1.05 x the move bound, turns <= 1.3 x the turn bound on
 every room; a plan in <= 1 s CPU for 1200 tiles. ``drive`` is the plan's driving time
@@ -23,8 +27,9 @@ import sys
 import time
 
 
+from bench import coverage_exact
 from host.rmmt import coverage
-from host.rmmt.grid import from_layout, heading_index
+from host.rmmt.grid import Grid, from_layout, heading_index
 from host.rmmt.rooms import KINDS, rack_room, random_room
 from mrobot_common import layout as L
 
@@ -53,10 +58,47 @@ def baseline_rows(g):
     return coverage._plan_from_states(states, g.free)
 
 
+def exact_table(rooms, per_room: int = 2) -> list:
+    """Plans and bounds against the exact optima on ``per_room`` floors of 12-15 tiles cut
+    out of each room (start: the crop's first tile, facing +x); one row per room kind
+    (the kind's crops summed)."""
+    kinds = {}
+    for name, g in rooms:
+        kind = name.split(" #")[0] if " #" in name else name
+        floors = kinds.setdefault(kind, [])
+        floors.extend(coverage_exact.crops(g.free, tiles=(12, 15), count=per_room, seed=len(floors)))
+    print(f"\nexact optima on small floors cut out of the rooms (sums over the crops):\n"
+          f"{'kind':32s} {'crops':>5s} {'tiles':>5s} | {'moves':>5s} {'opt':>5s} {'bound':>5s} | "
+          f"{'turns':>5s} {'opt':>5s} {'bound':>5s} | {'drive':>7s} {'opt':>7s} {'bound':>7s}")
+    out = []
+    for kind, floors in kinds.items():
+        s = dict.fromkeys(("tiles", "moves", "moves_opt", "move_bound", "turns", "turns_opt",
+                           "turn_bound", "drive_s", "drive_opt_s", "drive_bound_s"), 0.0)
+        for free, start in floors:
+            r = coverage.plan(Grid(free, start, 0.0)).report()
+            o = coverage_exact.optima(free, start, 0, coverage.MOVE_S, coverage.TURN_S)
+            for k, v in (("tiles", free.sum()), ("moves", r["moves"]), ("moves_opt", o["moves"]),
+                         ("move_bound", r["move_bound"]), ("turns", r["turns"]),
+                         ("turns_opt", o["turns"]), ("turn_bound", r["turn_bound"]),
+                         ("drive_s", r["drive_s"]), ("drive_opt_s", o["drive_s"]),
+                         ("drive_bound_s", r["move_bound"] * coverage.MOVE_S
+                          + r["turn_bound"] * coverage.TURN_S)):
+                s[k] += float(v)
+            if r["move_bound"] > o["moves"] or r["turn_bound"] > o["turns"] or r["moves"] < o["moves"]:
+                raise AssertionError(f"{kind}: a bound above an optimum, or a plan below it: {r} {o}")
+        print(f"{kind:32s} {len(floors):5d} {int(s['tiles']):5d} | {int(s['moves']):5d} {int(s['moves_opt']):5d} "
+              f"{int(s['move_bound']):5d} | {int(s['turns']):5d} {int(s['turns_opt']):5d} {int(s['turn_bound']):5d} | "
+              f"{s['drive_s']:6.1f}s {s['drive_opt_s']:6.1f}s {s['drive_bound_s']:6.1f}s", flush=True)
+        out.append({"kind": kind, "crops": len(floors), **{k: round(v, 1) for k, v in s.items()}})
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.bench_coverage", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="one timing repeat")
     p.add_argument("--seeds", type=int, default=3, help="generated rooms per kind (default 3)")
+    p.add_argument("--exact", action="store_true", help="plans and bounds against exact optima "
+                   "on small floors cut out of every room")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     ok = True
@@ -86,6 +128,7 @@ def main(argv=None) -> int:
                      if k != "unreachable"}, "baseline_moves": base.moves, "baseline_turns": base.turns,
                      "baseline_drive_s": round(bdrive, 1),
                      "drive_bound_s": round(tbound, 1), "drive_ratio": round(tratio, 4)})
+    exact = exact_table(rooms) if args.exact else None
     g = from_layout(random_room(*BIG))
     n = int(g.free.sum())
     reps = 1 if args.quick else 5
@@ -110,7 +153,7 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"layouts": rows, "plan_s": best, "plan_cpu_s": best_cpu, "baseline_s": bbest, "tiles": n,
-                       "pass": bool(ok)}, f, indent=2)
+                       "exact": exact, "pass": bool(ok)}, f, indent=2)
     return 0
 
 
