@@ -37,7 +37,10 @@ groups alternate axes, so ``groups >= max(h + v, 2 h - 1, 2 v - 1)``. Hence
 faces along x (say) at the start; a first group along y costs a turn before it, so
 either the groups start along x (then ``groups >= 2v``: each vertical group follows
 a horizontal one) or ``turns >= groups``; both give ``turns >= max(h + v, 2h - 1, 2v)
-- 1``. For ``h + v`` alone the
+- 1``. If the start tile has no free neighbour along x (its horizontal segment is the
+tile alone) the first group cannot be along x: it is along y, after a turn, so
+``turns >= groups`` and ``groups >= 2h`` (each horizontal group follows a vertical
+one): ``turns >= max(h + v, 2h, 2v - 1)`` (the mirror along y). For ``h + v`` alone the
 minimum is the minimum vertex cover of the bipartite graph (horizontal
 segments, vertical segments, one edge per tile), equal to its maximum
 matching (Konig), computed exactly; the balanced minimum is a small integer
@@ -166,10 +169,14 @@ def colour_bound(targets: np.ndarray, start=None) -> int:
 
 
 def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = SAFETY_TIME_S,
-               start_heading: int | None = None, node_limit: int = NODE_LIMIT) -> dict:
+               start_heading: int | None = None, node_limit: int = NODE_LIMIT,
+               start=None) -> dict:
     """Lower bounds on turns; also returns the balanced cover found (for the planner).
     ``start_heading`` (index 0..3): the first group along the other axis costs a turn
     more, so ``z >= 2v`` (``2h``) instead of ``2v - 1`` when the cart starts along x (y).
+    ``start`` (the start tile, with ``start_heading``): if the cart cannot move along its
+    heading's axis there, the first group is across it, after a turn: ``turns >= z``
+    with ``z >= 2h`` (``2v``) and ``z >= 2v - 1`` (``2h - 1``) (module docstring).
     HiGHS stops at ``node_limit`` nodes or, as a safety stop, ``time_limit_s`` wall
     seconds; ``stop`` says which ("optimal", "node limit", "time limit")."""
     hseg, vseg, hlen, vlen = segments(free)
@@ -212,8 +219,11 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = SAFE
                    np.r_[2 * vmask, 0.0] - zcol])          # 2v - z <= 1
     # starting along x: z >= 2v (sh = 0, sv = 1 makes 2v - z <= 0); along y the mirror
     sh = sv = 0.0
+    across = start_heading is not None and start is not None and _stuck(free, start, start_heading)
     if start_heading is not None:
         sv, sh = (1.0, 0.0) if start_heading % 2 == 0 else (0.0, 1.0)
+        if across:                             # the first group is across the heading
+            sv, sh = sh, sv
     ub = np.ones(nx + 1)
     ub[:nh][hlen < 2] = 0.0
     ub[nh:nx][vlen < 2] = 0.0
@@ -233,10 +243,19 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = SAFE
         cover_v = np.nonzero(x[nh:])[0].tolist()
     else:
         balanced, cover_h, cover_v = line_cover, [], []
-    turns = max(line_cover, balanced) - 1
+    turns = max(line_cover, balanced) - (0 if across else 1)
     return {"turns": int(turns), "line_cover": line_cover, "balanced": int(balanced),
             "exact": exact, "cover_h": cover_h, "cover_v": cover_v,
             "stop": _stop(res, node_limit)}
+
+
+def _stuck(free: np.ndarray, start, heading: int) -> bool:
+    """No free neighbour of ``start`` along the axis of ``heading`` (0..3): the cart must
+    turn before its first move."""
+    r, c = map(int, start)
+    steps = ((0, 1), (0, -1)) if heading % 2 == 0 else ((1, 0), (-1, 0))
+    return not any(0 <= r + dr < free.shape[0] and 0 <= c + dc < free.shape[1] and free[r + dr, c + dc]
+                   for dr, dc in steps)
 
 
 def _stop(res, node_limit: int) -> str:

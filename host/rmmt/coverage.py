@@ -434,7 +434,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     unreachable = [tuple(map(int, x)) for x in np.argwhere(tg & ~reach)]
     tg &= reach
     k0 = heading_index(grid.heading_deg)
-    tb = bounds.turn_bound(free, tg, bound_time_s, start_heading=k0) if tg.sum() > 1 else {
+    tb = bounds.turn_bound(free, tg, bound_time_s, start_heading=k0, start=grid.start) if tg.sum() > 1 else {
         "turns": 0, "cover_h": [], "cover_v": [], "exact": True, "stop": "optimal"}
     cands = []
     for name, axes, cover in (("balanced", None, (tb["cover_h"], tb["cover_v"])),

@@ -291,6 +291,7 @@ def test_tightened_bounds_never_exceed_the_optimum_from_the_start_and_heading(se
     moves_opt, turns_opt = brute_force_from(free, start, k0)
     assert bounds.move_bound(free, free, start) <= moves_opt
     assert bounds.turn_bound(free, free, start_heading=k0)["turns"] <= turns_opt
+    assert bounds.turn_bound(free, free, start_heading=k0, start=start)["turns"] <= turns_opt
     g = Grid(free, start, 90.0 * k0)
     p = coverage.plan(g)
     check_path(g, p)
@@ -312,6 +313,20 @@ def test_dead_ends_and_start_heading_tighten_the_bounds():
     assert bounds.turn_bound(col, col, start_heading=0)["turns"] == 1 == \
         brute_force_from(col, (3, 0), 0)[1]
     assert bounds.turn_bound(col, col, start_heading=1)["turns"] == 0
+
+
+def test_a_start_without_a_move_along_its_heading_tightens_the_turn_bound():
+    # a 2-wide corridor with a stub above (the start, facing +x: no move along x) and one
+    # below, a piece of "corridors with alcoves": the first group is vertical, after a
+    # turn, and each of the two rows follows a vertical group: 4 turns, the optimum
+    g = from_text("##S###\n......\n......\n##.###\n##.###")
+    without = bounds.turn_bound(g.free, g.free, start_heading=0)["turns"]
+    tb = bounds.turn_bound(g.free, g.free, start_heading=0, start=g.start)["turns"]
+    assert (without, tb) == (2, 4) and tb == brute_force_from(g.free, g.start, 0)[1]
+    # facing +y the cart can move at once: no change
+    assert bounds.turn_bound(g.free, g.free, start_heading=1, start=g.start)["turns"] == \
+        bounds.turn_bound(g.free, g.free, start_heading=1)["turns"]
+    assert coverage.plan(Grid(g.free, g.start, 0.0)).report()["turn_bound"] == 4
 
 
 def test_postman_bound_on_corridor_ladders_is_the_optimum():
