@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from sim.arcos import physics_one
 from sim.arcos.models import DRIFT_SCALE, REV_UNITS, RobotSpec
 
 TWO_PI = 2.0 * math.pi
@@ -183,6 +184,13 @@ class Fleet:
     def step(self, dt: float):
         """Advance every robot by ``dt`` seconds."""
         self.t += dt
+        if physics_one.applies(self):          # one robot: the same step in Python floats
+            physics_one.step_one(self, dt)
+        else:
+            self._step_arrays(dt)
+
+    def _step_arrays(self, dt: float):
+        """:meth:`step` on the arrays (``t`` already advanced)."""
         # 1. setpoints (velocity or position goal), clipped to working maxima.
         # Position goals servo on the odometry *predicted* once the wheels have
         # spun down (odometry + what the motors' lag still carries), so the
