@@ -24,12 +24,25 @@ class StatusPublisher:
         self._last_cycles = None
         self._counts_key = None
         self._counts_cache = None
+        self._tiles_key = None          # (layout, its rows) the free-tile count is of
+        self._tiles_total = 0
 
     def _counts(self):
         key = self.d.scanner.acquisition.samples
         if key != self._counts_key:              # the dataset changed: count again
             self._counts_key, self._counts_cache = key, self.d.dataset.counts()
         return self._counts_cache
+
+    def _free_tiles(self) -> int:
+        """Free tiles of the daemon's layout, counted again only when it changes (every
+        status message counted them: a hundred tile look-ups twice a second)."""
+        lay = self.d.cfg.layout
+        key = (lay, lay.rows) if lay else None
+        if key is None:
+            return 0
+        if self._tiles_key is None or self._tiles_key[0] is not lay or self._tiles_key[1] is not lay.rows:
+            self._tiles_key, self._tiles_total = key, len(lay.free_tiles())
+        return self._tiles_total
 
     def publish_status(self):
         d, sc = self.d, self.d.scanner
@@ -53,7 +66,7 @@ class StatusPublisher:
         m.cart_x_m, m.cart_y_m, m.cart_theta_rad = cart if cart else (math.nan,) * 3
         counts = self._counts()
         m.tiles_registered = counts["tiles"]
-        m.tiles_total = len(d.cfg.layout.free_tiles()) if d.cfg.layout else 0
+        m.tiles_total = self._free_tiles()
         m.samples_recorded = counts["samples"]
         m.queue_depth = len(q.queue)
         cur = q.current

@@ -81,6 +81,11 @@ def _tau(f) -> float:
     return _min(tau, ESTOP_TAU_S) if f.braking[0] else tau
 
 
+def lag_carry(f, dt: float) -> float:
+    """:meth:`sim.arcos.physics.Fleet._lag_carry` of the one robot."""
+    return dt / math.expm1(dt / _tau(f))
+
+
 def _desired(f, dt, carry):
     """(v, w) the servo asks for: setpoints or position goals, held at zero while
     disabled or in the start-up delay."""
@@ -109,8 +114,7 @@ def _motors(f, dt):
     rs = 1.0 + float(f.drift[0]) / DRIFT_SCALE
     tmm, rev = float(f.ticks_mm[0]), float(f.rev_count[0])
     tau = _tau(f)
-    carry = dt / math.expm1(dt / tau)
-    v_des, w_des = _desired(f, dt, carry)
+    v_des, w_des = _desired(f, dt, lag_carry(f, dt))
     v_prof = _ramp(float(f.v_prof[0]), v_des, float(f.acc[0]) * dt, float(f.dec[0]) * dt)
     w_prof = _ramp(float(f.w_prof[0]), w_des, float(f.racc[0]) * dt, float(f.rdec[0]) * dt)
     if not f.enabled[0]:

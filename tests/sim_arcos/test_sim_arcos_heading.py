@@ -102,18 +102,19 @@ def test_dchead_adds_to_the_last_goal_without_overshoot(rig):
 def test_before_the_fix_a_lagging_servo_overshoots():
     """The same turn servoed on the measured heading (what the simulator did
     before) overshoots by several degrees: the test above can fail."""
-    from sim.arcos import physics
+    from sim.arcos import physics, physics_one
     r = FakeRig(n=1)
     try:
         r.handshake()
         r.run(0.1)
-        keep = physics.Fleet._lag_carry
+        keep, keep_one = physics.Fleet._lag_carry, physics_one.lag_carry
         physics.Fleet._lag_carry = lambda self, dt: np.zeros(self.n)
+        physics_one.lag_carry = lambda f, dt: 0.0           # the one-robot step's
         try:
             start = math.degrees(r.sim.fleet.odo_th[0])
             odo, _, _ = turn(r, DHEAD, -45)
         finally:
-            physics.Fleet._lag_carry = keep
+            physics.Fleet._lag_carry, physics_one.lag_carry = keep, keep_one
         assert overshoot(odo, start, start - 45) > 2.0
     finally:
         r.close()
