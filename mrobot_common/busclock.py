@@ -95,6 +95,17 @@ class LoopSlot:
     def fileno(self) -> int:
         return self.clock._input.fileno() if self.owner else self._r
 
+    @staticmethod
+    def wall_timeout(dt: float) -> float:
+        """The select timeout of a loop that waits ``dt`` simulated seconds: none when
+        the wait is over, else :data:`MAX_WALL_WAIT_S` (a fallback). Time moves only
+        with a clock message, and every one that can end the wait wakes the loop (the
+        owner reads the clock's socket; another loop's pipe is written when its wake-up
+        time comes), so a timeout of ``dt / rate`` only woke the loop early, again and
+        again while the master held time (some thirteen rounds of the loop per clock
+        message)."""
+        return MAX_WALL_WAIT_S if dt > 0 else 0.0
+
     def drain(self) -> None:
         if self.owner:
             self.clock._handle_pending()

@@ -248,7 +248,7 @@ class Loop:
         while True:
             slot.enter_idle(processed, wake, deadline)
             try:
-                ready, _, _ = select.select(fds, [], [], self.clock.wall_wait(wake - processed))
+                ready, _, _ = select.select(fds, [], [], slot.wall_timeout(wake - processed))
             except InterruptedError:
                 ready = []
             slot.leave_idle()
