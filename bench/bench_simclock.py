@@ -8,7 +8,11 @@ the CPU the processes used until then (interpreters, imports, connecting) is pri
 
 * ``rmmt``: the thermal scanner's four processes (``sim.arcos`` PatrolBot at 50 Hz
   physics, ``sim.rmmt``, ``onboard.arcosd``, ``onboard.rmmt_daq``), the robot at rest;
-* ``team``: ``sim.arcos`` with 10 Pioneers and one ``onboard.arcosd`` per robot (TCP).
+* ``team``: ``sim.arcos`` with 10 Pioneers and one ``onboard.arcosd`` per robot (TCP);
+* ``scan``: the ``rmmt`` stack at work: an operator (the test's process) drives a scripted
+  serpentine of :data:`SCAN_TILES` tiles of the lab (moves, turns, acquisitions); the span
+  measured is the scan's, from its start command to its last acquisition, whatever its
+  simulated length (``--sim-s`` does not apply).
 
 The baseline is the same stacks run from another commit of this repository in the same
 run (``--baseline REV``, default :data:`BASELINE_REV`, the runtime before the clock's
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import compileall
 import json
+import math
 import os
 import subprocess
 import sys
@@ -36,11 +41,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 #: what a stack needs of a tree (the worker below runs against it)
 TREE_DIRS = ("lcmtypes", "mrobot_common", "onboard", "sim", "host", "layouts")
-STACKS = ("rmmt", "team")
+STACKS = ("rmmt", "team", "scan")
 #: the commit measured beside this tree by default: the runtime before the savings of
 #: docs/foundation.md "What it costs"
 BASELINE_REV = "a76f40b"
 TEAM_ROBOTS = 10
+#: the scripted scan of the ``scan`` stack: lanes of this length from the lab's start tile
+SCAN_TILES, SCAN_LANE = 12, 6
 #: simulated seconds before the measured span (start-up, connections, first SIPs)
 WARM_S = 2.0
 
@@ -55,7 +62,7 @@ def _proc_cpu(pid: int) -> float:
 
 
 # -- the worker: runs inside the tree under test (PYTHONPATH), prints one JSON line -----
-def _run_rmmt(out: Path, sim_s: float, scale: float) -> tuple[dict, object]:
+def _run_rmmt(out: Path, sim_s: float, scale: float) -> tuple:
     from mrobot_common import layout as L
     from sim.rmmt.procs import Stack
     path = REPO_UNDER_TEST / "layouts" / "lab.layout"
@@ -65,7 +72,7 @@ def _run_rmmt(out: Path, sim_s: float, scale: float) -> tuple[dict, object]:
     return st.children, st.stop_all
 
 
-def _run_team(out: Path, sim_s: float, scale: float) -> tuple[dict, object]:
+def _run_team(out: Path, sim_s: float, scale: float) -> tuple:
     from sim.rmmt.procs import Child, child_env, clock_env
     env = child_env(clock_env())
     py = sys.executable
@@ -86,11 +93,65 @@ def _run_team(out: Path, sim_s: float, scale: float) -> tuple[dict, object]:
     return kids, stop
 
 
+def _scan_thread(stack, out: Path):
+    """A thread that, once started, runs the scripted serpentine through the real daemon
+    (its ``result`` dict gets ``ok`` or ``error``) and the operator's status wait first."""
+    import threading
+    from mrobot_common import layout as L
+    from mrobot_common.lcmbus import Bus, open_lcm
+    from mrobot_common.rmmt_commands import C
+    from onboard.rmmt_daq.send import Operator
+    from sim.rmmt.script import serpentine
+    lay = L.load(REPO_UNDER_TEST / "layouts" / "lab.layout")
+    cmds, _tiles = serpentine(lay, (2, 2, 0), SCAN_LANE, -(-SCAN_TILES // SCAN_LANE),
+                             first_turn="left")
+    clock = stack.clock("bench@scan")
+    op = Operator(Bus(open_lcm(None), clock.monotonic, clock.utime), 0, clock, "bench@scan",
+                  timeout_s=300.0, retry_errors=5, signer=stack.signer("bench@scan", clock))
+    op.wait_status(600.0)
+    result: dict = {}
+
+    def scan():
+        try:
+            op.run(C.CMD_START, argument="bench")
+            for code, fields in cmds:
+                op.run(code, **fields)
+            result["ok"] = True
+        except Exception as e:                   # reported by the driver
+            result["error"] = repr(e)
+    th = threading.Thread(target=scan, daemon=True)
+    th.result = result
+    return th
+
+
+def _run_scan(out: Path, sim_s: float, scale: float) -> tuple:
+    from mrobot_common import layout as L
+    from sim.rmmt.procs import Stack
+    path = REPO_UNDER_TEST / "layouts" / "lab.layout"
+    st = Stack(out, L.load(path), path, (2, 2, 0), scale=scale, seed=3, time_source="bus")
+    st.start_all()
+    st.scan_thread = _scan_thread(st, out)
+    return st.children, st.stop_all, st.scan_thread
+
+
+def _span(clock, sim_s: float, work) -> None:
+    """Wait out the measured span: ``sim_s`` simulated seconds, or the ``work`` thread."""
+    from mrobot_common.busclock import MONO_BASE
+    if work is None:
+        clock.wait_until(MONO_BASE + WARM_S + sim_s)
+        return
+    work.start()
+    clock.wait_until(math.inf, condition=lambda: not work.is_alive(), poll_s=0.5)
+    if not work.result.get("ok"):
+        raise RuntimeError(f"scan failed: {work.result.get('error')}")
+
+
 def worker(stack: str, sim_s: float, scale: float, out: Path) -> dict:
     from mrobot_common.busclock import MONO_BASE, BusClock
     out.mkdir(parents=True, exist_ok=True)
-    run = _run_rmmt if stack == "rmmt" else _run_team
-    kids, stop = run(out, sim_s, scale)
+    run = {"rmmt": _run_rmmt, "team": _run_team, "scan": _run_scan}[stack]
+    kids, stop, *work = run(out, sim_s, scale)
+    work = work[0] if work else None
     codes, per = {}, {}
 
     def cpu_by_kind() -> dict:
@@ -102,10 +163,10 @@ def worker(stack: str, sim_s: float, scale: float, out: Path) -> dict:
     try:
         clock = BusClock(os.environ.get("LCM_DEFAULT_URL"), "bench-observer")
         clock.wait_until(MONO_BASE + WARM_S)         # every process has joined and runs
-        t0, seq0, start = time.monotonic(), clock.received, cpu_by_kind()
-        clock.wait_until(MONO_BASE + WARM_S + sim_s)
+        t0, seq0, start, sim0 = time.monotonic(), clock.received, cpu_by_kind(), clock.monotonic()
+        _span(clock, sim_s, work)
         wall, steps = time.monotonic() - t0, clock.received - seq0
-        reached = clock.monotonic() - MONO_BASE - WARM_S
+        reached = clock.monotonic() - sim0
         end = cpu_by_kind()
         clock.close()
         per = {k: end[k] - start.get(k, 0.0) for k in end}
@@ -164,7 +225,8 @@ def build_parser():
     p.add_argument("--sim-s", type=float, default=None, help="simulated seconds per stack (default 60)")
     p.add_argument("--time-scale", type=float, default=50.0, metavar="K",
                    help="the master's limit (default %(default)s: the stacks set the pace)")
-    p.add_argument("--stacks", default=",".join(STACKS), help="rmmt, team or both (default)")
+    p.add_argument("--stacks", default=",".join(STACKS), help="rmmt, team, scan or a list "
+                                                             "(default: all three)")
     p.add_argument("--baseline", default=BASELINE_REV, metavar="REV",
                    help="the commit measured beside this tree (default %(default)s; '' for none)")
     p.add_argument("--worker", choices=STACKS, help=argparse.SUPPRESS)

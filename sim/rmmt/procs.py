@@ -33,11 +33,26 @@ from sim.rmmt.obstacles import CART_CONTACT_M, tile_boxes
 REPO = Path(__file__).resolve().parents[2]
 
 
+#: a folder: every child runs under cProfile and writes ``<folder>/<name>.prof`` as it
+#: exits (the method of docs/foundation.md "Where the CPU goes")
+ENV_PROFILE_DIR = "MROBOT_PROFILE_DIR"
+
+
+def profiled(argv: list[str], env: dict, name: str) -> list[str]:
+    """``argv`` (``python -m module ...``) under ``sim.cpuprofile`` where
+    ``$MROBOT_PROFILE_DIR`` is set, else ``argv`` itself."""
+    folder = env.get(ENV_PROFILE_DIR)
+    if not folder or argv[1:2] != ["-m"]:
+        return argv
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    return [argv[0], "-m", "sim.cpuprofile", str(Path(folder) / f"{name}.prof"), *argv[1:]]
+
+
 class Child:
     def __init__(self, name: str, argv: list[str], env: dict, out: Path, ready: bool = False,
                  timeout_s: float = 60.0):
         self.name = name
-        self.argv = argv
+        self.argv = argv = profiled(argv, env, name)
         self.log_path = out / f"{name}.log"
         self.log = open(self.log_path, "a")
         self.proc = subprocess.Popen(argv, env=env, cwd=REPO, stdout=subprocess.PIPE if ready else self.log,
