@@ -148,10 +148,11 @@ class BusClock(Clock):
     def __init__(self, url: str | None = None, name: str = "", wait_s: float = 10.0,
                  channel: str | None = None, ack_channel: str | None = None):
         """``url``: the process's LCM URL (the clock uses :func:`clock_urls` of it)."""
-        import lcmtypes
+        from mrobot_common import clockwire          # (lcmtypes: not at import)
         from mrobot_common.lcmbus import open_lcm, resolve_url
-        self._types = lcmtypes
+        self._wire = clockwire
         self.name = name or "process"
+        self._name_part = clockwire.ack_name_part(self.name)
         self.pid = os.getpid()
         self.instance = next(_instances)
         self.channel = channel or channels.channel("SIM_CLOCK")
@@ -281,7 +282,7 @@ class BusClock(Clock):
 
     def _on_clock(self, channel, data) -> None:
         try:
-            m = self._types.sim_clock_t.decode(data)
+            m = self._wire.decode_clock(data)
         except Exception:                       # foreign or corrupt: counted, dropped
             self.decode_errors += 1
             return
@@ -378,12 +379,11 @@ class BusClock(Clock):
                 self.acks_saved += 1
                 return
             self._left = leaving
-            m = self._types.sim_clock_ack_t()
             self._ack_seq += 1
-            m.utime, m.seq, m.sim_us, m.next_us = self.utime_us, self._ack_seq, int(sim_us), next_us
-            m.pid, m.name, m.instance, m.leaving = self.pid, self.name, self.instance, leaving
+            data = self._wire.encode_ack(self.utime_us, self._ack_seq, int(sim_us), next_us,
+                                         self.pid, self._name_part, self.instance, leaving)
             try:
-                self._ack_lc.publish(self.ack_channel, m.encode())
+                self._ack_lc.publish(self.ack_channel, data)
             except OSError as e:                # like a lost datagram: the next one follows
                 log.debug("%s: ack refused: %s", self.name, e)
                 return

@@ -36,7 +36,7 @@ import sys
 import time
 from pathlib import Path
 
-from mrobot_common import channels, cliargs
+from mrobot_common import channels, cliargs, clockwire
 from mrobot_common.daemon import (EXIT_CODES_HELP, Clock, ConfigError, Loop, run_main,
                                   setup_logging)
 from mrobot_common.busclock import clock_urls
@@ -133,7 +133,7 @@ class ClockMaster:
     # -- acknowledgements -----------------------------------------------------
     def on_ack(self, channel, data) -> None:
         try:
-            m = self._types.sim_clock_ack_t.decode(data)
+            m = clockwire.decode_ack(data)
         except Exception:
             self.ack_errors += 1
             return
