@@ -52,10 +52,17 @@ class CartSensors:
         self.pose = None
         self.t = None
         self.rest_pose = None       # where the cart stands before any pose is known
+        self._air = (None, None)    # (pose, its air temperatures): the field is static
 
     def air(self, pose=None) -> np.ndarray:
-        x, y, th = pose or self.pose
-        return self.field.temperature(*sensor_positions(x, y, th))
+        """Air temperature at the 72 sensors (read-only; the last pose's is kept: a cart at
+        rest is asked for the same pose at every ground-truth message and reading)."""
+        pose = tuple(pose or self.pose)
+        if self._air[0] != pose:
+            vals = self.field.temperature(*sensor_positions(*pose))
+            vals.flags.writeable = False
+            self._air = (pose, vals)
+        return self._air[1]
 
     def set_pose(self, pose, t: float):
         """The cart is at ``pose`` from time ``t`` on (integrates the lag up to ``t``)."""

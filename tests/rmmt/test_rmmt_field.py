@@ -95,3 +95,15 @@ def test_first_order_lag_bias_and_noise(field):
     n.set_pose(a, 0.0)
     r = np.array([n.read(1.0 + k) for k in range(50)])
     assert np.std(r - n.air(a)) == pytest.approx(0.1, rel=0.2)
+
+
+def test_the_air_of_the_last_pose_is_kept_and_made_again_for_another(field):
+    s = cart.CartSensors(field, np.random.default_rng(0))
+    a, b = (2.0, 2.0, 0.3), (2.5, 1.0, -1.0)
+    first = s.air(a)
+    assert s.air(a) is first and not first.flags.writeable       # kept, and read-only
+    assert np.array_equal(first, field.temperature(*cart.sensor_positions(*a)))
+    other = s.air(b)
+    assert other is not first
+    assert np.array_equal(other, field.temperature(*cart.sensor_positions(*b)))
+    assert np.array_equal(s.air(a), first)                        # made again for a
