@@ -32,7 +32,7 @@ def _fleet(model: str, tau: float):
     return f
 
 
-def _command(f, rnd: random.Random, t: float) -> None:
+def _command(f, rnd: random.Random) -> None:
     op = rnd.choice(["vel", "vel", "rvel", "move", "head", "stop", "estop", "enable", "drift"])
     if op == "vel":
         f.set_vel(0, v=rnd.uniform(-900, 900))
@@ -64,8 +64,8 @@ def test_one_robot_step_gives_the_vectorised_floats(model, tau, seed):
     assert physics_one.applies(a)
     for k in range(1500):
         if k % 25 == 0:
-            _command(a, rnd_a, a.t)
-            _command(b, rnd_b, b.t)
+            _command(a, rnd_a)
+            _command(b, rnd_b)
         a.step(dt)                              # the one-robot step
         b.t += dt
         b._step_arrays(dt)                      # the vectorised step
