@@ -32,10 +32,16 @@ def thread_cpu() -> list[dict]:
     return rows
 
 
+USAGE = "usage: python -m sim.cpuprofile OUT.prof -m MODULE [ARGS...]"
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["-h"], ["--help"]):
+        print(USAGE + "\n\n" + __doc__.strip())
+        return 0
     if len(argv) < 3 or argv[1] != "-m":
-        print("usage: python -m sim.cpuprofile OUT.prof -m MODULE [ARGS...]", file=sys.stderr)
+        print(USAGE, file=sys.stderr)
         return 2
     out, module, rest = argv[0], argv[2], argv[3:]
     sys.argv = [module, *rest]

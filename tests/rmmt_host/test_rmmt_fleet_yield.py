@@ -2,7 +2,7 @@
 took turns (the one that had given way less often gave way), two carts head-on in a
 one-cart aisle stepped back and forth for ever: each gave way one command, planned its
 tiles again, drove back in, and the fleet's demo hung until its timeout."""
-from host.rmmt.fleet import yielder
+from host.rmmt.fleet_traffic import yielder
 
 
 def test_of_two_scanners_waiting_for_each_other_the_same_one_always_gives_way():
