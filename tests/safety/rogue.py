@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     clock = None
     if a.time_source == "bus":
         from mrobot_common.busclock import BusClock
-        clock = BusClock(a.url, "rogue")
+        clock = BusClock(a.url, "rogue", wait_s=a.wait)      # it may start before the team
     rg = Rogue(a.url, a.robots, random.Random(a.seed), clock)
     end = time.monotonic() + a.wait
     while not all(len(rg.captured[r]) >= 10 for r in range(a.robots)):
@@ -152,7 +152,8 @@ def main(argv=None) -> int:
         rg.sent[rid][kind] += 1
         n += 1
         rg.pump(max(0.0, t0 + n * period - rg.clock.monotonic()))
-    a.out.write_text(json.dumps({"sent": rg.sent, "seconds": rg.clock.monotonic() - t0}))
+    a.out.write_text(json.dumps({"sent": rg.sent, "seconds": rg.clock.monotonic() - t0,
+                                 "last_utime": rg.clock.utime()}))
     print(f"rogue: sent {n} commands in {rg.clock.monotonic() - t0:.1f} s ({a.time_source} "
           f"clock)", file=sys.stderr)
     return 0

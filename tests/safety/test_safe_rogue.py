@@ -43,18 +43,27 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
     key = auth.load_keyring(key_path).keys[1]
     team = write_team(tmp_path, port_base=8401, key_file=key_path)
     env = dict(py_env, LCM_DEFAULT_URL=udpm_url)
-    run = TeamRun(team, 36.0, env, time_source="bus")
+    # the rogue starts first: on a loaded machine its start-up took so long that the team's
+    # 36 s were over before its last 2,000 commands, which no arcosd was left to count
+    rogue = subprocess.Popen([sys.executable, str(HERE / "rogue.py"), "--url", udpm_url,
+                              "--count", str(N_ROGUE), "--rate", "500", "--time-source", "bus",
+                              "--out", str(tmp_path / "rogue.json")],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = None
     try:
-        rogue = subprocess.run([sys.executable, str(HERE / "rogue.py"), "--url", udpm_url,
-                                "--count", str(N_ROGUE), "--rate", "500", "--time-source", "bus",
-                                "--out", str(tmp_path / "rogue.json")],
-                               env=env, capture_output=True, text=True, timeout=900)
-        assert rogue.returncode == 0, rogue.stderr[-2000:]
+        run = TeamRun(team, 36.0, env, time_source="bus")
+        _, err = rogue.communicate(timeout=900)
+        assert rogue.returncode == 0, err[-2000:]
         out = run.wait(900)            # wall seconds: a backstop only
     finally:
-        run.stop()
+        if rogue.poll() is None:
+            rogue.kill()
+            rogue.communicate()
+        if run is not None:
+            run.stop()
     assert run.proc.returncode == 0, out[-3000:]
-    sent = {int(r): k for r, k in json.loads((tmp_path / "rogue.json").read_text())["sent"].items()}
+    rg = json.loads((tmp_path / "rogue.json").read_text())
+    sent = {int(r): k for r, k in rg["sent"].items()}
     assert sum(sum(k.values()) for k in sent.values()) == N_ROGUE
     status = last_auth_status(run.log)
     legit = legit_commands(run.log, key)
@@ -64,6 +73,7 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
         report[rid] = dict(sent=s, accepted=st.accepted, legit=legit.get(rid, 0), bad_mac=st.bad_mac,
                            unknown_key=st.unknown_key, unsigned=st.unsigned_rejected,
                            replayed=st.replayed, stale=st.stale)
+        assert st.utime > rg["last_utime"], "the team's run ended before the rogue's last command"
         assert st.mode == lcmtypes.auth_status_t.MODE_VERIFY and st.accepted_unsigned == 0
         # every rogue command rejected, under its own reason: none obeyed
         assert st.bad_mac == s["forged"] + s["wrong_key"] + s["altered"], report[rid]
