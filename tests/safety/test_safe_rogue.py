@@ -10,15 +10,18 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import lcmtypes
 from host.replay.logread import events
 from mrobot_common import auth
+from mrobot_common.busclock import MONO_BASE
 from team_rig import TeamRun, make_key, metrics, no_collisions, truth_samples, write_team
 
 HERE = Path(__file__).resolve().parent
 N_ROGUE = 10_000
+TEAM_S = 36.0          # simulated s of deployment at least
 
 
 def legit_commands(log: Path, key: bytes) -> dict[int, int]:
@@ -51,10 +54,18 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     run = None
     try:
-        run = TeamRun(team, 36.0, env, time_source="bus")
+        run = TeamRun(team, 600.0, env, time_source="bus")      # ended below
         _, err = rogue.communicate(timeout=900)
         assert rogue.returncode == 0, err[-2000:]
-        out = run.wait(900)            # wall seconds: a backstop only
+        # a loaded machine's rogue sends slower than its 500 a simulated second: the team
+        # runs its 36 s, and on until 2 simulated s after the rogue's last command
+        last = json.loads((tmp_path / "rogue.json").read_text())["last_utime"]
+        deadline = time.monotonic() + 900                      # wall seconds: a backstop
+        while (run.clock.monotonic() - MONO_BASE < TEAM_S or run.clock.utime() < last + 2e6) \
+                and time.monotonic() < deadline and run.proc.poll() is None:
+            time.sleep(0.2)
+        run.end()
+        out = run.wait(900)
     finally:
         if rogue.poll() is None:
             rogue.kill()
@@ -91,7 +102,7 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
         assert st.accepted >= legit[rid] - max(25, legit[rid] // 20), report[rid]
     print(json.dumps(report))
     print(json.dumps({"sim_clock": {k: run.clock_summary[k] for k in ("sim_s", "wall_s", "ratio")}}))
-    assert run.clock_summary["sim_s"] >= 36.0      # the team ran its 36 s on the simulated clock
+    assert run.clock_summary["sim_s"] >= TEAM_S    # the team ran its 36 s on the simulated clock
     gt = truth_samples(run.log)
     contacts, closest = no_collisions(gt)
     m = metrics(run.log, py_env)
