@@ -72,10 +72,8 @@ class Traffic:
                 if yielder(self.yielder, r, b, self.detours, self.max_detours) != r:
                     continue                               # the other one gives way
                 if not self._give_way(r, b, other.steps[0]):
-                    self.yielder[frozenset((r, b))] = b    # no way out: the other one tries
-                    self.detours[r] += 1                   # (a try: neither waits for ever)
-                    self.waiting[r] = now
-                    continue
+                    # no way out: the other one tries; the try counts, so neither waits for ever
+                    self.yielder[frozenset((r, b))] = b
             else:
                 continue
             self.detours[r] += 1
@@ -129,7 +127,7 @@ class Traffic:
             self.waiting[r] = now
             return
         ex.give_up(f"waiting for robot {b} after {self.detours[r]} give-ways and the tiles "
-                 f"clear of it")
+                   f"clear of it")
         self.waiting.pop(r, None)
         self.res.hold(r, self._standing(r))
 
