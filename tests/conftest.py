@@ -76,6 +76,9 @@ SLOW_TESTS = {
     "test_replay_process.py::test_replay_matches_reference",
     "test_loc_error_analysis.py::test_tables_and_plots",
     "test_cam_fusion.py::test_fused_error_bounded_while_odometry_drifts",
+    "test_rmmt_correct.py::test_a_corrected_layout_is_written_when_the_room_differs_from_its_file",
+    "test_loc_team.py::test_robot_that_never_sees_a_board_is_localised_through_the_others",
+    "test_loc_team.py::test_sighting_covariance_matches_its_errors",
 }
 
 
