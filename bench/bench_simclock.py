@@ -12,7 +12,12 @@ the CPU the processes used until then (interpreters, imports, connecting) is pri
 * ``scan``: the ``rmmt`` stack at work: an operator (the test's process) drives a scripted
   serpentine of :data:`SCAN_TILES` tiles of the lab (moves, turns, acquisitions); the span
   measured is the scan's, from its start command to its last acquisition, whatever its
-  simulated length (``--sim-s`` does not apply).
+  simulated length (``--sim-s`` does not apply);
+* ``fleet``: two scanners at work in one room, as ``tests/rmmt/test_multi_fleet.py`` runs
+  them: two ``rmmt`` stacks (robots 0 and 1, each with its own ground-truth bus) on one
+  master (``SharedClock``, eight participants) and ``python -m host.rmmt fleet`` scanning
+  the :data:`FLEET_ROOM` rack room with both; the span is from :data:`WARM_S` to the
+  fleet's exit (the fleet's CPU counted too; ``--sim-s`` does not apply).
 
 The baseline is the same stacks run from another commit of this repository in the same
 run (``--baseline REV``, default :data:`BASELINE_REV`, the runtime before the clock's
@@ -41,13 +46,16 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 #: what a stack needs of a tree (the worker below runs against it)
 TREE_DIRS = ("lcmtypes", "mrobot_common", "onboard", "sim", "host", "layouts")
-STACKS = ("rmmt", "team", "scan")
+STACKS = ("rmmt", "team", "scan", "fleet")
 #: the commit measured beside this tree by default: the runtime before the savings of
 #: docs/foundation.md "What it costs"
 BASELINE_REV = "a76f40b"
 TEAM_ROBOTS = 10
 #: the scripted scan of the ``scan`` stack: lanes of this length from the lab's start tile
 SCAN_TILES, SCAN_LANE = 12, 6
+#: the ``fleet`` stack's room (columns, rows of racks and aisles: 57 free tiles, the carts
+#: meet) and the acquisition daemons' settle time, as tests/rmmt/test_multi_fleet.py
+FLEET_ROOM, FLEET_SETTLE = (9, 7), 1.5
 #: simulated seconds before the measured span (start-up, connections, first SIPs)
 WARM_S = 2.0
 
@@ -134,6 +142,61 @@ def _run_scan(out: Path, sim_s: float, scale: float) -> tuple:
     return st.children, st.stop_all, st.scan_thread
 
 
+def _fleet_room(out: Path):
+    from host.rmmt import rooms, split
+    from mrobot_common import layout as L
+    path = out / "twin.layout"
+    path.write_text(L.to_text(rooms.rack_room(*FLEET_ROOM, top=2, name="twin")))
+    lay = L.load(path)
+    free = lay.free_array()
+    ny = free.shape[0]
+    return lay, path, [(c, ny - 1 - r, 90 * k) for (r, c), k in split.fleet_starts(free, 2)]
+
+
+def _run_fleet(out: Path, sim_s: float, scale: float) -> tuple:
+    import threading
+    from mrobot_common import auth
+    from sim.rmmt.procs import Child, SharedClock, Stack, truth_url
+    lay, path, starts = _fleet_room(out)
+    key = out / "fleet.key"
+    auth.write_keyring(key, auth.Keyring(key, {1: os.urandom(auth.KEY_BYTES)}, 1))
+    env = dict(os.environ, MROBOT_KEY_FILE=str(key))
+    shared = SharedClock(out, 2, scale=scale, env=env)
+    base = os.environ["LCM_DEFAULT_URL"]
+    stacks = [Stack(out / f"r{i}", lay, path, st, robot_id=i, seed=4 + i, env=env, clock=shared,
+                    truth_url=truth_url(base, i), daq_args=["--settle", FLEET_SETTLE])
+              for i, st in enumerate(starts)]
+    for st in stacks:
+        st.start_all()
+    fleet = Child("fleet", [sys.executable, "-m", "host.rmmt", "fleet", str(path), "--robot", "0",
+                            "--robot", "1", "--settle", str(FLEET_SETTLE), "--json",
+                            str(out / "fleet.json"), "--ready-timeout", "60",
+                            *stacks[0].time_args()], stacks[0].env, out)
+    kids = {"sim_clock": shared.child, "fleet": fleet}
+    for i, st in enumerate(stacks):
+        kids.update({f"r{i}:{name}": child for name, child in st.children.items()})
+    result: dict = {}
+
+    def wait():                          # reaps it with its CPU (its /proc entry goes)
+        _, status, usage = os.wait4(fleet.proc.pid, 0)
+        fleet.proc.returncode = rc = os.waitstatus_to_exitcode(status)
+        fleet.final_cpu_s = usage.ru_utime + usage.ru_stime
+        if rc == 0:
+            result["ok"] = True
+        else:
+            result["error"] = f"fleet exit {rc}: " + (out / "fleet.log").read_text()[-2000:]
+    work = threading.Thread(target=wait, daemon=True)
+    work.result = result
+
+    def stop():
+        codes = {"fleet": fleet.stop()}
+        for i, st in enumerate(stacks):
+            codes.update({f"r{i}:{k}": v for k, v in st.stop_all().items()})
+        codes["sim_clock"] = shared.stop()
+        return codes
+    return kids, stop, work
+
+
 def _span(clock, sim_s: float, work) -> None:
     """Wait out the measured span: ``sim_s`` simulated seconds, or the ``work`` thread."""
     from mrobot_common.busclock import MONO_BASE
@@ -143,13 +206,13 @@ def _span(clock, sim_s: float, work) -> None:
     work.start()
     clock.wait_until(math.inf, condition=lambda: not work.is_alive(), poll_s=0.5)
     if not work.result.get("ok"):
-        raise RuntimeError(f"scan failed: {work.result.get('error')}")
+        raise RuntimeError(f"the work failed: {work.result.get('error')}")
 
 
 def worker(stack: str, sim_s: float, scale: float, out: Path) -> dict:
     from mrobot_common.busclock import MONO_BASE, BusClock
     out.mkdir(parents=True, exist_ok=True)
-    run = {"rmmt": _run_rmmt, "team": _run_team, "scan": _run_scan}[stack]
+    run = {"rmmt": _run_rmmt, "team": _run_team, "scan": _run_scan, "fleet": _run_fleet}[stack]
     kids, stop, *work = run(out, sim_s, scale)
     work = work[0] if work else None
     codes, per = {}, {}
@@ -157,8 +220,10 @@ def worker(stack: str, sim_s: float, scale: float, out: Path) -> dict:
     def cpu_by_kind() -> dict:
         got: dict = {}
         for name, child in kids.items():
-            kind = "arcosd" if name.startswith("arcosd") else name
-            got[kind] = got.get(kind, 0.0) + _proc_cpu(child.proc.pid)
+            kind = name.rsplit(":", 1)[-1]                 # r0:sim_arcos -> sim_arcos
+            kind = "arcosd" if kind.startswith("arcosd") else kind
+            cpu = getattr(child, "final_cpu_s", None)    # a child reaped by the work
+            got[kind] = got.get(kind, 0.0) + (_proc_cpu(child.proc.pid) if cpu is None else cpu)
         return got
     try:
         clock = BusClock(os.environ.get("LCM_DEFAULT_URL"), "bench-observer")
@@ -225,8 +290,8 @@ def build_parser():
     p.add_argument("--sim-s", type=float, default=None, help="simulated seconds per stack (default 60)")
     p.add_argument("--time-scale", type=float, default=50.0, metavar="K",
                    help="the master's limit (default %(default)s: the stacks set the pace)")
-    p.add_argument("--stacks", default=",".join(STACKS), help="rmmt, team, scan or a list "
-                                                             "(default: all three)")
+    p.add_argument("--stacks", default=",".join(STACKS), help="rmmt, team, scan, fleet or a "
+                                                             "list (default: all four)")
     p.add_argument("--baseline", default=BASELINE_REV, metavar="REV",
                    help="the commit measured beside this tree (default %(default)s; '' for none)")
     p.add_argument("--worker", choices=STACKS, help=argparse.SUPPRESS)

@@ -23,6 +23,7 @@ import struct
 
 MAGIC_SHORT = 0x4C433032
 _HEAD = struct.Struct(">II")
+_MAGIC_BYTES = _HEAD.pack(MAGIC_SHORT, 0)[:4]
 #: largest datagram read (LCM's short messages fit one UDP datagram)
 MAX_DATAGRAM = 65536
 
@@ -84,6 +85,30 @@ class UdpmReceiver:
                 out.append(msg)
         return out
 
+    def dispatch(self, channel: str, callback, most: int = 1000) -> None:
+        """``callback(channel, payload)`` for every datagram of ``channel`` waiting now, oldest
+        first, without blocking: what ``for ch, data in pending(most): if ch == channel:
+        callback(ch, data)`` does, counted the same, but each datagram handed on as it is
+        read, its channel compared as bytes (no list, no name decoded; the clock's path,
+        once a clock message in every participant and once an ack in the master)."""
+        want = channel.encode("ascii") + b"\0"
+        start = 8 + len(want)
+        recv = self.sock.recv
+        for _ in range(most):
+            try:
+                data = recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
+                self.dropped += 1
+            elif data.startswith(want, 8):
+                self.received += 1
+                callback(channel, data[start:])
+            elif data.find(b"\0", 8) < 0:
+                self.dropped += 1
+            else:
+                self.received += 1
+
     def _parse(self, data: bytes):
         if len(data) < 9:
             self.dropped += 1
@@ -124,9 +149,7 @@ class ChannelReader:
                 if self.lc.handle_timeout(0) <= 0:
                     return
             return
-        for channel, data in self.rx.pending(most):
-            if channel == self.channel:
-                self.callback(channel, data)
+        self.rx.dispatch(self.channel, self.callback, most)
 
     def wait(self, timeout_s: float) -> None:
         """Block up to ``timeout_s`` for messages, then handle what came."""

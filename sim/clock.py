@@ -86,16 +86,6 @@ class Participant:
         self.next_us = -1
         self.acks = 0
 
-    def bound_us(self, lookahead_us: int, slack_us: int, now_us: int) -> int:
-        """How far time may go for this participant: its next deadline (plus ``slack_us``),
-        its lookahead; ``now_us`` once that deadline has come (its timer runs at this time:
-        a step into the slack before its ack would only wake every participant again,
-        as deadlines a float rounding apart, 2100000 and 2100001 us, did)."""
-        b = self.sim_us + lookahead_us
-        if self.next_us < 0:
-            return b
-        return now_us if self.next_us <= now_us else min(b, self.next_us + slack_us)
-
     def label(self) -> str:
         return f"{self.name}[{self.pid}]"
 
@@ -177,9 +167,25 @@ class ClockMaster:
 
     # -- advancing -------------------------------------------------------------
     def bound_us(self) -> float:
-        """How far the participants let time go (their deadlines and the lookahead)."""
-        return min((p.bound_us(self.lookahead_us, self.slack_us, self.sim_us)
-                    for p in self.parts.values()), default=math.inf)
+        """How far the participants let time go: the smallest over them of their
+        acknowledged time plus the lookahead and their next deadline plus the slack; the
+        time now for one whose deadline has come (its timer runs at this time: a step
+        into the slack before its ack would only wake every participant again, as
+        deadlines a float rounding apart, 2100000 and 2100001 us, did). One loop without
+        a call per participant: the master runs it on every round (a few per step)."""
+        look, slack, now = self.lookahead_us, self.slack_us, self.sim_us
+        best = math.inf
+        for p in self.parts.values():
+            b = p.sim_us + look
+            nxt = p.next_us
+            if nxt >= 0:
+                if nxt <= now:
+                    b = now
+                elif nxt + slack < b:
+                    b = nxt + slack
+            if b < best:
+                best = b
+        return best
 
     def target_us(self, now: float, bound: float) -> int:
         """Where time may go now: a participant's deadline, or whole steps as the rate
