@@ -25,10 +25,9 @@ counts an **underrun** (the host fed late) and the lines hold.
 from __future__ import annotations
 
 import math
+import sys
 from abc import ABC, abstractmethod
 from urllib.parse import parse_qsl
-
-import numpy as np
 
 #: Gray sequence of one wheel's (A, B) lines by quarter position mod 4: increasing
 #: position = A leads B = CW.
@@ -41,8 +40,11 @@ class DioError(Exception):
     """The board cannot be opened or used (link or configuration problem)."""
 
 
-def edge_offsets(n: int, duration_s: float) -> np.ndarray:
-    """Times (s from the segment's start) of a wheel's ``|n|`` edges over ``duration_s``."""
+def edge_offsets(n: int, duration_s: float):
+    """Times (s from the segment's start) of a wheel's ``|n|`` edges over ``duration_s``
+    (a numpy array; numpy is imported here, as the NI back end alone uses this: the
+    acquisition daemon's start-up, repeated on every restart, does without it)."""
+    import numpy as np
     k = np.arange(abs(int(n)), dtype=float)
     return (k + 0.5) * (duration_s / max(1, abs(int(n))))
 
@@ -52,9 +54,17 @@ def word_of(qleft: int, qright: int, trigger_bit: int = 0) -> int:
     return GRAY_BITS[qleft % 4] | (GRAY_BITS[qright % 4] << 2) | trigger_bit
 
 
+def _is_integer(v) -> bool:
+    """An ``int`` or a numpy integer (one can exist only once numpy is imported)."""
+    if isinstance(v, int):
+        return True
+    np = sys.modules.get("numpy")
+    return np is not None and isinstance(v, np.integer)
+
+
 def check_segment(left_q: int, right_q: int, duration_s: float) -> tuple[int, int, float]:
     """A segment the board can play, or ValueError (nothing reaches the lines)."""
-    if not (isinstance(left_q, (int, np.integer)) and isinstance(right_q, (int, np.integer))):
+    if not (_is_integer(left_q) and _is_integer(right_q)):
         raise ValueError(f"segment edges must be integers, got {left_q!r}, {right_q!r}")
     if max(abs(int(left_q)), abs(int(right_q))) > MAX_SEGMENT_QUARTERS:
         raise ValueError(f"segment of {left_q}, {right_q} edges: at most "

@@ -7,7 +7,6 @@ from __future__ import annotations
 import logging
 import math
 
-import numpy as np
 
 import lcmtypes
 from mrobot_common.rmmt_dataset import Sample
@@ -135,7 +134,10 @@ class Acquisition:
 
 
 def sample_summary(sample) -> tuple[int, float, float, float]:
-    """Valid readings of a sample: count, mean, min, max (NaN when there are none)."""
+    """Valid readings of a sample: count, mean, min, max (NaN when there are none). numpy
+    is imported at the first sample, not at the daemon's start-up (a restarted daemon
+    joins the simulated clock sooner; while a callback runs, time stands still)."""
+    import numpy as np
     vals = np.array([v for v in sample.values if v is not None], float)
     if not len(vals):
         return 0, math.nan, math.nan, math.nan
