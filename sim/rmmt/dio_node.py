@@ -19,6 +19,7 @@ their state (a jump to 0 would be a count on the box).
 """
 from __future__ import annotations
 
+import bisect
 import collections
 
 import numpy as np
@@ -39,6 +40,7 @@ class Segment:
         self.start = None
         self.end = None
         self.edges = None          # (times, wheel 0/1, step +-1) sorted by time
+        self.lists = None          # the same three as Python lists (played edge by edge)
         self.next_edge = 0
 
     def schedule(self, start: float):
@@ -57,6 +59,7 @@ class Segment:
             self.edges = (t[order], np.concatenate(wheel)[order], np.concatenate(step)[order])
         else:
             self.edges = (np.zeros(0), np.zeros(0, int), np.zeros(0, int))
+        self.lists = tuple(a.tolist() for a in self.edges)
 
 
 class DioNode:
@@ -155,13 +158,14 @@ class DioNode:
         listener never sees the end of one and the start of the next as one change."""
         while self.queue and self.queue[0].start is not None:
             seg = self.queue[0]
-            t, wheel, step = seg.edges
-            j = int(np.searchsorted(t, now, side="left"))     # edges strictly before now
+            t = seg.edges[0]
+            times, wheel, step = seg.lists
+            j = bisect.bisect_left(times, now)                 # edges strictly before now
             if j > seg.next_edge:
-                words = []
+                q, words = self.q, []
                 for i in range(seg.next_edge, j):
-                    self.q[wheel[i]] += int(step[i])
-                    words.append(self.lines)
+                    q[wheel[i]] += step[i]
+                    words.append(GRAY[q[0] % 4] | (GRAY[q[1] % 4] << 2))   # self.lines
                 self.on_words(np.array(words, np.uint8), t[seg.next_edge:j].copy())
                 self.edges_played += j - seg.next_edge
                 seg.next_edge = j
