@@ -58,6 +58,7 @@ class Fleet(Traffic):
         self.settle_s, self.trigger_s = settle_s, trigger_s
         self.dead_s, self.detour_s, self.max_detours = dead_s, detour_s, max_detours
         self.fp = fp or Footprints(tile_m=layout.tile_m)
+        self._fp_sets: dict[tuple, frozenset] = {}     # footprints by pose (see _footprint)
         self.progress = progress
         self.executor_args = executor_args
         self.ny = layout.free_array().shape[0]
@@ -153,11 +154,21 @@ class Fleet(Traffic):
         return ex.pose if ex is not None and ex.pose is not None else (st.tile_x, st.tile_y,
                                                                        st.heading_deg)
 
+    def _footprint(self, fn, *pose):
+        """``fn(*pose)`` (the footprint's ``standing`` or ``command``: pure functions of
+        the pose, frozensets) computed once per pose: every status and tick asks for the
+        same few again (some 30 000 times in a two-scanner scan)."""
+        got = self._fp_sets.get(pose)
+        if got is None:
+            got = self._fp_sets[pose] = fn(*pose)
+        return got
+
     def _standing(self, r):
-        return set(self.fp.standing(*self._pose_rc(self._pose(r))))
+        return set(self._footprint(self.fp.standing, *self._pose_rc(self._pose(r))))
 
     def _step_tiles(self, s):
-        return self.fp.command(*self._pose_rc(s.pose0 or s.pose), *self._pose_rc(s.pose))
+        return self._footprint(self.fp.command, *self._pose_rc(s.pose0 or s.pose),
+                               *self._pose_rc(s.pose))
 
     def _hold(self, r):
         held = self._standing(r)
