@@ -266,13 +266,24 @@ class Stack:
         self.start_daq()
 
     def start_daq(self, *extra):
+        """Start ``onboard.rmmt_daq``; a restart on the simulated clock holds time until it
+        has joined (``sim.clockhold``: its start-up takes no simulated time)."""
         sx, sy, sh = self.start
         argv = self._py("onboard.rmmt_daq", "--robot-id", self.robot_id, "--box", self.endpoints["box"],
                         "--dio", f"{self.endpoints['dio_url']}?fd=1", "--dataset", self.dataset,
                         "--layout", self.layout_path, "--start-tile", f"{sx},{sy},{sh}",
                         "--cart-offset", self.offset_m, "-v", *self.daq_args, *extra)
+        restart = self.daq_starts > 0 and self.time_source == "bus"
         self.daq_starts += 1
-        self.children["rmmt_daq"] = Child("rmmt_daq", argv, self.env, self.out)
+
+        def start():
+            self.children["rmmt_daq"] = Child("rmmt_daq", argv, self.env, self.out)
+            return self.children["rmmt_daq"].proc
+        if restart:
+            from sim.clockhold import held_while_starting
+            held_while_starting(self.env, start)
+        else:
+            start()
         return self.children["rmmt_daq"]
 
     def stop_all(self) -> dict:
