@@ -323,7 +323,14 @@ def main(argv=None) -> int:
             print(f"{stack}: {sim_s:g} simulated s, load {os.getloadavg()[0]:.1f}", flush=True)
             got = {}
             for label, tree in trees.items():
-                got[label] = measure(tree, stack, sim_s, args.time_scale, Path(tmp) / f"{stack}-{len(got)}")
+                try:
+                    got[label] = measure(tree, stack, sim_s, args.time_scale,
+                                         Path(tmp) / f"{stack}-{len(got)}")
+                except RuntimeError as e:
+                    if tree == REPO:                       # this tree's failure is the news
+                        raise
+                    print(f"  {label}: no figure ({str(e).splitlines()[0]})", flush=True)
+                    continue
                 print(_line(label, got[label]), flush=True)
             if len(got) == 2:
                 (lb, b), (_, n) = got.items()
