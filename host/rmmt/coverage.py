@@ -29,7 +29,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from . import bounds, line_tour
+from . import bounds, line_tour, walk_search
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TOUR_ROUNDS = 3                # tours, each over the stretches the last one swept
@@ -47,6 +47,10 @@ MAX_LINES_X = 2.0              # line sets of more than this x the fewest lines 
 #: tile rest to rest 3.3 s; a 90 deg turn in the tile (back up by the offset, spin, drive
 #: out) 9.75 s; an acquisition adds its dwell, the same for every plan
 MOVE_S, TURN_S = 3.3, 9.75
+#: of the plans within this fraction of the quickest one's driving time, the one nearest
+#: the ratio goals (moves <= GOAL_MOVES x move bound, turns <= GOAL_TURNS x turn bound) wins
+NEAR = 0.005
+GOAL_MOVES, GOAL_TURNS = 1.05, 1.3
 #: the acquisition daemon's command word (mrobot_common.rmmt_commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
 DAEMON_WORDS = {("f", True): "forward", ("b", True): "backward",
@@ -113,7 +117,7 @@ class _Floor:
     """(tile, heading) state graph over the passable tiles."""
 
     def __init__(self, free: np.ndarray, turn_weight: float, no_turn: np.ndarray | None = None):
-        self.free = free
+        self.free, self.turn_weight, self.no_turn = free, turn_weight, no_turn
         rows, cols = free.shape
         self.cols = cols
         n = rows * cols
@@ -139,6 +143,11 @@ class _Floor:
 
     def state(self, r, c, k):
         return (r * self.cols + c) * 4 + k
+
+    def box(self, r0, r1, c0, c1) -> "_Floor":
+        """The graph of rows ``r0:r1``, columns ``c0:c1`` alone (tiles numbered in it)."""
+        nt = None if self.no_turn is None else self.no_turn[r0:r1, c0:c1]
+        return _Floor(self.free[r0:r1, c0:c1], self.turn_weight, nt)
 
     def unstate(self, s):
         cell, k = divmod(int(s), 4)
@@ -418,14 +427,16 @@ def reachable(free: np.ndarray, start) -> np.ndarray:
 
 def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True,
          no_turn: np.ndarray | None = None, bound_time_s: float = bounds.SAFETY_TIME_S,
-         turn_weights: tuple = TURN_WEIGHTS) -> Plan:
+         turn_weights: tuple = TURN_WEIGHTS, walk_windows: int | None = None) -> Plan:
     """A path from the grid's start visiting every reachable target (default: every
     free tile); unreachable targets are listed in ``Plan.unreachable``. ``no_turn``:
     tiles where the cart must not turn (next to an obstacle found during a scan: the
     turn manoeuvre swings the cart over the neighbouring tiles). ``bound_time_s``: HiGHS's
     wall-clock safety stop on the turn bound (it stops at ``bounds.NODE_LIMIT`` nodes, a
     count of work, so the cover and the plan do not depend on the machine's load; the
-    benchmark's rooms solve at the root); ``turn_weights``: :data:`TURN_WEIGHTS`."""
+    benchmark's rooms solve at the root); ``turn_weights``: :data:`TURN_WEIGHTS`;
+    ``walk_windows``: windows the walk search solves (default
+    ``walk_search.WINDOWS_PER_TILE`` x targets; 0: no walk search)."""
     t0 = time.perf_counter()
     free = grid.free
     tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
@@ -445,20 +456,56 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
         if lines:
             cands.append((name, lines))
     small = int(tg.sum()) <= NEAREST_START_TILES
-    best = None
+    found = []
     for wt, sets, orders in _tours(turn_weights, cands, small):
         b = _best_tour_plan(_Floor(free, wt * TURN_S / MOVE_S, no_turn), tg, sets, grid.start, k0,
                             orders, "" if wt == 1.0 else f", turns weighted x{wt}")
-        if b is not None and (best is None or b[0] < best[0]):
-            best = b
-    p = best[1] if best else _plan_from_states([(*grid.start, k0)], tg)
+        if b is not None and all(q.commands != b[1].commands for q in found):
+            found.append(b[1])
+    if not small:
+        found = sorted(found, key=_drive)[:1]   # plan time: the walk search on the quickest only
+    walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
+    plans = [_walk_searched(walk_floor, q, tg, walk_windows) for q in found]
+    move_bound = bounds.move_bound(tg, free, grid.start) if with_bounds else None
+    p = _choose(plans, move_bound, tb["turns"]) if plans else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
     if with_bounds:
-        p.bounds = {"moves": bounds.move_bound(tg, free, grid.start), "turns": tb["turns"],
+        p.bounds = {"moves": move_bound, "turns": tb["turns"],
                     "line_cover": tb.get("line_cover"), "balanced": tb.get("balanced"),
                     "exact": tb["exact"], "stop": tb["stop"]}
     p.plan_s = time.perf_counter() - t0
     return p
+
+
+def _drive(p: Plan) -> float:
+    return p.moves * MOVE_S + p.turns * TURN_S
+
+
+def _walk_searched(floor: _Floor, p: Plan, tg, windows: int | None) -> Plan:
+    """``p`` improved by :func:`host.rmmt.walk_search.improve` (``floor`` at the true turn
+    cost) if that drives less (the search keeps only gains; the check here is a second
+    one, with the acquisitions counted)."""
+    if windows == 0:
+        return p
+    states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
+    q = _plan_from_states(walk_search.improve(floor, states, tg, TURN_S / MOVE_S, windows), tg)
+    if sum(q.acquire) == sum(p.acquire) and _drive(q) < _drive(p) - 1e-6:
+        q.variant = p.variant + ", walk search"
+        return q
+    return p
+
+
+def _choose(plans, move_bound, turn_bound) -> Plan:
+    """The quickest plan; of those within ``NEAR`` of its driving time, the one nearest
+    both ratio goals (the larger of moves / (1.05 x move bound) and turns / (1.3 x turn
+    bound) least), when the bounds are known. The objective stays the time: this only
+    breaks near-ties."""
+    fastest = min(_drive(p) for p in plans)
+    if not move_bound:
+        return min(plans, key=_drive)
+    near = [p for p in plans if _drive(p) <= fastest * (1 + NEAR)]
+    return min(near, key=lambda p: (max(p.moves / (GOAL_MOVES * move_bound),
+                                        p.turns / (GOAL_TURNS * max(turn_bound, 1))), _drive(p)))
 
 
 def _tours(turn_weights, cands, small: bool):

@@ -94,11 +94,17 @@ def test_southbury_plan_drives_less_than_the_greedy_chains_with_fewer_turns():
 def test_turn_weights_give_the_quickest_plan_and_it_stays_legal():
     """A scattered-columns room where a dearer turn in the tour's costs finds a quicker
     plan (at the true times): the weighted plan is legal, complete, never slower than
-    the plan at the true turn cost alone, and here quicker."""
+    the plan at the true turn cost alone, and here quicker (the tours alone, without the
+    walk search); with the walk search both are at least as quick, and the weighted one
+    no slower."""
     g = from_layout(random_room("scattered columns", 1))
     drive = {}
     for weights in ((1.0,), coverage.TURN_WEIGHTS):
-        p = coverage.plan(g, turn_weights=weights)
-        check_path(g, p, g.free & coverage.reachable(g.free, g.start))
-        drive[weights] = p.moves * coverage.MOVE_S + p.turns * coverage.TURN_S
-    assert drive[coverage.TURN_WEIGHTS] < drive[(1.0,)], drive
+        for windows in (0, None):
+            p = coverage.plan(g, turn_weights=weights, walk_windows=windows)
+            check_path(g, p, g.free & coverage.reachable(g.free, g.start))
+            drive[weights, windows] = p.moves * coverage.MOVE_S + p.turns * coverage.TURN_S
+    w = coverage.TURN_WEIGHTS
+    assert drive[w, 0] < drive[(1.0,), 0], drive
+    assert drive[w, None] <= drive[w, 0] and drive[(1.0,), None] <= drive[(1.0,), 0], drive
+    assert drive[w, None] <= drive[(1.0,), None], drive
