@@ -40,7 +40,10 @@ NEAREST_START_TILES = 800      # above: fewer tours (plan time; see _tours)
 #: the tour's cost of a turn, as multiples of its true cost (TURN_S / MOVE_S moves): each
 #: gives another plan (a dearer turn steers the local search to other tours), all are
 #: judged at the true times; above NEAREST_START_TILES only the first (plan time)
-TURN_WEIGHTS = (1.0, 1.35, 2.0)
+#: a cheaper turn (x0.5, x0.3) steers them to plans of fewer moves and more turns, which
+#: the walk search and the near-tie rule (``NEAR``) then judge; those two are toured over
+#: the balanced cover's lines only (plan time)
+TURN_WEIGHTS = (1.0, 1.35, 2.0, 0.5, 0.3)
 MAX_LINES_X = 2.0              # line sets of more than this x the fewest lines are not tried
 #: the scan's time per command, measured on the firmware simulator (sim.arcos PatrolBot
 #: towing the cart 0.75 m behind, the acquisition daemon's motion, in-process rig): one
@@ -50,6 +53,7 @@ MOVE_S, TURN_S = 3.3, 9.75
 #: of the plans within this fraction of the quickest one's driving time, the one nearest
 #: the ratio goals (moves <= GOAL_MOVES x move bound, turns <= GOAL_TURNS x turn bound) wins
 NEAR = 0.005
+WALK_NEAR = 0.03
 GOAL_MOVES, GOAL_TURNS = 1.05, 1.3
 #: the acquisition daemon's command word (mrobot_common.rmmt_commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
@@ -462,8 +466,10 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
                             orders, "" if wt == 1.0 else f", turns weighted x{wt}")
         if b is not None and all(q.commands != b[1].commands for q in found):
             found.append(b[1])
-    if not small:
-        found = sorted(found, key=_drive)[:1]   # plan time: the walk search on the quickest only
+    # plan time: the walk search on the quickest only above NEAREST_START_TILES, else on
+    # those within WALK_NEAR of the quickest (the search gains a few per cent at most)
+    found = sorted(found, key=_drive)
+    found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
     plans = [_walk_searched(walk_floor, q, tg, walk_windows) for q in found]
     move_bound = bounds.move_bound(tg, free, grid.start) if with_bounds else None
@@ -510,12 +516,13 @@ def _choose(plans, move_bound, turn_bound) -> Plan:
 
 def _tours(turn_weights, cands, small: bool):
     """(turn weight, line sets, first orders) of the tours to try: on a room of up to
-    ``NEAREST_START_TILES`` targets every weight, every set, both first orders (the greedy
-    chain's and nearest-first); above, the greedy chain at the first weight over every
+    ``NEAREST_START_TILES`` targets every weight, every set (a weight below 1: the first
+    set, the balanced cover's, alone), both first orders (the greedy chain's and
+    nearest-first); above, the greedy chain at the first weight over every
     set, and nearest-first at the second weight over the set of fewest
     lines (plan time)."""
     if small:
-        return [(wt, cands, (True, False)) for wt in turn_weights]
+        return [(wt, cands if wt >= 1.0 else cands[:1], (True, False)) for wt in turn_weights]
     out = [(turn_weights[0], cands, (True,))]
     if len(turn_weights) > 1 and cands:
         out.append((turn_weights[1], [min(cands, key=lambda c: len(c[1]))], (False,)))

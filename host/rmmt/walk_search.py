@@ -31,7 +31,7 @@ from .grid import STEPS
 WINDOW = 16                # states in a window
 MARGIN = 2                 # tiles round the window's box that its legs may use
 MAX_RUNS = 6               # runs the dynamic programme takes (2^6 subsets)
-WINDOWS_PER_TILE = 0.15    # windows solved per target tile
+WINDOWS_PER_TILE = 0.1     # windows solved per target tile
 SEED = 21
 EPS = 1e-6
 
@@ -262,8 +262,13 @@ def _try_window(floor, states, i, j, targets, turn_cost, visits):
     old = walk_cost(win, turn_cost)
     if old <= _min_cost(own, win[0], win[-1], turn_cost) + EPS:
         return None
-    cands = [r for r in (_runs(own, k, _walk_runs(win, own) if k == "walk" else None)
-                         for k in ("walk", "h", "v")) if len(r) <= MAX_RUNS]
+    cands, keys = [], set()
+    for k in ("walk", "h", "v"):
+        runs = _runs(own, k, _walk_runs(win, own) if k == "walk" else None)
+        key = frozenset((tuple(map(tuple, cells)), ax) for cells, ax in runs)
+        if len(runs) <= MAX_RUNS and key not in keys:       # the same runs: solved once
+            cands.append(runs)
+            keys.add(key)
     if not cands:
         return None
     floor = _Local(floor, win)
