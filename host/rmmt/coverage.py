@@ -53,7 +53,7 @@ MOVE_S, TURN_S = 3.3, 9.75
 #: of the plans within this fraction of the quickest one's driving time, the one nearest
 #: the ratio goals (moves <= GOAL_MOVES x move bound, turns <= GOAL_TURNS x turn bound) wins
 NEAR = 0.005
-WALK_NEAR = 0.03
+WALK_NEAR = 0.01
 GOAL_MOVES, GOAL_TURNS = 1.05, 1.3
 #: the acquisition daemon's command word (mrobot_common.rmmt_commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
@@ -467,7 +467,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
         if b is not None and all(q.commands != b[1].commands for q in found):
             found.append(b[1])
     # plan time: the walk search on the quickest only above NEAREST_START_TILES, else on
-    # those within WALK_NEAR of the quickest (the search gains a few per cent at most)
+    # those within WALK_NEAR of the quickest (on the rooms measured, 3 % gave the same plans)
     found = sorted(found, key=_drive)
     found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)

@@ -115,7 +115,7 @@ def test_bounds_on_shapes_with_known_answers():
 
 
 def test_rack_rows_meet_the_goals_and_every_tile_is_visited():
-    for kw in [{}, {"end_aisle": 3}, {"rack_depth": 2}]:
+    for kw in [{}, {"end_aisle": 3}, {"end_aisle": 4}, {"rack_depth": 2}]:
         g = rack_rows(**kw)
         p = coverage.plan(g)
         check_path(g, p)
