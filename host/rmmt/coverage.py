@@ -16,8 +16,10 @@ unvisited part is reached soonest, from the cart's tile and heading, Dijkstra ov
 improved as a travelling-salesman tour over the lines' ends and headings
 (:mod:`host.rmmt.line_tour`); the plan sweeps the lines in the tour's order, each
 over its part still unvisited, and is toured again over the stretches it actually
-swept (``TOUR_ROUNDS``). The plan with the least driving time (moves x ``MOVE_S`` +
-turns x ``TURN_S``) wins; everything is deterministic. Revisited tiles are crossed
+swept (``TOUR_ROUNDS``). The quickest plans are then improved on the walk itself
+(:mod:`host.rmmt.walk_search`), and the plan with the least driving time (moves x
+``MOVE_S`` + turns x ``TURN_S``) wins, a near-tie (``NEAR``) going to the plan nearer
+the ratio goals; everything is deterministic. Revisited tiles are crossed
 without a new acquisition (``acquire`` false).
 """
 from __future__ import annotations
@@ -467,7 +469,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
         if b is not None and all(q.commands != b[1].commands for q in found):
             found.append(b[1])
     # plan time: the walk search on the quickest only above NEAREST_START_TILES, else on
-    # those within WALK_NEAR of the quickest (on the rooms measured, 3 % gave the same plans)
+    # those within WALK_NEAR of the quickest (docs/rmmt_host.md: 3 % against 1 %)
     found = sorted(found, key=_drive)
     found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
