@@ -56,7 +56,6 @@ import math
 
 import numpy as np
 from scipy import sparse
-from scipy.optimize import Bounds, LinearConstraint, milp
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
 #: branch-and-bound nodes HiGHS may explore in the bounds' integer programmes (the
@@ -228,6 +227,7 @@ def turn_bound(free: np.ndarray, targets: np.ndarray, time_limit_s: float = SAFE
     ub[:nh][hlen < 2] = 0.0
     ub[nh:nx][vlen < 2] = 0.0
     ub[-1] = np.inf
+    from scipy.optimize import Bounds, LinearConstraint, milp   # 0.4 s: at the first bound, not at import
     res = milp(cvec, integrality=np.r_[np.ones(nx), 1.0],
                bounds=Bounds(np.zeros(nx + 1), ub),
                constraints=[LinearConstraint(cover, lb=1.0),
@@ -374,6 +374,7 @@ def _matching(odd: list, edges: dict, n_nodes: int, time_limit_s: float,
     inc = sparse.csr_matrix((np.ones(len(rows_)), (rows_, cols_)), shape=(k, len(pairs)))
     if k % 2:
         return 0                                              # cannot happen: the T-join has even size
+    from scipy.optimize import Bounds, LinearConstraint, milp
     res = milp(cost, integrality=np.ones(len(pairs)), bounds=Bounds(0, 1),
                constraints=[LinearConstraint(inc, lb=1.0, ub=1.0)],
                options={"time_limit": time_limit_s, "node_limit": int(node_limit)})
