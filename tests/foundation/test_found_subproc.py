@@ -20,13 +20,23 @@ time.sleep(60)
 '''
 
 
-def alive(pid: int) -> bool:
+def status(pid: int) -> dict:
+    """The fields of /proc/PID/status ({} once the process is gone)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        with open(f"/proc/{pid}/status") as f:
+            return dict(line.rstrip("\n").split(":\t", 1) for line in f if ":\t" in line)
+    except (FileNotFoundError, ProcessLookupError):
+        return {}
+
+
+def alive(pid: int) -> bool:
+    """Running and not about to die: not a zombie awaiting its reaper, and no fatal signal
+    (SIGTERM, SIGKILL) pending for it."""
+    st = status(pid)
+    if not st or st["State"].startswith(("Z", "X")):
         return False
-    with open(f"/proc/{pid}/stat") as f:          # a zombie awaiting its reaper is gone
-        return f.read().split(") ")[-1].split()[0] != "Z"
+    pending = int(st["SigPnd"], 16) | int(st["ShdPnd"], 16)
+    return not pending & ((1 << (signal.SIGTERM - 1)) | (1 << (signal.SIGKILL - 1)))
 
 
 def orphan_after_kill_9(mode: str) -> tuple[int, bool]:
@@ -35,8 +45,12 @@ def orphan_after_kill_9(mode: str) -> tuple[int, bool]:
     assert alive(child)
     p.send_signal(signal.SIGKILL)
     p.wait()
+    # The parent is reaped: the kernel has re-parented the child and sent it the parent-death
+    # signal on the way (exit_notify), so the child is dead or has that signal pending now;
+    # only its dying may take scheduling time.
+    assert int(status(child).get("PPid", 0)) != p.pid
     end = time.monotonic() + 5.0
-    while alive(child) and time.monotonic() < end:
+    while mode == "yes" and alive(child) and time.monotonic() < end:
         time.sleep(0.05)
     return child, alive(child)
 

@@ -30,20 +30,29 @@ def daemon(hardware_port):
     d = ArcosDaemon(bus, 0, hardware_port, settings=Settings(reconnect_delay_s=0.5))
     d.start()
 
-    def run(seconds):
-        end = time.monotonic() + seconds
+    def run(until, timeout):
+        """Run the daemon until ``until()`` holds (True) or ``timeout`` s have passed (False)."""
+        end = time.monotonic() + timeout
         while time.monotonic() < end:
             d.loop.run_once(0.02)
             bus.drain(0)
+            if until():
+                return True
+        return False
     yield d, run, states, configs, bus
     d.shutdown()
     d.loop.close()
 
 
+def up(d) -> bool:
+    return d.link is not None and d.link.up
+
+
 def test_connects_reads_config_and_streams_state(daemon):
     d, run, states, configs, _ = daemon
-    run(6.0)
-    assert d.link is not None and d.link.up, "no ARCOS session on the hardware port"
+    # 21 SIPs after the session and its CONFIGpac (a real controller: 2-4 s; 20 s at most)
+    run(lambda: up(d) and configs and len(states) >= 21, 20.0)
+    assert up(d), "no ARCOS session on the hardware port"
     assert configs, "no CONFIGpac read"
     c = configs[-1]
     assert c.robot_class and c.robot_subclass
@@ -57,13 +66,15 @@ def test_connects_reads_config_and_streams_state(daemon):
 
 def test_zero_velocity_and_stop_are_accepted_without_motion(daemon):
     d, run, states, _, bus = daemon
-    run(4.0)
-    assert d.link is not None and d.link.up
+    assert run(lambda: up(d) and states, 20.0), "no ARCOS session on the hardware port"
     for seq, mode in enumerate((MC.MODE_VELOCITY, MC.MODE_STOP), 1):
         m = MC()
         m.seq, m.robot_id, m.mode = seq, 0, mode
         m.utime = int(time.time() * 1e6)
         bus.publish("R0_MOTION_CMD", m, stamp=False)
-        run(1.0)
+        # accepted, then 5 SIPs (0.5 s at the firmware's 100 ms cycle) to show any motion
+        assert run(lambda: d.counters["cmd_accepted"] >= seq, 5.0), f"command {seq} not accepted"
+        n = len(states)
+        assert run(lambda: len(states) >= n + 5, 5.0), "SIPs stopped after the command"
     assert d.counters["cmd_accepted"] == 2
     assert abs(states[-1][1].v_mps) < 0.02
