@@ -1,6 +1,11 @@
 """arcosd core (in-process) against the firmware simulator ``python -m sim.arcos``
 (a subprocess). Ground truth comes over the LCM udpm bus of $LCM_DEFAULT_URL
-(an isolated namespace under ``make test``, else the ttl=0 fallback)."""
+(an isolated namespace under ``make test``, else the ttl=0 fallback).
+
+Both follow one simulated clock (``python -m sim.clock``, at most x8): the simulator
+with ``--time-source bus``, the daemon's loop on a :class:`BusClock` in this process; the
+test's drives, waits and ground-truth stamps are in simulated seconds, so a busy machine
+makes a run slower but not different."""
 from __future__ import annotations
 
 import json
@@ -16,10 +21,12 @@ import lcm
 import pytest
 
 import lcmtypes
+from mrobot_common.busclock import BusClock
 from mrobot_common.lcmbus import Bus
 from onboard.arcosd import ArcosDaemon, Settings
 
 MC = lcmtypes.motion_cmd_t
+SCALE = 8          # at most 8 simulated seconds a wall second (less when a process lags)
 
 
 @pytest.fixture
@@ -36,7 +43,7 @@ class Sim:
         self.transport = transport
         self.args = [sys.executable, "-m", "sim.arcos", "--robots", "1", *link,
                      "--ideal", "--start", "0,0,0", "--startup-delay", "0",
-                     "--lcm-url", udpm_url, *extra]
+                     "--lcm-url", udpm_url, "--time-source", "bus", *extra]
         self.env, self.log_path = py_env, log_path
         self.start()
 
@@ -79,7 +86,8 @@ class Rig:
         self.bus = Bus(self.lc)
         opts = dict(cycle_s=0.05, reconnect_delay_s=0.2, sync_timeout_s=0.5, max_sync_attempts=100)
         opts.update(kw)
-        self.d = ArcosDaemon(self.bus, 1, url, settings=Settings(**opts))
+        self.clock = BusClock(udpm_url, "arcosd-test")
+        self.d = ArcosDaemon(self.bus, 1, url, clock=self.clock, settings=Settings(**opts))
         self.gt_lc = lcm.LCM(udpm_url)
         self.truth = None
         self.gt_lc.subscribe("SIM_GROUND_TRUTH", self._on_truth)
@@ -89,7 +97,7 @@ class Rig:
     def _on_truth(self, ch, data):
         m = lcmtypes.sim_ground_truth_t.decode(data)
         if m.n:
-            self.truth = (time.monotonic(), m.x_m[0], m.y_m[0], m.theta_rad[0], m.v_mps[0],
+            self.truth = (self.clock.monotonic(), m.x_m[0], m.y_m[0], m.theta_rad[0], m.v_mps[0],
                           m.omega_radps[0])
 
     def step(self):
@@ -98,26 +106,27 @@ class Rig:
             pass
 
     def run_until(self, cond, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        """Step until ``cond()`` or ``timeout`` simulated seconds have passed."""
+        end = self.clock.monotonic() + timeout
+        while self.clock.monotonic() < end:
             self.step()
             if cond():
                 return True
         return False
 
     def drive(self, seconds, **fields):
-        end = time.monotonic() + seconds
+        end = self.clock.monotonic() + seconds
         nxt = 0.0
-        while time.monotonic() < end:
-            if time.monotonic() >= nxt:
+        while self.clock.monotonic() < end:
+            if self.clock.monotonic() >= nxt:
                 self.command(**fields)
-                nxt = time.monotonic() + 0.1
+                nxt = self.clock.monotonic() + 0.1
             self.step()
 
     def command(self, mode=MC.MODE_VELOCITY, **fields):
         m = MC()
         self.seq += 1
-        m.seq, m.utime, m.robot_id, m.mode = self.seq, int(time.time() * 1e6), 1, mode
+        m.seq, m.utime, m.robot_id, m.mode = self.seq, self.clock.utime(), 1, mode
         for k, v in fields.items():
             setattr(m, k, v)
         self.lc.publish("R1_MOTION_CMD", m.encode())
@@ -129,12 +138,21 @@ class Rig:
     def close(self):
         self.d.shutdown()
         self.d.loop.close()
+        self.clock.close()
+
+
+@pytest.fixture
+def clock(sim_clock, gt_url):
+    """The clock master on the test's bus; time starts once the simulator and the daemon's
+    loop take part."""
+    return sim_clock("--scale", SCALE, "--participants", 2, lcm_url=gt_url)
 
 
 @pytest.fixture(params=["tcp", "pty"])
-def sim(request, gt_url, py_env, tmp_path):
+def sim(request, clock, gt_url, py_env, tmp_path):
     # ground truth at 50 Hz: the watchdog stop is timed from it
-    s = Sim(gt_url, py_env, tmp_path / "sim.log", transport=request.param, extra=("--gt-rate", "50"))
+    s = Sim(gt_url, clock.env, tmp_path / "sim.log", transport=request.param,
+            extra=("--gt-rate", "50"))
     yield s
     s.stop()
 
@@ -147,7 +165,7 @@ def test_odometry_matches_ground_truth(sim, gt_url):
         rig.drive(2.0, v_mps=0.0, omega_radps=math.radians(45))
         rig.drive(1.5, v_mps=0.2, omega_radps=math.radians(-20))
         rig.command(MC.MODE_STOP)
-        t_stop = time.monotonic()
+        t_stop = rig.clock.monotonic()
         assert rig.run_until(lambda: rig.truth[0] > t_stop + 0.8 and abs(rig.truth[4]) < 1e-3, 5)
         rig.run_until(lambda: False, 0.3)
         _, gx, gy, gth, _, _ = rig.truth
@@ -188,8 +206,8 @@ def test_watchdog_stops_simulated_robot(sim, gt_url):
         rig.close()
 
 
-def test_reconnect_after_simulator_restart(gt_url, py_env, tmp_path):
-    s = Sim(gt_url, py_env, tmp_path / "sim.log")
+def test_reconnect_after_simulator_restart(clock, gt_url, tmp_path):
+    s = Sim(gt_url, clock.env, tmp_path / "sim.log")
     port = s.endpoints[0]["tcp_port"]
     rig = Rig(s.url, gt_url, sip_timeout_s=1.0)
     try:
@@ -212,19 +230,19 @@ def _drive_straight(rig, seconds, v=0.3):
     d0, t0 = o.distance_mm, rig.truth
     rig.drive(seconds, v_mps=v)
     rig.command(MC.MODE_STOP)
-    t_stop = time.monotonic()
+    t_stop = rig.clock.monotonic()
     assert rig.run_until(lambda: rig.truth[0] > t_stop + 0.5 and abs(rig.truth[4]) < 1e-4, 5)
     rig.run_until(lambda: False, 0.3)
     t1 = rig.truth
     return o.distance_mm - d0, 1000 * math.hypot(t1[1] - t0[1], t1[2] - t0[2])
 
 
-def test_ticksmm_calibration_write_corrects_distance(gt_url, py_env, tmp_path):
+def test_ticksmm_calibration_write_corrects_distance(clock, gt_url, tmp_path):
     """Thesis Ch. 2.2: a robot whose true encoder scale is 1 % low measures 1 % short;
     writing the corrected TicksMM over R<id>_CALIB_WRITE removes the error."""
     world = tmp_path / "world.toml"
     world.write_text("[[robot]]\nstart = [0.0, 0.0, 0.0]\ntick_scale_error = -0.01\n")
-    s = Sim(gt_url, py_env, tmp_path / "sim.log", extra=("--world", str(world)))
+    s = Sim(gt_url, clock.env, tmp_path / "sim.log", extra=("--world", str(world)))
     rig = Rig(s.url, gt_url, cmd_watchdog_s=1.0)
     try:
         assert rig.up()
@@ -234,7 +252,7 @@ def test_ticksmm_calibration_write_corrects_distance(gt_url, py_env, tmp_path):
         print(f"TicksMM 128: odometry {odo:.1f} mm, true {true:.1f} mm ({before * 100:+.2f} %)")
         assert -0.013 < before < -0.007
         m = lcmtypes.calibration_write_t()
-        m.utime, m.robot_id = int(time.time() * 1e6), 1
+        m.utime, m.robot_id = rig.clock.utime(), 1
         m.set_ticks_mm, m.ticks_mm = True, round(128 * (1 - 0.01))     # 127
         rig.lc.publish("R1_CALIB_WRITE", m.encode())
         assert rig.run_until(lambda: rig.d.odo.calib.ticks_mm == 127, 3)
