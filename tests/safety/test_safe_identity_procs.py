@@ -9,7 +9,11 @@ robot did read from the simulator's ground truth, what arcosd counted from its
   launcher's default teams use).
 * per-role keys: a command claiming to be the planner but signed with another robot's
   key, and another robot's correctly signed motion command, are rejected and counted;
-  the robot does not move; the planner's own command moves it."""
+  the robot does not move; the planner's own command moves it.
+
+The first two run on the simulated clock (one ``python -m sim.clock``, at most x8, that
+arcosd and the simulator follow): the test's pauses, signatures and stamps are simulated
+seconds; its timeouts are wall seconds, backstops only."""
 from __future__ import annotations
 
 import json
@@ -30,19 +34,31 @@ from mrobot_common import auth, roles
 from team_rig import make_key
 
 MC = lcmtypes.motion_cmd_t
+SCALE = 8
+
+
+def _wall_wait(cond, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 class Bus:
-    """This test's LCM: the latest auth status (of the current arcosd pid) and ground truth."""
+    """This test's LCM: the latest auth status (of the current arcosd pid) and ground truth,
+    stamped with the simulated ``clock``'s time."""
 
-    def __init__(self, url):
+    def __init__(self, url, clock):
         self.lc = lcm.LCM(url)
+        self.clock = clock
         self.status: list = []
-        self.truth: list = []           # (wall time, v, omega)
+        self.truth: list = []           # (simulated time, v, omega)
         self.lc.subscribe("R0_ARCOS_AUTH", lambda c, d: self.status.append(
-            (time.time(), lcmtypes.auth_status_t.decode(d))))
+            (clock.time(), lcmtypes.auth_status_t.decode(d))))
         self.lc.subscribe("SIM_GROUND_TRUTH", self._truth)
-        self.lc.subscribe("R0_STATE", lambda c, d: setattr(self, "state_t", time.time()))
+        self.lc.subscribe("R0_STATE", lambda c, d: setattr(self, "state_t", clock.time()))
         self.state_t = 0.0
         self._stop = False
         self._t = threading.Thread(target=self._run, daemon=True)
@@ -51,7 +67,7 @@ class Bus:
     def _truth(self, c, d):
         m = lcmtypes.sim_ground_truth_t.decode(d)
         if m.n:
-            self.truth.append((time.time(), m.v_mps[0], m.omega_radps[0]))
+            self.truth.append((self.clock.time(), m.v_mps[0], m.omega_radps[0]))
 
     def _run(self):
         while not self._stop:
@@ -61,14 +77,14 @@ class Bus:
         self.lc.publish("R0_MOTION_CMD", data)
 
     def status_after(self, t0: float, cond, timeout: float):
-        end = time.time() + timeout
-        while time.time() < end:
-            fresh = [s for t, s in self.status if t > t0]
-            if fresh and cond(fresh[-1]):
-                return fresh[-1]
-            time.sleep(0.05)
-        fresh = [s for t, s in self.status if t > t0]
-        raise AssertionError(f"no such status within {timeout} s; last: "
+        """The first status stamped after simulated time ``t0`` for which ``cond`` holds,
+        within ``timeout`` wall seconds."""
+        def fresh():
+            return [s for t, s in self.status if t > t0]
+        if _wall_wait(lambda: fresh() and cond(fresh()[-1]), timeout):
+            return fresh()[-1]
+        fresh = fresh()
+        raise AssertionError(f"no such status within {timeout} wall s; last: "
                              f"{counts(fresh[-1]) if fresh else None}")
 
     def moving(self, t0: float, t1: float) -> float:
@@ -102,13 +118,11 @@ class Stack:
 
     def start_arcosd(self, bus: Bus):
         self.starts += 1
-        t0 = time.time()
+        t0 = bus.clock.time()
         self.arcosd = subprocess.Popen(self.argv, env=self.env, stdout=subprocess.DEVNULL,
                                        stderr=open(self.tmp / f"arcosd{self.starts}.log", "w"))
         bus.status_after(t0, lambda s: True, 15)            # subscribed and publishing
-        end = time.time() + 10
-        while bus.state_t < t0 and time.time() < end:       # link up: states flow
-            time.sleep(0.05)
+        _wall_wait(lambda: bus.state_t > t0, 10)            # link up: states flow
         assert bus.state_t > t0, (self.tmp / f"arcosd{self.starts}.log").read_text()[-2000:]
         return t0
 
@@ -128,14 +142,15 @@ class Stack:
 
 
 @pytest.fixture
-def rig(tmp_path, py_env, udpm_url):
+def rig(tmp_path, sim_clock, udpm_url):
     port = random.Random(os.getpid() * 7 + time.time_ns()).randint(20000, 60000)
     url = re.sub(r":\d+", f":{port}", udpm_url, count=1)   # our own ground truth
-    env = dict(py_env, LCM_DEFAULT_URL=url)
+    master = sim_clock("--scale", SCALE, lcm_url=url)      # its clock beside it
+    env = master.env
     made = []
 
     def make(auth_argv):
-        bus = Bus(url)
+        bus = Bus(url, master.clock)
         st = Stack(tmp_path, env, url, auth_argv)
         made.append((bus, st))
         return bus, st
@@ -150,40 +165,46 @@ def counts(s) -> dict:
                                        "unsigned_rejected", "malformed", "last_rejection")}
 
 
-def velocity(signer, v=0.15):
+def velocity(signer, clock, v=0.15):
     m = MC()
-    m.utime, m.robot_id, m.mode, m.v_mps, m.valid_for_s = int(time.time() * 1e6), 0, \
+    m.utime, m.robot_id, m.mode, m.v_mps, m.valid_for_s = clock.utime(), 0, \
         MC.MODE_VELOCITY, v, 0.4
     return signer.sign(m).encode()
+
+
+def signer(key_path, clock, sender="x"):
+    """A signer whose signatures carry the simulated clock's time."""
+    return auth.Signer(sender, auth.KeySource(key_path), wall=clock.time, mono=clock.monotonic)
 
 
 def test_nothing_is_accepted_twice_across_a_kill9_of_arcosd(rig, tmp_path):
     key = make_key(tmp_path / "team.key")
     bus, st = rig(["--key-file", str(key)])
+    clock = bus.clock
     st.start_arcosd(bus)
-    planner = auth.Signer("planner@base", auth.KeySource(key))
+    planner = signer(key, clock, "planner@base")
     sent = []
-    t_drive = time.time()
+    t_drive = clock.time()
     for _ in range(12):                     # 1.2 s at 10 Hz, as the planner drives
-        sent.append(velocity(planner))
+        sent.append(velocity(planner, clock))
         bus.publish(sent[-1])
-        time.sleep(0.1)
-    withheld = velocity(planner)            # signed after every accepted one, never sent
-    time.sleep(0.05)
+        clock.sleep(0.1)
+    withheld = velocity(planner, clock)     # signed after every accepted one, never sent
+    clock.sleep(0.05)
     st.kill9()                              # no shutdown, no final save of the state
-    assert bus.moving(t_drive, time.time()) > 0.05, "the rig cannot see the robot move"
-    time.sleep(1.0)                         # the robot stops (link closed)
+    assert bus.moving(t_drive, clock.time()) > 0.05, "the rig cannot see the robot move"
+    clock.sleep(1.0)                        # the robot stops (link closed)
     t1 = st.start_arcosd(bus)
-    time.sleep(0.5)
-    t_replay = time.time()
+    clock.sleep(0.5)
+    t_replay = clock.time()
     for data in sent + [withheld]:          # a captured stream, re-sent at its own pace
         bus.publish(data)
-        time.sleep(0.1)
-    s = counts(bus.status_after(time.time() + 1.05, lambda s: True, 4))   # after all of it
+        clock.sleep(0.1)
+    s = counts(bus.status_after(clock.time() + 1.05, lambda s: True, 4))   # after all of it
     assert s["accepted"] == 0, s
     assert s["replayed"] == len(sent) and s["stale"] == 1, s
-    assert bus.moving(t_replay, time.time()) < 0.02
-    bus.publish(velocity(planner))          # the live sender goes on at once
+    assert bus.moving(t_replay, clock.time()) < 0.02
+    bus.publish(velocity(planner, clock))   # the live sender goes on at once
     assert bus.status_after(t1, lambda s: s.accepted == 1, 5).accepted == 1
 
 
@@ -191,27 +212,28 @@ def test_forged_sender_and_robot_to_robot_motion_rejected_by_arcosd(rig, tmp_pat
     keys = tmp_path / "keys"
     trust = roles.make_team_keys(keys, [0, 1])
     bus, st = rig(["--trust-file", str(trust), *roles.allow_args(0)])
+    clock = bus.clock
     t0 = st.start_arcosd(bus)
     forged_key = tmp_path / "forged.key"    # robot 1's laptop: rmmt_daq@robot1's key
     auth.write_keyring(forged_key, auth.load_keyring(roles.key_path(keys, "rmmt_daq@robot1")))
-    forger = auth.Signer("x", auth.KeySource(forged_key))
+    forger = signer(forged_key, clock)
     forger.sender_id = "planner@base"       # claims to be the planner
-    robot1 = auth.Signer("x", auth.KeySource(roles.key_path(keys, "rmmt_daq@robot1")))
-    t_bad = time.time()
+    robot1 = signer(roles.key_path(keys, "rmmt_daq@robot1"), clock)
+    t_bad = clock.time()
     for _ in range(10):
-        bus.publish(velocity(forger, 0.3))
-        bus.publish(velocity(robot1, 0.3))
-        time.sleep(0.1)
+        bus.publish(velocity(forger, clock, 0.3))
+        bus.publish(velocity(robot1, clock, 0.3))
+        clock.sleep(0.1)
     s = bus.status_after(t_bad + 1.0, lambda s: "wrong_key=10 not_allowed=10" in s.last_rejection, 5)
     assert s.accepted == 0 and s.bad_mac == 0, counts(s)
-    assert bus.moving(t_bad, time.time()) < 0.02
-    planner = auth.Signer("x", auth.KeySource(roles.key_path(keys, "planner@base")))
-    t_ok = time.time()
+    assert bus.moving(t_bad, clock.time()) < 0.02
+    planner = signer(roles.key_path(keys, "planner@base"), clock)
+    t_ok = clock.time()
     for _ in range(10):
-        bus.publish(velocity(planner))
-        time.sleep(0.1)
+        bus.publish(velocity(planner, clock))
+        clock.sleep(0.1)
     assert bus.status_after(t_ok, lambda s: s.accepted >= 8, 5).accepted >= 8
-    assert bus.moving(t_ok, time.time()) > 0.05
+    assert bus.moving(t_ok, clock.time()) > 0.05
     assert t0 < t_bad
 
 
