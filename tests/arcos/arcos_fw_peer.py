@@ -1,10 +1,16 @@
-"""A minimal ARCOS firmware peer for daemon tests (runs in a thread).
+"""A minimal ARCOS firmware peer for daemon tests.
 
 Speaks the real wire format over a real pty master fd or a TCP socket: answers
 SYNC0/1/2, streams SIPs after OPEN (and ENCODERpacs after ENCODER 2), answers
 CONFIG, and records every command it receives with its arrival time. Motion is
 a trivial kinematic model (set-points reached instantly) so encoder counts and
 wheel velocities follow the commands.
+
+Two ways to run it: :meth:`FwPeer.start` runs it in a thread on the wall clock (for a
+daemon in another process); with ``clock=`` (a ``FakeClock`` the daemon shares) nothing
+runs by itself: the test calls :meth:`FwPeer.pump` after each step of the clock (it
+reads what has arrived, answers, and sends the SIPs that have fallen due), so the
+daemon's timing is checked in exact simulated time.
 """
 from __future__ import annotations
 
@@ -40,8 +46,11 @@ def default_config(**kw):
 
 class FwPeer:
     def __init__(self, *, kind="pty", subclass="p3dx-sh", sip_period=0.05, start_open=False,
-                 config_drop=0, config_zero=0, track_mm=330.0, tcp_port=0, config=None):
+                 config_drop=0, config_zero=0, track_mm=330.0, tcp_port=0, config=None,
+                 clock=None):
         self.kind = kind
+        self.clock = clock
+        self.now = clock.monotonic if clock is not None else time.monotonic
         self.subclass = subclass
         self.sip_period = sip_period
         self.config = config or default_config(subclass=subclass)
@@ -59,6 +68,7 @@ class FwPeer:
         self.sips_sent = 0
         self.closes = 0
         self.sync_state = 0
+        self._next_sip = None
         self._stop = threading.Event()
         self._thread = None
         self.reader = PacketReader()
@@ -82,8 +92,10 @@ class FwPeer:
 
     # -- lifecycle ---------------------------------------------------------
     def start(self):
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        """A thread on the wall clock; on a test's clock, nothing (see :meth:`pump`)."""
+        if self.clock is None:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
         return self
 
     def stop(self):
@@ -130,34 +142,61 @@ class FwPeer:
             pass
 
     def _run(self):
-        next_sip = time.monotonic() + self.sip_period
         while not self._stop.is_set():
-            timeout = max(0.0, min(0.02, next_sip - time.monotonic()))
-            try:
-                r, _, _ = select.select([self._fd()], [], [], timeout)
-            except (OSError, ValueError):
+            if self._read(max(0.0, min(0.02, self._sip_due() - self.now()))) is None:
                 return
-            if r:
-                if self.kind == "tcp" and self._conn is None:
-                    self._conn, _ = self._listener.accept()
-                    continue
-                try:
-                    data = os.read(self.master, 4096) if self.kind == "pty" else self._conn.recv(4096)
-                except OSError:
-                    data = b""
-                if not data and self.kind == "tcp":
-                    self._conn.close()
-                    self._conn = None
-                    continue
-                for p in self.reader.feed(data):
-                    self._on_command(p)
-            now = time.monotonic()
-            if now >= next_sip:
-                dt = self.sip_period
-                next_sip += dt
-                if self.opened:
-                    self._step(dt)
-                    self._send_sip()
+            self._emit_due()
+
+    def pump(self):
+        """On a test's clock: everything that has arrived, then the SIP if one is due
+        (nothing once stopped)."""
+        while True:
+            got = self._read(0.0)
+            if got is None:
+                return
+            if not got:
+                break
+        self._emit_due()
+
+    def _sip_due(self) -> float:
+        if self._next_sip is None:
+            self._next_sip = self.now() + self.sip_period
+        return self._next_sip
+
+    def _read(self, timeout):
+        """One select of at most ``timeout`` s and what it brings: True if a connection
+        or bytes came, False if none, None once the peer is closed."""
+        if self.master is None and self._listener is None:
+            return None
+        try:
+            r, _, _ = select.select([self._fd()], [], [], timeout)
+        except (OSError, ValueError):
+            return None
+        if not r:
+            return False
+        if self.kind == "tcp" and self._conn is None:
+            self._conn, _ = self._listener.accept()
+            return True
+        try:
+            data = os.read(self.master, 4096) if self.kind == "pty" else self._conn.recv(4096)
+        except OSError:
+            data = b""
+        if not data:
+            if self.kind == "tcp":
+                self._conn.close()
+                self._conn = None
+            return False
+        for p in self.reader.feed(data):
+            self._on_command(p)
+        return True
+
+    def _emit_due(self):
+        if self.now() >= self._sip_due():
+            dt = self.sip_period
+            self._next_sip += dt
+            if self.opened:
+                self._step(dt)
+                self._send_sip()
 
     def _on_command(self, payload):
         try:
@@ -165,7 +204,7 @@ class FwPeer:
         except ValueError:
             return
         with self.lock:
-            self.received.append((time.monotonic(), cmd, argtype, value, bytes(payload)))
+            self.received.append((self.now(), cmd, argtype, value, bytes(payload)))
         if not self.opened:
             if cmd in (0, 1, 2) and cmd == self.sync_state:
                 if cmd == 2:

@@ -1,5 +1,11 @@
 """arcosd core against an in-test firmware peer over a real pty pair and TCP 127.0.0.1,
-with a real LCM bus (memq://)."""
+with a real LCM bus (memq://).
+
+The daemon and the peer share one ``FakeClock``: each step of 10 ms the clock moves, the
+peer reads, answers and sends what is due, and the daemon's loop runs on what arrived
+(tests/arcos/lockstep.py's way), so the timeouts, the watchdog and the freshness window
+are checked in exact simulated time and take no wall time. The daemon as a process
+(the last test) runs against the peer in a thread, on the wall clock."""
 from __future__ import annotations
 
 import math
@@ -11,7 +17,7 @@ import pytest
 
 import lcmtypes
 from arcos_fw_peer import FwPeer
-from mrobot_common.daemon import ConfigError
+from mrobot_common.daemon import ConfigError, FakeClock
 from mrobot_common.lcmbus import Bus
 from onboard import arcosd
 from onboard.arcosd import ArcosDaemon, Settings
@@ -21,18 +27,24 @@ from onboard.drivers.arcos_packet import ARGINT, ARGNINT
 MC = lcmtypes.motion_cmd_t
 RS = lcmtypes.robot_state_t
 LS = lcmtypes.link_status_t
+DT = 0.01                 # simulated seconds per step
 
 
 class Harness:
-    def __init__(self, url, **kw):
+    """The daemon in this process and ``peer`` on the peer's clock; ``url``: the daemon's
+    port (default the peer's). A test that replaces the peer sets ``h.peer``."""
+
+    def __init__(self, peer, url=None, **kw):
+        self.peer, self.clock = peer, peer.clock
+        url = peer.path if url is None else url
         self.lc = lcm.LCM("memq://")
-        self.bus = Bus(self.lc)
+        self.bus = Bus(self.lc, self.clock.monotonic, self.clock.utime)
         # standing_command off: these tests check the first VEL on the wire (the
         # standing command after ENABLE is tested in tests/calib)
         opts = dict(cycle_s=0.05, sync_timeout_s=0.4, reconnect_delay_s=0.1, sip_timeout_s=0.6,
                     config_timeout_s=0.3, max_sync_attempts=50, standing_command=False)
         opts.update(kw)
-        self.d = ArcosDaemon(self.bus, 1, url, settings=Settings(**opts))
+        self.d = ArcosDaemon(self.bus, 1, url, clock=self.clock, settings=Settings(**opts))
         self.states, self.links, self.configs = [], [], []
         self.bus.subscribe("R1_STATE", lambda c, m: self.states.append(m), lcmtypes.robot_state_t)
         self.bus.subscribe("R1_LINK", lambda c, m: self.links.append(m), LS)
@@ -41,10 +53,17 @@ class Harness:
         self.d.start()
         self.seq = 0
 
+    def step(self):
+        self.clock.advance(DT)
+        self.peer.pump()
+        for _ in range(3):                     # bytes the peer just wrote, and replies
+            self.d.loop.run_once(0)
+            self.peer.pump()
+
     def run_until(self, cond, timeout=5.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.d.loop.run_once(0.02)
+        """Step until ``cond()`` or ``timeout`` simulated seconds have passed."""
+        for _ in range(int(round(timeout / DT))):
+            self.step()
             if cond():
                 return True
         return False
@@ -59,7 +78,7 @@ class Harness:
         m = MC()
         self.seq += 1
         m.seq = self.seq if seq is None else seq
-        m.utime = int(time.time() * 1e6) if utime is None else utime
+        m.utime = self.clock.utime() if utime is None else utime
         m.robot_id = 1
         m.mode = mode
         for k, v in fields.items():
@@ -72,15 +91,20 @@ class Harness:
 
 
 @pytest.fixture
-def peer_pty():
-    p = FwPeer(kind="pty").start()
+def clock():
+    return FakeClock()
+
+
+@pytest.fixture
+def peer_pty(clock):
+    p = FwPeer(kind="pty", clock=clock).start()
     yield p
     p.stop()
 
 
 @pytest.fixture
-def peer_tcp():
-    p = FwPeer(kind="tcp").start()
+def peer_tcp(clock):
+    p = FwPeer(kind="tcp", clock=clock).start()
     yield p
     p.stop()
 
@@ -92,7 +116,7 @@ def wait_cmd(h, peer, cmd, n=1, timeout=3.0):
 
 
 def test_handshake_over_pty_and_state(peer_pty):
-    h = Harness(peer_pty.path)
+    h = Harness(peer_pty)
     try:
         assert h.up(), f"not connected: {h.links[-1].last_error if h.links else 'no LINK'}"
         assert h.run_until(lambda: len(peer_pty.commands()) >= 7, 2)
@@ -120,14 +144,14 @@ def test_handshake_over_pty_and_state(peer_pty):
     finally:
         h.close()
     # clean close: ENABLE 0 then CLOSE on the wire
-    time.sleep(0.1)
+    peer_pty.pump()
     tail = [(r[1], r[3]) for r in peer_pty.commands()][-2:]
     assert tail == [(C.ENABLE, 0), (C.CLOSE, 1)]
 
 
 def test_controller_left_open_is_closed_and_resynced(peer_pty):
     peer_pty.opened = True                    # a dead client left it streaming SIPs
-    h = Harness(peer_pty.path)
+    h = Harness(peer_pty)
     try:
         assert h.up()
         assert peer_pty.closes >= 1
@@ -140,7 +164,7 @@ def test_controller_left_open_is_closed_and_resynced(peer_pty):
 
 
 def test_velocity_command_bytes_on_wire_tcp(peer_tcp):
-    h = Harness(peer_tcp.path)
+    h = Harness(peer_tcp)
     try:
         assert h.up()
         peer_tcp.clear()
@@ -160,7 +184,7 @@ def test_velocity_command_bytes_on_wire_tcp(peer_tcp):
 
 
 def test_wheel_mode_vel2_bytes(peer_tcp):
-    h = Harness(peer_tcp.path)
+    h = Harness(peer_tcp)
     try:
         assert h.up()
         peer_tcp.clear()
@@ -176,12 +200,12 @@ def test_wheel_mode_vel2_bytes(peer_tcp):
 
 
 def test_accel_mode_integrates_setpoints_to_limit(peer_tcp):
-    h = Harness(peer_tcp.path, cmd_watchdog_s=2.0)
+    h = Harness(peer_tcp, cmd_watchdog_s=2.0)
     try:
         assert h.up()
         peer_tcp.clear()
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.2:
+        t0 = h.clock.monotonic()
+        while h.clock.monotonic() - t0 < 1.2:
             h.command(MC.MODE_ACCEL, accel_mps2=0.2, alpha_radps2=0.0, max_v_mps=0.15)
             h.run_for(0.1)
         vels = [r[3] for r in peer_tcp.commands(C.VEL)]
@@ -190,8 +214,8 @@ def test_accel_mode_integrates_setpoints_to_limit(peer_tcp):
         assert vels[0] <= 30 and vels[-1] == 150                     # from rest up to the cap
         assert any(30 < v < 150 for v in vels)                       # intermediate set-points
         # negative acceleration ramps back down
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.2:
+        t0 = h.clock.monotonic()
+        while h.clock.monotonic() - t0 < 1.2:
             h.command(MC.MODE_ACCEL, accel_mps2=-0.3, max_v_mps=0.15)
             h.run_for(0.1)
         assert peer_tcp.commands(C.VEL)[-1][3] == -150
@@ -203,11 +227,11 @@ def test_stale_and_non_advancing_commands_ignored(peer_tcp):
     """Freshness on the daemon's own clock (mrobot_common.auth): a counter that does not
     advance is a replay; a command arriving much later than its counter says is stale.
     Unsigned test commands (the core's default verifier is insecure) use utime as counter."""
-    h = Harness(peer_tcp.path)
+    h = Harness(peer_tcp)
     try:
         assert h.up()
         peer_tcp.clear()
-        ut = int((time.time() - 3600) * 1e6)      # the sender's clock disagrees: irrelevant
+        ut = int((h.clock.time() - 3600) * 1e6)      # the sender's clock disagrees: irrelevant
         h.command(MC.MODE_VELOCITY, utime=ut, seq=10, v_mps=0.1)
         h.command(MC.MODE_VELOCITY, utime=ut, seq=11, v_mps=0.4)          # same counter
         h.command(MC.MODE_VELOCITY, utime=ut - 1000, seq=12, v_mps=0.4)   # older
@@ -227,7 +251,7 @@ def test_stale_and_non_advancing_commands_ignored(peer_tcp):
 
 
 def test_command_watchdog_stops_robot(peer_pty):
-    h = Harness(peer_pty.path, cmd_watchdog_s=0.5)
+    h = Harness(peer_pty, cmd_watchdog_s=0.5)
     try:
         assert h.up()
         peer_pty.clear()
@@ -250,7 +274,7 @@ def test_command_watchdog_stops_robot(peer_pty):
 
 
 def test_command_watchdog_stop_action_decelerates(peer_tcp):
-    h = Harness(peer_tcp.path, cmd_watchdog_s=0.3, watchdog_action="stop")
+    h = Harness(peer_tcp, cmd_watchdog_s=0.3, watchdog_action="stop")
     try:
         assert h.up()
         h.command(MC.MODE_WHEEL, left_mps=0.1, right_mps=0.1)
@@ -262,7 +286,7 @@ def test_command_watchdog_stop_action_decelerates(peer_tcp):
 
 
 def test_stop_and_estop_modes(peer_tcp):
-    h = Harness(peer_tcp.path)
+    h = Harness(peer_tcp)
     try:
         assert h.up()
         h.command(MC.MODE_VELOCITY, v_mps=0.2)
@@ -276,10 +300,10 @@ def test_stop_and_estop_modes(peer_tcp):
         h.close()
 
 
-def test_reconnect_after_tcp_peer_restart():
-    peer = FwPeer(kind="tcp").start()
+def test_reconnect_after_tcp_peer_restart(clock):
+    peer = FwPeer(kind="tcp", clock=clock).start()
     port = peer.tcp_port
-    h = Harness(peer.path)
+    h = Harness(peer)
     try:
         assert h.up()
         peer.stop()
@@ -287,7 +311,7 @@ def test_reconnect_after_tcp_peer_restart():
         assert h.run_until(lambda: h.links and h.links[-1].state == LS.STATE_ERROR, 3)
         assert h.links[-1].last_error
         h.run_for(0.5)                             # port closed: connects keep failing
-        peer = FwPeer(kind="tcp", tcp_port=port).start()
+        peer = h.peer = FwPeer(kind="tcp", tcp_port=port, clock=clock).start()
         n_states = len(h.states)
         assert h.run_until(lambda: h.d.connects == 2 and len(h.states) > n_states + 2, 6)
         assert h.links[-1].state == LS.STATE_UP
@@ -296,18 +320,18 @@ def test_reconnect_after_tcp_peer_restart():
         peer.stop()
 
 
-def test_reconnect_after_pty_closed_and_reopened(tmp_path):
+def test_reconnect_after_pty_closed_and_reopened(tmp_path, clock):
     link = tmp_path / "robot1"
-    peer = FwPeer(kind="pty").start()
+    peer = FwPeer(kind="pty", clock=clock).start()
     os.symlink(peer.path, link)
-    h = Harness(str(link))
+    h = Harness(peer, str(link))
     try:
         assert h.up()
         peer.stop()                                # master and slave closed: EIO / hang-up
         link.unlink()
         assert h.run_until(lambda: h.d.link is None, 3)
         h.run_for(0.4)
-        peer = FwPeer(kind="pty").start()
+        peer = h.peer = FwPeer(kind="pty", clock=clock).start()
         os.symlink(peer.path, link)
         assert h.run_until(lambda: h.d.connects == 2 and h.d.link is not None and h.d.link.up, 6)
     finally:
@@ -316,11 +340,11 @@ def test_reconnect_after_pty_closed_and_reopened(tmp_path):
 
 
 def test_calibration_write_then_config_reread(peer_tcp):
-    h = Harness(peer_tcp.path)
+    h = Harness(peer_tcp)
     try:
         assert h.up() and h.run_until(lambda: h.configs, 3)
         m = lcmtypes.calibration_write_t()
-        m.utime, m.robot_id = int(time.time() * 1e6), 1
+        m.utime, m.robot_id = h.clock.utime(), 1
         m.set_ticks_mm, m.ticks_mm = True, 130
         m.set_drift_factor, m.drift_factor = True, -40
         m.set_rev_count, m.rev_count = True, 16000
@@ -342,9 +366,9 @@ def test_calibration_write_then_config_reread(peer_tcp):
         h.close()
 
 
-def test_lost_and_zero_config_is_rerequested():
-    peer = FwPeer(kind="tcp", config_drop=1, config_zero=1).start()
-    h = Harness(peer.path)
+def test_lost_and_zero_config_is_rerequested(clock):
+    peer = FwPeer(kind="tcp", config_drop=1, config_zero=1, clock=clock).start()
+    h = Harness(peer)
     try:
         assert h.up()
         assert h.run_until(lambda: h.configs, 4)
@@ -357,11 +381,11 @@ def test_lost_and_zero_config_is_rerequested():
 
 
 def test_encoder_odometry_follows_motion(peer_tcp):
-    h = Harness(peer_tcp.path, cmd_watchdog_s=2.0)
+    h = Harness(peer_tcp, cmd_watchdog_s=2.0)
     try:
         assert h.up()
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:
+        t0 = h.clock.monotonic()
+        while h.clock.monotonic() - t0 < 1.0:
             h.command(MC.MODE_VELOCITY, v_mps=0.2)
             h.run_for(0.1)
         h.command(MC.MODE_STOP)
@@ -376,9 +400,9 @@ def test_encoder_odometry_follows_motion(peer_tcp):
         h.close()
 
 
-def test_unknown_subclass_is_a_named_config_error():
-    peer = FwPeer(kind="tcp", subclass="wheelchair-sh").start()
-    h = Harness(peer.path)
+def test_unknown_subclass_is_a_named_config_error(clock):
+    peer = FwPeer(kind="tcp", subclass="wheelchair-sh", clock=clock).start()
+    h = Harness(peer)
     try:
         assert h.run_until(lambda: h.d.fatal is not None, 4)
         assert isinstance(h.d.fatal, ConfigError)
@@ -405,8 +429,10 @@ def test_cli_help_and_bad_ports(capsys):
                         "--lcm-url", "memq://"]) == 2
 
 
-def test_daemon_process_sigterm_closes_session_cleanly(peer_tcp, py_env):
+def test_daemon_process_sigterm_closes_session_cleanly(py_env):
+    """arcosd as a process: the peer runs in a thread on the wall clock."""
     import signal
+    peer_tcp = FwPeer(kind="tcp").start()
     import subprocess
     import sys
     proc = subprocess.Popen([sys.executable, "-m", "onboard.arcosd", "--robot-id", "4",
@@ -426,3 +452,4 @@ def test_daemon_process_sigterm_closes_session_cleanly(peer_tcp, py_env):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        peer_tcp.stop()
