@@ -9,7 +9,8 @@ Roles, each one Loop on the clock ``clock_from_args`` gives it (``--time-source`
   machine does not schedule, and records how much simulated time passed meanwhile (read
   from a second clock of its own that no loop holds: its receiver thread follows the master).
 * ``watch``: a watchdog on those heartbeats: counts a trip whenever none came for more
-  than ``--timeout`` simulated seconds, and records the largest gap.
+  than ``--timeout`` simulated seconds (printing ``trip`` at each), and records the largest
+  gap.
 
 Prints ``ready`` once its loop runs, and on SIGINT one JSON line with its figures.
 """
@@ -83,6 +84,7 @@ def run_watch(args, lc, clock, loop, out):
         if last is not None and not state["tripped"] and clock.monotonic() - last > args.timeout:
             out["trips"] += 1
             state["tripped"] = True
+            print("trip", flush=True)
 
     lc.subscribe(args.channel, on_beat)
     loop.add_reader(lc.fileno(), lambda: lc.handle_timeout(0))
