@@ -188,7 +188,7 @@ def test_team_page_shows_every_robot_of_the_running_team(team, chrome):
         for r in snap["robots"]:
             assert abs(r["odo"][0] - r["truth"][0]) < 0.1 and abs(r["odo"][1] - r["truth"][1]) < 0.1
             assert r["cmd"]["sender"] == "planner@base"
-        page.wait_for_timeout(1000)
+        page.wait_for_function("consoleStats.drawn > 5 && consoleStats.fps > 5", timeout=10000)
         stats = page.evaluate("({fps: consoleStats.fps, drawn: consoleStats.drawn, robots: consoleStats.robots})")
         assert stats["robots"] == len(ROBOTS) and stats["drawn"] > 5 and stats["fps"] > 5
         assert page.errors == []
@@ -251,6 +251,16 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team, chrome):
         assert a.errors == []
 
 
+# Records every text of #stop-status from now on (a MutationObserver: none is missed,
+# however briefly shown; the status is rendered again with every snapshot).
+WATCH_STOP_STATUS = """() => {
+  const el = document.getElementById('stop-status');
+  window.stopTexts = [el.textContent];
+  new MutationObserver(() => window.stopTexts.push(el.textContent))
+    .observe(el, {childList: true, characterData: true, subtree: true});
+}"""
+
+
 def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(team, chrome):
     """The console started --insecure (no key) beside a team whose arcosds verify: every
     stop it sends is refused, and its page says so instead of "STOPPED"."""
@@ -263,18 +273,26 @@ def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(te
                    "the unsigned console up")
         with context(chrome) as ctx:
             page = _open(ctx, f"http://127.0.0.1:{port}/team?token={TOKEN}")
+            # every text the stop status takes from the click on is recorded in the page
+            page.evaluate(WATCH_STOP_STATUS)
             page.click("#stop-all")
-            page.wait_for_timeout(3000)
-            text = page.inner_text("#stop-status")
-            assert "STOPPED" not in text, f"stop-all shown done while every stop is refused: {text}"
             page.wait_for_selector("#sign-status:not([hidden])", timeout=5000)
             assert "UNSIGNED" in page.inner_text("#sign-status")
             page.wait_for_function(
                 f"(document.getElementById('stop-detail').textContent.match(/command rejected/g) "
                 f"|| []).length === {len(ROBOTS)}", timeout=10000)
-            page.wait_for_timeout(1000)
+            # from the first "not at rest" on, twenty renderings of the status (a second of
+            # snapshots): none says STOPPED
+            not_at_rest = f"{len(ROBOTS)} of {len(ROBOTS)} not at rest"
+            page.wait_for_function("(n) => { const t = window.stopTexts, i = t.findIndex("
+                                   "(x) => x.includes(n)); return i >= 0 && t.length >= i + 20; }",
+                                   arg=not_at_rest, timeout=10000)
+            shown = page.evaluate("window.stopTexts")
+            after = shown[next(i for i, t in enumerate(shown) if not_at_rest in t):]
+            assert not any("STOPPED" in t for t in after), \
+                f"stop-all shown done while every stop is refused: {after}"
             text = page.inner_text("#stop-status")
-            assert "STOPPED" not in text and f"{len(ROBOTS)} of {len(ROBOTS)} not at rest" in text, text
+            assert "STOPPED" not in text and not_at_rest in text, text
             detail = page.inner_text("#stop-detail")
             for rid, *_ in ROBOTS:
                 assert f"R{rid}: command rejected" in detail and "unsigned" in detail, detail

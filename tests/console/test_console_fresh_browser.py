@@ -101,7 +101,8 @@ def test_stale_values_grey_per_robot_and_all_at_once_on_disconnect(console, chro
         page.wait_for_function("document.querySelector('#robots tbody tr[data-robot=\"0\"]')"
                                ".cells[2].className === 'stale'", timeout=5000)
         a0 = float(_row(page, 0)["age"])
-        page.wait_for_timeout(1000)
+        wait_until(lambda: float(_row(page, 0)["age"]) > a0 + 0.5, 5, "the age growing",
+                   interval=0.05)
         assert float(_row(page, 0)["age"]) > a0 + 0.5           # ages keep growing
         for sel in ("#stop-all", "#take-control", "#release-control", "#resume-all"):
             assert page.is_disabled(sel), sel
