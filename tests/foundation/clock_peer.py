@@ -7,7 +7,8 @@ Roles, each one Loop on the clock ``clock_from_args`` gives it (``--time-source`
   ``--period`` simulated seconds; every ``--stall-every``-th beat it then stalls
   ``--stall`` wall seconds (``--burn``: spinning the CPU, else sleeping), as a process the
   machine does not schedule, and records how much simulated time passed meanwhile (read
-  from a second clock of its own that no loop holds: its receiver thread follows the master).
+  from a second clock of its own that no loop holds: its receiver thread follows the master),
+  printing ``stall`` after each.
 * ``watch``: a watchdog on those heartbeats: counts a trip whenever none came for more
   than ``--timeout`` simulated seconds (printing ``trip`` at each), and records the largest
   gap.
@@ -64,6 +65,7 @@ def run_beat(args, lc, clock, loop, out):
             stall(args.stall, args.burn)
             out["stalls"] += 1
             out["max_stall_sim_s"] = max(out["max_stall_sim_s"], watch.monotonic() - t0)
+            print("stall", flush=True)
 
     loop.call_every(args.period, beat)
 

@@ -178,11 +178,11 @@ def test_a_participant_acknowledges_only_what_lets_time_go_on(sim_clock, udpm_ur
 
 
 def _beat_and_watch(env, stop_when):
-    """``stop_when(watch)`` returns when the peers have run long enough."""
+    """``stop_when(beat, watch)`` returns when the peers have run long enough."""
     beat = Peer(env, "beat", "--period", 0.1, "--stall-every", 10, "--stall", 0.3)
     watch = Peer(env, "watch", "--timeout", 0.5)
     try:
-        stop_when(watch)
+        stop_when(beat, watch)
     finally:
         w, b = watch.stop(), beat.stop()            # the watchdog first: no beat after the last
     return b, w
@@ -193,13 +193,15 @@ def test_a_stalled_heartbeat_trips_the_watchdog_on_a_scaled_clock(py_env):
     0.5 s watchdog trips (this is what the bus clock prevents)."""
     env = dict(py_env, MROBOT_TIME_SCALE="10", MROBOT_TIME_ANCHOR=repr(time.time()))
     env.pop("MROBOT_TIME_SOURCE", None)
-    b, w = _beat_and_watch(env, lambda watch: _first_line(watch, 20.0))
+    # until the beat's first stall is over and the watch's first trip (20 s at most each)
+    b, w = _beat_and_watch(env, lambda beat, watch: (_first_line(beat, 20.0),
+                                                     _first_line(watch, 20.0)))
     assert b["stalls"] >= 1 and w["trips"] >= 1, (b, w)
 
 
 def _first_line(peer, timeout_s: float) -> str:
-    """The next line the peer prints (a watch: ``trip``), waited for at most ``timeout_s``
-    wall seconds ('' if none: its figures then tell)."""
+    """The next line the peer prints (a beat: ``stall``, a watch: ``trip``), waited for at
+    most ``timeout_s`` wall seconds ('' if none: its figures then tell)."""
     got = []
     t = threading.Thread(target=lambda: got.append(peer.proc.stdout.readline()), daemon=True)
     t.start()
@@ -209,7 +211,8 @@ def _first_line(peer, timeout_s: float) -> str:
 
 def test_a_stalled_heartbeat_does_not_trip_the_watchdog_on_the_bus_clock(sim_clock):
     master = sim_clock("--scale", 10, "--step", STEP, "--lookahead", LOOKAHEAD, "--participants", 2)
-    b, w = _beat_and_watch(master.env, lambda watch: master.clock.wait_until(MONO_BASE + 3.0))
+    b, w = _beat_and_watch(master.env,
+                           lambda beat, watch: master.clock.wait_until(MONO_BASE + 3.0))
     master.stop()
     assert b["stalls"] >= 2 and w["beats"] >= 25, (b, w)
     assert w["trips"] == 0 and w["max_gap_s"] <= 0.1 + LOOKAHEAD + SLOP, w
