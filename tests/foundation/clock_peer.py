@@ -7,9 +7,11 @@ Roles, each one Loop on the clock ``clock_from_args`` gives it (``--time-source`
   ``--period`` simulated seconds; every ``--stall-every``-th beat it then stalls
   ``--stall`` wall seconds (``--burn``: spinning the CPU, else sleeping), as a process the
   machine does not schedule, and records how much simulated time passed meanwhile (read
-  from a second clock of its own that no loop holds: its receiver thread follows the master).
+  from a second clock of its own that no loop holds: its receiver thread follows the master),
+  printing ``stall`` after each.
 * ``watch``: a watchdog on those heartbeats: counts a trip whenever none came for more
-  than ``--timeout`` simulated seconds, and records the largest gap.
+  than ``--timeout`` simulated seconds (printing ``trip`` at each), and records the largest
+  gap.
 
 Prints ``ready`` once its loop runs, and on SIGINT one JSON line with its figures.
 """
@@ -63,6 +65,7 @@ def run_beat(args, lc, clock, loop, out):
             stall(args.stall, args.burn)
             out["stalls"] += 1
             out["max_stall_sim_s"] = max(out["max_stall_sim_s"], watch.monotonic() - t0)
+            print("stall", flush=True)
 
     loop.call_every(args.period, beat)
 
@@ -83,6 +86,7 @@ def run_watch(args, lc, clock, loop, out):
         if last is not None and not state["tripped"] and clock.monotonic() - last > args.timeout:
             out["trips"] += 1
             state["tripped"] = True
+            print("trip", flush=True)
 
     lc.subscribe(args.channel, on_beat)
     loop.add_reader(lc.fileno(), lambda: lc.handle_timeout(0))
