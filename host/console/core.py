@@ -198,12 +198,14 @@ class ConsoleCore:
     def engage_stop_all(self, by: str) -> None:
         if not self.stop["engaged"]:
             self.stop.update(engaged=True, by=by, since_utime=self.clock.utime())
+            self.stopcheck.stop_began()
             self.event(f"stop-all engaged by {by}")
         self.tick_stop()
 
     def release_stop_all(self, by: str) -> None:
         if self.stop["engaged"]:
             self.stop.update(engaged=False, by=None, since_utime=None)
+            self.stopcheck.stop_ended()
             self.event(f"stop-all released by {by}")
 
     def tick_stop(self) -> int:

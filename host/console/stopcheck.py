@@ -6,7 +6,11 @@ receivers are not refusing the console's commands. The refusals come from the
 receivers' ``R<id>_ARCOS_AUTH`` / ``R<id>_DAQ_AUTH`` (``auth_status_t``): a rejection
 count that rose in the last :data:`REJECT_WINDOW_S` s with a last rejection naming
 this console as the sender (an unsigned console beside a signed team: every stop is
-refused while the robots drive on).
+refused while the robots drive on). And since a refusal is only known once a receiver
+reports it (once a second), a robot is not stopped until each of its receivers has
+reported at least :data:`REPORT_AFTER_S` s after the stop began: a robot that happened
+to stand still when an unsigned stop was sent is not shown stopped before its receivers
+could say they refuse it.
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ from mrobot_common import channels
 REST_V = 0.02            # m/s
 REST_W = 0.05            # rad/s
 REJECT_WINDOW_S = 2.0
+REPORT_AFTER_S = 0.3     # a receiver's report this long after the stop began counts
 REJECT_FIELDS = ("bad_mac", "unknown_key", "replayed", "stale", "unsigned_rejected", "malformed")
 
 
@@ -25,6 +30,7 @@ class StopCheck:
         self.sender = sender_id
         self.auth: dict[tuple[int, str], dict] = {}     # (robot, receiver) -> counts
         self.bad = 0
+        self.since: float | None = None                 # when the stop began (monotonic)
         for name in ("ARCOS_AUTH", "DAQ_AUTH"):
             bus.subscribe(channels.get(name).regex(), self._on_auth)
 
@@ -44,6 +50,23 @@ class StopCheck:
             a["rose"] = now
         a.update(total=total, last=m.last_rejection, seen=now, verifying=m.mode == m.MODE_VERIFY)
 
+    def stop_began(self) -> None:
+        self.since = self.clock.monotonic()
+
+    def stop_ended(self) -> None:
+        self.since = None
+
+    def _unreported(self, rid: int) -> str | None:
+        """Why the robot's receivers have not yet said whether they took the stop."""
+        if self.since is None:
+            return None
+        seen = [a["seen"] for (r, _), a in self.auth.items() if r == rid]
+        if not seen:
+            return "no receiver has reported on commands"
+        if min(seen) < self.since + REPORT_AFTER_S:
+            return "receivers not heard since the stop"
+        return None
+
     def rejecting(self, rid: int) -> list[str]:
         """The refusals of this console's commands by the robot's receivers, recently."""
         now = self.clock.monotonic()
@@ -62,6 +85,8 @@ class StopCheck:
         rej = self.rejecting(rid)
         if rej:
             why.append("command rejected (" + "; ".join(rej) + ")")
+        elif (wait := self._unreported(rid)) is not None:
+            why.append(wait)
         if s is None or s.state is None:
             why.append("no state heard")
         else:

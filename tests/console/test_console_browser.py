@@ -281,16 +281,16 @@ def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(te
             page.wait_for_function(
                 f"(document.getElementById('stop-detail').textContent.match(/command rejected/g) "
                 f"|| []).length === {len(ROBOTS)}", timeout=10000)
-            # from the first "not at rest" on, twenty renderings of the status (a second of
-            # snapshots): none says STOPPED
+            # from the click on, until twenty renderings of the status (a second of
+            # snapshots) after the first "not at rest": none says STOPPED (not even
+            # before the receivers have reported that they refuse the stop)
             not_at_rest = f"{len(ROBOTS)} of {len(ROBOTS)} not at rest"
             page.wait_for_function("(n) => { const t = window.stopTexts, i = t.findIndex("
                                    "(x) => x.includes(n)); return i >= 0 && t.length >= i + 20; }",
                                    arg=not_at_rest, timeout=10000)
             shown = page.evaluate("window.stopTexts")
-            after = shown[next(i for i, t in enumerate(shown) if not_at_rest in t):]
-            assert not any("STOPPED" in t for t in after), \
-                f"stop-all shown done while every stop is refused: {after}"
+            assert not any("STOPPED" in t for t in shown), \
+                f"stop-all shown done while every stop is refused: {shown}"
             text = page.inner_text("#stop-status")
             assert "STOPPED" not in text and not_at_rest in text, text
             detail = page.inner_text("#stop-detail")

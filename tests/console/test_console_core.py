@@ -202,7 +202,22 @@ def test_stop_all_is_done_only_when_every_robot_reports_itself_at_rest(rig):
     pump()
     core.on_client_message(a, {"type": "stop_all"})
     st = core.snapshot()["stop_all"]
-    assert st["engaged"] and not st["done"] and st["at_rest"] == [2]
+    # R2 stands still, but no receiver of it has reported since the stop: it may yet
+    # refuse it, so it is not shown stopped
+    assert st["engaged"] and not st["done"] and st["at_rest"] == []
+    assert st["not_stopped"] == [
+        {"id": 1, "why": "no receiver has reported on commands; moving (+0.10 m/s, +0.00 rad/s)"},
+        {"id": 2, "why": "receivers not heard since the stop"}]
+    clock.advance(0.2)                       # a report too soon after the stop does not count
+    bus.publish("R2_ARCOS_AUTH", auth_status(2))
+    pump()
+    assert core.snapshot()["stop_all"]["at_rest"] == []
+    clock.advance(0.2)
+    bus.publish("R1_ARCOS_AUTH", auth_status(1))
+    bus.publish("R2_ARCOS_AUTH", auth_status(2))
+    pump()
+    st = core.snapshot()["stop_all"]
+    assert not st["done"] and st["at_rest"] == [2]
     assert st["not_stopped"] == [{"id": 1, "why": "moving (+0.10 m/s, +0.00 rad/s)"}]
     # R2's arcosd refuses the console's (unsigned) stops
     bus.publish("R2_ARCOS_AUTH", auth_status(2, 5, "unsigned on R2_MOTION_CMD from console@base: "
@@ -217,6 +232,8 @@ def test_stop_all_is_done_only_when_every_robot_reports_itself_at_rest(rig):
     # refusals end, and R1's state goes stale
     clock.advance(2.5)
     bus.publish("R2_STATE", state(2, 0, 0, 0))
+    bus.publish("R1_ARCOS_AUTH", auth_status(1))
+    bus.publish("R2_ARCOS_AUTH", auth_status(2, 5))
     pump()
     st = core.snapshot()["stop_all"]
     assert [(r["id"], r["why"]) for r in st["not_stopped"]] == [(1, "state stale (2.5 s old)")]
