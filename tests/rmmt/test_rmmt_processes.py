@@ -21,6 +21,8 @@ from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.procs import Stack
 from sim.rmmt.script import serpentine
 
+from clockhold import held_while
+
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
 BUS_SCALE = 40.0        # at most x40; the clock master goes only as fast as every process keeps up
@@ -54,7 +56,7 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
 
         th = threading.Thread(target=scan, daemon=True)
         th.start()
-        kills, killed = 0, []
+        kills, killed, held = 0, [], []
         while kills < 20 and th.is_alive():                        # waits in simulated seconds
             st = op.status
             if st is None or not st.ready or not stack.children["rmmt_daq"].alive():
@@ -68,13 +70,19 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
             kills += 1
             op.status = None                                        # wait for the new daemon
             clock.sleep(rnd.uniform(0.0, 2.4))
-            stack.start_daq()
+            # time stands still while the new daemon starts (its python start-up and
+            # imports, wall time): the scan goes on where it stopped, not some 40
+            # simulated seconds of the others later
+            _, dt = held_while(stack.env["LCM_DEFAULT_URL"], stack.env, stack.start_daq,
+                               lambda child: child.proc.pid)
+            held.append(dt)
         th.join(400)
         assert not th.is_alive(), "scan did not finish"
     finally:
         codes = stack.stop_all()
     assert result.get("ok"), result.get("error")
     assert kills == 20, f"only {kills} kills before the scan ended"
+    assert max(held) <= 0.05, held                   # no simulated time lost to a start-up
     assert codes["rmmt_daq"] == 0
     db = sqlite3.connect(stack.dataset)
     assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
