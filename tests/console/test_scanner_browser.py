@@ -91,6 +91,20 @@ class CartTruth(GroundTruth):
         return self.lay.tile_at(x + OFFSET * math.cos(th), y + OFFSET * math.sin(th))
 
 
+def _half_camera(path: Path) -> Path:
+    """The thesis camera at half its resolution (320 x 240, the same field of view): the
+    page shows its frames as it shows any camera's, and the simulator renders each in
+    21 ms instead of 54 (at 4 frames a wall second, the module's costliest process)."""
+    from host.localizer import intrinsics as im
+    t = im.THESIS_INTRINSICS
+    d = im.to_dict(t)
+    for k in ("fc", "cc", "fc_error", "cc_error"):
+        d[k] = [v / 2 for v in d[k]]
+    d.update(width=t.width // 2, height=t.height // 2, id=t.id + "-half")
+    path.write_text(json.dumps(d))
+    return path
+
+
 @pytest.fixture(scope="module")
 def scanner(tmp_path_factory):
     require_isolation("the stack")
@@ -115,7 +129,8 @@ def scanner(tmp_path_factory):
                 env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "console.log", "a"))
         procs.append(start_console())
         procs.append(subprocess.Popen(
-            [sys.executable, "-m", "sim.camera", "publish", "--robot-id", "0", "--rate", "4"],
+            [sys.executable, "-m", "sim.camera", "publish", "--robot-id", "0", "--rate", "4",
+             "--intrinsics", str(_half_camera(d / "camera_half.json"))],
             env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=open(d / "camera.log", "w")))
 
         def ready():

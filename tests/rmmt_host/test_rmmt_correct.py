@@ -12,9 +12,15 @@ from host.rmmt import cli, correct
 from host.rmmt.executor import S, ScanExecutor
 from mrobot_common import channels
 from mrobot_common import layout as L
+from onboard.rmmt_daq.settings import ScanSettings
 from sim.rmmt.rig import Rig
 
 LAB = Path(__file__).resolve().parents[2] / "layouts" / "lab.layout"
+#: the obstacles, the correction and the rescan are what this test is about, not the dwell
+#: at each tile: 0.5 s of settle and of trigger instead of the thesis's 3 and 2 (the box
+#: counts a trigger of 50 ms; tests/rmmt/test_rmmt_scan.py checks the thesis's timing)
+#: halve each scan's simulated time
+SHORT_DWELL = dict(settle_s=0.5, trigger_s=0.5, premature_below_s=0.5)
 
 
 def _scan(rig, name):
@@ -60,7 +66,7 @@ def test_a_corrected_layout_is_written_when_the_room_differs_from_its_file(tmp_p
     truth = [(5, 1), (1, 3)]                    # boxes on two tiles of free floor in the file
     assert all(room.kind(*t) == "floor" for t in truth)
     names = [L.tile_name(*t) for t in truth]
-    rig = Rig(tmp_path / "first", layout=room, blocked=truth)
+    rig = Rig(tmp_path / "first", layout=room, blocked=truth, scan=ScanSettings(**SHORT_DWELL))
     try:
         res = _scan(rig, "nook-auto")
     finally:
@@ -86,7 +92,7 @@ def test_a_corrected_layout_is_written_when_the_room_differs_from_its_file(tmp_p
     text = md.read_text()
     assert "## Layout corrections (2)" in text and f"| {names[0]} | floor | blocked |" in text
     # the rescan with the corrected layout: planned around the boxes, none met
-    rig = Rig(tmp_path / "second", layout=new, blocked=truth)
+    rig = Rig(tmp_path / "second", layout=new, blocked=truth, scan=ScanSettings(**SHORT_DWELL))
     try:
         res2 = _scan(rig, "nook-rescan")
     finally:
