@@ -45,6 +45,40 @@ def _moving_after(gt, t0, v_eps=0.02, robots=None):
     return None
 
 
+#: a team run ends once the team has been in the band the checks ask for (the mean
+#: Gabriel-neighbour distance of the ground truth within 5 % of 1.3 m, as
+#: ``host.replay metrics`` computes it) for this long (simulated s) after its last fault,
+#: at the latest at the end of its 45 s (a team that never converges runs them all, and
+#: fails the checks as it did): the checks look at the spreading, the faults and the
+#: convergence, and the 10-20 s of a converged team after them added nothing to them
+CONVERGED_S = 5.0
+DESIRED_M, BAND = 1.3, 0.05
+
+
+def _end_once_converged(run, after_s: float) -> float | None:
+    """End ``run`` (as its ``--duration`` would) once the ground truth after ``after_s``
+    (simulated s) has been in the band for :data:`CONVERGED_S`; the simulated time it
+    ended at, None when the run ended first. Sampled every 0.2 s, as the metrics are."""
+    import numpy as np
+    from host.replay.metrics import average_distance
+    seen, since, last = 0, None, -math.inf
+    while run.proc.poll() is None:
+        new = run.listener.truth[seen:]
+        seen += len(new)
+        for _, m in new:
+            t = m.sim_time_s
+            if t < after_s or t < last + 0.2:
+                continue
+            last = t
+            d = average_distance(np.array([m.x_m[:m.n]]), np.array([m.y_m[:m.n]]))[0]
+            since = (t if since is None else since) if abs(d - DESIRED_M) <= BAND * DESIRED_M else None
+            if since is not None and t - since >= CONVERGED_S:
+                run.end()
+                return t
+        time.sleep(0.1)
+    return None
+
+
 def _converged(run, env, report):
     gt = truth_samples(run.log)
     contacts, closest = no_collisions(gt)
@@ -110,6 +144,7 @@ def kills(tmp_path_factory):
         ev["accepted_before"] = L.auth[r].accepted if r in L.auth else 0
         L.wait(lambda: L.auth[r].utime / 1e6 > ev["link_up"] and L.auth[r].accepted > 10, 15,
                f"robot {r} obeying the planner again")
+        ev["ended_at_s"] = _end_once_converged(run, L.sim_time_at(clock.time()))
         out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
@@ -128,7 +163,8 @@ def test_kill9_planner_every_robot_at_rest_within_0_6s_then_team_resumes(kills, 
     moving = _moving_after(gt, tr)
     report = dict(fastest_before_kill_mps=round(fastest, 3), all_at_rest_after_kill_s=round(rest - tk, 3),
                   restart_after_kill_s=round(ev["planner_restart"] - ev["planner_kill"], 3),
-                  moving_again_after_restart_s=round(moving - tr, 3) if moving else None)
+                  moving_again_after_restart_s=round(moving - tr, 3) if moving else None,
+                  ended_at_s=ev["ended_at_s"])
     print(json.dumps(report))
     assert fastest > 0.05, report            # the team was on its way when the planner died
     assert rest - tk <= 0.6, report
@@ -174,6 +210,7 @@ def test_20pct_datagram_loss_no_collision_and_convergence(tmp_path, py_env, udpm
     with DatagramLoss(20, port) as loss:
         run = TeamRun(team, 45.0, env, time_source="bus")
         try:
+            ended_at = _end_once_converged(run, 0.0)
             out = run.wait(900)        # wall seconds: a backstop only
         finally:
             run.stop()
@@ -181,7 +218,7 @@ def test_20pct_datagram_loss_no_collision_and_convergence(tmp_path, py_env, udpm
     assert run.proc.returncode == 0, out[-3000:]
     plog = (run.out / "planner.log").read_text()
     stats = dict(kv.rsplit(" ", 1) for kv in plog.rsplit("planner stopped; ", 1)[1].strip().split(", "))
-    report = dict(datagrams_dropped=dropped, planner_states=int(stats["states"]),
+    report = dict(ended_at_s=ended_at, datagrams_dropped=dropped, planner_states=int(stats["states"]),
                   planner_lost_states=int(stats["lost_states"]))
     lost_frac = report["planner_lost_states"] / (report["planner_states"] + report["planner_lost_states"])
     report["planner_state_loss_pct"] = round(100 * lost_frac, 1)
