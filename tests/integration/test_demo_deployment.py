@@ -3,9 +3,11 @@ onboard.arcosd per robot over its own TCP link, the live planner and the log
 recorder, all in the isolated network (Ch. 4.3.3). The recorded log must show zero
 ground-truth collisions and convergence to the desired 1.3 m +- 5 %. The demo runs on the
 simulated clock (``--time-source bus``): its 45 s are simulated seconds, and a loaded
-machine makes it slower, not different. 45 s, not the demo's 60: the team spreads from its
+machine makes it slower, not different. 35 s, not the demo's 60: the team spreads from its
 compact start (where collisions are possible) in the first 10 s and is in the 5 % band
-from about 25 s on; the last 15 s of a 60 s run add nothing the checks look at."""
+from about 25 s on (the metrics' settling time: 21-28 s in the fault and loss runs of
+tests/safety/test_safe_faults.py); the last 25 s of a 60 s run add nothing the checks look
+at, and 35 s still give every robot's state and command counts the margins below."""
 import json
 import subprocess
 import sys
@@ -14,7 +16,7 @@ from pathlib import Path
 from mrobot_common import isolation as isolate
 
 REPO = Path(__file__).resolve().parents[2]
-DURATION_S = 45.0
+DURATION_S = 35.0
 
 
 def test_demo_team_deploys_without_collisions(tmp_path, py_env):
