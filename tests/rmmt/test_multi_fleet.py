@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -127,6 +128,22 @@ def _merge(tmp_path, stacks, path):
     return json.loads((tmp_path / "merge.json").read_text()), cur, db
 
 
+def _stop_together(stacks):
+    """SIGINT to every process of the stacks at once, then each stack's ``stop_all`` (which
+    finds them gone, or stops the rest): the shutdowns overlap instead of one after the
+    other, each while time runs on for those still up."""
+    kids = [c for s in stacks for c in s.children.values() if c.alive()]
+    for c in kids:
+        os.kill(c.proc.pid, signal.SIGINT)
+    for c in kids:
+        try:
+            c.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            pass
+    for s in stacks:
+        s.stop_all()
+
+
 def _kill_when(stack, n, proc, clock):
     """kill -9 the stack's rmmt_daq once its dataset has ``n`` samples (looked at every
     0.2 simulated s)."""
@@ -215,17 +232,18 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     truth.start()
     killed, proc = {}, None
     try:
+        # the fleet first: its start-up (python, imports) passes while time stays at 0 (the
+        # master waits for the stacks' eight processes), not at x20 of the stacks' time
+        proc = _fleet(stacks, path, tmp_path / "fleet.json", "--dead-after", "15")
         for s in stacks:
             s.start_all()
-        proc = _fleet(stacks, path, tmp_path / "fleet.json", "--dead-after", "15")
         killed = _kill_when(stacks[1], KILL_AT, proc, clock.clock("test@fleet"))
         out, _ = proc.communicate(timeout=900)
     finally:
         truth.running = False
         if proc is not None and proc.poll() is None:
             proc.kill()
-        for s in stacks:
-            s.stop_all()
+        _stop_together(stacks)
         clock.stop()
     assert proc.returncode == 0, out[-2000:] + (tmp_path / "fleet.log").read_text()[-3000:]
     res = json.loads((tmp_path / "fleet.json").read_text())
