@@ -44,6 +44,9 @@ DEADMAN_S = "20"
 REACT_S = 0.4
 #: ... at least this hard (m/s^2; the firmware's TransDecel is 0.3, its velocity loop lags)
 DECEL_MPS2 = 0.25
+#: the daemon's dwell at a tile (the thesis's 3 s settle and 2 s trigger: 5 simulated s a
+#: sample, 2.5 wall s at x2): the page shows samples as they come, whatever the dwell
+DWELL = ["--settle", "0.5", "--trigger", "0.5"]
 
 
 class CartTruth(GroundTruth):
@@ -111,7 +114,7 @@ def scanner(tmp_path_factory):
     d = tmp_path_factory.mktemp("scanner")
     lay = L.load(LAB)
     stack = Stack(d, lay, LAB, lay.start, scale=SCALE, seed=1, sim_args=["--open-sensors", "13"],
-                  time_source="bus")
+                  daq_args=DWELL, time_source="bus")
     procs = []
     truth = clock = None
     try:
