@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import sqlite3
 import subprocess
 import sys
@@ -25,6 +24,8 @@ from host.rmmt import rooms, split
 from mrobot_common import auth
 from mrobot_common import layout as L
 from sim.rmmt.procs import REPO, SharedClock, Stack, truth_url
+
+from stackstop import stop_together
 
 BUS_SCALE, SETTLE = 20.0, 1.5       # at most x20: the master goes only as fast as all keep up
 OFFSET, ROBOT_R, CART_R = -0.75, 0.3, 0.35
@@ -128,22 +129,6 @@ def _merge(tmp_path, stacks, path):
     return json.loads((tmp_path / "merge.json").read_text()), cur, db
 
 
-def _stop_together(stacks):
-    """SIGINT to every process of the stacks at once, then each stack's ``stop_all`` (which
-    finds them gone, or stops the rest): the shutdowns overlap instead of one after the
-    other, each while time runs on for those still up."""
-    kids = [c for s in stacks for c in s.children.values() if c.alive()]
-    for c in kids:
-        os.kill(c.proc.pid, signal.SIGINT)
-    for c in kids:
-        try:
-            c.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            pass
-    for s in stacks:
-        s.stop_all()
-
-
 def _kill_when(stack, n, proc, clock):
     """kill -9 the stack's rmmt_daq once its dataset has ``n`` samples (looked at every
     0.2 simulated s)."""
@@ -243,7 +228,7 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
         truth.running = False
         if proc is not None and proc.poll() is None:
             proc.kill()
-        _stop_together(stacks)
+        stop_together(stacks)
         clock.stop()
     assert proc.returncode == 0, out[-2000:] + (tmp_path / "fleet.log").read_text()[-3000:]
     res = json.loads((tmp_path / "fleet.json").read_text())

@@ -22,6 +22,7 @@ from sim.rmmt.procs import Stack
 from sim.rmmt.script import serpentine
 
 from clockhold import held_while
+from stackstop import stop_together
 
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
@@ -79,7 +80,7 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
         th.join(400)
         assert not th.is_alive(), "scan did not finish"
     finally:
-        codes = stack.stop_all()
+        codes, = stop_together([stack])
     assert result.get("ok"), result.get("error")
     assert kills == 20, f"only {kills} kills before the scan ended"
     assert max(held) <= 0.05, held                   # no simulated time lost to a start-up
