@@ -144,7 +144,7 @@ def kills(tmp_path_factory):
         ev["accepted_before"] = L.auth[r].accepted if r in L.auth else 0
         L.wait(lambda: L.auth[r].utime / 1e6 > ev["link_up"] and L.auth[r].accepted > 10, 15,
                f"robot {r} obeying the planner again")
-        ev["ended_at_s"] = _end_once_converged(run, L.sim_time_at(clock.time()))
+        ev["ended_at_s"] = _end_once_converged(run, L.truth[-1][1].sim_time_s)   # from now on
         out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
