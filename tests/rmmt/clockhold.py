@@ -64,16 +64,18 @@ class _Hold:
         self.tx.publish(channels.channel("SIM_CLOCK_ACK"), m.encode())
 
 
-
 def held_while(url: str, env: dict, start, pid_of, timeout_s: float = 60.0,
                name: str = "test-hold"):
     """Hold the simulated time of the master beside ``url`` while ``start()`` runs and until
     the process ``pid_of(started)`` has acknowledged the clock; returns ``start()``'s result
-    and the simulated seconds that passed from the hold's first ack to its leaving (0 when
-    time stood still)."""
+    and the simulated seconds that passed from the hold taking effect to that
+    acknowledgement (0 when time stood still)."""
     hold = _Hold(url, env, name)
+    end = time.monotonic() + timeout_s
     try:
         while hold.sim_us < 0:
+            if time.monotonic() > end:
+                raise TimeoutError(f"no simulated time beside {url} within {timeout_s} s")
             hold.pump(0.02)
         hold.holding = True                               # acks every time it hears
         hold.pump(0.1)                                    # the master has it: time stops
