@@ -32,7 +32,9 @@ _instances = itertools.count(1_000_001)         # apart from the BusClock instan
 def held_while_starting(env: dict, start, timeout_s: float = HOLD_TIMEOUT_S):
     """``start()`` (returns a ``subprocess.Popen``-like object with ``pid`` and ``poll()``)
     with simulated time held until that process has joined the clock of ``env``
-    (``$LCM_DEFAULT_URL``, ``$MROBOT_CLOCK_URL``); returns what ``start()`` returned."""
+    (``$LCM_DEFAULT_URL``, ``$MROBOT_CLOCK_URL``); returns what ``start()`` returned and
+    the simulated seconds that passed from the hold's first ack to the moment before it
+    leaves (what the start-up cost the others: ~0 when the hold works)."""
     _, ack_at = clock_urls(env.get("LCM_DEFAULT_URL"), env)
     follower = BusClock(env.get("LCM_DEFAULT_URL"), "harness-hold")   # the time to hold at
     seen: set[int] = set()
@@ -52,8 +54,10 @@ def held_while_starting(env: dict, start, timeout_s: float = HOLD_TIMEOUT_S):
         lc.publish(channels.channel("SIM_CLOCK_ACK"),
                    clockwire.encode_ack(follower.utime_us, next(seq), at, at, pid, name,
                                         instance, leaving))
+    held_s = 0.0
     try:
         send(False)
+        at0 = follower.sim_us
         proc = start()
         end, last = time.monotonic() + timeout_s, time.monotonic()
         while time.monotonic() < end and proc.pid not in seen and proc.poll() is None:
@@ -61,7 +65,8 @@ def held_while_starting(env: dict, start, timeout_s: float = HOLD_TIMEOUT_S):
             if time.monotonic() - last >= REPEAT_S:
                 send(False)
                 last = time.monotonic()
-        return proc
+        held_s = (follower.sim_us - at0) / 1e6
+        return proc, held_s
     finally:
         send(True)
         acks.close()

@@ -206,6 +206,7 @@ class Stack:
         self.ideal, self.seed = ideal, seed
         self.blocked = [tuple(t) for t in blocked]       # tiles with an obstacle on the floor
         self.daq_starts = 0
+        self.held_s: list[float] = []            # simulated s each held restart let pass
         # several stacks in one network: each simulator pair has its own ground-truth bus
         # (each sim.arcos calls its one robot 0 on SIM_GROUND_TRUTH)
         self.truth_url = truth_url
@@ -281,7 +282,8 @@ class Stack:
             return self.children["rmmt_daq"].proc
         if restart:
             from sim.clockhold import held_while_starting
-            held_while_starting(self.env, start)
+            _, held_s = held_while_starting(self.env, start)
+            self.held_s.append(held_s)
         else:
             start()
         return self.children["rmmt_daq"]

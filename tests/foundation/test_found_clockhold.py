@@ -46,8 +46,9 @@ def test_time_stands_still_while_a_started_process_joins_and_goes_on_after(sim_c
         time.sleep(SLOW_START_S)
         ran_on = clock.monotonic() - t0
         t1, w1 = clock.monotonic(), time.monotonic()
-        procs.append(held_while_starting(master.env, lambda: _start_late(master.env)))
-        wall, held = time.monotonic() - w1, clock.monotonic() - t1
+        proc, held = held_while_starting(master.env, lambda: _start_late(master.env))
+        procs.append(proc)
+        wall = time.monotonic() - w1
         clock.sleep(1.0)                                    # and time goes on after the hold
         after = clock.monotonic() - t1
     finally:

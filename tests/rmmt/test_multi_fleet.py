@@ -25,6 +25,8 @@ from mrobot_common import auth
 from mrobot_common import layout as L
 from sim.rmmt.procs import REPO, SharedClock, Stack, truth_url
 
+from stackstop import stop_together
+
 BUS_SCALE, SETTLE = 20.0, 1.5       # at most x20: the master goes only as fast as all keep up
 OFFSET, ROBOT_R, CART_R = -0.75, 0.3, 0.35
 ROOM = (9, 7)                       # 57 free tiles: small, and the two carts still meet
@@ -215,17 +217,18 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     truth.start()
     killed, proc = {}, None
     try:
+        # the fleet first: its start-up (python, imports) passes while time stays at 0 (the
+        # master waits for the stacks' eight processes), not at x20 of the stacks' time
+        proc = _fleet(stacks, path, tmp_path / "fleet.json", "--dead-after", "15")
         for s in stacks:
             s.start_all()
-        proc = _fleet(stacks, path, tmp_path / "fleet.json", "--dead-after", "15")
         killed = _kill_when(stacks[1], KILL_AT, proc, clock.clock("test@fleet"))
         out, _ = proc.communicate(timeout=900)
     finally:
         truth.running = False
         if proc is not None and proc.poll() is None:
             proc.kill()
-        for s in stacks:
-            s.stop_all()
+        stop_together(stacks)
         clock.stop()
     assert proc.returncode == 0, out[-2000:] + (tmp_path / "fleet.log").read_text()[-3000:]
     res = json.loads((tmp_path / "fleet.json").read_text())

@@ -21,6 +21,8 @@ from onboard.rmmt_daq.send import CommandFailed, Operator
 from sim.rmmt.procs import Stack
 from sim.rmmt.script import serpentine
 
+from stackstop import stop_together
+
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
 BUS_SCALE = 40.0        # at most x40; the clock master goes only as fast as every process keeps up
@@ -68,13 +70,17 @@ def test_kill_9_at_20_random_moments_loses_nothing_and_the_scan_resumes(tmp_path
             kills += 1
             op.status = None                                        # wait for the new daemon
             clock.sleep(rnd.uniform(0.0, 2.4))
+            # time stands still while the new daemon starts (its python start-up and
+            # imports, wall time; Stack.start_daq holds it through sim.clockhold): the
+            # scan goes on where it stopped, not some 40 simulated seconds of the others later
             stack.start_daq()
         th.join(400)
         assert not th.is_alive(), "scan did not finish"
     finally:
-        codes = stack.stop_all()
+        codes, = stop_together([stack])
     assert result.get("ok"), result.get("error")
     assert kills == 20, f"only {kills} kills before the scan ended"
+    assert len(stack.held_s) == 20 and max(stack.held_s) <= 0.05, stack.held_s  # no time lost to a start-up
     assert codes["rmmt_daq"] == 0
     db = sqlite3.connect(stack.dataset)
     assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
