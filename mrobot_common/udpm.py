@@ -71,15 +71,19 @@ class UdpmReceiver:
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def pending(self, most: int = 1000):
-        """Every (channel, payload) waiting now, oldest first, without blocking."""
-        out = []
+    def _waiting(self, most: int):
+        """The datagrams waiting now (at most ``most``), oldest first, without blocking."""
         recv = self.sock.recv
         for _ in range(most):
             try:
-                data = recv(MAX_DATAGRAM)
+                yield recv(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
-                break
+                return
+
+    def pending(self, most: int = 1000):
+        """Every (channel, payload) waiting now, oldest first, without blocking."""
+        out = []
+        for data in self._waiting(most):
             msg = self._parse(data)
             if msg is not None:
                 out.append(msg)
@@ -93,12 +97,7 @@ class UdpmReceiver:
         once a clock message in every participant and once an ack in the master)."""
         want = channel.encode("ascii") + b"\0"
         start = 8 + len(want)
-        recv = self.sock.recv
-        for _ in range(most):
-            try:
-                data = recv(MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                return
+        for data in self._waiting(most):
             if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
                 self.dropped += 1
             elif data.startswith(want, 8):

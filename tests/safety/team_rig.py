@@ -169,6 +169,45 @@ class Listener:
         raise AssertionError(f"no ground truth after wall time {wall}")
 
 
+#: a team run ends once the team has been in the band the checks ask for (the mean
+#: Gabriel-neighbour distance of the ground truth within 5 % of 1.3 m, as
+#: ``host.replay metrics`` computes it) for this long (simulated s) after its last fault,
+#: at the latest at the end of its 45 s (a team that never converges runs them all, and
+#: fails the checks as it did): the checks look at the spreading, the faults and the
+#: convergence, and the 10-20 s of a converged team after them added nothing to them
+CONVERGED_S = 5.0
+DESIRED_M, BAND = 1.3, 0.05
+
+
+def end_once_converged(run, after_s: float, until_s: float = math.inf) -> float | None:
+    """End ``run`` (as its ``--duration`` would) once the ground truth after ``after_s``
+    (simulated s) has been in the band for :data:`CONVERGED_S`, or at ``until_s``; the
+    simulated time it ended at once converged, None when it ended at ``until_s`` or by
+    itself first. Sampled every 0.2 s, as the metrics are."""
+    import numpy as np
+    from host.replay.metrics import average_distance
+    seen, since, last = 0, None, -math.inf
+    while run.proc.poll() is None:
+        new = run.listener.truth[seen:]
+        seen += len(new)
+        for _, m in new:
+            t = m.sim_time_s
+            if t >= until_s:
+                run.end()
+                return None
+            if t < after_s or t < last + 0.2:
+                continue
+            last = t
+            d = average_distance(np.array([m.x_m[:m.n]]), np.array([m.y_m[:m.n]]))[0]
+            since = (t if since is None else since) if abs(d - DESIRED_M) <= BAND * DESIRED_M else None
+            if since is not None and t - since >= CONVERGED_S:
+                run.end()
+                return t
+        time.sleep(0.1)
+    return None
+
+
+
 class TeamRun:
     """``python -m mrobot_launch TEAM --duration S`` as a child process (own session, so
     the test can always clean up exactly what it started)."""

@@ -25,7 +25,7 @@ import pytest
 
 import lcmtypes
 from mrobot_common import auth
-from team_rig import (DatagramLoss, TeamRun, first_at_rest, make_key, metrics, nft_available,
+from team_rig import (DatagramLoss, TeamRun, end_once_converged, first_at_rest, make_key, metrics, nft_available,
                       no_collisions, team_env, truth_samples, write_team)
 
 MC = lcmtypes.motion_cmd_t
@@ -42,40 +42,6 @@ def _moving_after(gt, t0, v_eps=0.02, robots=None):
             idx = [k for k in range(m.n) if robots is None or m.robot_id[k] in robots]
             if any(abs(m.v_mps[k]) > v_eps or abs(m.omega_radps[k]) > 0.05 for k in idx):
                 return m.sim_time_s
-    return None
-
-
-#: a team run ends once the team has been in the band the checks ask for (the mean
-#: Gabriel-neighbour distance of the ground truth within 5 % of 1.3 m, as
-#: ``host.replay metrics`` computes it) for this long (simulated s) after its last fault,
-#: at the latest at the end of its 45 s (a team that never converges runs them all, and
-#: fails the checks as it did): the checks look at the spreading, the faults and the
-#: convergence, and the 10-20 s of a converged team after them added nothing to them
-CONVERGED_S = 5.0
-DESIRED_M, BAND = 1.3, 0.05
-
-
-def _end_once_converged(run, after_s: float) -> float | None:
-    """End ``run`` (as its ``--duration`` would) once the ground truth after ``after_s``
-    (simulated s) has been in the band for :data:`CONVERGED_S`; the simulated time it
-    ended at, None when the run ended first. Sampled every 0.2 s, as the metrics are."""
-    import numpy as np
-    from host.replay.metrics import average_distance
-    seen, since, last = 0, None, -math.inf
-    while run.proc.poll() is None:
-        new = run.listener.truth[seen:]
-        seen += len(new)
-        for _, m in new:
-            t = m.sim_time_s
-            if t < after_s or t < last + 0.2:
-                continue
-            last = t
-            d = average_distance(np.array([m.x_m[:m.n]]), np.array([m.y_m[:m.n]]))[0]
-            since = (t if since is None else since) if abs(d - DESIRED_M) <= BAND * DESIRED_M else None
-            if since is not None and t - since >= CONVERGED_S:
-                run.end()
-                return t
-        time.sleep(0.1)
     return None
 
 
@@ -144,7 +110,7 @@ def kills(tmp_path_factory):
         ev["accepted_before"] = L.auth[r].accepted if r in L.auth else 0
         L.wait(lambda: L.auth[r].utime / 1e6 > ev["link_up"] and L.auth[r].accepted > 10, 15,
                f"robot {r} obeying the planner again")
-        ev["ended_at_s"] = _end_once_converged(run, L.truth[-1][1].sim_time_s)   # from now on
+        ev["ended_at_s"] = end_once_converged(run, L.truth[-1][1].sim_time_s)   # from now on
         out = run.wait(900)            # wall seconds: a backstop only
     finally:
         run.stop()
@@ -210,7 +176,7 @@ def test_20pct_datagram_loss_no_collision_and_convergence(tmp_path, py_env, udpm
     with DatagramLoss(20, port) as loss:
         run = TeamRun(team, 45.0, env, time_source="bus")
         try:
-            ended_at = _end_once_converged(run, 0.0)
+            ended_at = end_once_converged(run, 0.0)
             out = run.wait(900)        # wall seconds: a backstop only
         finally:
             run.stop()

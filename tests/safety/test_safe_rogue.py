@@ -17,7 +17,7 @@ import lcmtypes
 from host.replay.logread import events
 from mrobot_common import auth
 from mrobot_common.busclock import MONO_BASE
-from team_rig import TeamRun, make_key, metrics, no_collisions, truth_samples, write_team
+from team_rig import CONVERGED_S, TeamRun, end_once_converged, make_key, metrics, no_collisions, truth_samples, write_team
 
 HERE = Path(__file__).resolve().parent
 N_ROGUE = 10_000
@@ -64,7 +64,11 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
         while (run.clock.monotonic() - MONO_BASE < TEAM_S or run.clock.utime() < last + 2e6) \
                 and time.monotonic() < deadline and run.proc.poll() is None:
             time.sleep(0.2)
-        run.end()
+        # and on until the team has been 5 s in the band (the check below is on the run's
+        # last error: a team still swinging through the band's edge may end just outside
+        # it), at the latest 30 simulated s more
+        now = run.listener.truth[-1][1].sim_time_s if run.listener.truth else TEAM_S
+        end_once_converged(run, now - CONVERGED_S, now + 30.0)
         out = run.wait(900)
     finally:
         if rogue.poll() is None:
