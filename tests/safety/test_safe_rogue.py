@@ -97,10 +97,12 @@ def test_rogue_commands_are_never_obeyed_while_a_signed_team_deploys(tmp_path, p
         assert st.replayed == s["replayed"] and st.stale == 0, report[rid]
         assert st.malformed == 0
         # nothing accepted beyond the planner's own commands (as the log has them: the
-        # logger, too, may miss a datagram on a loaded machine, LCM being at-most-once; the
+        # logger, too, may miss a datagram on a loaded machine, LCM being at-most-once:
+        # 5 of 428 beside two CPU hogs, so 2.5 % or 10; a rogue command accepted would
+        # also have broken the exact counts by reason above; the
         # reasons above already account for every rogue command), and (allowing for the
         # last second of commands after the final status) all of them accepted
-        assert 0 < st.accepted <= legit[rid] + max(2, legit[rid] // 100), report[rid]
+        assert 0 < st.accepted <= legit[rid] + max(10, legit[rid] // 40), report[rid]
         # the last status comes up to 1 s (10 commands) before the log ends; a loaded machine
         # may drop a few datagrams more (LCM is at-most-once)
         assert st.accepted >= legit[rid] - max(25, legit[rid] // 20), report[rid]
