@@ -13,7 +13,9 @@ its loop has processed up to. Rules:
   carries; plus ``--slack``) until that participant has acknowledged it, so timers run at
   their deadlines (at most ``--slack`` late, 10 ms by default);
 * it never runs more than ``--lookahead`` past the smallest acknowledgement of the live
-  participants (a loop busy with input): a slow or starved process holds everyone;
+  participants (a loop busy with input): a slow or starved process holds everyone; one
+  that joins with an ack behind the present (it read a time already gone) counts from
+  the present (the time before it joined is not lag behind it);
 * with ``--participants N`` time stays at 0 until N participants have acknowledged;
 * a participant is dropped when its process is gone (pid not running, or a zombie),
   when it says it leaves, or when it has been silent ``--silence`` wall seconds; an ack
@@ -84,6 +86,7 @@ class Participant:
         self.key, self.name, self.pid = key, name, pid
         self.sim_us, self.last_wall = sim_us, wall
         self.next_us = -1
+        self.acked_us = -1               # the time of its newest ack as sent (sim_us: at least the join time)
         self.acks = 0
 
     def label(self) -> str:
@@ -135,13 +138,17 @@ class ClockMaster:
             return
         now = self.wall()
         if p is None:
-            p = self.parts[key] = Participant(key, m.name, m.pid, m.sim_us, now)
+            # one that joins behind the present (its first ack read a time already gone) is
+            # taken at the present: time cannot go back for it, and the time before it
+            # joined is not lag behind it (``max_lag_s``); its deadline still holds time
+            p = self.parts[key] = Participant(key, m.name, m.pid, max(m.sim_us, self.sim_us), now)
             log.info("participant %s joined at %.3f s", p.label(), m.sim_us / 1e6)
             if not self.started and len(self.parts) >= self.needed:
                 self.started = True
                 self._base = (now, self.sim_us)
-        if m.sim_us >= p.sim_us:
-            p.sim_us, p.next_us = m.sim_us, m.next_us
+        if m.sim_us >= p.acked_us:                 # not an older ack arriving late
+            p.acked_us, p.next_us = m.sim_us, m.next_us
+            p.sim_us = max(p.sim_us, m.sim_us)
         p.last_wall = now
         p.acks += 1
 
