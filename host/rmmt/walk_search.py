@@ -15,7 +15,7 @@ order and ways by a Held-Karp dynamic programme over subsets of runs (at most
 ``MAX_RUNS``). A solution replaces the window if it drives less.
 
 Windows are ``WINDOW`` states long, laid along the walk with a stride of half that, then
-at offsets from a seeded generator, ``ROUNDS_PER_TILE`` x targets windows in all: the
+at offsets from a seeded generator, ``WINDOWS_PER_TILE`` x targets windows in all: the
 work is a count, not a clock, so the result is deterministic, and never worse than the
 input (only gains are kept).
 """
