@@ -129,7 +129,11 @@ async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True
             assert ws.protocol in (SUBPROTOCOL, SDK_SUBPROTOCOL)
             end = time.monotonic() + timeout
             while any(len(v) < per_topic for v in got.values()) or not until(got):
-                assert time.monotonic() < end, {t: len(v) for t, v in got.items()}
+                assert time.monotonic() < end, (   # what is missing, named (not cut off)
+                    f"after {timeout:g} s: topics with fewer than {per_topic} messages "
+                    f"{ {t: len(v) for t, v in got.items() if len(v) < per_topic} }, "
+                    f"the until condition {'met' if until(got) else 'not met'}, "
+                    f"advertised {sorted(c['topic'] for c in channels.values() if c['topic'] in want)}")
                 frame = await ws.receive(timeout=end - time.monotonic())
                 if frame.type == aiohttp.WSMsgType.TEXT:
                     msg = json.loads(frame.data)
