@@ -2,7 +2,7 @@
 a start-up delay), ``python -m onboard.arcosd`` over TCP and ``python -m onboard.calibrate``
 / ``python -m onboard.motion_test`` on the udpm bus of the isolated namespace (a port of
 this module's own), with short runs, every process on the simulated clock of one
-``python -m sim.clock`` (at most x20): the tools too are participants, so the robot's
+``python -m sim.clock`` (at most x8): the tools too are participants, so the robot's
 answer to each set-point comes at the same simulated time however loaded the machine is,
 and every wait of the test is in simulated seconds."""
 from __future__ import annotations
@@ -24,7 +24,7 @@ from onboard import calibration_store as store
 
 CS = lcmtypes.calibration_status_t
 DELAY = 0.8
-SCALE = 20
+SCALE = 8
 
 
 @pytest.fixture(scope="module")
