@@ -16,6 +16,15 @@ transforms (world -> ``R<id>/camera``) come with every camera pose.
 
 The scene's poses: the ground truth once it is heard (simulation), else the fused poses,
 else odometry; a better source replaces a worse one when it appears.
+
+The team's channels exist before any client connects (:meth:`Bridge.declare`, from the
+team file): every registry channel of each robot, the global ones and the Foxglove topics
+the converter can emit. foxglove-sdk 0.30.3 refuses, now and then, a client's subscription
+to a channel that appeared while that client was connected ("Unknown channel ID": 8 of
+about 1200 new channels, and 7 of 200 clients connecting while 20 channels appeared, in a
+probe that subscribed at each advertisement; 0 of 300 clients when the channels existed
+before they connected). The channel then stays silent for that client until it subscribes
+again. A channel of a robot outside the team file still appears with its first message.
 """
 from __future__ import annotations
 
@@ -59,6 +68,7 @@ class Bridge:
         self._tf: dict[int, object] = {}            # robot -> its odometry FrameTransform
         self._tf_sent_us = 0
         self.stats = BridgeStats()
+        self.declare([e.robot_id for e in team or []])
         try:
             self.server = foxglove.start_server(name=name, host=host, port=port,
                                                 capabilities=[], context=self.ctx)
@@ -97,23 +107,37 @@ class Bridge:
                 self._log_typed("/tf", fmsg, ts)
             self._tf_sent_us = ts
 
-    def _log_json(self, ch, msg, ts):
+    def declare(self, robot_ids) -> None:
+        """Create now the channels these robots' messages will be logged on: the registry's
+        (per robot for each id, and the global ones) and the converter's topics."""
+        for entry in channels.all_channels():
+            names = [entry.name(r) for r in robot_ids] if entry.per_robot else [entry.name()]
+            for ch in names:
+                self._json_channel(ch, entry.type)
+        for topic, cls in fx.typed_topics(robot_ids):
+            self._typed_channel(topic, cls)
+
+    def _json_channel(self, ch, cls):
         c = self._json.get(ch)
         if c is None:
-            cls = type(msg)
             c = self._json[ch] = foxglove.Channel(
                 ch, schema=foxglove.Schema(name=f"mrobot.{cls.__name__}", encoding="jsonschema",
                                            data=_json_bytes(schema.json_schema(cls))),
                 message_encoding="json", context=self.ctx)
-        c.log(_json_bytes(schema.to_json(msg)), log_time=ts * 1000)
+        return c
+
+    def _typed_channel(self, topic, cls):
+        c = self._typed.get(topic)
+        if c is None:
+            c = self._typed[topic] = getattr(fxch, cls.__name__ + "Channel")(topic, context=self.ctx)
+        return c
+
+    def _log_json(self, ch, msg, ts):
+        self._json_channel(ch, type(msg)).log(_json_bytes(schema.to_json(msg)), log_time=ts * 1000)
         self._count(ch)
 
     def _log_typed(self, topic, fmsg, ts):
-        c = self._typed.get(topic)
-        if c is None:
-            make = getattr(fxch, type(fmsg).__name__ + "Channel")
-            c = self._typed[topic] = make(topic, context=self.ctx)
-        c.log(fmsg, log_time=ts * 1000)
+        self._typed_channel(topic, type(fmsg)).log(fmsg, log_time=ts * 1000)
         self._count(topic)
 
     def _count(self, topic):

@@ -194,6 +194,17 @@ class Scene:
         return scene_update(ents)
 
 
+def typed_topics(robot_ids) -> list[tuple[str, type]]:
+    """Every topic :class:`Converter` can emit for these robots (and the team's own), with
+    the class of its messages: the live bridge creates them before a client connects."""
+    out = [("/scene", fm.SceneUpdate), ("/tf", fm.FrameTransform)]
+    for r in robot_ids:
+        out += [(f"/R{r}/odometry", fm.PoseInFrame), (f"/R{r}/fused", fm.PoseInFrame),
+                (f"/R{r}/truth", fm.PoseInFrame), (f"/R{r}/camera_pose", fm.PoseInFrame),
+                (f"/R{r}/camera", fm.CompressedImage), (f"/R{r}/tiles", fm.SceneUpdate)]
+    return out
+
+
 class Converter:
     """LCM messages -> Foxglove messages, shared by the MCAP export and the live bridge.
 

@@ -53,3 +53,33 @@ def test_tiles_scene_colours_and_cart():
     cart = ents["cart4"]
     assert cart["cubes"][0]["pose"]["position"]["x"] == pytest.approx(0.5 * 0.6096)
     assert fx.temperature_color(40.0).encode() == fx.color(1.0, 0.2, 0.0, 0.9).encode()
+
+
+def test_typed_topics_name_every_topic_the_converter_emits():
+    """The live bridge creates these channels before a client connects: each topic a
+    robot's messages turn into must be among them, with its message class."""
+    m = lcmtypes
+    gt = m.sim_ground_truth_t()
+    gt.utime, gt.n, gt.robot_id = 1_000_000, 1, [4]
+    gt.x_m, gt.y_m, gt.theta_rad, gt.v_mps, gt.omega_radps, gt.radius_m = \
+        [1.0], [2.0], [0.5], [0.0], [0.0], [0.3]
+    st = m.robot_state_t()
+    st.utime, st.robot_id, st.x_m, st.y_m, st.theta_rad = 1_000_000, 4, 0.1, 0.2, 0.3
+    st.pose_source = st.POSE_ENCODER
+    fp = m.fused_pose_t()
+    fp.utime, fp.robot_id, fp.x_m, fp.y_m, fp.theta_rad = 1_000_000, 4, 1.0, 2.0, 0.5
+    cam = m.camera_frame_t()
+    cam.utime, cam.robot_id, cam.format, cam.data, cam.nbytes = 1_000_000, 4, "jpeg", b"\xff", 1
+    cp = m.camera_pose_t()
+    cp.utime, cp.robot_id, cp.ok = 1_000_000, 4, True
+    cp.position_m, cp.rotation = [1.0, 2.0, 0.5], [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    emitted = set()
+    for source in ("truth", "fused", "odometry"):
+        conv = fx.Converter(fx.Scene(source))
+        for k, msg in enumerate([gt, st, fp, cam, cp, _tile(0, 0, [30.0] * 72)]):
+            rid = None if msg is gt else 4
+            emitted |= {(t, type(f)) for t, f, _ in conv.convert(msg, 1_000_000 + k, rid)}
+    declared = set(fx.typed_topics([4]))
+    assert {t for t, _ in emitted} == {"/scene", "/tf", "/R4/truth", "/R4/odometry", "/R4/fused",
+                                       "/R4/camera", "/R4/camera_pose", "/R4/tiles"}
+    assert emitted <= declared, emitted - declared

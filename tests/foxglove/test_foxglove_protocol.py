@@ -6,9 +6,11 @@ publishes; the client subscribes to eight channels and decodes every message wit
 schema the server advertised (protobuf via Google's protobuf, JSON via jsonschema)."""
 import asyncio
 import base64
+import contextlib
 import json
 import math
 import os
+import re
 import socket
 import struct
 import subprocess
@@ -93,8 +95,9 @@ class Team(threading.Thread):
             time.sleep(0.05)
 
 
-@pytest.fixture
-def bridge(udpm_url, py_env, repo_root, tmp_path):
+@contextlib.contextmanager
+def _bridge_process(udpm_url, py_env, repo_root, tmp_path):
+    """``python -m host.foxglove`` with the demo team's file; yields its port once it serves."""
     assert os.environ.get("MROBOT_ISOLATION") == "netns", \
         "run through `make test` or `python -m sim.isolate -- pytest` (the udpm bus)"
     with socket.socket() as s:
@@ -104,17 +107,27 @@ def bridge(udpm_url, py_env, repo_root, tmp_path):
                           "--lcm-url", udpm_url, "--team", str(repo_root / "teams/demo.toml")],
                          env=py_env, stdout=subprocess.PIPE, text=True,
                          stderr=open(tmp_path / "bridge.log", "w"))
-    team = Team(udpm_url)
     try:
         line = p.stdout.readline()
         assert f"ws://127.0.0.1:{port}" in line, line
-        team.start()
         yield port
     finally:
-        team.stop.set()
         p.terminate()
         rc = p.wait(10)
     assert rc == 0
+
+
+@pytest.fixture
+def bridge(udpm_url, py_env, repo_root, tmp_path):
+    """The bridge with the simulated team publishing (started once the bridge serves)."""
+    with _bridge_process(udpm_url, py_env, repo_root, tmp_path) as port:
+        team = Team(udpm_url)
+        team.start()
+        try:
+            yield port
+        finally:
+            team.stop.set()
+            team.join(5)
 
 
 async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True):
@@ -122,7 +135,7 @@ async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True
     ``per_topic`` decoded messages of each (and until ``until(messages)``). Returns
     (serverInfo, channels, messages)."""
     import aiohttp
-    channels, subs, got, info = {}, {}, {t: [] for t in want}, None
+    channels, subs, got, info, refused = {}, {}, {t: [] for t in want}, None, []
     async with aiohttp.ClientSession() as s:
         async with s.ws_connect(f"ws://127.0.0.1:{port}",
                                 protocols=[SUBPROTOCOL, SDK_SUBPROTOCOL]) as ws:
@@ -133,6 +146,7 @@ async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True
                     f"after {timeout:g} s: topics with fewer than {per_topic} messages "
                     f"{ {t: len(v) for t, v in got.items() if len(v) < per_topic} }, "
                     f"the until condition {'met' if until(got) else 'not met'}, "
+                    f"subscriptions refused {refused}, "
                     f"advertised {sorted(c['topic'] for c in channels.values() if c['topic'] in want)}")
                 frame = await ws.receive(timeout=end - time.monotonic())
                 if frame.type == aiohttp.WSMsgType.TEXT:
@@ -140,14 +154,13 @@ async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True
                     if msg["op"] == "serverInfo":
                         info = msg
                     elif msg["op"] == "advertise":
-                        new = [c for c in msg["channels"] if c["topic"] in want]
                         channels.update({c["id"]: c for c in msg["channels"]})
-                        if new:
-                            sub = [{"id": len(subs) + k, "channelId": c["id"]}
-                                   for k, c in enumerate(new)]
-                            subs.update({x["id"]: channels[x["channelId"]] for x in sub})
-                            await ws.send_str(json.dumps({"op": "subscribe",
-                                                          "subscriptions": sub}))
+                        await _subscribe(ws, subs, [c for c in msg["channels"]
+                                                    if c["topic"] in want])
+                    elif msg["op"] == "status" and (m := UNKNOWN.match(msg["message"])) \
+                            and int(m[1]) in channels:   # refused: subscribe again
+                        refused.append(int(m[1]))
+                        await _subscribe(ws, subs, [channels[int(m[1])]])
                 elif frame.type == aiohttp.WSMsgType.BINARY:
                     op, sub_id, ts_ns = struct.unpack_from("<BIQ", frame.data)
                     if op != 0x01:                   # Message Data only
@@ -157,6 +170,19 @@ async def _session(port, want, per_topic=3, timeout=60.0, until=lambda got: True
                 else:
                     raise AssertionError(f"connection ended: {frame}")
     return info, channels, got
+
+
+# foxglove-sdk 0.30.3 now and then refuses a subscription to a channel advertised while the
+# client is connected (host/foxglove/bridge.py); the client subscribes again, as the spec
+# lets it.
+UNKNOWN = re.compile(r"Unknown channel ID: (\d+)")
+
+
+async def _subscribe(ws, subs, chans):
+    if chans:
+        sub = [{"id": len(subs) + k, "channelId": c["id"]} for k, c in enumerate(chans)]
+        subs.update({x["id"]: c for x, c in zip(sub, chans)})
+        await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": sub}))
 
 
 _DECODERS = {}
@@ -251,3 +277,37 @@ def test_garbage_is_counted_and_the_bridge_goes_on(bridge, udpm_url, tmp_path):
     assert "Traceback" not in log, log[-3000:]
     for ch in ("R7_STATE", "R7_FUSED_POSE", "R7_LAYER_DEPTH"):
         assert f"{ch}: 100 undecodable message(s)" in log, log[-3000:]
+
+
+def test_the_team_channels_are_advertised_before_any_message(udpm_url, py_env, repo_root,
+                                                             tmp_path):
+    """With nothing on the bus, a client connecting is advertised every channel the team
+    file's robots will use (foxglove-sdk may refuse a subscription to a channel that appears
+    while a client is connected: host/foxglove/bridge.py); no message comes."""
+    import aiohttp
+
+    async def advertised(port):
+        topics, data = set(), 0
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(f"ws://127.0.0.1:{port}",
+                                    protocols=[SUBPROTOCOL, SDK_SUBPROTOCOL]) as ws:
+                end = time.monotonic() + 30.0
+                while not WANTED <= topics:
+                    try:
+                        frame = await ws.receive(timeout=end - time.monotonic())
+                    except asyncio.TimeoutError:
+                        break
+                    if frame.type == aiohttp.WSMsgType.TEXT:
+                        msg = json.loads(frame.data)
+                        if msg["op"] == "advertise":
+                            topics |= {c["topic"] for c in msg["channels"]}
+                    else:
+                        data += 1
+        return topics, data
+
+    with _bridge_process(udpm_url, py_env, repo_root, tmp_path) as port:
+        topics, data = asyncio.run(advertised(port))
+    assert WANTED - topics == set() and data == 0
+    # every robot of the team file, every registry channel, and no robot outside it
+    assert {"R9_STATE", "/R9/tiles", "SIM_GROUND_TRUTH", "/scene"} <= topics
+    assert not {t for t in topics if t.startswith(("R10_", "/R10/"))}
