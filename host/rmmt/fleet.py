@@ -23,7 +23,13 @@ with one online reservation table.
    blocked, no turn next to them); its tiles not acquired are split again with the others'
    remaining tiles among the live scanners, from where they stand. Tiles under the dead
    cart cannot be scanned and are reported (``under_parked``).
-5. When every executor is done, the live scans are closed (CMD_STOP).
+5. When every executor is done, the live scans are closed (CMD_STOP). The result names
+   the tiles of the run left unscanned (``left_unscanned``) and, if any, the top-up that
+   scans them (``topup``).
+
+A **top-up** (``only``: tiles (x, y), :mod:`host.rmmt.fleet_topup`) splits and scans those
+tiles only: the carts drive through the other free tiles without acquiring there, under
+the same reservations.
 """
 from __future__ import annotations
 
@@ -33,6 +39,7 @@ import numpy as np
 
 import lcmtypes
 from mrobot_common import channels
+from mrobot_common.layout import tile_name
 
 from . import split as split_mod
 from .executor import ScanExecutor
@@ -50,7 +57,7 @@ HOST_STALL_S = 2.0         # a gap between two ticks longer than this is the hos
 class Fleet(Traffic):
     def __init__(self, publisher, layout, clock, robot_ids, *, settle_s: float, trigger_s: float,
                  dead_s: float = 30.0, detour_s: float = 20.0, max_detours: int = 20,
-                 fp: Footprints | None = None, progress=None, **executor_args):
+                 fp: Footprints | None = None, progress=None, only=None, **executor_args):
         if len(set(robot_ids)) != len(robot_ids) or not robot_ids:
             raise ValueError(f"robot ids must be distinct and at least one: {robot_ids}")
         self.pub, self.layout, self.clock = publisher, layout, clock
@@ -60,6 +67,8 @@ class Fleet(Traffic):
         self.fp = fp or Footprints(tile_m=layout.tile_m)
         self._fp_sets: dict[tuple, frozenset] = {}     # footprints by pose (see _footprint)
         self.progress = progress
+        self.only = None if only is None else [tuple(map(int, t)) for t in only]
+        self.aim = None                                # the tiles this run scans (its parts')
         self.executor_args = executor_args
         self.ny = layout.free_array().shape[0]
         self.status: dict[int, object] = {}
@@ -132,7 +141,13 @@ class Fleet(Traffic):
         free = self.layout.free_array()
         starts = [(self._rc((st.tile_x, st.tile_y)), heading_index(st.heading_deg))
                   for st in (self.status[r] for r in self.ids)]
-        self.parts = split_mod.split(free, starts, self.settle_s, self.trigger_s)
+        tg = None
+        if self.only is not None:
+            tg = np.zeros_like(free)
+            for xy in self.only:
+                tg[self._rc(xy)] = True
+        self.parts = self._split(free, starts, tg)
+        self.aim = np.logical_or.reduce([p.targets for p in self.parts])
         for r, part in zip(self.ids, self.parts):
             ex = ScanExecutor(self.pub, r, self.layout, self.clock, stop_at_end=False,
                               assigned=part.targets, gate=self._gate, progress=self.progress,
@@ -144,6 +159,26 @@ class Fleet(Traffic):
             self.ex[r].on_status(None, self.status[r])
         self.t_start = now
         self.phase = "run"
+
+    def _split(self, free, starts, targets):
+        """:func:`split_mod.split` of ``targets`` (None: the room) among ``starts``; with
+        fewer tiles than scanners, among the scanners nearest to them (the others get
+        none)."""
+        n = int((free & targets).sum()) if targets is not None else len(starts)
+        if n >= len(starts):
+            return split_mod.split(free, starts, self.settle_s, self.trigger_s, targets=targets)
+        tiles = np.argwhere(free & targets)
+
+        def dist(i):
+            (r, c), _ = starts[i]
+            return int(np.abs(tiles - (r, c)).sum(axis=1).min()), i
+        use = sorted(range(len(starts)), key=dist)[:n]
+        parts = [split_mod.Part(i, np.zeros_like(free), None, 0.0, starts[i])
+                 for i in range(len(starts))]
+        for i, p in zip(use, split_mod.split(free, [starts[i] for i in use], self.settle_s,
+                                             self.trigger_s, targets=targets)):
+            p.cart, parts[i] = i, p
+        return parts
 
     # -- reservations ---------------------------------------------------------------------
     def _pose_rc(self, pose):
@@ -207,7 +242,8 @@ class Fleet(Traffic):
         self.waiting.pop(r, None)
         ex.abort(f"scanner dead: {why}")
         live = [q for q in self.ids if q not in self.dead]
-        left = ex.targets & ~ex.done if ex.targets is not None else np.zeros_like(ex.free)
+        mine = ex.targets if ex.targets is not None else ex.assigned   # not planned yet: its part
+        left = mine & ~ex.done
         inflight = {}
         for q in live:                              # what a live scanner has sent stays its own
             e = self.ex[q]
@@ -223,14 +259,13 @@ class Fleet(Traffic):
             if left[rc]:
                 self.under_parked.append(self._xy(rc))
                 left[rc] = False
-        self.reassigned.append({"robot": r, "why": why, "tiles": int((ex.targets & ~ex.done).sum())
-                                if ex.targets is not None else 0,
+        self.reassigned.append({"robot": r, "why": why, "tiles": int((mine & ~ex.done).sum()),
                                 "under_parked": [list(t) for t in self.under_parked]})
         if not live or not left.any():
             return
         free = self.ex[live[0]].free
         starts = [self._pose_rc(self._pose(q)) for q in live]
-        parts = split_mod.split(free, starts, self.settle_s, self.trigger_s, targets=left)
+        parts = self._split(free, starts, left)
         for q, part in zip(live, parts):
             mask = part.targets.copy()
             for rc in inflight[q]:
@@ -254,8 +289,10 @@ class Fleet(Traffic):
         return {"ok": self.phase == "done" and live_ok and bool(self.ex), "robots": self.ids,
                 "layout": self.layout.name, "acquired": acquired,
                 "simulated_s": round(sim_s, 1) if sim_s is not None else None,
+                "only_tiles": None if self.only is None else [tile_name(*t) for t in self.only],
                 "parts": [{"robot": r, "tiles": p.tiles, "estimate_s": round(p.estimate_s, 1),
-                           "moves": p.plan.moves, "turns": p.plan.turns}
+                           "moves": p.plan.moves if p.plan else 0,
+                           "turns": p.plan.turns if p.plan else 0}
                           for r, p in zip(self.ids, self.parts or [])],
                 "dead": {str(r): why for r, why in self.dead.items()},
                 "reassigned": self.reassigned,
@@ -263,4 +300,18 @@ class Fleet(Traffic):
                 "out_of_reach": self.out_of_reach,
                 "gate_waits": {str(r): n for r, n in self.gate_waits.items()},
                 "detours": {str(r): n for r, n in self.detours.items()},
-                "scanners": per}
+                "scanners": per, **self._left()}
+
+    def _left(self) -> dict:
+        """The tiles of the run's parts no scanner acquired (under a dead cart, out of
+        reach, skipped as unreachable, a scan that failed) and the top-up that scans them:
+        the live scanners over those tiles (its command line is the CLI's to add)."""
+        if self.aim is None:
+            return {"left_unscanned": [], "left_unscanned_names": [], "topup": None}
+        done = np.logical_or.reduce([ex.done for ex in self.ex.values()])
+        left = sorted(self._xy(rc) for rc in np.argwhere(self.aim & ~done))
+        names = [tile_name(*t) for t in left]
+        topup = {"tiles": names, "robots": [r for r in self.ids if r not in self.dead] or self.ids,
+                 "dead": sorted(self.dead)} if left else None
+        return {"left_unscanned": [list(t) for t in left], "left_unscanned_names": names,
+                "topup": topup}

@@ -8,11 +8,17 @@ import sys
 import lcmtypes
 from mrobot_common import auth, channels, cliargs
 
+from mrobot_common.layout import tile_name
+
+from . import fleet_topup as topup
 from .executor import SENDER
 
 SCAN_EPILOG = ("Every daemon must run with the same layout. Progress is printed every 10 tiles "
                "per scanner; --json writes the result (the split, each scanner's result, the "
-               "dead ones, the tiles reassigned, waits and give-ways, simulated time).")
+               "dead ones, the tiles reassigned, waits and give-ways, simulated time, the tiles "
+               "left unscanned). A run that leaves tiles (a dead scanner's cart stood on them "
+               "or next to them) prints the top-up that scans them once the cart is moved "
+               "away: the same command with --only-tiles RESULT.json.")
 
 
 def add_parsers(sub):
@@ -28,7 +34,13 @@ def add_parsers(sub):
     q.add_argument("layout", metavar="LAYOUT")
     q.add_argument("--robot", type=cliargs.int_range(0, channels.MAX_ROBOT_ID), action="append",
                    required=True, metavar="ID", help="a scanner's robot id (repeat per scanner)")
-    q.add_argument("--name", default="", help="scan name (default LAYOUTNAME-auto)")
+    q.add_argument("--name", default="", help="scan name (default LAYOUTNAME-auto, with "
+                                               "--only-tiles LAYOUTNAME-topup)")
+    q.add_argument("--only-tiles", default=None, metavar="RESULT.json|A12,B3",
+                   help="a top-up: scan only these tiles (driving through the others without "
+                        "acquiring): the tiles an earlier fleet run's result JSON left "
+                        "(under_parked, out_of_reach, left_unscanned), a merge's result JSON "
+                        "(missing), or tile names as the layout names them")
     q.add_argument("--settle", type=cliargs.float_range(0.0, 30.0), default=3.0, metavar="S",
                    help="the daemons' settle time, for the split's estimate (default %(default)s)")
     q.add_argument("--trigger", type=cliargs.float_range(0.0, 30.0), default=2.0, metavar="S",
@@ -89,6 +101,7 @@ def cmd_fleet(args) -> int:
     lay = load(args.layout)
     if len(set(args.robot)) != len(args.robot):
         raise ConfigError(f"--robot: the same robot twice in {args.robot}")
+    only = _only_tiles(args, lay)
     clock = clock_from_args(args)
     signer = auth.signer_from_args(args, args.sender, mono=clock.monotonic, wall=clock.time)
     bus = Bus(open_lcm(args.lcm_url, args.lcm_recv_buf), clock.monotonic, clock.utime)
@@ -103,7 +116,7 @@ def cmd_fleet(args) -> int:
 
     fleet = Fleet(pub, lay, clock, args.robot, settle_s=args.settle, trigger_s=args.trigger,
                   dead_s=args.dead_after, detour_s=args.give_way_after, progress=progress,
-                  name=args.name, window=args.window, resend_s=args.resend,
+                  only=only, name=args.name or (f"{lay.name}-topup" if only else ""), window=args.window, resend_s=args.resend,
                   retry_errors=args.retry_errors, step_timeout_s=args.step_timeout)
     for r in args.robot:
         bus.subscribe(channels.channel("RMMT_STATUS", r), fleet.on_status, lcmtypes.rmmt_status_t)
@@ -115,27 +128,58 @@ def cmd_fleet(args) -> int:
     finally:
         bus.close()
     res = fleet.result()
+    if res["topup"]:
+        res["topup"]["command"] = topup.command(args, lay.name, res["topup"]["robots"], args.json,
+                                                res["topup"]["tiles"])
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)
     if not args.quiet:
         print(json.dumps({k: v for k, v in res.items() if k != "scanners"}))
+    if res["topup"]:
+        print(_topup_note(res), file=sys.stderr)
     if not res["ok"]:
         print(f"error: {[s['error'] for s in res['scanners'].values() if s['error']]}", file=sys.stderr)
         return 1
     return 0
 
 
+def _only_tiles(args, lay):
+    from mrobot_common.daemon import ConfigError, LinkError
+    if args.only_tiles is None:
+        return None
+    try:
+        return topup.only_tiles(args.only_tiles, lay)
+    except topup.TopupReadError as e:
+        raise LinkError(str(e)) from None
+    except topup.TopupError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _topup_note(res) -> str:
+    t = res["topup"]
+    why = [f"robot {r} dead ({res['dead'][str(r)]})" for r in t["dead"]]
+    if res["under_parked"]:
+        why.append("under or next to its cart: "
+                   + ", ".join(tile_name(*xy) for xy in res["under_parked"]))
+    if res["out_of_reach"]:
+        why.append("out of reach: " + ", ".join(tile_name(*o["tile"]) for o in res["out_of_reach"]))
+    return (f"fleet: {len(t['tiles'])} tile(s) not scanned: {', '.join(t['tiles'])}"
+            + (f" ({'; '.join(why)})" if why else "")
+            + ".\nfleet: once the cart is moved away (a dead scanner's daemon restarted: add its "
+              "--robot), scan them with:\n  " + t["command"])
+
+
 def cmd_merge(args) -> int:
     from mrobot_common.daemon import ConfigError, LinkError
     from mrobot_common.layout import load
 
-    from .merge import MergeError, merge
+    from .merge import MergeConfigError, MergeError, merge
     lay = load(args.layout)
     try:
         res = merge(args.datasets, args.out, lay)
     except MergeError as e:
-        raise (ConfigError if "layout" in str(e) else LinkError)(str(e)) from None
+        raise (ConfigError if isinstance(e, MergeConfigError) else LinkError)(str(e)) from None
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)
@@ -143,4 +187,14 @@ def cmd_merge(args) -> int:
           f"datasets, {len(res['duplicates'])} tile(s) in more than one (latest kept"
           + (": " + ", ".join(d["tile_id"] for d in res["duplicates"]) if res["duplicates"] else "")
           + f"), {len(res['missing'])} missing -> {res['dataset']}")
+    for d in res["duplicates"]:
+        k = d["kept"]
+        print(f"merge: {d['tile_id']}: kept R{k['robot_id']} {k['scan']} ({k['dataset']}), the "
+              "later; dropped " + ", ".join(f"R{e['robot_id']} {e['scan']} ({e['dataset']})"
+                                            for e in d["dropped"]))
+    if res["missing"]:
+        print(f"merge: missing {', '.join(res['missing_names'])}; scan them with python -m "
+              f"host.rmmt fleet {args.layout} --robot ID ... --only-tiles "
+              f"{args.json or ','.join(res['missing_names'])}, then merge again with its "
+              "dataset(s)")
     return 0

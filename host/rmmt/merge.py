@@ -4,11 +4,18 @@ Every source is a dataset of the acquisition daemon on the same layout (a datase
 another layout is refused). Each source's scans become scans of the merged dataset named
 ``NAME@R<robot id>``, their samples copied in the order taken, with their 72 readings
 (the settled-value estimate runs per scan in that order, so it sees each cart's own
-sequence). A tile with a current sample in more than one source (a dead scanner's last
-tile, registered just before it died and scanned again by the scanner that took its
-tiles over) keeps **the latest sample** (by its time), as the daemon's own re-scans do;
-the earlier ones are left out of the merged dataset and listed in the result
-(``duplicates``). The merged dataset's ``meta`` names the robots and the sources.
+sequence; two scans of one name and robot, a scan and its top-up in two files for
+instance, stay two: the second is ``NAME@R<id>#2``). A tile with a current sample in
+more than one source (a dead scanner's last tile, registered just before it died and not
+seen done by the host, scanned again by the scanner that took its tiles over or by the
+top-up) keeps **the latest sample** (by its time), as the daemon's own re-scans do: the
+later one was taken by a cart at rest after its full settle, in the room as it is now,
+and within one dataset the daemon's ``current_samples`` keeps the latest too, so a
+re-scan counts the same whether it went to the first dataset or to a new one. The
+earlier ones are left out of the merged dataset and listed in the result
+(``duplicates``: the tile, and the robot, dataset, scan and time of the kept and of each
+dropped sample). The same file given twice is refused. The merged dataset's ``meta``
+names the robots and the sources.
 """
 from __future__ import annotations
 
@@ -18,11 +25,16 @@ from pathlib import Path
 from mrobot_common.layout import tile_name
 from mrobot_common.rmmt_dataset import Dataset, DatasetError, Sample
 
-RULE = "a tile in several datasets keeps its latest sample (by time); the others are dropped"
+RULE = ("a tile in several datasets keeps its latest sample (by time: the re-scan, e.g. the "
+        "top-up's); the others are dropped")
 
 
 class MergeError(Exception):
-    pass
+    """A dataset cannot be read or the output written."""
+
+
+class MergeConfigError(MergeError):
+    """What was asked cannot be merged: a dataset of another layout, one given twice."""
 
 
 def _open(path, layout_name):
@@ -32,7 +44,7 @@ def _open(path, layout_name):
         raise MergeError(str(e)) from None
     if ds.meta.get("layout") and ds.meta["layout"] != layout_name:
         ds.close()
-        raise MergeError(f"{path}: recorded on layout {ds.meta['layout']!r}, not {layout_name!r}")
+        raise MergeConfigError(f"{path}: recorded on layout {ds.meta['layout']!r}, not {layout_name!r}")
     return ds
 
 
@@ -43,16 +55,18 @@ def _winners(sources) -> tuple[set, list]:
     for i, ds in enumerate(sources):
         for s in ds.samples(current_only=True):
             t = (s["tile_x"], s["tile_y"])
-            seen.setdefault(t, []).append((s["utime"], i, s["id"]))
+            seen.setdefault(t, []).append((s["utime"], i, s["id"], s["scan_id"]))
     dropped, dups = set(), []
     for t, lst in sorted(seen.items()):
         lst.sort()
         best[t] = lst[-1]
         if len(lst) > 1:
-            dropped |= {(i, sid) for _, i, sid in lst[:-1]}
+            dropped |= {(i, sid) for _, i, sid, _ in lst[:-1]}
+            u, i, _, scan = lst[-1]
             dups.append({"tile": list(t), "tile_id": tile_name(*t),
-                         "kept": {"source": lst[-1][1], "utime": lst[-1][0]},
-                         "dropped": [{"source": i, "utime": u} for u, i, _ in lst[:-1]]})
+                         "kept": {"source": i, "utime": u, "scan_id": scan},
+                         "dropped": [{"source": i, "utime": u, "scan_id": sc}
+                                     for u, i, _, sc in lst[:-1]]})
     return dropped, dups
 
 
@@ -73,6 +87,13 @@ def merge(paths: list, out, layout) -> dict:
     out = Path(out)
     if out.exists():
         raise MergeError(f"{out}: exists already (the merged dataset is written new)")
+    seen = {}
+    for p in paths:
+        key = Path(p).resolve()
+        if key in seen:
+            raise MergeConfigError(f"{p}: given twice (as {seen[key]}); each dataset once (its scans, "
+                             "a top-up's too, are all merged)")
+        seen[key] = p
     sources = [_open(p, layout.name) for p in paths]
     try:
         dropped, dups = _winners(sources)
@@ -82,9 +103,9 @@ def merge(paths: list, out, layout) -> dict:
             m.db.execute("UPDATE meta SET value = ? WHERE key = 'robot_id'", (",".join(robots),))
             m.db.execute("INSERT INTO meta(key, value) VALUES ('merged_from', ?)",
                          (json.dumps([{"robot_id": r, "dataset": str(p)} for r, p in zip(robots, paths)]),))
-        info = []
+        info, names = [], {}
         for i, ds in enumerate(sources):
-            n = _copy(ds, m, i, robots[i], dropped)
+            n = _copy(ds, m, i, robots[i], dropped, names)
             info.append({"robot_id": robots[i], "dataset": str(paths[i]), "samples_copied": n})
         tiles = {(s["tile_x"], s["tile_y"]) for s in m.samples(current_only=True)}
         integrity = m.integrity()
@@ -94,7 +115,8 @@ def merge(paths: list, out, layout) -> dict:
             ds.close()
     for d in dups:
         for e in [d["kept"], *d["dropped"]]:
-            e["robot_id"] = robots[e.pop("source")]
+            i = e.pop("source")
+            e.update(robot_id=robots[i], dataset=str(paths[i]), scan=names[(i, e.pop("scan_id"))])
     missing = [t for t in layout.free_tiles() if tuple(t) not in tiles]
     return {"dataset": str(out), "layout": layout.name, "sources": info, "tiles": len(tiles),
             "free_tiles": len(layout.free_tiles()), "missing": [list(t) for t in missing],
@@ -102,15 +124,22 @@ def merge(paths: list, out, layout) -> dict:
             "integrity": integrity}
 
 
-def _copy(ds, m, i, robot, dropped) -> int:
+def _copy(ds, m, i, robot, dropped, names) -> int:
+    """Source ``i``'s samples not ``dropped`` into ``m``, scan by scan (a merged scan's
+    name made unique); ``names`` gets each source scan's name by (source, scan id)."""
     n = 0
     scans = ds.db.execute("SELECT id, name, started_utime, ended_utime FROM scans ORDER BY id").fetchall()
     rows = ds.samples(current_only=False)
     for sid, name, t0, t1 in scans:
+        names[(i, sid)] = name
         mine = [r for r in rows if r["scan_id"] == sid and (i, r["id"]) not in dropped]
         if not mine:
             continue
-        new = m.open_scan(f"{name}@R{robot}", t0)["id"]
+        new_name, k = f"{name}@R{robot}", 1
+        while m.db.execute("SELECT 1 FROM scans WHERE name = ?", (new_name,)).fetchone():
+            k += 1
+            new_name = f"{name}@R{robot}#{k}"
+        new = m.open_scan(new_name, t0)["id"]
         for r in mine:
             m.add_sample(new, _sample(ds, r), {"seq": r["cmd_seq"], "robot_id": robot,
                                                 "pose": [r["tile_x"], r["tile_y"], r["heading_deg"]],

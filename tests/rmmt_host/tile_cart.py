@@ -86,7 +86,7 @@ class TileCart:
             if m.command in (C.CMD_FORWARD, C.CMD_BACKWARD, C.CMD_ACQUIRE):
                 self._acquire(m)
                 if self.die_after is not None and len(self.acquired) >= self.die_after:
-                    self.dead = True              # written, never reported done
+                    self.dead, self.current = True, None    # written, never reported done
                     return
             self.last_done, self.current = m.seq, None
             self.publish()
