@@ -127,7 +127,12 @@ def cmd_fleet(args) -> int:
             ex.abort("interrupted")
     finally:
         bus.close()
-    res = fleet.result()
+    return report(args, lay, fleet.result())
+
+
+def report(args, lay, res) -> int:
+    """The fleet's result ``res``: the top-up's command line added when tiles are left, the
+    JSON written (``--json``), the summary and the top-up printed; the exit code."""
     if res["topup"]:
         res["topup"]["command"] = topup.command(args, lay.name, res["topup"]["robots"], args.json,
                                                 res["topup"]["tiles"])

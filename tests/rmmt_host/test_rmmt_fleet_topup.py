@@ -12,6 +12,8 @@ tiles, none twice, the carts never on one tile; the merged datasets hold every f
 the room once, the tile in two datasets kept from the top-up (the later scan)."""
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import shlex
 
@@ -21,6 +23,7 @@ import pytest
 import lcmtypes
 from cli_props import check_usage_error
 from host.console.commands import CommandPublisher
+from host.rmmt import fleet_cli
 from host.rmmt import fleet_topup as topup
 from host.rmmt.cli import build_parser, main
 from host.rmmt.fleet import Fleet
@@ -84,10 +87,12 @@ def first(tmp_path_factory):
     res, meets = _run(lay, carts, clock, lc, name="aisles-auto")
     args = build_parser().parse_args(["fleet", str(d / "aisles.layout"), "--robot", "0",
                                       "--robot", "1", "--json", str(d / "fleet.json")])
-    res["topup"]["command"] = topup.command(args, lay.name, res["topup"]["robots"],
-                                            args.json, res["topup"]["tiles"])
-    (d / "fleet.json").write_text(json.dumps(res))
-    return dict(dir=d, lay=lay, clock=clock, carts=carts, res=res, meets=meets)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = fleet_cli.report(args, lay, res)
+    res = json.loads((d / "fleet.json").read_text())
+    return dict(dir=d, lay=lay, clock=clock, carts=carts, res=res, meets=meets, code=code,
+                out=out.getvalue(), err=err.getvalue())
 
 
 def test_a_dead_scanner_leaves_the_tiles_under_and_next_to_its_cart_and_the_result_names_them(first):
@@ -110,6 +115,12 @@ def test_a_dead_scanner_leaves_the_tiles_under_and_next_to_its_cart_and_the_resu
     assert again.robot == [0] and again.only_tiles == str(first["dir"] / "fleet.json")
     assert again.name == "aisles-topup" and again.json == str(first["dir"] / "fleet-topup.json")
     assert (again.settle, again.trigger, again.dead_after) == (3.0, 2.0, 30.0)
+    # the operator's report: the tiles, why, and the same command
+    assert first["code"] == 0 and json.loads(first["out"])["topup"]["command"] == res["topup"]["command"]
+    note = first["err"]
+    assert f"{len(left)} tile(s) not scanned: {', '.join(res['topup']['tiles'])}" in note
+    assert "robot 1 dead" in note and f"under or next to its cart: {tile_name(*last)}" in note
+    assert res["topup"]["command"] in note and "once the cart is moved away" in note
 
 
 @pytest.mark.parametrize("robots", [[0], [0, 1]], ids=["the-live-one", "with-the-dead-one-restarted"])
@@ -147,6 +158,20 @@ def test_the_top_up_acquires_exactly_the_tiles_left_and_the_merge_completes_the_
     assert tuple(dup["tile"]) == last and dup["kept"]["scan"] == "aisles-topup"
     assert [e["scan"] for e in dup["dropped"]] == ["aisles-auto"]
     assert dup["kept"]["utime"] > dup["dropped"][0]["utime"]
+
+
+def test_the_merge_of_the_first_run_names_the_missing_tiles_and_its_json_feeds_the_top_up(
+        first, tmp_path, capsys):
+    d, lay, carts = first["dir"], first["lay"], first["carts"]
+    argv = ["merge", str(tmp_path / "m.sqlite"), str(d / "r0.sqlite"), str(d / "r1.sqlite"),
+            "--layout", str(d / "aisles.layout"), "--json", str(tmp_path / "m.json")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    missing = set(lay.free_tiles()) - set(carts[0].acquired) - set(carts[1].acquired)
+    names = ", ".join(tile_name(*t) for t in sorted(missing, key=lambda t: (t[1], t[0])))
+    assert f"merge: missing {names}; scan them with" in out
+    assert f"--only-tiles {tmp_path / 'm.json'}" in out
+    assert set(topup.only_tiles(str(tmp_path / "m.json"), lay)) == missing
 
 
 def test_the_merge_refuses_one_dataset_given_twice(first, tmp_path):
