@@ -160,6 +160,16 @@ def test_the_top_up_acquires_exactly_the_tiles_left_and_the_merge_completes_the_
     assert dup["kept"]["utime"] > dup["dropped"][0]["utime"]
 
 
+def test_a_top_up_of_fewer_tiles_than_scanners_goes_to_the_nearest(room):
+    lay = load(room)
+    clock, lc = FakeClock(1_700_000_000.0), lcm.LCM("memq://")
+    carts = [TileCart(lc, clock, 0, (0, 0), 90), TileCart(lc, clock, 1, (8, 6), 270)]
+    res, meets = _run(lay, carts, clock, lc, only=[(7, 4)])          # H5: robot 1's side
+    assert res["ok"] and meets == 0 and res["left_unscanned"] == []
+    assert carts[0].acquired == [] and carts[1].acquired == [(7, 4)]
+    assert [p["tiles"] for p in res["parts"]] == [0, 1]
+
+
 def test_the_merge_of_the_first_run_names_the_missing_tiles_and_its_json_feeds_the_top_up(
         first, tmp_path, capsys):
     d, lay, carts = first["dir"], first["lay"], first["carts"]
