@@ -158,6 +158,16 @@ def test_the_top_up_acquires_exactly_the_tiles_left_and_the_merge_completes_the_
     assert tuple(dup["tile"]) == last and dup["kept"]["scan"] == "aisles-topup"
     assert [e["scan"] for e in dup["dropped"]] == ["aisles-auto"]
     assert dup["kept"]["utime"] > dup["dropped"][0]["utime"]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["merge", str(tmp_path / "m2.sqlite"), *map(str, sources),
+                     "--layout", str(d / "aisles.layout")]) == 0
+    name, src = tile_name(*last), d / "r1.sqlite"
+    assert "0 missing" in out.getvalue() and f"(latest kept: {name})" in out.getvalue()
+    [by] = [c.rid for c in carts if last in c.acquired]
+    kept = tmp_path / "r1-topup.sqlite" if by == 1 else r0_db
+    assert (f"merge: {name}: kept R{by} aisles-topup ({kept}), the later; "
+            f"dropped R1 aisles-auto ({src})") in out.getvalue()
 
 
 def test_a_top_up_of_fewer_tiles_than_scanners_goes_to_the_nearest(room):
