@@ -261,6 +261,8 @@ def test_a_scanner_killed_mid_scan_has_its_tiles_done_by_the_other(tmp_path, udp
     assert set(cur) <= free and len(cur) == len(set(cur))     # every tile at most once ...
     assert free - set(cur) <= under | reach                   # ... and all but those by it
     assert sorted(tuple(t) for t in m["missing"]) == sorted(free - set(cur))
+    assert free - set(cur) <= {tuple(t) for t in res["left_unscanned"]}   # what the top-up scans
+    assert not res["left_unscanned"] or "--only-tiles" in res["topup"]["command"]
 
 
 def maperror_inlets(lay):
