@@ -169,6 +169,11 @@ def _topup_note(res) -> str:
                    + ", ".join(tile_name(*xy) for xy in res["under_parked"]))
     if res["out_of_reach"]:
         why.append("out of reach: " + ", ".join(tile_name(*o["tile"]) for o in res["out_of_reach"]))
+    named = {tuple(t) for t in res["under_parked"]} | {tuple(o["tile"]) for o in res["out_of_reach"]}
+    other = [tile_name(*t) for t in res["left_unscanned"] if tuple(t) not in named]
+    if other:
+        why.append("not reached (no way there from where the carts stood, or a scan that "
+                   "failed): " + ", ".join(other))
     return (f"fleet: {len(t['tiles'])} tile(s) not scanned: {', '.join(t['tiles'])}"
             + (f" ({'; '.join(why)})" if why else "")
             + ".\nfleet: once the cart is moved away (a dead scanner's daemon restarted: add its "

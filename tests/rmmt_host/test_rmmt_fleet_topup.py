@@ -180,6 +180,23 @@ def test_a_top_up_of_fewer_tiles_than_scanners_goes_to_the_nearest(room):
     assert [p["tiles"] for p in res["parts"]] == [0, 1]
 
 
+def test_a_top_up_tile_no_cart_can_reach_is_left_and_named(tmp_path):
+    (tmp_path / "pocket.layout").write_text('name = "pocket"\n---\n.......\n.###...\n.#.#...\n'
+                                            '.###...\n.......\n')
+    lay = load(tmp_path / "pocket.layout")
+    clock, lc = FakeClock(1_700_000_000.0), lcm.LCM("memq://")
+    carts = [TileCart(lc, clock, 0, (0, 0), 90)]
+    res, meets = _run(lay, carts, clock, lc, only=[(2, 2), (5, 0)])   # C3 walled in
+    assert carts[0].acquired == [(5, 0)] and res["left_unscanned"] == [[2, 2]]
+    args = build_parser().parse_args(["fleet", str(tmp_path / "pocket.layout"), "--robot", "0",
+                                      "--only-tiles", "C3,F1", "-q"])
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        fleet_cli.report(args, lay, res)
+    assert "1 tile(s) not scanned: C3 (not reached" in err.getvalue()
+    assert "--only-tiles C3 --name pocket-topup" in err.getvalue()
+
+
 def test_the_merge_of_the_first_run_names_the_missing_tiles_and_its_json_feeds_the_top_up(
         first, tmp_path, capsys):
     d, lay, carts = first["dir"], first["lay"], first["carts"]
