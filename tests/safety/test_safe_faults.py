@@ -298,13 +298,15 @@ def test_serial_faults_no_crash_odometry_continuous_bad_packets_counted(tmp_path
     assert t_reup - t_restored < 5.0, report
     # odometry continuous: no step between two successive states larger than the motion
     # allows in the time between them on arcosd's own stamps (0.15 m/s driven; a 1 s link
-    # drop within the SIP timeout is one step of the second's motion) plus 5 cm, three SIPs'
-    # motion, for states that arcosd stamps bunched on a busy machine; a mis-decoded packet
-    # or a reseed would jump by metres.
+    # drop within the SIP timeout is one step of the second's motion) plus 25 cm: the
+    # in-process simulator's thread runs in wall time beside the suite, and one stalled for
+    # 1.5 s on a loaded machine moves the robot 0.22 m in one SIP that arcosd stamps a
+    # cycle after the last (0.11 m beyond a 5 cm allowance was seen at load 12-20); a
+    # mis-decoded packet or a reseed would jump by metres (robot 1 starts at x = 6 m).
     for i in (0, 1):
         seq = [s for _, s in states[i] if math.isfinite(s.x_m)]
         excess = [math.hypot(b.x_m - a.x_m, b.y_m - a.y_m)
-                  - (0.05 + 0.2 * (b.utime - a.utime) / 1e6)
+                  - (0.25 + 0.2 * (b.utime - a.utime) / 1e6)
                   for a, b in zip(seq, seq[1:])]
         report[f"odo_max_step_excess_r{i}_m"] = round(max(excess), 4)
         assert max(excess) < 0, report
