@@ -158,6 +158,7 @@ class BusClock(Clock):
         self.channel = channel or channels.channel("SIM_CLOCK")
         self.ack_channel = ack_channel or channels.channel("SIM_CLOCK_ACK")
         clock_at, ack_at = clock_urls(resolve_url(url))
+        self.ack_url = ack_at               # (mrobot_common.timehold acks there too)
         self._input = ChannelReader(clock_at, self.channel, self._on_clock)
         self._ack_lc = (open_lcm(ack_at) if ack_at != clock_at or self._input.lc is None
                         else self._input.lc)                                  # publishes only

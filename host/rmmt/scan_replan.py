@@ -2,7 +2,9 @@
 coverage plan from the daemon's tile and heading, obstacles found on the way (the tile
 blocked, turns forbidden on its eight neighbours: a turn swings the cart over them), and
 commands the daemon refused (the rest replanned from where it says the cart is, once
-what it had taken is done).
+what it had taken is done). On the bus clock a plan takes no simulated time
+(:func:`mrobot_common.timehold.holding`): the daemons wait for it at the present, so the
+scan's simulated time does not follow how long the machine took to plan.
 
 A mixin of :class:`~host.rmmt.executor.ScanExecutor`; it owns the executor's ``free``,
 ``no_turn``, ``targets``, ``steps``, ``replans`` and ``replan_when_idle``."""
@@ -13,6 +15,7 @@ import logging
 import numpy as np
 
 from mrobot_common import rmmt_commands as cm
+from mrobot_common.timehold import holding
 
 from . import coverage
 from .grid import HEADINGS_DEG, Grid
@@ -88,8 +91,9 @@ class Replanner:
         tg = self.targets & self.free & ~self.done
         if self.avoid is not None:
             grid = Grid(self.free & ~self.avoid | _at(self.free.shape, grid.start), grid.start, float(h))
-        p = coverage.plan(grid, tg & grid.free, with_bounds=first,
-                          no_turn=self.no_turn if self.no_turn.any() else None)
+        with holding(self.clock, "rmmt-plan"):
+            p = coverage.plan(grid, tg & grid.free, with_bounds=first,
+                              no_turn=self.no_turn if self.no_turn.any() else None)
         if first:
             self.first_plan = p.report()
             self.first_plan["unreachable"] = [self._xy(t) for t in p.unreachable]
