@@ -87,7 +87,8 @@ SLOW_TESTS = {
 # `--dist loadfile --no-loadscope-reorder`), then the other modules that start processes,
 # then the in-process ones. Longest first keeps the end of the run to short modules, and
 # a module's fixtures are set up once.
-LONG_MODULES = ("test_multi_fleet.py", "test_rmmt_processes.py", "test_scanner_browser.py",
+LONG_MODULES = ("test_multi_fleet.py", "test_rmmt_demo.py", "test_multi_fleet_demo.py",
+                "test_rmmt_processes.py", "test_scanner_browser.py",
                 "test_safe_faults.py", "test_safe_rogue.py", "test_demo_deployment.py",
                 "test_calib_cli_e2e.py", "test_rmmt_autoscan.py", "test_rmmt_correct.py",
                 "test_console_browser.py", "test_console_access_browser.py",

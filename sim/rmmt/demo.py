@@ -55,7 +55,7 @@ ROBOT_LIMITS = {"accel": 0.3, "decel": 0.3, "vmax": 1.5,
 MANUAL_CART_MIN = 60.0          # the thesis: about an hour for 2000 sq ft with the manual cart
 #: the demo's settle: 1.5 s, not the daemon's (the thesis's) 3 s, with the maps made from
 #: settled values estimated from the sensors' first-order response (bench/bench_settle.py,
-#: docs/rmmt_host.md); the trigger is the daemon's
+#: docs/rmmt_host.md); the trigger is the daemon's (``--trigger`` for a shorter one)
 SETTLE_S, TRIGGER_S = 1.5, ScanSettings.trigger_s
 
 
@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=cliargs.float_range(0.0, 30.0), default=SETTLE_S, metavar="S",
                    help="the daemon's settle time before each trigger (default %(default)s s; the "
                         "maps estimate the settled values)")
+    p.add_argument("--trigger", type=cliargs.float_range(0.0, 30.0), default=TRIGGER_S, metavar="S",
+                   help="the daemon's trigger time (default %(default)s s, the thesis's; the box "
+                        "counts a trigger of 50 ms)")
     p.add_argument("--scanners", type=cliargs.int_range(1, 4), default=1, metavar="K",
                    help="scanners in the room (default %(default)s; K >= 2: one stack per robot, "
                         "python -m host.rmmt fleet, the datasets merged: sim.rmmt.demo_fleet)")
@@ -140,22 +143,26 @@ def run(args) -> int:
     stack = Stack(out, lay, args.layout, lay.start, scale=args.time_scale, seed=args.seed,
                   time_source=args.time_source,
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
-                  daq_args=["--settle", args.settle], blocked=args.block)
+                  daq_args=["--settle", args.settle, "--trigger", args.trigger], blocked=args.block)
     t_wall = time.monotonic()
-    watchers = []
+    watchers, scan = [], None
     try:
+        if not args.scripted:       # the scan's start-up while time stands at 0 (bus clock)
+            if args.time_source == "bus":
+                stack.start_clock()
+            scan = start_scan(args, stack, lay, out)
         stack.start_all()
         if not args.no_console:
             watchers = start_console(args, stack, out)
         if args.scripted:
             res = scripted(args, stack, lay)
         else:
-            res = autonomous(args, stack, lay, out)
+            res = scan_result(scan, out)
     except (CommandFailed, RuntimeError) as e:
         print(f"demo-rmmt: {e}", file=sys.stderr)
         res = None
     finally:
-        _stop(watchers)
+        _stop(watchers + [scan] if scan is not None else watchers)
         codes = stack.stop_all()
     if res is None:
         broken = _sim_requirements(out)
@@ -170,19 +177,20 @@ def run(args) -> int:
 def run_fleet(args, lay, out: Path) -> int:
     """K >= 2 scanners: K stacks, the fleet, the merge, maps and report of the merged dataset."""
     from sim.rmmt import demo_fleet
-    t_wall, watchers, res, clock, stacks = time.monotonic(), [], None, None, []
+    t_wall, watchers, res, clock, stacks, fleet = time.monotonic(), [], None, None, [], None
     try:
         clock = demo_fleet.shared_clock(args, out)
         stacks = demo_fleet.make_stacks(args, lay, out, time.time(), clock)
+        fleet = demo_fleet.start_fleet(args, stacks, lay, out)   # its start-up at time 0
         for s in stacks:
             s.start_all()
         if not args.no_console:
             watchers = start_console(args, stacks[0], out, [s.robot_id for s in stacks])
-        res = demo_fleet.run_fleet(args, stacks, lay, out)
+        res = demo_fleet.fleet_result(fleet, out)
     except RuntimeError as e:
         print(f"demo-rmmt: {e}", file=sys.stderr)
     finally:
-        _stop(watchers)
+        _stop(watchers + [fleet] if fleet is not None else watchers)
         codes = [s.stop_all() for s in stacks]
         if clock is not None:
             codes.append({"sim_clock": clock.stop()})
@@ -191,14 +199,14 @@ def run_fleet(args, lay, out: Path) -> int:
         for text in broken:
             print(f"demo-rmmt: REQUIREMENT FAILED: {text}", file=sys.stderr, flush=True)
         return EXIT_REQUIREMENT if broken else EXIT_LINK
-    summary = demo_fleet.summarise(args, stacks, lay, res, out, ROBOT_LIMITS, TRIGGER_S,
+    summary = demo_fleet.summarise(args, stacks, lay, res, out, ROBOT_LIMITS, args.trigger,
                                    MANUAL_CART_MIN, lambda s: dataset_checks(s.out, s))
     summary.update(wall_s=round(time.monotonic() - t_wall, 1), exit_codes=codes,
                    time_source=args.time_source)
     if clock is not None:
         summary["sim_clock"] = clock.summary()
     summary["timeline"] = {str(s.robot_id): timeline.breakdown(s.dataset, ROBOT_LIMITS, lay.tile_m,
-                                                                s.offset_m, args.settle, TRIGGER_S)
+                                                                s.offset_m, args.settle, args.trigger)
                            for s in stacks}
     maps_ok = True
     if not args.no_maps:
@@ -286,14 +294,20 @@ def scripted(args, stack, lay) -> dict:
             "daemon": _daemon(op.status), "operator_resumes": op.resumes, "ok": True}
 
 
-def autonomous(args, stack, lay, out) -> dict:
+def start_scan(args, stack, lay, out) -> subprocess.Popen:
+    """``python -m host.rmmt scan`` as a process; on the bus clock started before the
+    stack's daemons, so its start-up passes while time stands at 0."""
     argv = [sys.executable, "-m", "host.rmmt", "scan", str(args.layout), "--robot-id", "0",
             "--name", f"{lay.name}-auto", "--json", str(out / "scan_result.json"),
             "--ready-timeout", str(60.0 * args.time_scale),
             # a 415-tile scan on a shared machine meets a few late-state errors; each is resumed
             "--retry-errors", "20"]
-    proc = subprocess.Popen(argv, env=stack.env, cwd=REPO, stdout=subprocess.PIPE, preexec_fn=die_with_parent,
-                            stderr=open(out / "scan.log", "w"), text=True)
+    return subprocess.Popen(argv, env=stack.env, cwd=REPO, stdout=subprocess.PIPE,
+                            preexec_fn=die_with_parent, stderr=open(out / "scan.log", "w"), text=True)
+
+
+def scan_result(proc, out) -> dict:
+    """What the scan process printed (forwarded) and wrote, once it has exited."""
     for line in proc.stdout:
         if line.startswith("scan: "):
             print(f"demo-rmmt: {line[6:].rstrip()}", flush=True)
@@ -364,11 +378,11 @@ def finish(out, stack, lay, res, args) -> int:
     dead = [int(v) for v in args.open_sensors.split(",") if v.strip().isdigit()]
     summary["map_error"] = maperror.summary(stack.dataset, lay, seed=args.seed, open_sensors=dead)
     summary["timeline"] = timeline.breakdown(stack.dataset, ROBOT_LIMITS, lay.tile_m, stack.offset_m,
-                                             args.settle, TRIGGER_S)
+                                             args.settle, args.trigger)
     summary.pop("executed", None)
     if res["mode"] == "autonomous":
         floor = path_floor_s(res["executed"], ROBOT_LIMITS, lay.tile_m, stack.offset_m,
-                             args.settle, TRIGGER_S)
+                             args.settle, args.trigger)
         sim_min = res["simulated_s"] / 60
         summary.update(
             simulated_min=round(sim_min, 1), floor_min=round(floor["total_s"] / 60, 1),
@@ -376,7 +390,7 @@ def finish(out, stack, lay, res, args) -> int:
             manual_cart_min=MANUAL_CART_MIN,
             manual_cart_min_for_this_room=round(MANUAL_CART_MIN * lay.room_area_sqft / 2000.0, 1))
     else:
-        one = args.settle + TRIGGER_S + move_floor_s(lay.tile_m, ROBOT_LIMITS["accel"],
+        one = args.settle + args.trigger + move_floor_s(lay.tile_m, ROBOT_LIMITS["accel"],
                                                   ROBOT_LIMITS["decel"], ROBOT_LIMITS["vmax"])
         summary.update(floor_s_per_tile=round(one, 2), ratio_to_floor=round(
             checks["sim_s_per_tile_along_lanes"] / one, 3) if checks["sim_s_per_tile_along_lanes"] else None)

@@ -58,7 +58,8 @@ def make_stacks(args, lay, out: Path, anchor: float, clock: SharedClock | None =
     return [Stack(out / f"r{i}", lay, args.layout, st, scale=args.time_scale, robot_id=i,
                   seed=args.seed, env=env, anchor=anchor, truth_url=truth_url(base, i),
                   sim_args=["--open-sensors", args.open_sensors, "--garble", args.garble],
-                  daq_args=["--settle", args.settle], blocked=args.block, clock=clock)
+                  daq_args=["--settle", args.settle, "--trigger", args.trigger], blocked=args.block,
+                  clock=clock)
             for i, st in enumerate(starts(lay, args.scanners))]
 
 
@@ -69,14 +70,20 @@ def ready_timeout_s(args) -> float:
     return 60.0 if args.time_source == "bus" else 60.0 * args.time_scale
 
 
-def run_fleet(args, stacks, lay, out: Path) -> dict:
+def start_fleet(args, stacks, lay, out: Path) -> subprocess.Popen:
+    """``python -m host.rmmt fleet`` as a process, before the stacks start: on the bus
+    clock its start-up passes while time stands at 0."""
     argv = [sys.executable, "-m", "host.rmmt", "fleet", str(args.layout),
             *[a for s in stacks for a in ("--robot", str(s.robot_id))],
-            "--name", f"{lay.name}-auto", "--settle", str(args.settle),
+            "--name", f"{lay.name}-auto", "--settle", str(args.settle), "--trigger", str(args.trigger),
             "--json", str(out / "scan_result.json"), "--ready-timeout", str(ready_timeout_s(args)),
             "--retry-errors", "20", *stacks[0].time_args()]
-    proc = subprocess.Popen(argv, env=stacks[0].env, cwd=REPO, stdout=subprocess.PIPE,
+    return subprocess.Popen(argv, env=stacks[0].env, cwd=REPO, stdout=subprocess.PIPE,
                             preexec_fn=die_with_parent, stderr=open(out / "scan.log", "w"), text=True)
+
+
+def fleet_result(proc, out: Path) -> dict:
+    """What the fleet process printed (forwarded) and wrote, once it has exited."""
     for line in proc.stdout:
         if line.startswith("fleet: "):
             print(f"demo-rmmt: {line[7:].rstrip()}", flush=True)

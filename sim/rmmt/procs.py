@@ -237,7 +237,7 @@ class Stack:
         self.children["sim_clock"] = Child("sim_clock", argv, self.env, self.out, ready=True)
 
     def start_all(self):
-        if self.time_source == "bus" and self.shared is None:
+        if self.time_source == "bus" and self.shared is None and "sim_clock" not in self.children:
             self.start_clock()
         x, y, h = robot_start(self.layout, self.start[:2], self.start[2], self.offset_m)
         argv = self._py("sim.arcos", "--robots", 1, "--models", "patrolbot", "--tcp-port", 0,

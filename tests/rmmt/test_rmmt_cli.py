@@ -26,7 +26,8 @@ DAQ_NONNEG = ["--settle", "--trigger", "--speed", "--queue", "--cmd-freshness", 
 SIM_NUMBERS = ["--tau", "--bias", "--noise", "--open-prob", "--garble", "--cart-offset", "--node",
                "--seed", "--robot", "--time-scale"]
 SEND_NUMBERS = ["--timeout", "--resend", "--retry-errors", "--robot-id"]
-DEMO_NUMBERS = ["--tiles", "--lane-length", "--time-scale", "--garble", "--seed", "--settle"]
+DEMO_NUMBERS = ["--tiles", "--lane-length", "--time-scale", "--garble", "--seed", "--settle",
+                "--trigger"]
 
 
 @settings(max_examples=40, deadline=None)
