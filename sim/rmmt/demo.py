@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=cliargs.float_range(0.0, 30.0), default=SETTLE_S, metavar="S",
                    help="the daemon's settle time before each trigger (default %(default)s s; the "
                         "maps estimate the settled values)")
-    p.add_argument("--trigger", type=cliargs.float_range(0.0, 30.0), default=TRIGGER_S, metavar="S",
+    p.add_argument("--trigger", type=cliargs.float_range(0.05, 30.0), default=TRIGGER_S, metavar="S",
                    help="the daemon's trigger time (default %(default)s s, the thesis's; the box "
                         "counts a trigger of 50 ms)")
     p.add_argument("--scanners", type=cliargs.int_range(1, 4), default=1, metavar="K",

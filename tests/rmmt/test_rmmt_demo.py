@@ -13,15 +13,20 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 LAB = REPO / "layouts" / "lab.layout"
 BUS_SCALE = 40.0        # at most x40; the clock master goes only as fast as every process keeps up
+#: the demo's --trigger for the lab run: the box takes its scan as the trigger rises (the
+#: readings are the same for any length), so 0.5 s instead of the thesis's 2 s checks the
+#: same scan with 81 simulated s (54 tiles x 1.5 s) less of the stack at work
+TRIGGER_S = 0.5
 
 
 def test_demo_autonomous_scan_of_the_lab_end_to_end(tmp_path, udpm_url, py_env):
     """make demo-rmmt at small scale: the autonomous scan of the lab through the real
     daemons (host.rmmt scan as a process), an obstacle on G4 found during the scan,
-    then the maps and the report."""
+    then the maps and the report (a short trigger: TRIGGER_S)."""
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "sim.rmmt.demo", "--layout", str(LAB),
                           "--block", "6,3", "--out", str(out), "--time-source", "bus",
+                          "--trigger", str(TRIGGER_S),
                           "--time-scale", str(BUS_SCALE), "--no-console"],
                          capture_output=True, text=True, env=py_env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
