@@ -54,7 +54,7 @@ TEAM_ROBOTS = 10
 #: the scripted scan of the ``scan`` stack: lanes of this length from the lab's start tile
 SCAN_TILES, SCAN_LANE = 12, 6
 #: the ``fleet`` stack's room (columns, rows of racks and aisles: 57 free tiles, the carts
-#: meet) and the acquisition daemons' settle time, as tests/rmmt/test_multi_fleet.py
+#: meet) and the acquisition daemons' settle time (the fleet tests dwell 0.5 + 0.5 s a tile)
 FLEET_ROOM, FLEET_SETTLE = (9, 7), 1.5
 #: simulated seconds before the measured span (start-up, connections, first SIPs)
 WARM_S = 2.0

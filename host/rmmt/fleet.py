@@ -40,6 +40,7 @@ import numpy as np
 import lcmtypes
 from mrobot_common import channels
 from mrobot_common.layout import tile_name
+from mrobot_common.timehold import holding
 
 from . import split as split_mod
 from .executor import ScanExecutor
@@ -163,7 +164,11 @@ class Fleet(Traffic):
     def _split(self, free, starts, targets):
         """:func:`split_mod.split` of ``targets`` (None: the room) among ``starts``; with
         fewer tiles than scanners, among the scanners nearest to them (the others get
-        none)."""
+        none). On a bus clock simulated time stands still while it computes."""
+        with holding(self.clock, "fleet-split"):
+            return self._split_now(free, starts, targets)
+
+    def _split_now(self, free, starts, targets):
         n = int((free & targets).sum()) if targets is not None else len(starts)
         if n >= len(starts):
             return split_mod.split(free, starts, self.settle_s, self.trigger_s, targets=targets)

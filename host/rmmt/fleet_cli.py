@@ -43,7 +43,7 @@ def add_parsers(sub):
                         "(missing), or tile names as the layout names them")
     q.add_argument("--settle", type=cliargs.float_range(0.0, 30.0), default=3.0, metavar="S",
                    help="the daemons' settle time, for the split's estimate (default %(default)s)")
-    q.add_argument("--trigger", type=cliargs.float_range(0.0, 30.0), default=2.0, metavar="S",
+    q.add_argument("--trigger", type=cliargs.float_range(0.05, 30.0), default=2.0, metavar="S",
                    help="the daemons' trigger time (default %(default)s)")
     q.add_argument("--dead-after", type=cliargs.float_range(1.0, 3600.0), default=30.0, metavar="S",
                    help="a scanner without status this long (simulated s) is dead (default %(default)s)")
