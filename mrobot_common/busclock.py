@@ -331,11 +331,18 @@ class BusClock(Clock):
 
     def _slot_idle(self, slot: LoopSlot, processed_mono: float, wake_mono: float,
                    deadline_mono: float) -> None:
+        """The loop has run every timer due up to ``processed_mono``: its wake-up and its
+        next timer are later, so at least a microsecond later. A timer one float step
+        above a whole microsecond (3201.2400000000002 against the clock's 3201.24) rounds
+        up to the present, which the master takes for a deadline that has come: it held
+        time there while the loop waited for a time after it (a scan stood still for
+        good 36.7 simulated minutes in)."""
         with self._lock:
             slot.processed_us = int(round((processed_mono - MONO_BASE) * 1e6))
-            slot.wake_us = _sim_us_ceil(wake_mono)
-            slot.deadline_us = _sim_us_ceil(deadline_mono) if math.isfinite(deadline_mono) \
-                else math.inf
+            after = slot.processed_us + 1
+            slot.wake_us = max(_sim_us_ceil(wake_mono), after)
+            slot.deadline_us = max(_sim_us_ceil(deadline_mono), after) \
+                if math.isfinite(deadline_mono) else math.inf
             slot.woken = False
             slot.idle = True
             ack = self._ack_value()

@@ -98,7 +98,8 @@ class ClockMaster:
 
     def __init__(self, lc, *, scale: float, step_s: float = 0.01, lookahead_s: float = 0.05,
                  slack_s: float = 0.0, anchor: float | None = None, silence_s: float = 10.0,
-                 participants: int = 0, wall=time.monotonic, alive=pid_alive):
+                 participants: int = 0, wall=time.monotonic, alive=pid_alive,
+                 start_s: float = 0.0):
         """``lc`` publishes the time; acks go to :meth:`on_ack` (wired by the caller)."""
         if not step_s <= lookahead_s:
             raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
@@ -110,12 +111,12 @@ class ClockMaster:
         self.anchor_us = int(round((time.time() if anchor is None else anchor) * 1e6))
         self.silence_s, self.needed = silence_s, participants
         self.channel = channels.channel("SIM_CLOCK")
-        self.sim_us = 0
+        self.sim_us = int(round(start_s * 1e6))
         self.seq = 0
         self.parts: dict[tuple, Participant] = {}
         self.started = participants == 0
         self.t_wall0 = wall()
-        self._base = (self.t_wall0, 0)          # (wall, sim_us) the rate limit counts from
+        self._base = (self.t_wall0, self.sim_us)   # (wall, sim_us) the rate limit counts from
         self._last_pub = -math.inf
         self._last_pid_check = -math.inf
         self.max_lag_us = 0
@@ -272,7 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_SLACK_S:g}; 0: time stops at every deadline until it has "
                         "run; more: deadlines close together are one step, fewer round trips)")
     p.add_argument("--participants", type=cliargs.nonneg_int, default=0, metavar="N",
-                   help="hold time at 0 until N participants have acknowledged (default 0)")
+                   help="hold time at its start until N participants have acknowledged "
+                        "(default 0)")
+    p.add_argument("--start", type=cliargs.float_range(0.0, 1e7), default=0.0, metavar="S",
+                   help="simulated seconds time starts from (default 0; the time anchor stays "
+                        "simulated time 0): runs late in a long scenario without its start")
     p.add_argument("--silence", type=cliargs.float_range(0.0, 3600.0, lo_open=True),
                    default=10.0, metavar="S",
                    help="drop a participant silent this many wall seconds (default %(default)s)")
@@ -296,7 +301,7 @@ def main(argv=None) -> int:
         lc = open_lcm(clock_at)
         master = ClockMaster(lc, scale=args.scale, step_s=args.step, lookahead_s=args.lookahead,
                              slack_s=args.slack, anchor=args.time_anchor, silence_s=args.silence,
-                             participants=args.participants)
+                             participants=args.participants, start_s=args.start)
         acks = ChannelReader(with_recv_buf(ack_at, args.lcm_recv_buf),
                              channels.channel("SIM_CLOCK_ACK"), master.on_ack,
                              lc=lc if ack_at == clock_at else None)

@@ -4,6 +4,7 @@ processes (``clock_peer.py``: a heartbeat that stalls, a watchdog on it)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -124,6 +125,32 @@ def test_a_loop_on_the_bus_clock_follows_the_master(sim_clock, udpm_url):
     summary = master.stop()
     assert summary["sim_s"] >= 2.0
     assert [d["why"] for d in summary["dropped"]] == ["left"], summary     # Loop.close says so
+
+
+def test_a_timer_a_float_step_above_a_microsecond_runs_and_time_goes_on(sim_clock, udpm_url):
+    """A timer at the next float above a whole simulated microsecond: its deadline rounds
+    up to that microsecond, the present once time is there. The master must not take it
+    for a deadline that has come while the loop waits for a time after it (time stood
+    still there for good)."""
+    start = 2201.0                  # late in a scan: a float step is 4.5e-13 s there
+    master = sim_clock("--scale", 50, "--step", STEP, "--lookahead", LOOKAHEAD,
+                       "--participants", 1, "--slack", 0, "--start", start)
+    clock = master.clock
+    loop = Loop(clock)
+    # the first 10 ms step 0.3 s on where the next float rounds up to that microsecond
+    us = next(u for u in range(int((start + 0.3) * 1e6), int((start + 5) * 1e6), 10_000)
+              if math.ceil((math.nextafter(MONO_BASE + u / 1e6, math.inf) - MONO_BASE) * 1e6) == u)
+    due = math.nextafter(MONO_BASE + us / 1e6, math.inf)
+    fired = []
+    loop.call_at(due, lambda: fired.append(clock.monotonic()))
+    guard = threading.Timer(20.0, loop.stop, args=("time stood still",))   # wall seconds
+    guard.start()
+    loop.run(until=lambda: bool(fired) and clock.monotonic() >= due + 0.2, max_wait=0.5)
+    guard.cancel()
+    loop.close()
+    master.stop()
+    assert fired and fired[0] >= due and fired[0] - due < 1e-5, (due, fired, clock.monotonic())
+    assert clock.monotonic() >= due + 0.2, (due, clock.monotonic())
 
 
 def test_the_master_holds_time_for_a_participant_that_burns_the_cpu(sim_clock, udpm_url):
