@@ -108,3 +108,37 @@ def crops(free: np.ndarray, sizes=((4, 6), (4, 7)), tiles=(12, 18), count: int =
                 p.shape == part.shape and (p == part).all() for p, _ in out):
             out.append((part, first))
     return out
+
+
+def fewest_moves(free: np.ndarray, targets: np.ndarray, start) -> int:
+    """The fewest moves of a walk from ``start`` over free tiles that visits every target
+    (it may cross non-target tiles and end anywhere): a breadth-first search over
+    (visited targets, tile), exact, up to about 16 targets. No shortest-path metric and
+    no tour: a second way to the figure :mod:`host.rmmt.hk_bound` bounds."""
+    cells = [tuple(map(int, x)) for x in np.argwhere(free)]
+    ix = {c: i for i, c in enumerate(cells)}
+    tgt = [c for c in cells if targets[c]]
+    if len(tgt) > 16:
+        raise ValueError(f"{len(tgt)} targets: too many for the breadth-first search")
+    bit = np.zeros(len(cells), dtype=np.int64)
+    for k, c in enumerate(tgt):
+        bit[ix[c]] = 1 << k
+    full = (1 << len(tgt)) - 1
+    nb = [[ix[q] for dr, dc in STEPS if (q := (r + dr, c + dc)) in ix] for r, c in cells]
+    s = ix[tuple(map(int, start))]
+    seen = np.zeros((full + 1, len(cells)), bool)
+    frontier = [(int(bit[s]), s)]
+    seen[bit[s], s] = True
+    moves = 0
+    while frontier:
+        if any(m == full for m, _ in frontier):
+            return moves
+        nxt = []
+        for m, i in frontier:
+            for j in nb[i]:
+                m2 = m | int(bit[j])
+                if not seen[m2, j]:
+                    seen[m2, j] = True
+                    nxt.append((m2, j))
+        frontier, moves = nxt, moves + 1
+    raise ValueError("a target tile cannot be reached from the start")
