@@ -28,7 +28,7 @@ import time
 
 
 from bench import coverage_exact
-from host.rmmt import coverage
+from host.rmmt import coverage, hk_bound, walk_upper_bound
 from host.rmmt.grid import Grid, from_layout, heading_index
 from host.rmmt.rooms import KINDS, rack_room, random_room
 from mrobot_common import layout as L
@@ -49,6 +49,7 @@ LAYOUTS = {
 }
 SHIPPED = ("southbury", "lab")                                 # layouts/<name>.layout
 BIG = ("1200-tile room", 0)                                    # the timing room (kind, seed)
+UPPER_MAX_TILES = 800                                          # --upper: 80 s CPU at 1237 tiles
 
 
 def baseline_rows(g):
@@ -68,17 +69,21 @@ def exact_table(rooms, per_room: int = 2) -> list:
         floors = kinds.setdefault(kind, [])
         floors.extend(coverage_exact.crops(g.free, tiles=(12, 15), count=per_room, seed=len(floors)))
     print(f"\nexact optima on small floors cut out of the rooms (sums over the crops):\n"
-          f"{'kind':32s} {'crops':>5s} {'tiles':>5s} | {'moves':>5s} {'opt':>5s} {'bound':>5s} | "
+          f"{'kind':32s} {'crops':>5s} {'tiles':>5s} | {'moves':>5s} {'opt':>5s} {'old':>5s} {'HK':>5s} {'bound':>5s} | "
           f"{'turns':>5s} {'opt':>5s} {'bound':>5s} | {'drive':>7s} {'opt':>7s} {'bound':>7s}")
     out = []
     for kind, floors in kinds.items():
-        s = dict.fromkeys(("tiles", "moves", "moves_opt", "move_bound", "turns", "turns_opt",
+        s = dict.fromkeys(("tiles", "moves", "moves_opt", "move_bound", "old_move_bound", "hk_bound",
+                           "turns", "turns_opt",
                            "turn_bound", "drive_s", "drive_opt_s", "drive_bound_s"), 0.0)
         for free, start in floors:
-            r = coverage.plan(Grid(free, start, 0.0)).report()
+            g = Grid(free, start, 0.0)
+            r = coverage.plan(g).report()
+            hk = with_hk_bound(g, r, hk_bound.ITERATIONS)["moves"]
             o = coverage_exact.optima(free, start, 0, coverage.MOVE_S, coverage.TURN_S)
             for k, v in (("tiles", free.sum()), ("moves", r["moves"]), ("moves_opt", o["moves"]),
-                         ("move_bound", r["move_bound"]), ("turns", r["turns"]),
+                         ("move_bound", r["move_bound"]), ("old_move_bound", r["old_move_bound"]),
+                         ("hk_bound", hk), ("turns", r["turns"]),
                          ("turns_opt", o["turns"]), ("turn_bound", r["turn_bound"]),
                          ("drive_s", r["drive_s"]), ("drive_opt_s", o["drive_s"]),
                          ("drive_bound_s", r["move_bound"] * coverage.MOVE_S
@@ -87,10 +92,25 @@ def exact_table(rooms, per_room: int = 2) -> list:
             if r["move_bound"] > o["moves"] or r["turn_bound"] > o["turns"] or r["moves"] < o["moves"]:
                 raise AssertionError(f"{kind}: a bound above an optimum, or a plan below it: {r} {o}")
         print(f"{kind:32s} {len(floors):5d} {int(s['tiles']):5d} | {int(s['moves']):5d} {int(s['moves_opt']):5d} "
-              f"{int(s['move_bound']):5d} | {int(s['turns']):5d} {int(s['turns_opt']):5d} {int(s['turn_bound']):5d} | "
+              f"{int(s['old_move_bound']):5d} {int(s['hk_bound']):5d} {int(s['move_bound']):5d} | "
+              f"{int(s['turns']):5d} {int(s['turns_opt']):5d} {int(s['turn_bound']):5d} | "
               f"{s['drive_s']:6.1f}s {s['drive_opt_s']:6.1f}s {s['drive_bound_s']:6.1f}s", flush=True)
         out.append({"kind": kind, "crops": len(floors), **{k: round(v, 1) for k, v in s.items()}})
     return out
+
+
+def with_hk_bound(g, r: dict, iterations: int) -> dict:
+    """The Held-Karp move bound of room ``g`` (the plan's reachable tiles, the plan's moves
+    as the ascent's upper bound); ``r`` (a plan report) gets ``move_bound`` = the larger
+    of it and the planner's (kept as ``old_move_bound``) and ``move_ratio`` again."""
+    tg = g.free & coverage.reachable(g.free, g.start)
+    c = time.process_time()
+    hk = hk_bound.move_bound(g.free, tg, g.start, iterations=iterations, upper=r["moves"])
+    hk["cpu_s"] = round(time.process_time() - c, 3)
+    r["old_move_bound"] = r["move_bound"]
+    r["move_bound"] = max(r["move_bound"], hk["moves"])
+    r["move_ratio"] = r["moves"] / r["move_bound"] if r["move_bound"] else 1.0
+    return hk
 
 
 def main(argv=None) -> int:
@@ -99,11 +119,17 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="generated rooms per kind (default 3)")
     p.add_argument("--exact", action="store_true", help="plans and bounds against exact optima "
                    "on small floors cut out of every room")
+    p.add_argument("--hk-iterations", type=int, default=hk_bound.ITERATIONS,
+                   help=f"subgradient steps of the Held-Karp move bound (default {hk_bound.ITERATIONS})")
+    p.add_argument("--upper", action="store_true", help="also the shortest walk a local search "
+                   f"finds (host.rmmt.walk_upper_bound: an upper bound on the fewest moves), on rooms "
+                   f"up to {UPPER_MAX_TILES} tiles")
+    p.add_argument("--only", default=None, help="rooms whose name holds this text only")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     ok = True
     rows = []
-    print(f"{'layout':32s} {'N':>4s} {'moves':>6s} {'bound':>6s} {'ratio':>6s} {'turns':>6s} "
+    print(f"{'layout':32s} {'N':>4s} {'moves':>6s} {'old':>5s} {'HK':>5s} {'bound':>6s} {'ratio':>6s} {'turns':>6s} "
           f"{'bound':>6s} {'ratio':>6s} {'drive':>7s} {'t/bound':>7s} | baseline rows: {'moves':>6s} {'turns':>6s} "
           f"{'drive':>7s}   goal")
     rooms = [(name, rack_rows(**kw)) for name, kw in LAYOUTS.items()]
@@ -111,21 +137,26 @@ def main(argv=None) -> int:
               for kind in KINDS for seed in range(args.seeds)]
     rooms += [(f"layouts/{n}.layout", from_layout(L.load(REPO / "layouts" / f"{n}.layout")))
               for n in SHIPPED]
+    rooms = [(name, g) for name, g in rooms if args.only is None or args.only in name]
     for name, g in rooms:
         pl = coverage.plan(g)
         r = pl.report()
+        hk = with_hk_bound(g, r, args.hk_iterations)
+        upper = (walk_upper_bound.move_upper_bound(g.free, g.free & coverage.reachable(g.free, g.start), g.start)
+                 if args.upper and g.free.sum() <= UPPER_MAX_TILES else None)
         base = baseline_rows(g)
         good = r["move_ratio"] <= 1.05 and r["turn_ratio"] <= 1.3
         ok &= good
         bdrive = base.moves * coverage.MOVE_S + base.turns * coverage.TURN_S
         tbound = r["move_bound"] * coverage.MOVE_S + r["turn_bound"] * coverage.TURN_S
         tratio = r["drive_s"] / tbound if tbound else 1.0
-        print(f"{name:32s} {int(g.free.sum()):4d} {r['moves']:6d} {r['move_bound']:6d} "
+        print(f"{name:32s} {int(g.free.sum()):4d} {r['moves']:6d} {r['old_move_bound']:5d} {hk['moves']:5d} {r['move_bound']:6d} "
               f"{r['move_ratio']:6.3f} {r['turns']:6d} {r['turn_bound']:6d} {r['turn_ratio']:6.2f} "
               f"{r['drive_s'] / 60:6.1f}m {tratio:7.3f} | {'':15s}{base.moves:6d} {base.turns:6d} {bdrive / 60:6.1f}m"
-              f"   {'PASS' if good else 'FAIL'}", flush=True)
+              f"   {'PASS' if good else 'FAIL'}"
+              + (f"   fewest moves in [{r['move_bound']}, {upper}]" if upper is not None else ""), flush=True)
         rows.append({"layout": name, "tiles": int(g.free.sum()), **{k: v for k, v in r.items()
-                     if k != "unreachable"}, "baseline_moves": base.moves, "baseline_turns": base.turns,
+                     if k != "unreachable"}, "hk": hk, "moves_upper": upper, "baseline_moves": base.moves, "baseline_turns": base.turns,
                      "baseline_drive_s": round(bdrive, 1),
                      "drive_bound_s": round(tbound, 1), "drive_ratio": round(tratio, 4)})
     exact = exact_table(rooms) if args.exact else None
@@ -149,6 +180,8 @@ def main(argv=None) -> int:
     print(f"\nplan time, {n} tiles: {best_cpu * 1e3:.0f} ms CPU, {best * 1e3:.0f} ms wall (best of "
           f"{reps}; baseline rows sweep {bbest * 1e3:.0f} ms wall, x{best / bbest:.1f}; bounds "
           f"included)   goal < 1 s: {'PASS' if good else 'FAIL'}")
+    print("(old: the move bound of host.rmmt.bounds, the planner's; HK: host.rmmt.hk_bound, "
+          "computed here only; bound = the larger)")
     print(f"overall: {'PASS' if ok else 'FAIL'}")
     if args.json:
         with open(args.json, "w") as f:

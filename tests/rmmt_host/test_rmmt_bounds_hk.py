@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bench import coverage_exact
-from host.rmmt import bounds, coverage, hk_bound
+from host.rmmt import bounds, coverage, hk_bound, walk_upper_bound
 from pictures import picture
 
 
@@ -104,3 +104,21 @@ def test_unreachable_target_is_an_error():
     assert g.free[0, 3]
     with pytest.raises(ValueError, match="cannot be reached"):
         hk_bound.move_bound(g.free, g.free, g.start)
+
+
+def test_the_walk_search_upper_bound_brackets_the_optimum():
+    """walk_upper_bound: a walk's moves, so never below the optimum; on these small floors
+    it finds the optimum on most."""
+    hits = 0
+    for seed in range(30):
+        free, targets, start = _floor(seed)
+        opt = coverage_exact.fewest_moves(free, targets, start)
+        up = walk_upper_bound.move_upper_bound(free, targets, start)
+        assert hk_bound.move_bound(free, targets, start)["moves"] <= opt <= up
+        hits += up == opt
+    assert hits >= 25
+
+
+def test_the_walk_search_finds_the_corridor_walk():
+    g = picture("..S.......")
+    assert walk_upper_bound.move_upper_bound(g.free, g.free, g.start) == 11
