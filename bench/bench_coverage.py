@@ -2,15 +2,20 @@
 host.rmmt.rooms), on rooms of other kinds from its seeded generator (corridors with
 dead-end alcoves, scattered columns, U-shaped pods, rack rows along y, a 1200-tile
 room; ``--seeds`` each) and on the shipped layouts, beside their lower bounds
-(host.rmmt.bounds: dead ends and the start heading included) and beside a plain
+(host.rmmt.bounds, the planner's: dead ends and the start heading included; for the
+moves the larger of that and the Held-Karp bound, host.rmmt.hk_bound, computed here
+only, both printed) and beside a plain
 row-by-row sweep (the baseline, planned in the same run by the same chaining over
 all horizontal segments); the planning time (CPU) for a 1200-tile room.
 
-    python -m bench.bench_coverage [--quick] [--seeds N] [--exact] [--json OUT.json]
+    python -m bench.bench_coverage [--quick] [--seeds N] [--exact] [--upper] [--only TEXT]
+                                   [--hk-iterations N] [--json OUT.json]
 
 ``--exact``: a second table, on small floors cut out of every room (12-15 tiles,
 ``bench.coverage_exact.crops``), of the plan and the bounds against the exact optima
 (``bench.coverage_exact.optima``, an exhaustive search): which of the two is loose.
+``--upper``: the shortest walk a local search finds (host.rmmt.walk_upper_bound, moves
+only), so the fewest moves lie between the bound and it.
 
 Goals (issue 21): moves <= 1.05 x the move bound, turns <= 1.3 x the turn bound on
 every room; a plan in <= 1 s CPU for 1200 tiles. ``drive`` is the plan's driving time
