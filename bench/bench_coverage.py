@@ -8,8 +8,8 @@ only, both printed) and beside a plain
 row-by-row sweep (the baseline, planned in the same run by the same chaining over
 all horizontal segments); the planning time (CPU) for a 1200-tile room.
 
-    python -m bench.bench_coverage [--quick] [--seeds N] [--exact] [--upper] [--only TEXT]
-                                   [--hk-iterations N] [--json OUT.json]
+    python -m bench.bench_coverage [--quick] [--seeds N] [--exact] [--upper [--upper-kicks N]]
+                                   [--only TEXT] [--hk-iterations N] [--json OUT.json]
 
 ``--exact``: a second table, on small floors cut out of every room (12-15 tiles,
 ``bench.coverage_exact.crops``), of the plan and the bounds against the exact optima
@@ -129,6 +129,8 @@ def main(argv=None) -> int:
     p.add_argument("--upper", action="store_true", help="also the shortest walk a local search "
                    f"finds (host.rmmt.walk_upper_bound: an upper bound on the fewest moves), on rooms "
                    f"up to {UPPER_MAX_TILES} tiles")
+    p.add_argument("--upper-kicks", type=int, default=walk_upper_bound.KICKS,
+                   help=f"--upper: the local search's perturbations (default {walk_upper_bound.KICKS})")
     p.add_argument("--only", default=None, help="rooms whose name holds this text only")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
@@ -147,7 +149,8 @@ def main(argv=None) -> int:
         pl = coverage.plan(g)
         r = pl.report()
         hk = with_hk_bound(g, r, args.hk_iterations)
-        upper = (walk_upper_bound.move_upper_bound(g.free, g.free & coverage.reachable(g.free, g.start), g.start)
+        upper = (walk_upper_bound.move_upper_bound(g.free, g.free & coverage.reachable(g.free, g.start), g.start,
+                                                     kicks=args.upper_kicks)
                  if args.upper and g.free.sum() <= UPPER_MAX_TILES else None)
         base = baseline_rows(g)
         good = r["move_ratio"] <= 1.05 and r["turn_ratio"] <= 1.3
