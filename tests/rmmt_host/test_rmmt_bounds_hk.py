@@ -2,6 +2,8 @@
 fewest moves of any covering walk on seeded small floors (obstacles, dead ends, some
 free tiles not targets, the start inside or outside the targets), equal to it where it
 must be, and above the older bounds (host.rmmt.bounds) where those are weak."""
+from functools import lru_cache
+
 import numpy as np
 import pytest
 
@@ -39,11 +41,17 @@ def test_breadth_first_optimum_agrees_with_the_exhaustive_search():
 SEEDS = range(60)
 
 
+@lru_cache(maxsize=None)
+def _solved(seed: int):
+    """(optimum, Held-Karp result, old bound) of floor ``seed``."""
+    free, targets, start = _floor(seed)
+    return (coverage_exact.fewest_moves(free, targets, start), hk_bound.move_bound(free, targets, start),
+            bounds.move_bound(targets, free, start))
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_bound_never_exceeds_the_optimum(seed):
-    free, targets, start = _floor(seed)
-    opt = coverage_exact.fewest_moves(free, targets, start)
-    r = hk_bound.move_bound(free, targets, start)
+    opt, r, _ = _solved(seed)
     assert r["moves"] <= opt
     assert r["value"] <= opt + 1e-6
     assert r["upper"] >= opt                      # the nearest-neighbour walk is a walk
@@ -53,10 +61,8 @@ def test_bound_is_close_on_the_seeded_floors():
     """Summed over the floors, within 1 % of the optima (and well above the old bounds)."""
     opt = hk = old = 0
     for seed in SEEDS:
-        free, targets, start = _floor(seed)
-        opt += coverage_exact.fewest_moves(free, targets, start)
-        hk += hk_bound.move_bound(free, targets, start)["moves"]
-        old += bounds.move_bound(targets, free, start)
+        o, r, b = _solved(seed)
+        opt, hk, old = opt + o, hk + r["moves"], old + b
     assert opt >= hk >= 0.99 * opt
     assert hk > old
 
@@ -112,9 +118,9 @@ def test_the_walk_search_upper_bound_brackets_the_optimum():
     hits = 0
     for seed in range(30):
         free, targets, start = _floor(seed)
-        opt = coverage_exact.fewest_moves(free, targets, start)
+        opt, r, _ = _solved(seed)
         up = walk_upper_bound.move_upper_bound(free, targets, start)
-        assert hk_bound.move_bound(free, targets, start)["moves"] <= opt <= up
+        assert r["moves"] <= opt <= up
         hits += up == opt
     assert hits >= 25
 
