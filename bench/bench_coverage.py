@@ -74,7 +74,8 @@ def exact_table(rooms, per_room: int = 2) -> list:
         floors = kinds.setdefault(kind, [])
         floors.extend(coverage_exact.crops(g.free, tiles=(12, 15), count=per_room, seed=len(floors)))
     print(f"\nexact optima on small floors cut out of the rooms (sums over the crops):\n"
-          f"{'kind':32s} {'crops':>5s} {'tiles':>5s} | {'moves':>5s} {'opt':>5s} {'old':>5s} {'HK':>5s} {'bound':>5s} | "
+          f"{'kind':32s} {'crops':>5s} {'tiles':>5s} | {'moves':>5s} {'opt':>5s} {'old':>5s} {'HK':>5s} "
+          f"{'bound':>5s} | "
           f"{'turns':>5s} {'opt':>5s} {'bound':>5s} | {'drive':>7s} {'opt':>7s} {'bound':>7s}")
     out = []
     for kind, floors in kinds.items():
@@ -118,6 +119,33 @@ def with_hk_bound(g, r: dict, iterations: int) -> dict:
     return hk
 
 
+def room_row(name: str, g, args) -> tuple[bool, dict]:
+    """Plan room ``g``, its bounds (the Held-Karp one too) and the baseline; print its
+    line of the table; (goals met, the row for the JSON)."""
+    pl = coverage.plan(g)
+    r = pl.report()
+    hk = with_hk_bound(g, r, args.hk_iterations)
+    upper = None
+    if args.upper and g.free.sum() <= UPPER_MAX_TILES:
+        tg = g.free & coverage.reachable(g.free, g.start)
+        upper = walk_upper_bound.move_upper_bound(g.free, tg, g.start, kicks=args.upper_kicks)
+    base = baseline_rows(g)
+    good = r["move_ratio"] <= 1.05 and r["turn_ratio"] <= 1.3
+    bdrive = base.moves * coverage.MOVE_S + base.turns * coverage.TURN_S
+    tbound = r["move_bound"] * coverage.MOVE_S + r["turn_bound"] * coverage.TURN_S
+    tratio = r["drive_s"] / tbound if tbound else 1.0
+    print(f"{name:32s} {int(g.free.sum()):4d} {r['moves']:6d} {r['old_move_bound']:5d} {hk['moves']:5d} "
+          f"{r['move_bound']:6d} {r['move_ratio']:6.3f} {r['turns']:6d} {r['turn_bound']:6d} {r['turn_ratio']:6.2f} "
+          f"{r['drive_s'] / 60:6.1f}m {tratio:7.3f} | {'':15s}{base.moves:6d} {base.turns:6d} {bdrive / 60:6.1f}m"
+          f"   {'PASS' if good else 'FAIL'}"
+          + (f"   fewest moves in [{r['move_bound']}, {upper}]" if upper is not None else ""), flush=True)
+    row = {"layout": name, "tiles": int(g.free.sum()), **{k: v for k, v in r.items() if k != "unreachable"},
+           "hk": hk, "moves_upper": upper, "baseline_moves": base.moves, "baseline_turns": base.turns,
+           "baseline_drive_s": round(bdrive, 1), "drive_bound_s": round(tbound, 1),
+           "drive_ratio": round(tratio, 4)}
+    return good, row
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.bench_coverage", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="one timing repeat")
@@ -146,27 +174,9 @@ def main(argv=None) -> int:
               for n in SHIPPED]
     rooms = [(name, g) for name, g in rooms if args.only is None or args.only in name]
     for name, g in rooms:
-        pl = coverage.plan(g)
-        r = pl.report()
-        hk = with_hk_bound(g, r, args.hk_iterations)
-        upper = (walk_upper_bound.move_upper_bound(g.free, g.free & coverage.reachable(g.free, g.start), g.start,
-                                                     kicks=args.upper_kicks)
-                 if args.upper and g.free.sum() <= UPPER_MAX_TILES else None)
-        base = baseline_rows(g)
-        good = r["move_ratio"] <= 1.05 and r["turn_ratio"] <= 1.3
+        good, row = room_row(name, g, args)
         ok &= good
-        bdrive = base.moves * coverage.MOVE_S + base.turns * coverage.TURN_S
-        tbound = r["move_bound"] * coverage.MOVE_S + r["turn_bound"] * coverage.TURN_S
-        tratio = r["drive_s"] / tbound if tbound else 1.0
-        print(f"{name:32s} {int(g.free.sum()):4d} {r['moves']:6d} {r['old_move_bound']:5d} {hk['moves']:5d} {r['move_bound']:6d} "
-              f"{r['move_ratio']:6.3f} {r['turns']:6d} {r['turn_bound']:6d} {r['turn_ratio']:6.2f} "
-              f"{r['drive_s'] / 60:6.1f}m {tratio:7.3f} | {'':15s}{base.moves:6d} {base.turns:6d} {bdrive / 60:6.1f}m"
-              f"   {'PASS' if good else 'FAIL'}"
-              + (f"   fewest moves in [{r['move_bound']}, {upper}]" if upper is not None else ""), flush=True)
-        rows.append({"layout": name, "tiles": int(g.free.sum()), **{k: v for k, v in r.items()
-                     if k != "unreachable"}, "hk": hk, "moves_upper": upper, "baseline_moves": base.moves, "baseline_turns": base.turns,
-                     "baseline_drive_s": round(bdrive, 1),
-                     "drive_bound_s": round(tbound, 1), "drive_ratio": round(tratio, 4)})
+        rows.append(row)
     exact = exact_table(rooms) if args.exact else None
     g = from_layout(random_room(*BIG))
     n = int(g.free.sum())
@@ -186,8 +196,8 @@ def main(argv=None) -> int:
     good = best_cpu < 1.0
     ok &= good
     print(f"\nplan time, {n} tiles: {best_cpu * 1e3:.0f} ms CPU, {best * 1e3:.0f} ms wall (best of "
-          f"{reps}; baseline rows sweep {bbest * 1e3:.0f} ms wall, x{best / bbest:.1f}; bounds "
-          f"included)   goal < 1 s: {'PASS' if good else 'FAIL'}")
+          f"{reps}; baseline rows sweep {bbest * 1e3:.0f} ms wall, x{best / bbest:.1f}; the planner's "
+          f"bounds included, not the Held-Karp one)   goal < 1 s: {'PASS' if good else 'FAIL'}")
     print("(old: the move bound of host.rmmt.bounds, the planner's; HK: host.rmmt.hk_bound, "
           "computed here only; bound = the larger)")
     print(f"overall: {'PASS' if ok else 'FAIL'}")

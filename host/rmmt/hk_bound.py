@@ -24,8 +24,8 @@ degrees of that 1-tree); the ascent steps ``pi += t (deg - 2)`` with the Polyak 
 Held-Wolfe-Crowder step ``t = lam (U - L) / |deg - 2|^2``, ``U`` an upper bound (the
 nearest-neighbour path in ``d``, or a given walk), ``lam`` from 2 halved after
 :data:`PATIENCE` steps without a gain, the ascent over below :data:`LAM_MIN`. The
-best ``L`` seen is the bound; moves are integers, so ``ceil(L - EPS)`` is one too. A 1-tree with every degree 2 is a tour:
-then ``L`` is the optimum and the ascent stops. Effort is a count of iterations
+best ``L`` seen is the bound; moves are integers, so ``ceil(L - EPS)`` is one too. A
+1-tree with every degree 2 is a tour: then ``L`` is the optimum and the ascent stops. Effort is a count of iterations
 (:data:`ITERATIONS`), not a time: the figure is the same on any load.
 
 Its maximum over ``pi`` is the subtour LP's value: it sees distances and degrees, not
