@@ -33,7 +33,7 @@ from mrobot_common.daemon import FakeClock
 from mrobot_common.layout import load, tile_name
 from mrobot_common.lcmbus import Bus
 from mrobot_common.rmmt_dataset import Dataset
-from tile_cart import TileCart
+from tile_cart import TileCart, drive
 
 S = lcmtypes.rmmt_status_t
 ROOM = """name = "aisles"
@@ -59,16 +59,8 @@ def _run(lay, carts, clock, lc, **fleet_args):
                   dead_s=15.0, **fleet_args)
     for c in carts:
         bus.subscribe(channels.channel("RMMT_STATUS", c.rid), fleet.on_status, S)
-    meets, t0 = 0, clock.monotonic()
-    while not fleet.finished and clock.monotonic() < t0 + 3600:
-        clock.advance(0.1)
-        for c in carts:
-            c.step()
-        while lc.handle_timeout(0) > 0:
-            pass
-        fleet.tick()
-        meets += any(a.occupied() & b.occupied() for i, a in enumerate(carts) for b in carts[i + 1:])
-    assert fleet.finished, f"not finished after {clock.monotonic() - t0:.0f} s"
+    meets, took = drive(fleet, carts, lc, clock)
+    assert fleet.finished, f"not finished after {took:.0f} s"
     for c in carts:
         c.close()
     return fleet.result(), meets

@@ -18,7 +18,7 @@ from mrobot_common import channels
 from mrobot_common.daemon import FakeClock
 from mrobot_common.layout import parse
 from mrobot_common.lcmbus import Bus
-from tile_cart import STEP, TileCart
+from tile_cart import STEP, TileCart, drive
 
 S = lcmtypes.rmmt_status_t
 ROOM = """name = "crossing"
@@ -68,17 +68,8 @@ def _run(starts):
         bus.subscribe(channels.channel("RMMT_STATUS", r), fleet.on_status, S)
     (a, ha), (b, hb) = starts
     carts = [TileCart(lc, clock, 0, a, ha), TileCart(lc, clock, 1, b, hb)]
-    meets, t0 = 0, clock.monotonic()
-    while not fleet.finished and clock.monotonic() < t0 + 3600:
-        clock.advance(0.1)
-        for c in carts:
-            c.step()
-        while lc.handle_timeout(0) > 0:
-            pass
-        fleet.tick()
-        meets += bool(carts[0].occupied() & carts[1].occupied())
+    meets, took = drive(fleet, carts, lc, clock)
     res = fleet.result()
-    took = clock.monotonic() - t0
     print(f"{starts}: {took:.0f} s, gate waits {res['gate_waits']}, give-ways {res['detours']}")
     assert fleet.finished, f"not finished after {took:.0f} s: {res['detours']}"
     assert meets == 0

@@ -131,3 +131,19 @@ class TileCart:
         st.last_aborted_seq = st.blocked_seq = st.last_reject_seq = -1
         self.lc.publish(channels.channel("RMMT_STATUS", self.rid), st.encode())
         self.next_status = self.clock.monotonic() + 0.5
+
+
+def drive(fleet, carts, lc, clock, limit_s: float = 3600.0) -> tuple[int, float]:
+    """Step the carts, the bus and the fleet 0.1 s at a time until the fleet finishes (at
+    most ``limit_s`` simulated seconds): (ticks on which two carts stood on one tile,
+    simulated seconds taken)."""
+    meets, t0 = 0, clock.monotonic()
+    while not fleet.finished and clock.monotonic() < t0 + limit_s:
+        clock.advance(0.1)
+        for c in carts:
+            c.step()
+        while lc.handle_timeout(0) > 0:
+            pass
+        fleet.tick()
+        meets += any(a.occupied() & b.occupied() for i, a in enumerate(carts) for b in carts[i + 1:])
+    return meets, clock.monotonic() - t0
