@@ -2,7 +2,9 @@
 udpm bus LCM's receive thread queues at most 30 messages per subscription by default and
 drops the rest without a word, so a rogue's burst went partly uncounted and could push the
 planner's commands out with it. arcosd here is the real daemon core on the test's udpm
-group; the burst comes from another LCM instance, as another process's would."""
+group, its LCM opened as its ``main`` opens it (a 2 MiB socket receive buffer: with the
+kernel's default, 13 of the 300 datagrams were dropped beside two CPU hogs before LCM's
+thread read them); the burst comes from another LCM instance, as another process's would."""
 from __future__ import annotations
 
 import time
@@ -11,7 +13,7 @@ import lcm
 
 import lcmtypes
 from mrobot_common import auth, channels
-from mrobot_common.lcmbus import Bus
+from mrobot_common.lcmbus import DEFAULT_RECV_BUF, Bus, open_lcm
 from onboard.arcosd import ArcosDaemon, Settings
 from test_safe_auth import keyfile
 
@@ -33,7 +35,7 @@ def _forged(i: int) -> MC:
 
 def test_a_burst_of_forged_commands_is_counted_whole(udpm_url, tmp_path):
     ver = auth.Verifier(auth.KeySource(keyfile(tmp_path)), name="arcosd")
-    bus = Bus(lcm.LCM(udpm_url))
+    bus = Bus(open_lcm(udpm_url, DEFAULT_RECV_BUF))
     d = ArcosDaemon(bus, ROBOT, "tcp://127.0.0.1:9", settings=Settings(calib_dir=None),
                     verifier=ver)
     d.start()
