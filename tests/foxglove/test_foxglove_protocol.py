@@ -292,7 +292,7 @@ def test_the_team_channels_are_advertised_before_any_message(udpm_url, py_env, r
             async with s.ws_connect(f"ws://127.0.0.1:{port}",
                                     protocols=[SUBPROTOCOL, SDK_SUBPROTOCOL]) as ws:
                 end = time.monotonic() + 30.0
-                while not WANTED <= topics:
+                while not EXPECT <= topics:      # advertised in batches
                     try:
                         frame = await ws.receive(timeout=end - time.monotonic())
                     except asyncio.TimeoutError:
@@ -305,9 +305,9 @@ def test_the_team_channels_are_advertised_before_any_message(udpm_url, py_env, r
                         data += 1
         return topics, data
 
+    # every robot of the team file, every registry channel, and no robot outside it
+    EXPECT = WANTED | {"R9_STATE", "/R9/tiles", "SIM_GROUND_TRUTH", "/scene"}
     with _bridge_process(udpm_url, py_env, repo_root, tmp_path) as port:
         topics, data = asyncio.run(advertised(port))
-    assert WANTED - topics == set() and data == 0
-    # every robot of the team file, every registry channel, and no robot outside it
-    assert {"R9_STATE", "/R9/tiles", "SIM_GROUND_TRUTH", "/scene"} <= topics
+    assert EXPECT - topics == set() and data == 0
     assert not {t for t in topics if t.startswith(("R10_", "/R10/"))}
