@@ -60,17 +60,21 @@ sysdeps:
 # own inside the namespace), whole modules at a time, the longest first (LONG_MODULES in
 # tests/conftest.py), and print the 20 slowest and the 20 most CPU-costly. The heavy
 # multi-process tests follow the simulated clock (sim.clock), so they run beside the
-# others. TEST_JOBS=1: all one at a time.
-TEST_JOBS ?= auto
-XDIST = $(if $(filter 1,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder)
+# others. One worker more than the cores: a multi-process test spends part of its time
+# waiting on its processes and the simulated clock, and the third worker fills those gaps
+# (2 cores, nothing beside it: 6 min 34 s with 3 workers against 7 min 55 s with 2).
+# TEST_JOBS=1: all one at a time; TEST_JOBS=auto: one worker a core.
+TEST_JOBS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 1 )))
+XDIST = $(if $(filter 1,$(1)),-p no:xdist,-n $(1) --dist loadfile --no-loadscope-reorder)
 
 test: setup
-	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) --durations=20 --cpu-top=20 $(PYTEST_ARGS)
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(call XDIST,$(TEST_JOBS)) --durations=20 --cpu-top=20 $(PYTEST_ARGS)
 
 # The edit loop: every test that starts no other process (no daemons, simulators or
 # browser) and runs no minutes of simulated scan or deployment (tests/conftest.py).
+FAST_JOBS ?= auto
 test-fast: setup
-	$(PY) -m sim.isolate -- $(PY) -m pytest $(XDIST) -m "not multiprocess and not slow" --durations=20 $(PYTEST_ARGS)
+	$(PY) -m sim.isolate -- $(PY) -m pytest $(call XDIST,$(FAST_JOBS)) -m "not multiprocess and not slow" --durations=20 $(PYTEST_ARGS)
 
 bench: setup
 	$(PY) -m sim.isolate -- $(PY) -m bench $(BENCH_ARGS)
