@@ -31,7 +31,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from . import bounds, line_tour, walk_search
+from . import bounds, line_tour, walk_improve, walk_search
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TOUR_ROUNDS = 3                # tours, each over the stretches the last one swept
@@ -490,13 +490,13 @@ def _drive(p: Plan) -> float:
 
 
 def _walk_searched(floor: _Floor, p: Plan, tg, windows: int | None) -> Plan:
-    """``p`` improved by :func:`host.rmmt.walk_search.improve` (``floor`` at the true turn
+    """``p`` improved by :func:`host.rmmt.walk_improve.improve` (``floor`` at the true turn
     cost) if that drives less (the search keeps only gains; the check here is a second
     one, with the acquisitions counted)."""
     if windows == 0:
         return p
     states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
-    q = _plan_from_states(walk_search.improve(floor, states, tg, TURN_S / MOVE_S, windows), tg)
+    q = _plan_from_states(walk_improve.improve(floor, states, tg, TURN_S / MOVE_S, windows), tg)
     if sum(q.acquire) == sum(p.acquire) and _drive(q) < _drive(p) - 1e-6:
         q.variant = p.variant + ", walk search"
         return q
