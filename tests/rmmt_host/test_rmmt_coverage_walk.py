@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from host.rmmt import coverage, walk_search
+from host.rmmt import coverage, walk_improve, walk_reorder, walk_search
 from host.rmmt.grid import Grid, from_layout
 from host.rmmt.rooms import KINDS, random_room
 from test_rmmt_coverage import check_path
@@ -159,3 +159,81 @@ def test_near_ties_go_to_the_plan_nearer_the_ratio_goals():
     far = mk(112, 17)                                         # 535.35 s
     assert coverage._drive(far) > coverage._drive(fast) * 1.005
     assert coverage._choose([fast, far], 100, 15) is fast
+
+
+def _leftover_walk():
+    """3 x 12 floor; targets rows 0 and 2 and one leftover L = (1, 10), row 1 otherwise
+    a free lane. The walk sweeps row 0 east, drives down past L at (1, 11), sweeps row 2
+    west, then goes back along row 1 for L: a detour of 11 moves and 2 turns."""
+    free = np.ones((3, 12), bool)
+    targets = free.copy()
+    targets[1] = False
+    targets[1, 10] = True
+    states = [(0, c, 0) for c in range(12)] + [(0, 11, 3), (1, 11, 3), (2, 11, 3), (2, 11, 2)]
+    states += [(2, c, 2) for c in range(10, -1, -1)] + [(2, 0, 1), (1, 0, 1), (1, 0, 0)]
+    states += [(1, c, 0) for c in range(1, 11)]
+    _walk_ok(free, states, targets)
+    return free, targets, states
+
+
+def test_a_leftover_fetched_in_a_detour_is_swept_where_the_walk_passes_it():
+    """The sweep re-order moves the leftover's one-tile sweep between the two rows, where
+    the walk drives past it: the detour goes; the windows alone (fixed ends) cannot."""
+    free, targets, states = _leftover_walk()
+    floor = coverage._Floor(free, TC)
+    before = walk_search.walk_cost(states, TC)
+    assert before == 35 + 4 * TC
+    windows_only = walk_search.improve(floor, states, targets, TC)
+    out = walk_reorder.reorder(floor, states, targets, TC)
+    assert walk_search.walk_cost(windows_only, TC) > before - 5      # the detour stays
+    assert walk_search.walk_cost(out, TC) == pytest.approx(26 + 2 * TC)  # rows, L on the way down
+    assert out[0] == states[0]
+    _walk_ok(free, out, targets)
+    assert out == walk_reorder.reorder(floor, states, targets, TC)   # deterministic
+    seen = [s[:2] for s in out]
+    assert seen.index((1, 10)) < seen.index((2, 5))                  # swept on the way past
+
+
+def test_sweeps_in_a_bad_order_are_reordered():
+    """A corridor from its middle: east part, back west for the west part, back east for
+    the rest (39 moves); re-ordered: east to the end, then west (28, the optimum)."""
+    free = np.ones((1, 20), bool)
+    cols = list(range(10, 16)) + list(range(14, -1, -1)) + list(range(1, 20))
+    states = [(0, c, 0) for c in cols]
+    assert walk_search.walk_cost(states, TC) == 39
+    out = walk_reorder.reorder(coverage._Floor(free, TC), states, free, TC)
+    assert walk_search.walk_cost(out, TC) == 28
+    assert walk_search.walk_cost(walk_search.improve(coverage._Floor(free, TC), states, free, TC), TC) > 28
+    _walk_ok(free, out, free)
+
+
+def test_the_reorder_never_turns_on_no_turn_tiles():
+    """The leftover walk with turning barred on the lane's east end (1, 11) and on L: the
+    re-ordered walk drives less and turns on neither (its sweeps keep their turns, the
+    drives are found in the graph without those turns)."""
+    free, targets, states = _leftover_walk()
+    mask = np.zeros_like(free)
+    mask[1, 10:] = True
+    floor = coverage._Floor(free, TC, mask)
+    out = walk_reorder.reorder(floor, states, targets, TC)
+    assert walk_search.walk_cost(out, TC) < walk_search.walk_cost(states, TC)
+    _walk_ok(free, out, targets)
+    for a, b in zip(out[:-1], out[1:]):
+        if a[:2] == b[:2]:
+            assert not mask[a[:2]], a
+
+
+def test_wide_windows_gain_on_u_pods():
+    """U-shaped pods #0: the 32-state windows where the walk is furthest above its bound
+    (a pod's pocket swept and left in one window) drive less than the first two passes;
+    the walk stays legal and complete; the same twice."""
+    g = from_layout(random_room("U-shaped pods", 0))
+    tg = g.free & coverage.reachable(g.free, g.start)
+    p = coverage.plan(g, tg, with_bounds=False, turn_weights=(1.0,), walk_windows=0)
+    floor = coverage._Floor(g.free, TC)
+    states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
+    two = walk_improve.improve(floor, states, tg, TC, passes=("windows", "reorder"))
+    three = walk_improve.improve(floor, states, tg, TC)
+    assert walk_search.walk_cost(three, TC) < walk_search.walk_cost(two, TC) - 1
+    _walk_ok(g.free, three, tg)
+    assert three == walk_improve.improve(floor, states, tg, TC)
