@@ -16,7 +16,7 @@ from . import walk_reorder, walk_search
 #: the passes run, in order (the benchmark compares ("windows",), the search before the
 #: other two, with them)
 PASSES = ("windows", "reorder", "wide")
-WIDE = 32                  # states in a window of the third pass
+WIDE = 40                  # states in a window of the third pass
 WIDE_PER_TILE = 0.05       # its windows per target tile, at most
 WIDE_WASTE = 8.0           # its windows: only those this far above their lower bound (moves)
 

@@ -224,7 +224,7 @@ def test_the_reorder_never_turns_on_no_turn_tiles():
 
 
 def test_wide_windows_gain_on_u_pods():
-    """U-shaped pods #0: the 32-state windows where the walk is furthest above its bound
+    """U-shaped pods #0: the 40-state windows where the walk is furthest above its bound
     (a pod's pocket swept and left in one window) drive less than the first two passes;
     the walk stays legal and complete; the same twice."""
     g = from_layout(random_room("U-shaped pods", 0))
