@@ -496,7 +496,8 @@ def _walk_searched(floor: _Floor, p: Plan, tg, windows: int | None) -> Plan:
     if windows == 0:
         return p
     states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
-    q = _plan_from_states(walk_improve.improve(floor, states, tg, TURN_S / MOVE_S, windows), tg)
+    q = _plan_from_states(walk_improve.improve(floor, states, tg, TURN_S / MOVE_S, windows,
+                                                cut=_no_reversals), tg)
     if sum(q.acquire) == sum(p.acquire) and _drive(q) < _drive(p) - 1e-6:
         q.variant = p.variant + ", walk search"
         return q
