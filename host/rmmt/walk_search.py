@@ -17,7 +17,8 @@ order and ways by a Held-Karp dynamic programme over subsets of runs (at most
 Windows are ``WINDOW`` states long, laid along the walk with a stride of half that, then
 at offsets from a seeded generator, ``WINDOWS_PER_TILE`` x targets windows in all: the
 work is a count, not a clock, so the result is deterministic, and never worse than the
-input (only gains are kept).
+input (only gains are kept). :func:`improve_ranked` solves only the windows furthest
+above their lower bound (the wide windows of :mod:`host.rmmt.walk_improve`).
 """
 from __future__ import annotations
 
@@ -37,9 +38,8 @@ EPS = 1e-6
 
 
 class _Local:
-    """The cart's graph cut to a box of tiles (those of ``window``, states or tiles,
-    ``MARGIN`` tiles more each way): legs stay in it (a restriction: every sub-walk found
-    is legal)."""
+    """The cart's graph cut to a box of tiles (the window's, ``MARGIN`` tiles more each
+    way): legs stay in it (a restriction: every sub-walk found is legal)."""
 
     def __init__(self, floor, window):
         rr = [s[0] for s in window]
@@ -145,10 +145,10 @@ def _ways(floor, cells, ax):
 
 
 def solve_window(floor, s_from, s_to, runs, legs):
-    """The cheapest sub-walk from state ``s_from`` to ``s_to`` (None: ending anywhere, the
-    walk's free end) sweeping every run (exact over the runs' orders and ways, the legs
-    shortest paths): (cost, states) or None. ``legs``: (row of each source state, dist,
-    pred) of a Dijkstra from ``s_from`` and every state of the runs' tiles."""
+    """The cheapest sub-walk from state ``s_from`` to ``s_to`` sweeping every run (exact
+    over the runs' orders and ways, the legs shortest paths): (cost, states) or None.
+    ``legs``: (row of each source state, dist, pred) of a Dijkstra from ``s_from`` and
+    every state of the runs' tiles."""
     n = len(runs)
     row_of, dist_all, pred_all = legs
     ways = [_ways(floor, cells, ax) for cells, ax in runs]
@@ -160,7 +160,7 @@ def solve_window(floor, s_from, s_to, runs, legs):
     dist, pred = dist_all[rows], pred_all[rows]
     c0 = dist[0, ent] + swp                                                  # [n, 4]
     cx = dist[1:][:, ent.ravel()].reshape(n, W, n, W) + swp[None, None]      # exit(a,w) -> sweep b,w'
-    cend = np.zeros((n, W)) if s_to is None else dist[1:, s_to].reshape(n, W)
+    cend = dist[1:, s_to].reshape(n, W)
     full = (1 << n) - 1
     D = np.full((1 << n, n, W), np.inf)
     B = np.full((1 << n, n, W), -1, dtype=np.int64)        # argmin a * W + w before b
@@ -201,8 +201,7 @@ def solve_window(floor, s_from, s_to, runs, legs):
         seq_cells = cells if w // 2 == 0 or len(cells) == 1 else cells[::-1]
         states.extend((int(r), int(c), k) for r, c in seq_cells[1:])
         row, at = 1 + b * W + w, int(ext[b, w])
-    if s_to is not None:
-        _path(states, pred[row], at, s_to, floor)
+    _path(states, pred[row], at, s_to, floor)
     return best, states
 
 
@@ -289,53 +288,35 @@ def _try_window(floor, states, i, j, targets, turn_cost, visits):
     old = walk_cost(win, turn_cost)
     if old <= _min_cost(own, win[0], win[-1], turn_cost) + EPS:
         return None
-    res = best_sub(floor, win, own, old, turn_cost)
-    if res is None:
-        return None
-    if res is True:
-        return True
-    return states[:i] + res[1] + states[j + 1:]
-
-
-def best_sub(floor, win, own, limit, turn_cost, extra=(), free_end=False):
-    """The cheapest sub-walk from ``win[0]`` to ``win[-1]`` (``free_end``: ending anywhere)
-    visiting the ``own`` tiles, over the three run sets, if it costs less than ``limit``:
-    (cost, states); True if none does; None if no run set has at most ``MAX_RUNS`` runs.
-    ``extra``: runs [(cells, axis)] of own tiles the window's walk does not sweep (they are
-    added to the walk's own run set); the legs stay in the box of ``win`` and them."""
     cands, keys = [], set()
-    every = set(own) | {tuple(map(int, t)) for cells, _ in extra for t in cells}
     for k in ("walk", "h", "v"):
-        runs = _runs(every, k, _walk_runs(win, own) + list(extra) if k == "walk" else None)
+        runs = _runs(own, k, _walk_runs(win, own) if k == "walk" else None)
         key = frozenset((tuple(map(tuple, cells)), ax) for cells, ax in runs)
         if len(runs) <= MAX_RUNS and key not in keys:       # the same runs: solved once
             cands.append(runs)
             keys.add(key)
     if not cands:
         return None
-    floor = _Local(floor, list(win) + [tuple(map(int, t)) for cells, _ in extra for t in cells])
-    s_from = floor.state(*win[0])
-    s_to = None if free_end else floor.state(*win[-1])
+    floor = _Local(floor, win)
+    s_from, s_to = floor.state(*win[0]), floor.state(*win[-1])
     ends = sorted({floor.state(int(r), int(c), k) for runs in cands for cells, _ in runs
                    for r, c in (cells[0], cells[-1]) for k in range(4)} - {s_from})
     src = [s_from] + ends
-    # a leg dearer than the limit cannot be in a gain
-    dist, pred = dijkstra(floor.g, indices=src, return_predecessors=True, limit=limit + EPS)
+    # a leg dearer than the window's walk cannot be in a gain
+    dist, pred = dijkstra(floor.g, indices=src, return_predecessors=True, limit=old + EPS)
     legs = ({s: n for n, s in enumerate(src)}, dist, pred)
     best = None
     for runs in cands:
         if runs:
             res = solve_window(floor, s_from, s_to, runs, legs)
-        elif s_to is None:
-            res = (0.0, [win[0]])
         elif np.isfinite(dist[0, s_to]):
             sub = [win[0]]
             _path(sub, pred[0], s_from, s_to, floor)
             res = (float(dist[0, s_to]), sub)
         else:
             res = None
-        if res is not None and res[0] < limit - EPS and (best is None or res[0] < best[0]):
+        if res is not None and res[0] < old - EPS and (best is None or res[0] < best[0]):
             best = res
-    if best is None or walk_cost(best[1], turn_cost) >= limit - EPS:
+    if best is None or walk_cost(best[1], turn_cost) >= old - EPS:
         return True
-    return best
+    return states[:i] + best[1] + states[j + 1:]
