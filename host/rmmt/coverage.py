@@ -31,7 +31,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from . import bounds, line_tour, walk_improve, walk_search
+from . import bounds, line_tour, walk_improve
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TOUR_ROUNDS = 3                # tours, each over the stretches the last one swept
