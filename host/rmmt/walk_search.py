@@ -17,7 +17,8 @@ order and ways by a Held-Karp dynamic programme over subsets of runs (at most
 Windows are ``WINDOW`` states long, laid along the walk with a stride of half that, then
 at offsets from a seeded generator, ``WINDOWS_PER_TILE`` x targets windows in all: the
 work is a count, not a clock, so the result is deterministic, and never worse than the
-input (only gains are kept).
+input (only gains are kept). :func:`improve_ranked` solves only the windows furthest
+above their lower bound (the wide windows of :mod:`host.rmmt.walk_improve`).
 """
 from __future__ import annotations
 
@@ -238,6 +239,31 @@ def improve(floor, states, targets, turn_cost: float, windows: int | None = None
             continue
         solved += 1
         if res is not True:
+            states = res
+            visits = Counter(s[:2] for s in states)
+    return states
+
+
+def improve_ranked(floor, states, targets, turn_cost: float, windows: int, window: int,
+                   min_waste: float = 0.0):
+    """The walk with the ``windows`` windows of ``window`` states (laid with a stride of
+    half that) that are furthest above their lower bound (by more than ``min_waste``)
+    re-solved where that drives less, from the walk's end back (a gain leaves the
+    windows before it in place)."""
+    states = list(states)
+    visits = Counter(s[:2] for s in states)
+    ranked = []
+    for i in range(0, max(1, len(states) - 2), max(1, window // 2)):
+        j = min(len(states) - 1, i + window)
+        inner = Counter(s[:2] for s in states[i + 1:j])
+        own = {t for t, n in inner.items() if n == visits[t] and targets[t]}
+        waste = walk_cost(states[i:j + 1], turn_cost) - _min_cost(own, states[i], states[j], turn_cost)
+        if j - i >= 2 and waste > min_waste + EPS:
+            ranked.append((-waste, i))
+    for i in sorted((i for _, i in sorted(ranked)[:windows]), reverse=True):
+        j = min(len(states) - 1, i + window)
+        res = _try_window(floor, states, i, j, targets, turn_cost, visits)
+        if res is not None and res is not True:
             states = res
             visits = Counter(s[:2] for s in states)
     return states
