@@ -31,7 +31,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from . import bounds, line_tour, walk_search
+from . import bounds, line_tour, state_tour, walk_search
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TOUR_ROUNDS = 3                # tours, each over the stretches the last one swept
@@ -54,8 +54,10 @@ MAX_LINES_X = 2.0              # line sets of more than this x the fewest lines 
 MOVE_S, TURN_S = 3.3, 9.75
 #: of the plans within this fraction of the quickest one's driving time, the one nearest
 #: the ratio goals (moves <= GOAL_MOVES x move bound, turns <= GOAL_TURNS x turn bound) wins
-NEAR = 0.005
+NEAR = 0.01
 WALK_NEAR = 0.01
+#: rounds of state tour (host.rmmt.state_tour) + walk search on the quickest plan
+STATE_ROUNDS = 3
 GOAL_MOVES, GOAL_TURNS = 1.05, 1.3
 #: the acquisition daemon's command word (mrobot_common.rmmt_commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
@@ -471,9 +473,14 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     # plan time: the walk search on the quickest only above NEAREST_START_TILES, else on
     # those within WALK_NEAR of the quickest (docs/rmmt_host.md: 3 % against 1 %)
     found = sorted(found, key=_drive)
-    found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
+    legs = _state_legs(walk_floor, tg, grid.start, k0) if found and small else None
+    if legs is not None:                   # the quickest tour plan toured over its targets
+        found = sorted(found + _state_tours(legs, found[0], tg, found), key=_drive)
+    found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     plans = [_walk_searched(walk_floor, q, tg, walk_windows) for q in found]
+    if legs is not None:
+        plans += _state_toured(legs, plans, tg, walk_windows)
     move_bound = bounds.move_bound(tg, free, grid.start) if with_bounds else None
     p = _choose(plans, move_bound, tb["turns"]) if plans else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
@@ -487,6 +494,66 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
 
 def _drive(p: Plan) -> float:
     return p.moves * MOVE_S + p.turns * TURN_S
+
+
+def _state_tours(floor: _Floor, seeds, tg, start, k0) -> list:
+    """Plans of :mod:`host.rmmt.state_tour` (the targets toured in (tile, heading) states at
+    the true driving time, ``floor``) from the walks of ``seeds``, the quickest tour plans;
+    none above ``state_tour.MAX_TILES`` targets (plan time and memory)."""
+    cells = tg.copy()
+    cells[tuple(start)] = False
+    if not seeds or not cells.any() or cells.sum() > state_tour.MAX_TILES:
+        return []
+    legs = state_tour.Legs(floor, np.argwhere(cells), start, k0)
+    n, out = int(tg.sum()), []
+    for p in seeds:
+        states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
+        for it, walk in enumerate(state_tour.improved(legs, states), 1):
+            q = _plan_from_states(walk, tg)
+            if sum(q.acquire) == n and all(q.commands != o.commands for o in out + list(seeds)):
+                q.variant = f"{p.variant}, state tour {it}"
+                out.append(q)
+    return out
+
+
+def _state_legs(floor: _Floor, tg, start, k0):
+    """The legs of :mod:`host.rmmt.state_tour` over the targets (``floor`` at the true turn
+    cost), or None above ``state_tour.MAX_TILES`` targets (plan time and memory)."""
+    cells = tg.copy()
+    cells[tuple(start)] = False
+    if not cells.any() or cells.sum() > state_tour.MAX_TILES:
+        return None
+    return state_tour.Legs(floor, np.argwhere(cells), start, k0)
+
+
+def _state_tours(legs, p: Plan, tg, others=()) -> list:
+    """Plans of :mod:`host.rmmt.state_tour` (the targets toured in (tile, heading) states at
+    the true driving time) from the walk of ``p``; none equal to ``p`` or ``others``."""
+    if legs is None:
+        return []
+    n, out = int(tg.sum()), []
+    states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
+    for it, walk in enumerate(state_tour.improved(legs, states), 1):
+        q = _plan_from_states(walk, tg)
+        if sum(q.acquire) == n and all(q.commands != o.commands for o in [p, *out, *others]):
+            q.variant = f"{p.variant}, state tour {it}"
+            out.append(q)
+    return out
+
+
+def _state_toured(legs, plans, tg, windows) -> list:
+    """Plans from the quickest of ``plans`` by :func:`_state_tours` and the walk search,
+    again from the quickest of those, while that drives less (``STATE_ROUNDS`` at most)."""
+    out = []
+    best = min(plans, key=_drive, default=None)
+    for _ in range(STATE_ROUNDS if best is not None else 0):
+        new = [_walk_searched(legs.floor, q, tg, windows) for q in _state_tours(legs, best, tg, plans)]
+        out += new
+        q = min(new, key=_drive, default=None)
+        if q is None or _drive(q) >= _drive(best) - 1e-6:
+            break
+        best = q
+    return out
 
 
 def _walk_searched(floor: _Floor, p: Plan, tg, windows: int | None) -> Plan:
