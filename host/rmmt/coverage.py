@@ -16,8 +16,11 @@ unvisited part is reached soonest, from the cart's tile and heading, Dijkstra ov
 improved as a travelling-salesman tour over the lines' ends and headings
 (:mod:`host.rmmt.line_tour`); the plan sweeps the lines in the tour's order, each
 over its part still unvisited, and is toured again over the stretches it actually
-swept (``TOUR_ROUNDS``). The quickest plans are then improved on the walk itself
-(:mod:`host.rmmt.walk_search`), and the plan with the least driving time (moves x
+swept (``TOUR_ROUNDS``). The quickest plan's walk is toured again over its targets,
+each in one of four headings (:mod:`host.rmmt.state_tour`, up to 800 targets), and
+the quickest plans are improved on the walk itself (:mod:`host.rmmt.walk_search`),
+the quickest of them toured and searched again while that gains
+(``STATE_ROUNDS``); the plan with the least driving time (moves x
 ``MOVE_S`` + turns x ``TURN_S``) wins, a near-tie (``NEAR``) going to the plan nearer
 the ratio goals; everything is deterministic. Revisited tiles are crossed
 without a new acquisition (``acquire`` false).
@@ -476,7 +479,8 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
     legs = _state_legs(walk_floor, tg, grid.start, k0) if found and small else None
     if legs is not None:                   # the quickest tour plan toured over its targets
-        found = sorted(found + _state_tours(legs, found[0], tg, found), key=_drive)
+        q = _state_tour(legs, found[0], tg, found)
+        found = sorted(found + ([q] if q is not None else []), key=_drive)
     found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     plans = [_walk_searched(walk_floor, q, tg, walk_windows) for q in found]
     if legs is not None:
@@ -496,26 +500,6 @@ def _drive(p: Plan) -> float:
     return p.moves * MOVE_S + p.turns * TURN_S
 
 
-def _state_tours(floor: _Floor, seeds, tg, start, k0) -> list:
-    """Plans of :mod:`host.rmmt.state_tour` (the targets toured in (tile, heading) states at
-    the true driving time, ``floor``) from the walks of ``seeds``, the quickest tour plans;
-    none above ``state_tour.MAX_TILES`` targets (plan time and memory)."""
-    cells = tg.copy()
-    cells[tuple(start)] = False
-    if not seeds or not cells.any() or cells.sum() > state_tour.MAX_TILES:
-        return []
-    legs = state_tour.Legs(floor, np.argwhere(cells), start, k0)
-    n, out = int(tg.sum()), []
-    for p in seeds:
-        states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
-        for it, walk in enumerate(state_tour.improved(legs, states), 1):
-            q = _plan_from_states(walk, tg)
-            if sum(q.acquire) == n and all(q.commands != o.commands for o in out + list(seeds)):
-                q.variant = f"{p.variant}, state tour {it}"
-                out.append(q)
-    return out
-
-
 def _state_legs(floor: _Floor, tg, start, k0):
     """The legs of :mod:`host.rmmt.state_tour` over the targets (``floor`` at the true turn
     cost), or None above ``state_tour.MAX_TILES`` targets (plan time and memory)."""
@@ -526,31 +510,32 @@ def _state_legs(floor: _Floor, tg, start, k0):
     return state_tour.Legs(floor, np.argwhere(cells), start, k0)
 
 
-def _state_tours(legs, p: Plan, tg, others=()) -> list:
-    """Plans of :mod:`host.rmmt.state_tour` (the targets toured in (tile, heading) states at
-    the true driving time) from the walk of ``p``; none equal to ``p`` or ``others``."""
-    if legs is None:
-        return []
-    n, out = int(tg.sum()), []
-    states = [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)]
-    for it, walk in enumerate(state_tour.improved(legs, states), 1):
-        q = _plan_from_states(walk, tg)
-        if sum(q.acquire) == n and all(q.commands != o.commands for o in [p, *out, *others]):
-            q.variant = f"{p.variant}, state tour {it}"
-            out.append(q)
-    return out
+def _state_tour(legs, p: Plan, tg, others=()) -> Plan | None:
+    """The plan of :mod:`host.rmmt.state_tour` (the targets toured in (tile, heading) states
+    at the true driving time) from the walk of ``p``; None if there is none, or it is
+    ``p`` or one of ``others`` again."""
+    walk = state_tour.improved(legs, [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)])
+    if walk is None:
+        return None
+    q = _plan_from_states(walk, tg)
+    if sum(q.acquire) != int(tg.sum()) or any(q.commands == o.commands for o in [p, *others]):
+        return None
+    q.variant = f"{p.variant}, state tour"
+    return q
 
 
 def _state_toured(legs, plans, tg, windows) -> list:
-    """Plans from the quickest of ``plans`` by :func:`_state_tours` and the walk search,
-    again from the quickest of those, while that drives less (``STATE_ROUNDS`` at most)."""
+    """Plans from the quickest of ``plans`` by :func:`_state_tour` and the walk search,
+    again from the new one, while that drives less (``STATE_ROUNDS`` at most)."""
     out = []
     best = min(plans, key=_drive, default=None)
     for _ in range(STATE_ROUNDS if best is not None else 0):
-        new = [_walk_searched(legs.floor, q, tg, windows) for q in _state_tours(legs, best, tg, plans)]
-        out += new
-        q = min(new, key=_drive, default=None)
-        if q is None or _drive(q) >= _drive(best) - 1e-6:
+        q = _state_tour(legs, best, tg, plans + out)
+        if q is None:
+            break
+        q = _walk_searched(legs.floor, q, tg, windows)
+        out.append(q)
+        if _drive(q) >= _drive(best) - 1e-6:
             break
         best = q
     return out

@@ -23,8 +23,9 @@ The planner (:func:`host.rmmt.coverage.plan`) starts it from a plan's walk: the 
 in the order the walk first reaches them, the best heading at each (never worse than the
 walk: each of its legs is at least the shortest one), then 2-opt and or-opt. The new
 walk follows the order along shortest paths, so a leg may cross targets later in the
-order: they are acquired then, and the next round tours the targets in the order this
-walk first reached them (:data:`ROUNDS`). Deterministic: no clock, no random draw.
+order: they are acquired then (the planner tours the new walk again, after its walk
+search, in the order it first reaches the targets). Deterministic: no clock, no random
+draw.
 """
 from __future__ import annotations
 
@@ -37,9 +38,6 @@ from . import line_tour
 MAX_TILES = 800
 #: how far (in the graph's costs) the legs are searched; beyond, this + the Manhattan distance
 REACH = 20.0
-#: tours, each from the order the last walk first reached the targets in
-ROUNDS = 2
-
 
 
 class Legs:
@@ -130,22 +128,14 @@ def first_visits(legs: Legs, states) -> np.ndarray:
     return np.array(order, dtype=np.int64)
 
 
-def improved(legs: Legs, states, rounds: int = ROUNDS):
-    """Walks from the walk ``states`` (a covering walk from the legs' start): the targets
+def improved(legs: Legs, states) -> list | None:
+    """A walk from the walk ``states`` (a covering walk from the legs' start): the targets
     in the order it first reaches them, the best heading at each, then the tour's 2-opt
-    and or-opt at the true driving time, the walk along shortest paths; ``rounds``
-    times, each from the order the last walk first reached them (module docstring)."""
+    and or-opt at the true driving time, the walk along shortest paths (module
+    docstring); None if a leg cannot be driven or the order is unchanged."""
     tour = line_tour.Tour(legs.cost, legs.n)
-    order = first_visits(legs, states)
-    if len(order) != legs.n:
-        return
-    for _ in range(rounds):
-        order, ways, _ = tour.improve(order)
-        states = walk(legs, order, ways)
-        if states is None:
-            return
-        yield states
-        nxt = first_visits(legs, states)
-        if np.array_equal(nxt, order):
-            return
-        order = nxt
+    first = first_visits(legs, states)
+    if len(first) != legs.n:
+        return None
+    order, ways, _ = tour.improve(first)
+    return walk(legs, order, ways)

@@ -113,7 +113,8 @@ def _line_plan(monkeypatch, g, **kw):
 def _toured(g, seed, tg, no_turn=None):
     floor = coverage._Floor(g.free, TC, no_turn)
     legs = coverage._state_legs(floor, tg, g.start, coverage.heading_index(g.heading_deg))
-    return list(state_tour.improved(legs, [(r, c, k) for (r, c), k in zip(seed.tiles, seed.headings)]))
+    w = state_tour.improved(legs, [(r, c, k) for (r, c), k in zip(seed.tiles, seed.headings)])
+    return [] if w is None else [w]
 
 
 @pytest.mark.parametrize("name", list(ROOMS))
