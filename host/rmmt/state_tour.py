@@ -36,6 +36,8 @@ from . import line_tour
 
 #: above this many targets the candidate is not built (its cost matrix is (4 n)^2 floats)
 MAX_TILES = 800
+#: rounds of the tour's local search (2-opt, or-opt, headings) at most: plan time
+MAX_ROUNDS = 2
 #: how far (in the graph's costs) the legs are searched; beyond, this + the Manhattan distance
 REACH = 20.0
 
@@ -137,5 +139,5 @@ def improved(legs: Legs, states) -> list | None:
     first = first_visits(legs, states)
     if len(first) != legs.n:
         return None
-    order, ways, _ = tour.improve(first)
+    order, ways, _ = tour.improve(first, MAX_ROUNDS)
     return walk(legs, order, ways)
