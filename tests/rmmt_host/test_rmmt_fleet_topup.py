@@ -111,7 +111,9 @@ def test_a_dead_scanner_leaves_the_tiles_under_and_next_to_its_cart_and_the_resu
     assert first["code"] == 0 and json.loads(first["out"])["topup"]["command"] == res["topup"]["command"]
     note = first["err"]
     assert f"{len(left)} tile(s) not scanned: {', '.join(res['topup']['tiles'])}" in note
-    assert "robot 1 dead" in note and f"under or next to its cart: {tile_name(*last)}" in note
+    under = [tile_name(*xy) for xy in res["under_parked"]]
+    assert tile_name(*last) in under
+    assert "robot 1 dead" in note and f"under or next to its cart: {', '.join(under)}" in note
     assert res["topup"]["command"] in note and "once the cart is moved away" in note
 
 
