@@ -438,7 +438,8 @@ def reachable(free: np.ndarray, start) -> np.ndarray:
 
 def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True,
          no_turn: np.ndarray | None = None, bound_time_s: float = bounds.SAFETY_TIME_S,
-         turn_weights: tuple = TURN_WEIGHTS, walk_windows: int | None = None) -> Plan:
+         turn_weights: tuple = TURN_WEIGHTS, walk_windows: int | None = None,
+         state_tours: bool = True) -> Plan:
     """A path from the grid's start visiting every reachable target (default: every
     free tile); unreachable targets are listed in ``Plan.unreachable``. ``no_turn``:
     tiles where the cart must not turn (next to an obstacle found during a scan: the
@@ -447,7 +448,8 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     count of work, so the cover and the plan do not depend on the machine's load; the
     benchmark's rooms solve at the root); ``turn_weights``: :data:`TURN_WEIGHTS`;
     ``walk_windows``: windows the walk search solves (default
-    ``walk_search.WINDOWS_PER_TILE`` x targets; 0: no walk search)."""
+    ``walk_search.WINDOWS_PER_TILE`` x targets; 0: no walk search); ``state_tours``: the
+    state tour's candidates (:mod:`host.rmmt.state_tour`, up to its ``MAX_TILES``)."""
     t0 = time.perf_counter()
     free = grid.free
     tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
@@ -477,7 +479,7 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     # those within WALK_NEAR of the quickest (docs/rmmt_host.md: 3 % against 1 %)
     found = sorted(found, key=_drive)
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
-    legs = _state_legs(walk_floor, tg, grid.start, k0) if found and small else None
+    legs = _state_legs(walk_floor, tg, grid.start, k0) if found and small and state_tours else None
     if legs is not None:                   # the quickest tour plan toured over its targets
         q = _state_tour(legs, found[0], tg, found)
         found = sorted(found + ([q] if q is not None else []), key=_drive)

@@ -20,6 +20,9 @@ from .grid import HEADINGS_DEG, Grid
 ROUNDS = 4
 BALANCED = 1.03           # stop re-balancing an axis when the longest part is within 3 % of the shortest
 TURN_WEIGHTS = (1.0,)        # the planner's tours at the true turn cost only (the same reason)
+#: the parts' plans without the state tour (the same reason: Southbury's split 1.0 s CPU
+#: without, 1.7 s with it, the same parts)
+STATE_TOURS = False
 
 
 @dataclass
@@ -77,7 +80,7 @@ def _parts(free, starts, order, sizes, settle_s, trigger_s, rank) -> list[Part]:
         pos += sizes[slot]
         rc, k = starts[cart]
         p = coverage.plan(Grid(free, rc, HEADINGS_DEG[k]), mask, with_bounds=False,
-                          turn_weights=TURN_WEIGHTS)
+                          turn_weights=TURN_WEIGHTS, state_tours=STATE_TOURS)
         out.append(Part(cart, mask, p, estimate_s(p, settle_s, trigger_s), (rc, k)))
     return sorted(out, key=lambda p: p.cart)
 

@@ -102,12 +102,10 @@ ROOMS = {
 }
 
 
-def _line_plan(monkeypatch, g, **kw):
+def _line_plan(g, **kw):
     """The planner's plan without the state tour and the walk search (its lines and tours:
     what the planner starts the state tour from)."""
-    with monkeypatch.context() as m:
-        m.setattr(state_tour, "MAX_TILES", 0)
-        return coverage.plan(g, with_bounds=False, walk_windows=0, **kw)
+    return coverage.plan(g, with_bounds=False, walk_windows=0, state_tours=False, **kw)
 
 
 def _toured(g, seed, tg, no_turn=None):
@@ -118,14 +116,14 @@ def _toured(g, seed, tg, no_turn=None):
 
 
 @pytest.mark.parametrize("name", list(ROOMS))
-def test_state_tour_walks_are_legal_and_complete(name, monkeypatch):
+def test_state_tour_walks_are_legal_and_complete(name):
     """From the line planner's plan, every walk the state tour returns is legal and visits
     every target; on the rooms with columns, alcoves and pods the quickest of them drives
     less than the plan it started from."""
     g = ROOMS[name]()
     tg = g.free & coverage.reachable(g.free, g.start)
     k0 = coverage.heading_index(g.heading_deg)
-    seed = _line_plan(monkeypatch, g)
+    seed = _line_plan(g)
     walks = _toured(g, seed, tg)
     assert walks
     for w in walks:
@@ -136,7 +134,7 @@ def test_state_tour_walks_are_legal_and_complete(name, monkeypatch):
         assert min(_drive(coverage._plan_from_states(w, tg)) for w in walks) < _drive(seed) - 1
 
 
-def test_plan_with_the_state_tour_beats_the_line_planner_and_is_reproducible(monkeypatch):
+def test_plan_with_the_state_tour_beats_the_line_planner_and_is_reproducible():
     """Corridors with alcoves #1 (193 tiles): the plan with the state tour drives less than
     the line planner's (with its walk search); the same plan twice; legal and complete."""
     g = ROOMS["corridors with alcoves #1"]()
@@ -144,8 +142,7 @@ def test_plan_with_the_state_tour_beats_the_line_planner_and_is_reproducible(mon
     check_path(g, p)
     assert "state tour" in p.variant
     assert coverage.plan(g).commands == p.commands
-    monkeypatch.setattr(state_tour, "MAX_TILES", 0)
-    q = coverage.plan(g)
+    q = coverage.plan(g, state_tours=False)
     assert "state tour" not in q.variant
     assert _drive(p) < _drive(q) - 5.0, (p.moves, p.turns, q.moves, q.turns)
 
@@ -155,7 +152,7 @@ def test_the_heading_programme_is_what_gains(monkeypatch):
     state tour no longer beats the line plan it starts from; with it, it does (scattered
     columns #2: 1766 s against 1826 s; heading 0: 2017 s)."""
     g = ROOMS["scattered columns #2"]()
-    seed = _line_plan(monkeypatch, g)
+    seed = _line_plan(g)
     real = min(_drive(coverage._plan_from_states(w, g.free)) for w in _toured(g, seed, g.free))
 
     def heading_zero(self, order):
@@ -166,7 +163,7 @@ def test_the_heading_programme_is_what_gains(monkeypatch):
     assert real < _drive(seed) - 30.0 < zero - 30.0, (real, _drive(seed), zero)
 
 
-def test_no_turn_tiles_are_never_turned_on_in_state_tours(monkeypatch):
+def test_no_turn_tiles_are_never_turned_on_in_state_tours():
     """A block of no-turn tiles in a room of scattered columns: the state tour's walks
     (and the chosen plan) never turn there, and cover every reachable target."""
     g = ROOMS["scattered columns #2"]()
@@ -174,7 +171,7 @@ def test_no_turn_tiles_are_never_turned_on_in_state_tours(monkeypatch):
     mask[8:12, 5:13] = True
     k0 = coverage.heading_index(g.heading_deg)
     tg = g.free & coverage.reachable_states(g.free, g.start, k0, mask)
-    seed = _line_plan(monkeypatch, g, no_turn=mask)
+    seed = _line_plan(g, no_turn=mask)
     plans = [coverage._plan_from_states(w, tg) for w in _toured(g, seed, tg, mask)]
     plans.append(coverage.plan(g, with_bounds=False, no_turn=mask))
     assert len(plans) >= 2
