@@ -16,8 +16,11 @@ unvisited part is reached soonest, from the cart's tile and heading, Dijkstra ov
 improved as a travelling-salesman tour over the lines' ends and headings
 (:mod:`host.rmmt.line_tour`); the plan sweeps the lines in the tour's order, each
 over its part still unvisited, and is toured again over the stretches it actually
-swept (``TOUR_ROUNDS``). The quickest plans are then improved on the walk itself
-(:mod:`host.rmmt.walk_search`), and the plan with the least driving time (moves x
+swept (``TOUR_ROUNDS``). The quickest plan's walk is toured again over its targets,
+each in one of four headings (:mod:`host.rmmt.state_tour`, up to 800 targets), and
+the quickest plans are improved on the walk itself (:mod:`host.rmmt.walk_search`),
+the quickest of them toured and searched again while that gains
+(``STATE_ROUNDS``); the plan with the least driving time (moves x
 ``MOVE_S`` + turns x ``TURN_S``) wins, a near-tie (``NEAR``) going to the plan nearer
 the ratio goals; everything is deterministic. Revisited tiles are crossed
 without a new acquisition (``acquire`` false).
@@ -31,7 +34,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
-from . import bounds, line_tour, walk_improve
+from . import bounds, line_tour, state_tour, walk_improve
 from .grid import HEADINGS_DEG, STEPS, Grid, heading_index
 
 TOUR_ROUNDS = 3                # tours, each over the stretches the last one swept
@@ -54,8 +57,10 @@ MAX_LINES_X = 2.0              # line sets of more than this x the fewest lines 
 MOVE_S, TURN_S = 3.3, 9.75
 #: of the plans within this fraction of the quickest one's driving time, the one nearest
 #: the ratio goals (moves <= GOAL_MOVES x move bound, turns <= GOAL_TURNS x turn bound) wins
-NEAR = 0.005
+NEAR = 0.01
 WALK_NEAR = 0.01
+#: rounds of state tour (host.rmmt.state_tour) + walk search on the quickest plan
+STATE_ROUNDS = 3
 GOAL_MOVES, GOAL_TURNS = 1.05, 1.3
 #: the acquisition daemon's command word (mrobot_common.rmmt_commands.WORDS) of a step:
 #: (planner command, acquire) -> word; the first step acquires on the start tile
@@ -433,7 +438,8 @@ def reachable(free: np.ndarray, start) -> np.ndarray:
 
 def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True,
          no_turn: np.ndarray | None = None, bound_time_s: float = bounds.SAFETY_TIME_S,
-         turn_weights: tuple = TURN_WEIGHTS, walk_windows: int | None = None) -> Plan:
+         turn_weights: tuple = TURN_WEIGHTS, walk_windows: int | None = None,
+         state_tours: bool = True) -> Plan:
     """A path from the grid's start visiting every reachable target (default: every
     free tile); unreachable targets are listed in ``Plan.unreachable``. ``no_turn``:
     tiles where the cart must not turn (next to an obstacle found during a scan: the
@@ -442,7 +448,8 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     count of work, so the cover and the plan do not depend on the machine's load; the
     benchmark's rooms solve at the root); ``turn_weights``: :data:`TURN_WEIGHTS`;
     ``walk_windows``: windows the walk search solves (default
-    ``walk_search.WINDOWS_PER_TILE`` x targets; 0: no walk search)."""
+    ``walk_search.WINDOWS_PER_TILE`` x targets; 0: no walk search); ``state_tours``: the
+    state tour's candidates (:mod:`host.rmmt.state_tour`, up to its ``MAX_TILES``)."""
     t0 = time.perf_counter()
     free = grid.free
     tg = free.copy() if targets is None else (np.asarray(targets, bool) & free)
@@ -471,9 +478,15 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
     # plan time: the walk search on the quickest only above NEAREST_START_TILES, else on
     # those within WALK_NEAR of the quickest (docs/rmmt_host.md: 3 % against 1 %)
     found = sorted(found, key=_drive)
-    found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     walk_floor = _Floor(free, TURN_S / MOVE_S, no_turn)
+    legs = _state_legs(walk_floor, tg, grid.start, k0) if found and small and state_tours else None
+    if legs is not None:                   # the quickest tour plan toured over its targets
+        q = _state_tour(legs, found[0], tg, found)
+        found = sorted(found + ([q] if q is not None else []), key=_drive)
+    found = [q for q in found[:1 if not small else None] if _drive(q) <= _drive(found[0]) * (1 + WALK_NEAR)]
     plans = [_walk_searched(walk_floor, q, tg, walk_windows) for q in found]
+    if legs is not None:
+        plans += _state_toured(legs, plans, tg, walk_windows)
     move_bound = bounds.move_bound(tg, free, grid.start) if with_bounds else None
     p = _choose(plans, move_bound, tb["turns"]) if plans else _plan_from_states([(*grid.start, k0)], tg)
     p.unreachable = unreachable
@@ -487,6 +500,47 @@ def plan(grid: Grid, targets: np.ndarray | None = None, with_bounds: bool = True
 
 def _drive(p: Plan) -> float:
     return p.moves * MOVE_S + p.turns * TURN_S
+
+
+def _state_legs(floor: _Floor, tg, start, k0):
+    """The legs of :mod:`host.rmmt.state_tour` over the targets (``floor`` at the true turn
+    cost), or None above ``state_tour.MAX_TILES`` targets (plan time and memory)."""
+    cells = tg.copy()
+    cells[tuple(start)] = False
+    if not cells.any() or cells.sum() > state_tour.MAX_TILES:
+        return None
+    return state_tour.Legs(floor, np.argwhere(cells), start, k0)
+
+
+def _state_tour(legs, p: Plan, tg, others=()) -> Plan | None:
+    """The plan of :mod:`host.rmmt.state_tour` (the targets toured in (tile, heading) states
+    at the true driving time) from the walk of ``p``; None if there is none, or it is
+    ``p`` or one of ``others`` again."""
+    walk = state_tour.improved(legs, [(r, c, k) for (r, c), k in zip(p.tiles, p.headings)])
+    if walk is None:
+        return None
+    q = _plan_from_states(walk, tg)
+    if sum(q.acquire) != int(tg.sum()) or any(q.commands == o.commands for o in [p, *others]):
+        return None
+    q.variant = f"{p.variant}, state tour"
+    return q
+
+
+def _state_toured(legs, plans, tg, windows) -> list:
+    """Plans from the quickest of ``plans`` by :func:`_state_tour` and the walk search,
+    again from the new one, while that drives less (``STATE_ROUNDS`` at most)."""
+    out = []
+    best = min(plans, key=_drive, default=None)
+    for _ in range(STATE_ROUNDS if best is not None else 0):
+        q = _state_tour(legs, best, tg, plans + out)
+        if q is None:
+            break
+        q = _walk_searched(legs.floor, q, tg, windows)
+        out.append(q)
+        if _drive(q) >= _drive(best) - 1e-6:
+            break
+        best = q
+    return out
 
 
 def _walk_searched(floor: _Floor, p: Plan, tg, windows: int | None) -> Plan:
