@@ -79,6 +79,7 @@ SLOW_TESTS = {
     "test_rmmt_correct.py::test_a_corrected_layout_is_written_when_the_room_differs_from_its_file",
     "test_loc_team.py::test_robot_that_never_sees_a_board_is_localised_through_the_others",
     "test_loc_team.py::test_sighting_covariance_matches_its_errors",
+    "test_rmmt_coverage_front.py::test_the_lab_has_no_path_in_the_goal_box_and_its_plan_drives_least",
 }
 
 
