@@ -280,12 +280,25 @@ def _detour(a: _Cart, carts, free, res) -> bool:
         way = retreat(free, a.pose, a.fp, res.held[b.c], b.next_tiles())
         if way:
             a.steps, a.i, a.deferred = way, 0, True
+    elif not b.deferred and _finished_gives_way(b, a, free, res):
+        return True
     else:
         a.replan(free, detour_avoid(res.held[b.c]))
     if a.i < len(a.steps) and res.blocker(a.c, a.next_tiles()) is None:
         return True
     a.steps, a.i, a.deferred = was
     return False
+
+
+def _finished_gives_way(b: _Cart, a: _Cart, free, res) -> bool:
+    """``b``, done with its tiles, drives out of the way of ``a``'s next command (it has
+    nothing left to lose; the fleet does the same first, ``fleet_traffic``); False when it
+    cannot."""
+    way = retreat(free, b.pose, b.fp, res.held[a.c], a.next_tiles())
+    if not way:
+        return False
+    b.steps, b.i = way, 0
+    return True
 
 
 def _start(a: _Cart, t, dwell, res, out):
