@@ -112,19 +112,12 @@ def feasible(floor: GroupFloor, start, k0: int, max_moves: int, max_turns: int,
     group, :func:`commands` makes them a command string), False (no such path exists), or
     None (the node limit was reached first: unknown)."""
     s = floor.ix[tuple(map(int, start))]
-    seen = {}
-    nodes = [0]
+    seen = _Seen(node_limit)
     found = []
 
     def dfs(i, axis, visited, moves, turns, path):
-        nodes[0] += 1
-        if nodes[0] > node_limit:
-            raise _Limit
-        key = (i, axis, visited)
-        for pm, pt in seen.get(key, ()):
-            if pm <= moves and pt <= turns:
-                return False
-        seen.setdefault(key, []).append((moves, turns))
+        if seen.dominated((i, axis, visited), moves, turns):
+            return False
         for e, gm, mask in floor.groups(i, axis):
             v2, m2 = visited | mask, moves + gm
             if m2 + floor.n - bin(v2).count("1") > max_moves:
@@ -146,12 +139,30 @@ def feasible(floor: GroupFloor, start, k0: int, max_moves: int, max_turns: int,
         ok = dfs(s, along, 1 << s, 0, 0, []) or (
             max_turns >= 1 and dfs(s, 1 - along, 1 << s, 0, 1, []))
     except _Limit:
-        return None, None, nodes[0]
-    return ok, (found[0][2] if ok else None), nodes[0]
+        return None, None, seen.nodes
+    return ok, (found[0][2] if ok else None), seen.nodes
 
 
 class _Limit(Exception):
     pass
+
+
+class _Seen:
+    """The node count and the dominance table of one search: a state (tile, next axis,
+    visited tiles) reached before with no more moves and turns is not searched again."""
+
+    def __init__(self, node_limit: int):
+        self.table, self.nodes, self.limit = {}, 0, node_limit
+
+    def dominated(self, key, moves: int, turns: int) -> bool:
+        self.nodes += 1
+        if self.nodes > self.limit:
+            raise _Limit
+        prev = self.table.setdefault(key, [])
+        if any(pm <= moves and pt <= turns for pm, pt in prev):
+            return True
+        prev.append((moves, turns))
+        return False
 
 
 def commands(floor: GroupFloor, start, k0: int, groups) -> str:
@@ -225,18 +236,11 @@ def least_drive(free: np.ndarray, start, k0: int, move_s: float, turn_s: float,
     floor = GroupFloor(free)
     s = floor.ix[tuple(map(int, start))]
     best = [upper_s - 1e-6, None, None]
-    seen = {}
-    nodes = [0]
+    seen = _Seen(node_limit)
 
     def dfs(i, axis, visited, moves, turns):
-        nodes[0] += 1
-        if nodes[0] > node_limit:
-            raise _Limit
-        key = (i, axis, visited)
-        for pm, pt in seen.get(key, ()):
-            if pm <= moves and pt <= turns:
-                return
-        seen.setdefault(key, []).append((moves, turns))
+        if seen.dominated((i, axis, visited), moves, turns):
+            return
         for e, gm, mask in floor.groups(i, axis):
             v2, m2 = visited | mask, moves + gm
             left = floor.n - bin(v2).count("1")
@@ -257,5 +261,5 @@ def least_drive(free: np.ndarray, start, k0: int, move_s: float, turn_s: float,
     except _Limit:
         proven = False
     if best[1] is None:
-        return None, None, None, proven, nodes[0]
-    return best[1] * move_s + best[2] * turn_s, best[1], best[2], proven, nodes[0]
+        return None, None, None, proven, seen.nodes
+    return best[1] * move_s + best[2] * turn_s, best[1], best[2], proven, seen.nodes
