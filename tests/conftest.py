@@ -93,7 +93,8 @@ LONG_MODULES = ("test_multi_fleet.py", "test_rmmt_demo.py", "test_multi_fleet_de
                 "test_safe_faults.py", "test_safe_rogue.py", "test_demo_deployment.py",
                 "test_calib_cli_e2e.py", "test_rmmt_autoscan.py", "test_rmmt_correct.py",
                 "test_console_browser.py", "test_console_access_browser.py",
-                "test_safe_identity_procs.py", "test_scanner_carts_stack_browser.py")
+                "test_safe_identity_procs.py", "test_scanner_carts_stack_browser.py",
+                "test_multi_schedule.py", "test_rmmt_coverage_front.py")
 
 
 def _run_rank(item) -> int:

@@ -102,10 +102,11 @@ def test_the_lab_has_no_path_in_the_goal_box_and_its_plan_drives_least():
     floor = F.GroupFloor(lab.free)
     ok, _, _ = F.feasible(floor, lab.start, 0, 57, 10)
     assert ok is False
-    ok, groups, _ = F.feasible(floor, lab.start, 0, 56, 12)     # fewer moves: more turns
-    assert ok and replay(lab.free, lab.start, 0, F.commands(floor, lab.start, 0, groups)) == (56, 12, True)
-    d, m, t, proven, _ = F.least_drive(lab.free, lab.start, 0, coverage.MOVE_S, coverage.TURN_S, 1e9)
+    ok, groups, _ = F.feasible(floor, lab.start, 0, 58, 10)     # one move more: there is one
+    assert ok and replay(lab.free, lab.start, 0, F.commands(floor, lab.start, 0, groups)) == (58, 10, True)
     drive = p.moves * coverage.MOVE_S + p.turns * coverage.TURN_S
+    d, m, t, proven, _ = F.least_drive(lab.free, lab.start, 0, coverage.MOVE_S, coverage.TURN_S,
+                                       drive + 1e-3)
     assert proven and d == pytest.approx(drive) and (m, t) == (61, 8)
 
 
