@@ -4,7 +4,8 @@ floors of 50-70 tiles cut out of every room kind (``bench.coverage_front``).
 For each floor: the planner's plan (the baseline, same run), the lower bounds (the
 planner's and the Held-Karp move bound, the turn bound), the goal box (moves <= 1.05 x
 the move bound and turns <= 1.3 x the turn bound, rounded down: counts are integers),
-whether any covering path lies in it (an exact search; "unknown" at the node limit),
+whether any covering path lies in it ("plan" when the plan does, else an exact search;
+"unknown" at the node limit),
 and the least driving time of any covering path (branch and bound below the plan's),
 so the plan's drive against the optimum.
 
@@ -28,6 +29,7 @@ from mrobot_common import layout as L
 
 REPO = Path(__file__).resolve().parent.parent
 GOAL_MOVES, GOAL_TURNS = 1.05, 1.3
+NODE_LIMIT = 300_000       # per question in `make bench` (the docs' table: --node-limit 1000000)
 
 
 def floors(quick: bool):
@@ -52,7 +54,10 @@ def row(name: str, g: Grid, node_limit: int) -> dict:
     tg = math.floor(GOAL_TURNS * r["turn_bound"] + 1e-9)
     fl = coverage_front.GroupFloor(g.free)
     c = time.process_time()
-    ok, _, n_goal = coverage_front.feasible(fl, g.start, k0, mg, tg, node_limit)
+    if r["moves"] <= mg and r["turns"] <= tg:
+        ok, n_goal = True, 0                  # the plan itself lies in the goal box
+    else:
+        ok, _, n_goal = coverage_front.feasible(fl, g.start, k0, mg, tg, node_limit)
     goal_s = time.process_time() - c
     c = time.process_time()
     d, m, t, proven, n_drive = coverage_front.least_drive(
@@ -67,7 +72,7 @@ def row(name: str, g: Grid, node_limit: int) -> dict:
            "least_drive_s": None if d is None else round(d, 2), "least_moves": m,
            "least_turns": t, "least_proven": proven, "drive_nodes": n_drive,
            "drive_cpu_s": round(drive_s, 2)}
-    reach = {True: "yes", False: "NO", None: "unknown"}[ok]
+    reach = "plan" if ok and not n_goal else {True: "yes", False: "NO", None: "unknown"}[ok]
     least = "unknown" if d is None else f"{d:7.1f}s ({m}/{t}){'' if proven else ' best found'}"
     ratio = "" if d is None else f"x{r['drive_s'] / d:.3f}"
     print(f"{name:32s} {out['tiles']:4d} | {r['moves']:4d} {r['turns']:3d} {r['drive_s']:7.1f}s | "
@@ -80,9 +85,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.bench_coverage_front",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="the lab and one floor of 25-40 tiles a kind")
-    p.add_argument("--node-limit", type=int, default=coverage_front.NODE_LIMIT,
+    p.add_argument("--node-limit", type=int, default=NODE_LIMIT,
                    help=f"search nodes per question before it answers 'unknown' (default "
-                        f"{coverage_front.NODE_LIMIT}: a count, the same on any load)")
+                        f"{NODE_LIMIT}, about 30 s of CPU at most: a count, the same on any load)")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     print(f"{'floor':32s} {'N':>4s} | plan: moves turns drive | bounds: moves turns | "
