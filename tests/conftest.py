@@ -80,6 +80,7 @@ SLOW_TESTS = {
     "test_loc_team.py::test_robot_that_never_sees_a_board_is_localised_through_the_others",
     "test_loc_team.py::test_sighting_covariance_matches_its_errors",
     "test_rmmt_coverage_front.py::test_the_lab_has_no_path_in_the_goal_box_and_its_plan_drives_least",
+    "test_multi_schedule.py::test_two_scanners_never_touch_and_acquire_every_tile_once",
 }
 
 
