@@ -80,7 +80,6 @@ SLOW_TESTS = {
     "test_loc_team.py::test_robot_that_never_sees_a_board_is_localised_through_the_others",
     "test_loc_team.py::test_sighting_covariance_matches_its_errors",
     "test_rmmt_coverage_front.py::test_the_lab_has_no_path_in_the_goal_box_and_its_plan_drives_least",
-    "test_multi_schedule.py::test_two_scanners_never_touch_and_acquire_every_tile_once",
 }
 
 
@@ -95,7 +94,7 @@ LONG_MODULES = ("test_multi_fleet.py", "test_rmmt_demo.py", "test_multi_fleet_de
                 "test_calib_cli_e2e.py", "test_rmmt_autoscan.py", "test_rmmt_correct.py",
                 "test_console_browser.py", "test_console_access_browser.py",
                 "test_safe_identity_procs.py", "test_scanner_carts_stack_browser.py",
-                "test_multi_schedule.py", "test_rmmt_coverage_front.py")
+                "test_rmmt_coverage_front.py")
 
 
 def _run_rank(item) -> int:

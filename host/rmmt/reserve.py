@@ -231,7 +231,7 @@ def schedule(plans: list, settle_s: float, trigger_s: float, fp: Footprints | No
     res, out = Reservations(), Schedule(finish_s=[0.0] * len(carts), wait_s=[0.0] * len(carts))
     for a in carts:
         res.hold(a.c, fp.standing(*a.pose))
-    t, detours = 0.0, 0
+    t, detours, standstills = 0.0, 0, set()
     while True:
         for a in carts:                                   # start what may start, in priority order
             if a.busy is None and a.i == len(a.steps) and a.deferred:
@@ -246,6 +246,11 @@ def schedule(plans: list, settle_s: float, trigger_s: float, fp: Footprints | No
             if free is None or detours >= max_detours:
                 raise ScheduleError(f"deadlock at {t:.1f} s: scanner(s) {[a.c for a in stuck]} "
                                     f"wait for each other or for a parked scanner")
+            if (here := _standstill(carts)) in standstills:
+                raise ScheduleError(f"deadlock at {t:.1f} s: scanner(s) {[a.c for a in stuck]} "
+                                    f"give way to each other in a circle (the same standstill "
+                                    f"again after {detours} detours)")
+            standstills.add(here)
             if not any(_detour(a, carts, free, res) for a in reversed(stuck)):
                 raise ScheduleError(f"deadlock at {t:.1f} s: scanner(s) {[a.c for a in stuck]} "
                                     f"cannot plan around each other")
@@ -266,6 +271,14 @@ def schedule(plans: list, settle_s: float, trigger_s: float, fp: Footprints | No
     for a in carts:                                       # parked at the end until all are done
         out.windows.append(Window(a.c, out.finish_s[a.c], out.makespan_s, fp.standing(*a.pose), "park"))
     return out
+
+
+def _standstill(carts) -> tuple:
+    """Everything the schedule's next decisions depend on when no scanner moves: where
+    each stands, the steps it has left and what it still acquires (the reservations are
+    where they stand). The schedule is deterministic, so a standstill seen before is a
+    circle of detours that would only end at ``max_detours``."""
+    return tuple((a.pose, tuple(a.steps[a.i:]), frozenset(a.todo), a.deferred) for a in carts)
 
 
 def _detour(a: _Cart, carts, free, res) -> bool:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 
 import numpy as np
 import pytest
@@ -98,6 +99,10 @@ def _simulate(plans, sched, dt=0.2):
     return clearance, [[(int(round(-y)), int(round(x))) for x, y in a] for a in acquired]
 
 
+#: room -> the ScheduleErrors of the split's candidates that :func:`_fleet` scored
+REFUSED: dict = {}
+
+
 @functools.lru_cache(maxsize=None)
 def _fleet(room, k):
     free = ROOMS[room]().free_array()
@@ -106,7 +111,8 @@ def _fleet(room, k):
     def score(parts):
         try:
             return reserve.schedule([p.plan for p in parts], SETTLE, TRIGGER, free=free).makespan_s
-        except reserve.ScheduleError:
+        except reserve.ScheduleError as e:
+            REFUSED.setdefault(room, []).append(str(e))
             return None
     parts = split.split(free, starts, SETTLE, TRIGGER, score=score)
     return free, parts, reserve.schedule([p.plan for p in parts], SETTLE, TRIGGER, free=free)
@@ -129,6 +135,19 @@ def test_two_scanners_never_touch_and_acquire_every_tile_once(room):
     assert len(every) == len(set(every)) and set(every) == want
     for a in acquired:                                     # every acquisition on a free tile
         assert all(free[t] for t in a)
+
+
+def test_scanners_giving_way_to_each_other_in_a_circle_are_refused_at_once():
+    """Some of the lab's split candidates have the two scanners give way to each other in
+    turn, back to where they stood: the schedule says so the first time a standstill comes
+    again, not after its 200 detours (12 s of CPU each)."""
+    _fleet("lab", 2)
+    refused = REFUSED.get("lab", [])
+    assert not [e for e in refused if "wait for each other" in e], refused
+    circles = [int(re.search(r"again after (\d+) detours", e).group(1))
+               for e in refused if "in a circle" in e]
+    assert circles, f"no candidate of the lab goes round in a circle any more: {refused}"
+    assert max(circles) < 20, circles
 
 
 def test_the_split_balances_southbury_and_halves_the_time():
