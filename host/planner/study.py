@@ -214,8 +214,10 @@ def build_parser():
 
 def local_cluster(workers: int, threads: int):
     from distributed import LocalCluster
+    # the scheduler serves HTTP (health, metrics) even without a dashboard: on a port of
+    # its own, not on 8787, where a scheduler already running on this host listens
     return LocalCluster(n_workers=workers, threads_per_worker=threads, processes=True,
-                        host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+                        host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
 def main(argv=None) -> int:
