@@ -7,8 +7,11 @@ every process started with
 :class:`mrobot_common.busclock.BusClock` and acknowledges on ``SIM_CLOCK_ACK`` the time
 its loop has processed up to. Rules:
 
-* time never runs faster than ``--scale`` simulated seconds per wall second, in steps of
-  at least ``--step`` unless it stops at a participant's deadline;
+* time never runs faster than ``--scale`` simulated seconds per wall second; held back
+  by that limit it goes, once the limit allows, to where the participants let it (the
+  rules below: the steps it takes on a busy machine), not in steps short of there, which
+  would run no timer and wake every participant; with no participant, in steps of
+  ``--step``;
 * it stops at each participant's next deadline (its earliest timer, which every ack
   carries; plus ``--slack``) until that participant has acknowledged it, so timers run at
   their deadlines (at most ``--slack`` late, 10 ms by default);
@@ -195,15 +198,23 @@ class ClockMaster:
                 best = b
         return best
 
+    def _rate_us(self, now: float) -> float:
+        """The furthest time the rate limit allows at wall time ``now``."""
+        w0, s0 = self._base
+        return s0 + self.scale * (now - w0) * 1e6
+
     def target_us(self, now: float, bound: float) -> int:
-        """Where time may go now: a participant's deadline, or whole steps as the rate
-        limit and the lookahead (``bound``: :meth:`bound_us`) allow."""
+        """Where time may go now: to ``bound`` (:meth:`bound_us`: a participant's deadline
+        plus the slack, or the lookahead past the slowest) once the rate limit allows it,
+        and not before (a step short of it runs no timer and wakes every participant);
+        with no participant, whole steps as the rate limit allows."""
         if not self.started:
             return self.sim_us
-        w0, s0 = self._base
-        rate = s0 + self.scale * (now - w0) * 1e6
+        rate = self._rate_us(now)
         if bound <= rate:
             return max(self.sim_us, int(bound))
+        if math.isfinite(bound):
+            return self.sim_us
         steps = int((rate - self.sim_us) // self.step_us)
         return self.sim_us + max(0, steps) * self.step_us
 
@@ -223,6 +234,8 @@ class ClockMaster:
             if bound <= self.sim_us:
                 self.held_by_acks += 1
                 return HEARTBEAT_S                   # an ack wakes the loop before then
+            if math.isfinite(bound):                 # until the rate limit reaches it
+                return min(HEARTBEAT_S, max(0.0, (bound - self._rate_us(now)) / 1e6 / self.scale))
             return min(HEARTBEAT_S, self.step_us / 1e6 / self.scale)
         return HEARTBEAT_S
 
@@ -263,7 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="K", help="at most K simulated seconds per wall second (default "
                                      "%(default)s); less when a participant is slower")
     p.add_argument("--step", type=cliargs.float_range(0.0, 1.0, lo_open=True), default=0.01,
-                   metavar="S", help="simulated seconds per published step (default %(default)s)")
+                   metavar="S", help="simulated seconds per published step while no participant sets "
+                        "the steps (default %(default)s)")
     p.add_argument("--lookahead", type=cliargs.float_range(0.0, 10.0, lo_open=True),
                    default=0.05, metavar="S",
                    help="how far time may run past the slowest participant (default %(default)s)")
