@@ -164,6 +164,7 @@ class BusClock(Clock):
                         else self._input.lc)                                  # publishes only
         self._lock = threading.Lock()
         self._tick = threading.Condition(self._lock)
+        self._waiters = 0               # threads waiting on _tick (none: no notify per message)
         self._slots: list[LoopSlot] = []
         self._send_lock = threading.Lock()
         self._left = False
@@ -188,7 +189,7 @@ class BusClock(Clock):
         self._thread = None
         self._start_receiver()
         with self._tick:
-            if not self._tick.wait_for(lambda: self.sim_us >= 0, timeout=wait_s):
+            if not self._wait_tick(lambda: self.sim_us >= 0, wait_s):
                 self._closed = True
                 raise LinkError(f"no simulated time on {self.channel} within {wait_s:g} s "
                                 "(start the clock master: python -m sim.clock)")
@@ -228,10 +229,19 @@ class BusClock(Clock):
                 if self.sim_us >= target_us:
                     return False
                 step_us = self.sim_us + poll_s * 1e6 if condition is not None else target_us
-                self._tick.wait_for(lambda: self.sim_us >= min(step_us, target_us) or self._closed,
-                                    timeout=MAX_WALL_WAIT_S)
+                self._wait_tick(lambda: self.sim_us >= min(step_us, target_us) or self._closed,
+                                MAX_WALL_WAIT_S)
                 if self._closed:
                     return False
+
+    def _wait_tick(self, predicate, timeout: float) -> bool:
+        """``_tick.wait_for`` (lock held), counted so that a clock message wakes only when
+        a thread waits."""
+        self._waiters += 1
+        try:
+            return self._tick.wait_for(predicate, timeout=timeout)
+        finally:
+            self._waiters -= 1
 
     def join_loop(self) -> LoopSlot:
         """A slot for the calling thread's Loop. The first loop takes over reading the
@@ -266,12 +276,24 @@ class BusClock(Clock):
         self._thread = None
 
     def _receive(self) -> None:
-        while not (self._closed or self._thread_stop):
-            try:
-                self._input.wait(0.05)
-            except OSError as e:                # the bus went away: stop following it
+        rx = self._input.rx
+        try:
+            if rx is not None:                  # a blocking read: one recv per clock message
+                rx.set_wait(0.05)
+            while not (self._closed or self._thread_stop):
+                if rx is None:
+                    self._input.wait(0.05)
+                else:
+                    rx.dispatch_one(self.channel, self._on_clock)
+        except OSError as e:                    # the bus went away: stop following it
+            if not self._closed:
                 log.warning("%s: clock receive failed: %s", self.name, e)
-                return
+        finally:
+            if rx is not None and not self._closed:
+                try:
+                    rx.set_wait(0)              # the owning loop reads without blocking
+                except OSError:
+                    pass
 
     def _handle_pending(self, most: int = 1000) -> None:
         """The owning loop's reader: every clock message waiting, without blocking."""
@@ -298,7 +320,8 @@ class BusClock(Clock):
             self.sim_us, self.utime_us = m.sim_us, m.utime
             self.scale = m.scale_milli / 1000 if m.scale_milli > 0 else 1.0
             self._measure_rate()
-            self._tick.notify_all()
+            if self._waiters:
+                self._tick.notify_all()
             ack = None if self._in_owner else self._ack_value()   # the owner acks when idle
         if ack is not None:
             self._send_ack(*ack)
@@ -318,16 +341,17 @@ class BusClock(Clock):
         held; None without a slot. An idle slot whose deadline has come is woken."""
         if not self._slots:
             return None
-        done = []
+        now = self.sim_us
+        done, nxt = now, math.inf
         for s in self._slots:
-            if s.idle and self.sim_us < s.wake_us:
-                done.append(self.sim_us)
-            else:                               # busy, or a timer fell due: it runs first
+            if not (s.idle and now < s.wake_us):   # busy, or a timer fell due: it runs first
                 if s.idle and not s.owner:      # (the owner is woken by the clock's fd)
                     s._wake()
-                done.append(s.processed_us)
-        nxt = min(s.deadline_us for s in self._slots)
-        return min(done), (int(nxt) if math.isfinite(nxt) else -1)
+                if s.processed_us < done:
+                    done = s.processed_us
+            if s.deadline_us < nxt:
+                nxt = s.deadline_us
+        return done, (int(nxt) if nxt != math.inf else -1)
 
     def _slot_idle(self, slot: LoopSlot, processed_mono: float, wake_mono: float,
                    deadline_mono: float) -> None:

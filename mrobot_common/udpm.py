@@ -97,7 +97,12 @@ class UdpmReceiver:
         once a clock message in every participant and once an ack in the master)."""
         want = channel.encode("ascii") + b"\0"
         start = 8 + len(want)
-        for data in self._waiting(most):
+        recv = self.sock.recv
+        for _ in range(most):
+            try:
+                data = recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
             if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
                 self.dropped += 1
             elif data.startswith(want, 8):
@@ -107,6 +112,38 @@ class UdpmReceiver:
                 self.dropped += 1
             else:
                 self.received += 1
+
+    def set_wait(self, timeout_s: float) -> None:
+        """How a read waits: ``timeout_s`` > 0, blocking up to that long (the kernel's receive
+        timeout: one ``recv`` per datagram, no ``select`` before it); 0, not at all (the
+        mode :meth:`pending` and :meth:`dispatch` need; the default)."""
+        if timeout_s > 0:
+            self.sock.setblocking(True)
+            sec = int(timeout_s)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                 struct.pack("ll", sec, int((timeout_s - sec) * 1e6)))
+        else:
+            self.sock.setblocking(False)
+
+    def dispatch_one(self, channel: str, callback) -> bool:
+        """One datagram, waiting as :meth:`set_wait` says, handled as :meth:`dispatch` handles
+        each; False if none came (a thread that only follows a channel: one system call a
+        datagram, where a ``select`` and :meth:`dispatch` take three)."""
+        try:
+            data = self.sock.recv(MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError, TimeoutError):
+            return False
+        want = channel.encode("ascii") + b"\0"
+        if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
+            self.dropped += 1
+        elif data.startswith(want, 8):
+            self.received += 1
+            callback(channel, data[8 + len(want):])
+        elif data.find(b"\0", 8) < 0:
+            self.dropped += 1
+        else:
+            self.received += 1
+        return True
 
     def _parse(self, data: bytes):
         if len(data) < 9:

@@ -51,3 +51,31 @@ def test_dispatch_hands_on_what_pending_gives_for_the_channel_counted_the_same(u
     assert by_dispatch.dropped == 4 and by_dispatch.received >= 17
     by_pending.close()
     by_dispatch.close()
+
+
+def test_dispatch_one_blocking_hands_on_the_same_and_times_out(udpm_url):
+    """The bus clock's receiver thread: one blocking read a datagram (``set_wait``), the
+    same datagrams handed on and counted as dispatch(); False once none comes within the
+    receive timeout; back to non-blocking for the loop that reads the socket after it."""
+    group, port, _ = parse_udpm(udpm_url)
+    by_pending, one = UdpmReceiver(group, port), UdpmReceiver(group, port)
+    one.set_wait(0.2)
+    pub = lcm.LCM(udpm_url)
+    _sent(group, port, pub)
+    handed = []
+    t0 = time.monotonic()
+    while one.dispatch_one("SIM_CLOCK", lambda ch, data: handed.append((ch, data))):
+        t0 = time.monotonic()
+    waited = time.monotonic() - t0
+    assert 0.15 <= waited < 2.0, waited                  # it blocked for the timeout
+    listed = [m for m in by_pending.pending() if m[0] == "SIM_CLOCK"]
+    assert handed == listed
+    assert [d for _, d in handed] == [bytes([i]) * (i + 3) for i in range(5)] + [b"", b"by hand"]
+    assert (one.received, one.dropped) == (by_pending.received, by_pending.dropped)
+    one.set_wait(0)
+    t0 = time.monotonic()
+    assert not one.dispatch_one("SIM_CLOCK", lambda ch, data: handed.append((ch, data)))
+    assert time.monotonic() - t0 < 0.1                   # non-blocking again
+    one.dispatch("SIM_CLOCK", lambda ch, data: None)     # what the owning loop calls
+    by_pending.close()
+    one.close()
