@@ -1,7 +1,8 @@
 """The simulated clock's two messages on the wire without lcm-gen's per-call buffers.
 
 Every participant decodes each ``sim_clock_t`` (some fifty a simulated second) and
-encodes most of its ``sim_clock_ack_t``; the master decodes every ack. lcm-gen's Python
+encodes most of its ``sim_clock_ack_t``; the master encodes every ``sim_clock_t`` and
+decodes every ack. lcm-gen's Python
 codec builds a ``BytesIO`` and packs field by field; these do the same bytes with one
 precompiled ``struct`` each (the layouts of lcmtypes/sim_clock_t.lcm and
 sim_clock_ack_t.lcm, the fingerprints taken from the generated classes). What lcm-gen's
@@ -16,6 +17,7 @@ from typing import NamedTuple
 import lcmtypes
 
 _CLOCK = struct.Struct(">8sqqqqqiqI")      # fingerprint, the fixed fields, slowest's length
+_CLOCK_HEAD = struct.Struct(">8sqqqqqiq")   # the same without the length (encode_clock)
 _ACK_HEAD = struct.Struct(">8sqqqqiI")     # fingerprint, utime .. pid, name's length
 _ACK_TAIL = struct.Struct(">qb")           # instance, leaving
 CLOCK_FP = lcmtypes.sim_clock_t._get_packed_fingerprint()
@@ -50,6 +52,14 @@ def decode_clock(data: bytes) -> Tick:
     if fp != CLOCK_FP:
         raise ValueError("sim_clock_t: wrong fingerprint")
     return Tick(utime, seq, sim_us, scale_milli, lookahead_us)
+
+
+def encode_clock(utime: int, seq: int, sim_us: int, scale_milli: int, lookahead_us: int,
+                 participants: int, slowest_us: int, slowest_part: bytes) -> bytes:
+    """``sim_clock_t(...).encode()``, ``slowest_part`` from :func:`ack_name_part` (the
+    master's path, once a step)."""
+    return _CLOCK_HEAD.pack(CLOCK_FP, utime, seq, sim_us, scale_milli, lookahead_us,
+                            participants, slowest_us) + slowest_part
 
 
 def ack_name_part(name: str) -> bytes:

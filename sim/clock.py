@@ -57,6 +57,7 @@ ENV_SLACK = "MROBOT_CLOCK_SLACK"
 #: and no daemon's period is shorter than 20 ms.
 DEFAULT_SLACK_S = 0.01
 PID_CHECK_S = 0.1
+NO_NAME_PART = clockwire.ack_name_part("")
 
 
 def _env_slack() -> float:
@@ -91,6 +92,7 @@ class Participant:
         self.next_us = -1
         self.acked_us = -1               # the time of its newest ack as sent (sim_us: at least the join time)
         self.acks = 0
+        self.label_part = clockwire.ack_name_part(self.label())   # as sim_clock_t's slowest
 
     def label(self) -> str:
         return f"{self.name}[{self.pid}]"
@@ -106,11 +108,10 @@ class ClockMaster:
         """``lc`` publishes the time; acks go to :meth:`on_ack` (wired by the caller)."""
         if not step_s <= lookahead_s:
             raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
-        import lcmtypes
-        self._types = lcmtypes
         self.lc, self.scale, self.wall, self.alive = lc, scale, wall, alive
         self.step_us, self.lookahead_us = int(round(step_s * 1e6)), int(round(lookahead_s * 1e6))
         self.slack_us = int(round(slack_s * 1e6))
+        self.scale_milli = int(round(scale * 1000))
         self.anchor_us = int(round((time.time() if anchor is None else anchor) * 1e6))
         self.silence_s, self.needed = silence_s, participants
         self.channel = channels.channel("SIM_CLOCK")
@@ -174,7 +175,12 @@ class ClockMaster:
                 self._drop(p, f"silent {now - p.last_wall:.1f} s")
 
     def slowest(self) -> Participant | None:
-        return min(self.parts.values(), key=lambda p: p.sim_us, default=None)
+        """The participant furthest behind (the first of equals), or None."""
+        slow = None
+        for p in self.parts.values():
+            if slow is None or p.sim_us < slow.sim_us:
+                slow = p
+        return slow
 
     # -- advancing -------------------------------------------------------------
     def bound_us(self) -> float:
@@ -240,17 +246,18 @@ class ClockMaster:
         return HEARTBEAT_S
 
     def _publish(self, now: float) -> None:
-        m = self._types.sim_clock_t()
         self.seq += 1
         slow = self.slowest()
-        m.utime, m.seq, m.sim_us = self.anchor_us + self.sim_us, self.seq, self.sim_us
-        m.scale_milli, m.lookahead_us = int(round(self.scale * 1000)), self.lookahead_us
-        m.participants = len(self.parts)
-        m.slowest_us, m.slowest = (slow.sim_us, slow.label()) if slow else (-1, "")
         if slow is not None:
             self.max_lag_us = max(self.max_lag_us, self.sim_us - slow.sim_us)
+            slow_us, slow_part = slow.sim_us, slow.label_part
+        else:
+            slow_us, slow_part = -1, NO_NAME_PART
+        data = clockwire.encode_clock(self.anchor_us + self.sim_us, self.seq, self.sim_us,
+                                      self.scale_milli, self.lookahead_us, len(self.parts),
+                                      slow_us, slow_part)
         try:
-            self.lc.publish(self.channel, m.encode())
+            self.lc.publish(self.channel, data)
         except OSError as e:                         # a refused datagram: the heartbeat repeats it
             log.warning("publish refused: %s", e)
         self._last_pub = now

@@ -37,6 +37,15 @@ def test_the_clock_message_decodes_as_lcm_gen_decodes_it():
         assert got == (m.utime, m.seq, m.sim_us, m.scale_milli, m.lookahead_us)
 
 
+def test_the_clock_message_encodes_to_lcm_gen_bytes():
+    rnd = random.Random(3)
+    for _ in range(500):
+        m = _clock(rnd)
+        data = W.encode_clock(m.utime, m.seq, m.sim_us, m.scale_milli, m.lookahead_us,
+                              m.participants, m.slowest_us, W.ack_name_part(m.slowest))
+        assert data == m.encode()
+
+
 def test_an_ack_encodes_to_lcm_gen_bytes_and_decodes_back():
     rnd = random.Random(2)
     for _ in range(500):
