@@ -8,6 +8,9 @@ the CPU the processes used until then (interpreters, imports, connecting) is pri
 
 * ``rmmt``: the thermal scanner's four processes (``sim.arcos`` PatrolBot at 50 Hz
   physics, ``sim.rmmt``, ``onboard.arcosd``, ``onboard.rmmt_daq``), the robot at rest;
+* ``rmmt_x20``: the same at most x20 (:data:`STACK_SCALES`, whatever ``--time-scale``),
+  the tests' scale: on a quiet machine the master's rate limit, not the stack, sets the
+  pace there (the steps it takes while held back by it are what this one shows);
 * ``team``: ``sim.arcos`` with 10 Pioneers and one ``onboard.arcosd`` per robot (TCP);
 * ``scan``: the ``rmmt`` stack at work: an operator (the test's process) drives a scripted
   serpentine of :data:`SCAN_TILES` tiles of the lab (moves, turns, acquisitions); the span
@@ -46,7 +49,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 #: what a stack needs of a tree (the worker below runs against it)
 TREE_DIRS = ("lcmtypes", "mrobot_common", "onboard", "sim", "host", "layouts")
-STACKS = ("rmmt", "team", "scan", "fleet")
+STACKS = ("rmmt", "rmmt_x20", "team", "scan", "fleet")
+#: stacks run at their own scale, not ``--time-scale``
+STACK_SCALES = {"rmmt_x20": 20.0}
 #: the commit measured beside this tree by default: the runtime before the savings of
 #: docs/foundation.md "What it costs"
 BASELINE_REV = "a76f40b"
@@ -212,7 +217,8 @@ def _span(clock, sim_s: float, work) -> None:
 def worker(stack: str, sim_s: float, scale: float, out: Path) -> dict:
     from mrobot_common.busclock import MONO_BASE, BusClock
     out.mkdir(parents=True, exist_ok=True)
-    run = {"rmmt": _run_rmmt, "team": _run_team, "scan": _run_scan, "fleet": _run_fleet}[stack]
+    run = {"rmmt": _run_rmmt, "rmmt_x20": _run_rmmt, "team": _run_team, "scan": _run_scan,
+           "fleet": _run_fleet}[stack]
     kids, stop, *work = run(out, sim_s, scale)
     work = work[0] if work else None
     codes, per = {}, {}
@@ -290,8 +296,8 @@ def build_parser():
     p.add_argument("--sim-s", type=float, default=None, help="simulated seconds per stack (default 60)")
     p.add_argument("--time-scale", type=float, default=50.0, metavar="K",
                    help="the master's limit (default %(default)s: the stacks set the pace)")
-    p.add_argument("--stacks", default=",".join(STACKS), help="rmmt, team, scan, fleet or a "
-                                                             "list (default: all four)")
+    p.add_argument("--stacks", default=",".join(STACKS), help="rmmt, rmmt_x20, team, scan, "
+                                                             "fleet or a list (default: all five)")
     p.add_argument("--baseline", default=BASELINE_REV, metavar="REV",
                    help="the commit measured beside this tree (default %(default)s; '' for none)")
     p.add_argument("--worker", choices=STACKS, help=argparse.SUPPRESS)
@@ -324,7 +330,8 @@ def main(argv=None) -> int:
             got = {}
             for label, tree in trees.items():
                 try:
-                    got[label] = measure(tree, stack, sim_s, args.time_scale,
+                    got[label] = measure(tree, stack, sim_s,
+                                         STACK_SCALES.get(stack, args.time_scale),
                                          Path(tmp) / f"{stack}-{len(got)}")
                 except RuntimeError as e:
                     if tree == REPO:                       # this tree's failure is the news
