@@ -7,8 +7,11 @@ every process started with
 :class:`mrobot_common.busclock.BusClock` and acknowledges on ``SIM_CLOCK_ACK`` the time
 its loop has processed up to. Rules:
 
-* time never runs faster than ``--scale`` simulated seconds per wall second, in steps of
-  at least ``--step`` unless it stops at a participant's deadline;
+* time never runs faster than ``--scale`` simulated seconds per wall second; held back
+  by that limit it goes, once the limit allows, to where the participants let it (the
+  rules below: the steps it takes on a busy machine), not in steps short of there, which
+  would run no timer and wake every participant; with no participant, in steps of
+  ``--step``;
 * it stops at each participant's next deadline (its earliest timer, which every ack
   carries; plus ``--slack``) until that participant has acknowledged it, so timers run at
   their deadlines (at most ``--slack`` late, 10 ms by default);
@@ -54,6 +57,7 @@ ENV_SLACK = "MROBOT_CLOCK_SLACK"
 #: and no daemon's period is shorter than 20 ms.
 DEFAULT_SLACK_S = 0.01
 PID_CHECK_S = 0.1
+NO_NAME_PART = clockwire.ack_name_part("")
 
 
 def _env_slack() -> float:
@@ -88,6 +92,7 @@ class Participant:
         self.next_us = -1
         self.acked_us = -1               # the time of its newest ack as sent (sim_us: at least the join time)
         self.acks = 0
+        self.label_part = clockwire.ack_name_part(self.label())   # as sim_clock_t's slowest
 
     def label(self) -> str:
         return f"{self.name}[{self.pid}]"
@@ -103,11 +108,10 @@ class ClockMaster:
         """``lc`` publishes the time; acks go to :meth:`on_ack` (wired by the caller)."""
         if not step_s <= lookahead_s:
             raise ValueError(f"--step {step_s:g} must not exceed --lookahead {lookahead_s:g}")
-        import lcmtypes
-        self._types = lcmtypes
         self.lc, self.scale, self.wall, self.alive = lc, scale, wall, alive
         self.step_us, self.lookahead_us = int(round(step_s * 1e6)), int(round(lookahead_s * 1e6))
         self.slack_us = int(round(slack_s * 1e6))
+        self.scale_milli = int(round(scale * 1000))
         self.anchor_us = int(round((time.time() if anchor is None else anchor) * 1e6))
         self.silence_s, self.needed = silence_s, participants
         self.channel = channels.channel("SIM_CLOCK")
@@ -171,7 +175,12 @@ class ClockMaster:
                 self._drop(p, f"silent {now - p.last_wall:.1f} s")
 
     def slowest(self) -> Participant | None:
-        return min(self.parts.values(), key=lambda p: p.sim_us, default=None)
+        """The participant furthest behind (the first of equals), or None."""
+        slow = None
+        for p in self.parts.values():
+            if slow is None or p.sim_us < slow.sim_us:
+                slow = p
+        return slow
 
     # -- advancing -------------------------------------------------------------
     def bound_us(self) -> float:
@@ -195,15 +204,23 @@ class ClockMaster:
                 best = b
         return best
 
+    def _rate_us(self, now: float) -> float:
+        """The furthest time the rate limit allows at wall time ``now``."""
+        w0, s0 = self._base
+        return s0 + self.scale * (now - w0) * 1e6
+
     def target_us(self, now: float, bound: float) -> int:
-        """Where time may go now: a participant's deadline, or whole steps as the rate
-        limit and the lookahead (``bound``: :meth:`bound_us`) allow."""
+        """Where time may go now: to ``bound`` (:meth:`bound_us`: a participant's deadline
+        plus the slack, or the lookahead past the slowest) once the rate limit allows it,
+        and not before (a step short of it runs no timer and wakes every participant);
+        with no participant, whole steps as the rate limit allows."""
         if not self.started:
             return self.sim_us
-        w0, s0 = self._base
-        rate = s0 + self.scale * (now - w0) * 1e6
+        rate = self._rate_us(now)
         if bound <= rate:
             return max(self.sim_us, int(bound))
+        if math.isfinite(bound):
+            return self.sim_us
         steps = int((rate - self.sim_us) // self.step_us)
         return self.sim_us + max(0, steps) * self.step_us
 
@@ -223,21 +240,24 @@ class ClockMaster:
             if bound <= self.sim_us:
                 self.held_by_acks += 1
                 return HEARTBEAT_S                   # an ack wakes the loop before then
+            if math.isfinite(bound):                 # until the rate limit reaches it
+                return min(HEARTBEAT_S, max(0.0, (bound - self._rate_us(now)) / 1e6 / self.scale))
             return min(HEARTBEAT_S, self.step_us / 1e6 / self.scale)
         return HEARTBEAT_S
 
     def _publish(self, now: float) -> None:
-        m = self._types.sim_clock_t()
         self.seq += 1
         slow = self.slowest()
-        m.utime, m.seq, m.sim_us = self.anchor_us + self.sim_us, self.seq, self.sim_us
-        m.scale_milli, m.lookahead_us = int(round(self.scale * 1000)), self.lookahead_us
-        m.participants = len(self.parts)
-        m.slowest_us, m.slowest = (slow.sim_us, slow.label()) if slow else (-1, "")
         if slow is not None:
             self.max_lag_us = max(self.max_lag_us, self.sim_us - slow.sim_us)
+            slow_us, slow_part = slow.sim_us, slow.label_part
+        else:
+            slow_us, slow_part = -1, NO_NAME_PART
+        data = clockwire.encode_clock(self.anchor_us + self.sim_us, self.seq, self.sim_us,
+                                      self.scale_milli, self.lookahead_us, len(self.parts),
+                                      slow_us, slow_part)
         try:
-            self.lc.publish(self.channel, m.encode())
+            self.lc.publish(self.channel, data)
         except OSError as e:                         # a refused datagram: the heartbeat repeats it
             log.warning("publish refused: %s", e)
         self._last_pub = now
@@ -263,7 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="K", help="at most K simulated seconds per wall second (default "
                                      "%(default)s); less when a participant is slower")
     p.add_argument("--step", type=cliargs.float_range(0.0, 1.0, lo_open=True), default=0.01,
-                   metavar="S", help="simulated seconds per published step (default %(default)s)")
+                   metavar="S", help="simulated seconds per published step while no participant sets "
+                        "the steps (default %(default)s)")
     p.add_argument("--lookahead", type=cliargs.float_range(0.0, 10.0, lo_open=True),
                    default=0.05, metavar="S",
                    help="how far time may run past the slowest participant (default %(default)s)")
