@@ -1,6 +1,7 @@
 """Helpers of the console's browser tests: headless Chromium (Debian's ``chromium``
 driven by Playwright), a page opener that records the page's script errors, the
-simulator's ground truth as an independent observer, and polling waits.
+simulator's ground truth as an independent observer, and polling waits (:func:`wait_js`
+for a condition in the page, :func:`wait_until` for one in the test).
 
 Never ``playwright install``: the browser is the system's (``make sysdeps``
 installs it; CI's ``.ci/run`` does the same). A missing browser fails the test
@@ -92,9 +93,21 @@ def open_page(ctx, url, ready: str, timeout_ms: int):
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(url)
-    page.wait_for_function(ready, timeout=timeout_ms)
+    wait_js(page, ready, timeout=timeout_ms)
     page.errors = errors
     return page
+
+
+#: how often :func:`wait_js` evaluates its condition (ms). Playwright's default polls on
+#: every animation frame, so the page renders 60 frames a second while a test waits; what
+#: the tests wait on changes with a message or the pages' 250 ms status render.
+POLL_MS = 100
+
+
+def wait_js(page, expression: str, timeout: float, arg=None):
+    """``page.wait_for_function(expression, arg=arg, timeout=timeout)``, evaluated every
+    :data:`POLL_MS` ms rather than every animation frame; its first truthy value."""
+    return page.wait_for_function(expression, arg=arg, timeout=timeout, polling=POLL_MS)
 
 
 def require_isolation(what: str) -> None:

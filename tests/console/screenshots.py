@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from console_browser import chromium, free_port, require_isolation  # noqa: E402
+from console_browser import chromium, free_port, require_isolation, wait_js  # noqa: E402
 from test_vision_browser import FRAME_STATS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -52,7 +52,7 @@ def team(dest: Path, tmp: Path):
         with chromium(viewport=(1280, 800)) as ctx:
             page = ctx.new_page()
             page.goto(urls["team"])
-            page.wait_for_function("window.consoleStats && consoleStats.robots === 10", timeout=60000)
+            wait_js(page, "window.consoleStats && consoleStats.robots === 10", timeout=60000)
             page.wait_for_timeout(35000)
             page.screenshot(path=str(dest / "console_team.png"), full_page=True)
             page.set_viewport_size({"width": 800, "height": 600})
@@ -72,8 +72,8 @@ def scanner(dest: Path, tmp: Path):
         with chromium(viewport=(1280, 1040)) as ctx:
             page = ctx.new_page()
             page.goto(urls["scanner"])
-            page.wait_for_function("window.scannerStats && scannerStats.samples >= 30", timeout=240000)
-            page.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=20000)
+            wait_js(page, "window.scannerStats && scannerStats.samples >= 30", timeout=240000)
+            wait_js(page, "document.getElementById('video').naturalWidth > 0", timeout=20000)
             end = time.monotonic() + 90          # a moment the camera sees more than a wall
             while time.monotonic() < end and page.evaluate(FRAME_STATS)["std"] < 30:
                 page.wait_for_timeout(500)

@@ -15,7 +15,7 @@ import urllib.request
 import pytest
 
 from console_browser import (TOKEN, CommandObserver, browser, context, free_port, open_page,
-                             publish_robots, require_isolation, start_console, stop_procs,
+                             publish_robots, require_isolation, start_console, stop_procs, wait_js,
                              wait_until, write_token)
 
 EVIL_PAGE = """<!DOCTYPE html><html><body><script>
@@ -93,9 +93,9 @@ def _control(port):
 
 def _release_all(page):
     """The token holder's page: release stop-all and control (a clean state)."""
-    page.wait_for_function("document.getElementById('take-control').disabled === false "
-                           "|| document.getElementById('control-status').classList.contains('mine')",
-                           timeout=5000)
+    wait_js(page, "document.getElementById('take-control').disabled === false "
+                  "|| document.getElementById('control-status').classList.contains('mine')",
+            timeout=5000)
     if not page.evaluate("document.getElementById('control-status').classList.contains('mine')"):
         page.click("#take-control")
         page.wait_for_selector("#control-status.mine", timeout=5000)
@@ -116,7 +116,7 @@ def test_a_page_from_another_origin_controls_nothing(console, chrome):
         n0 = obs.count()
         evil = ctx.new_page()
         evil.goto(console["evil"].url)
-        evil.wait_for_function("result.closed || result.replies.length >= 6", timeout=10000)
+        wait_js(evil, "result.closed || result.replies.length >= 6", timeout=10000)
         time.sleep(0.5)
         res = evil.evaluate("result")
         control, engaged = _control(port)
@@ -130,7 +130,7 @@ def test_a_page_from_another_origin_controls_nothing(console, chrome):
         time.sleep(0.3)
         n1 = obs.count()
         evil.reload()
-        evil.wait_for_function("result.closed || result.replies.length >= 6", timeout=10000)
+        wait_js(evil, "result.closed || result.replies.length >= 6", timeout=10000)
         time.sleep(0.5)
         control, engaged = _control(port)
         assert not engaged, "another origin engaged stop-all"

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from console_browser import (TOKEN, GroundTruth, browser, context, free_port, open_page,
-                             require_isolation, start_console, stop_procs, wait_until,
+                             require_isolation, start_console, stop_procs, wait_js, wait_until,
                              write_token)
 
 # compact start (centre distances 0.7-0.8 m): the planner spreads them to 1.3 m
@@ -142,11 +142,11 @@ def _release_stop(page):
     page.wait_for_selector("#control-status.mine", timeout=5000)
     if page.is_enabled("#resume-all"):
         page.click("#resume-all")
-    page.wait_for_function("document.getElementById('stop-status').textContent === 'running'",
-                           timeout=5000)
+    wait_js(page, "document.getElementById('stop-status').textContent === 'running'",
+            timeout=5000)
     page.click("#release-control")
-    page.wait_for_function("!document.getElementById('control-status').classList.contains('mine')",
-                           timeout=5000)
+    wait_js(page, "!document.getElementById('control-status').classList.contains('mine')",
+            timeout=5000)
 
 
 def test_stop_all_stops_every_robot(team, chrome):
@@ -156,8 +156,8 @@ def test_stop_all_stops_every_robot(team, chrome):
         # the planner is spreading the compact start: someone is moving
         wait_until(lambda: truth.max_speed(time.monotonic() - 1.0) > 0.03, 30, "a robot moving")
         page.click("#stop-all")
-        page.wait_for_function("document.getElementById('stop-status').textContent.startsWith('STOPPED')",
-                               timeout=5000)
+        wait_js(page, "document.getElementById('stop-status').textContent.startsWith('STOPPED')",
+                timeout=5000)
         t0 = time.monotonic()
         time.sleep(3.0)
         v = truth.max_speed(t0 + 1.0, t0 + 3.0)
@@ -171,13 +171,13 @@ def test_stop_all_stops_every_robot(team, chrome):
 def test_team_page_shows_every_robot_of_the_running_team(team, chrome):
     with context(chrome) as ctx:
         page = _open(ctx, team["url"])
-        page.wait_for_function(f"document.querySelectorAll('#robots tbody tr').length === {len(ROBOTS)}",
-                               timeout=10000)
+        wait_js(page, f"document.querySelectorAll('#robots tbody tr').length === {len(ROBOTS)}",
+                timeout=10000)
         # wait until every row has odometry, ground truth, a depth and an 'up' link
-        page.wait_for_function("""() => [...document.querySelectorAll('#robots tbody tr')].every(tr =>
-            tr.cells[2].textContent !== '-' && tr.cells[4].textContent !== '-' &&
-            tr.cells[9].textContent !== '-' && tr.cells[10].textContent.includes('arcos up'))""",
-                               timeout=15000)
+        wait_js(page, """() => [...document.querySelectorAll('#robots tbody tr')].every(tr =>
+   tr.cells[2].textContent !== '-' && tr.cells[4].textContent !== '-' &&
+   tr.cells[9].textContent !== '-' && tr.cells[10].textContent.includes('arcos up'))""",
+                timeout=15000)
         rows = page.eval_on_selector_all("#robots tbody tr", "rs => rs.map(r => r.dataset.robot)")
         assert sorted(map(int, rows)) == [r[0] for r in ROBOTS]
         procs = page.eval_on_selector_all("#processes tbody tr", "rs => rs.map(r => r.dataset.process)")
@@ -188,7 +188,7 @@ def test_team_page_shows_every_robot_of_the_running_team(team, chrome):
         for r in snap["robots"]:
             assert abs(r["odo"][0] - r["truth"][0]) < 0.1 and abs(r["odo"][1] - r["truth"][1]) < 0.1
             assert r["cmd"]["sender"] == "planner@base"
-        page.wait_for_function("consoleStats.drawn > 5 && consoleStats.fps > 5", timeout=10000)
+        wait_js(page, "consoleStats.drawn > 5 && consoleStats.fps > 5", timeout=10000)
         stats = page.evaluate("({fps: consoleStats.fps, drawn: consoleStats.drawn, robots: consoleStats.robots})")
         assert stats["robots"] == len(ROBOTS) and stats["drawn"] > 5 and stats["fps"] > 5
         assert page.errors == []
@@ -205,10 +205,10 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team, chrome):
         b = _open(ctx, team["url"])
         a.click("#take-control")
         a.wait_for_selector("#control-status.mine", timeout=5000)
-        b.wait_for_function("document.getElementById('control-status').textContent.startsWith('watching (')",
-                            timeout=5000)
+        wait_js(b, "document.getElementById('control-status').textContent.startsWith('watching (')",
+                timeout=5000)
         b.click("#take-control")                     # refused: a has it
-        b.wait_for_function("consoleStats.lastReply && consoleStats.lastReply.ok === false", timeout=5000)
+        wait_js(b, "consoleStats.lastReply && consoleStats.lastReply.ok === false", timeout=5000)
         assert "controlled by" in b.evaluate("consoleStats.lastReply.text")
         assert "refused" in b.inner_text("#events")
         assert b.is_disabled("#resume-all")
@@ -220,8 +220,8 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team, chrome):
         cdp.send("Debugger.enable")
         cdp.send("Debugger.pause")
         t0 = time.monotonic()
-        b.wait_for_function("document.getElementById('stop-status').textContent.includes('dead-man')",
-                            timeout=6000)
+        wait_js(b, "document.getElementById('stop-status').textContent.includes('dead-man')",
+                timeout=6000)
         dt = time.monotonic() - t0
         # timeout 1.0 s after the last heartbeat, which came up to one heartbeat period (0.25 s)
         # before the pause -- on a loaded machine, when the page's timers run late, up to the
@@ -236,27 +236,30 @@ def test_one_operator_controls_and_the_dead_man_stops_the_team(team, chrome):
         b.screenshot(path=str(team["dir"] / "dead_man.png"), full_page=True)
         # the hung page comes back as a watcher
         cdp.send("Debugger.resume")
-        a.wait_for_function("!document.getElementById('control-status').classList.contains('mine')",
-                            timeout=5000)
+        wait_js(a, "!document.getElementById('control-status').classList.contains('mine')",
+                timeout=5000)
         # b takes over, resumes; then b's page closes: dead-man again (socket closed)
         b.click("#take-control")
         b.wait_for_selector("#control-status.mine", timeout=5000)
         b.click("#resume-all")
-        a.wait_for_function("document.getElementById('stop-status').textContent === 'running'",
-                            timeout=5000)
+        wait_js(a, "document.getElementById('stop-status').textContent === 'running'",
+                timeout=5000)
         b.close()
-        a.wait_for_function("document.getElementById('stop-status').textContent.includes('page closed')",
-                            timeout=5000)
+        wait_js(a, "document.getElementById('stop-status').textContent.includes('page closed')",
+                timeout=5000)
         _release_stop(a)
         assert a.errors == []
 
 
 # Records every text of #stop-status from now on (a MutationObserver: none is missed,
-# however briefly shown; the status is rendered again with every snapshot).
+# however briefly shown), each with the count of the page's status renderings when it was
+# shown (``consoleStats.tables``, 4 Hz: the page writes the text only when it changes).
 WATCH_STOP_STATUS = """() => {
   const el = document.getElementById('stop-status');
   window.stopTexts = [el.textContent];
-  new MutationObserver(() => window.stopTexts.push(el.textContent))
+  window.stopRenders = [consoleStats.tables];
+  new MutationObserver(() => { window.stopTexts.push(el.textContent);
+                               window.stopRenders.push(consoleStats.tables); })
     .observe(el, {childList: true, characterData: true, subtree: true});
 }"""
 
@@ -278,16 +281,16 @@ def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(te
             page.click("#stop-all")
             page.wait_for_selector("#sign-status:not([hidden])", timeout=5000)
             assert "UNSIGNED" in page.inner_text("#sign-status")
-            page.wait_for_function(
-                f"(document.getElementById('stop-detail').textContent.match(/command rejected/g) "
-                f"|| []).length === {len(ROBOTS)}", timeout=10000)
-            # from the click on, until twenty renderings of the status (a second of
-            # snapshots) after the first "not at rest": none says STOPPED (not even
-            # before the receivers have reported that they refuse the stop)
+            wait_js(page,
+                    f"(document.getElementById('stop-detail').textContent.match(/command rejected/g) "
+                    f"|| []).length === {len(ROBOTS)}", timeout=10000)
+            # from the click on, until twenty renderings of the status (5 s) after the
+            # first "not at rest": none says STOPPED (not even before the receivers have
+            # reported that they refuse the stop)
             not_at_rest = f"{len(ROBOTS)} of {len(ROBOTS)} not at rest"
-            page.wait_for_function("(n) => { const t = window.stopTexts, i = t.findIndex("
-                                   "(x) => x.includes(n)); return i >= 0 && t.length >= i + 20; }",
-                                   arg=not_at_rest, timeout=10000)
+            wait_js(page, "(n) => { const i = window.stopTexts.findIndex((x) => x.includes(n));"
+                          " return i >= 0 && consoleStats.tables >= window.stopRenders[i] + 20; }",
+                    arg=not_at_rest, timeout=10000)
             shown = page.evaluate("window.stopTexts")
             assert not any("STOPPED" in t for t in shown), \
                 f"stop-all shown done while every stop is refused: {shown}"
@@ -296,9 +299,9 @@ def test_an_unsigned_console_beside_the_signed_team_never_shows_its_stop_done(te
             detail = page.inner_text("#stop-detail")
             for rid, *_ in ROBOTS:
                 assert f"R{rid}: command rejected" in detail and "unsigned" in detail, detail
-            page.wait_for_function("[...document.querySelectorAll('#robots tbody tr')].every(tr => "
-                                   "tr.cells[10].textContent.includes('rejects this console'))",
-                                   timeout=5000)
+            wait_js(page, "[...document.querySelectorAll('#robots tbody tr')].every(tr => "
+                          "tr.cells[10].textContent.includes('rejects this console'))",
+                    timeout=5000)
             page.screenshot(path=str(d / "unsigned_stop.png"), full_page=True)
             _release_stop(page)
             assert page.errors == []

@@ -16,7 +16,7 @@ import pytest
 
 import lcmtypes
 from console_browser import (TOKEN, browser, context, free_port, open_page, require_isolation,
-                             start_console, stop_procs, wait_until, write_token)
+                             start_console, stop_procs, wait_js, wait_until, write_token)
 
 
 class StatePublisher:
@@ -83,23 +83,23 @@ def test_stale_values_grey_per_robot_and_all_at_once_on_disconnect(console, chro
     with context(chrome) as ctx:
         page = open_page(ctx, console["url"], "window.consoleStats && consoleStats.snapshots > 2",
                          10000)
-        page.wait_for_function("document.querySelectorAll('#robots tbody tr').length === 2",
-                               timeout=5000)
+        wait_js(page, "document.querySelectorAll('#robots tbody tr').length === 2",
+                timeout=5000)
         page.click("#take-control")
         page.wait_for_selector("#control-status.mine", timeout=10000)
         assert _row(page, 0)["odo"] == "" and _row(page, 1)["odo"] == ""
         console["pub"].ids.discard(1)                            # robot 1 falls silent
-        page.wait_for_function("document.querySelector('#robots tbody tr[data-robot=\"1\"]')"
-                               ".cells[2].className === 'stale'", timeout=5000)
+        wait_js(page, "document.querySelector('#robots tbody tr[data-robot=\"1\"]')"
+                      ".cells[2].className === 'stale'", timeout=5000)
         r0, r1 = _row(page, 0), _row(page, 1)
         assert r0["odo"] == "" and r0["ageCls"] == "" and float(r0["age"]) < 1.0, r0
         assert r1["ageCls"] == "stale" and float(r1["age"]) >= 1.0, r1
         # the console dies: everything greys at once, controls off, nobody else "has control"
         console["procs"][0].kill()
         console["procs"][0].wait()
-        page.wait_for_function("document.body.classList.contains('offline')", timeout=5000)
-        page.wait_for_function("document.querySelector('#robots tbody tr[data-robot=\"0\"]')"
-                               ".cells[2].className === 'stale'", timeout=5000)
+        wait_js(page, "document.body.classList.contains('offline')", timeout=5000)
+        wait_js(page, "document.querySelector('#robots tbody tr[data-robot=\"0\"]')"
+                      ".cells[2].className === 'stale'", timeout=5000)
         a0 = float(_row(page, 0)["age"])
         wait_until(lambda: float(_row(page, 0)["age"]) > a0 + 0.5, 5, "the age growing",
                    interval=0.05)
@@ -126,15 +126,15 @@ def test_an_explicit_hand_over_gives_control_and_the_dead_man_to_the_named_page(
         a.wait_for_selector("#control-status.mine", timeout=10000)
         # b must be in a's list of pages (a page whose heartbeats run late on a loaded
         # machine can drop out of it for a moment)
-        a.wait_for_function("(c) => { const s = document.getElementById('handover-to');"
-                            " return !s.hidden && [...s.options].some((o) => o.value === c); }",
-                            arg=b_client, timeout=15000)
+        wait_js(a, "(c) => { const s = document.getElementById('handover-to');"
+                   " return !s.hidden && [...s.options].some((o) => o.value === c); }",
+                arg=b_client, timeout=15000)
         a.select_option("#handover-to", b_client)
         a.click("#handover")
         b.wait_for_selector("#control-status.mine", timeout=10000)
         assert "you control the team" in b.inner_text("#control-status")
-        a.wait_for_function("document.getElementById('control-status').textContent"
-                            ".includes('has control')", timeout=5000)
+        wait_js(a, "document.getElementById('control-status').textContent"
+                   ".includes('has control')", timeout=5000)
         assert "handed team over" in a.inner_text("#events")
         a.close()                                   # the old holder leaves: nothing stops
         time.sleep(1.5)

@@ -14,7 +14,7 @@ import threading
 import time
 from pathlib import Path
 
-from console_browser import chromium, free_port, open_page, require_isolation
+from console_browser import chromium, free_port, open_page, require_isolation, wait_js
 from mrobot_common import portforward
 
 REPO = Path(__file__).resolve().parents[2]
@@ -90,7 +90,7 @@ def test_demo_prints_the_console_url_that_opens_the_team_page(tmp_path):
             page = open_page(ctx, url, "window.consoleStats && window.consoleStats.robots === 2", 30000)
             page.click("a.nav[href='/scanner']")
             page.wait_for_url("**/scanner")
-            page.wait_for_function("window.scannerStats && window.scannerStats.snapshots > 0", timeout=10000)
+            wait_js(page, "window.scannerStats && window.scannerStats.snapshots > 0", timeout=10000)
             assert page.locator("a.nav[href='/team']").is_visible()     # and back
             page.screenshot(path=str(tmp_path / "demo_scanner.png"))
             assert not page.errors, page.errors

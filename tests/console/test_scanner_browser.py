@@ -24,7 +24,7 @@ import lcmtypes
 import pytest
 
 from console_browser import (TOKEN, GroundTruth, browser, context, free_port, open_page,
-                             require_isolation, wait_until, write_token)
+                             require_isolation, wait_js, wait_until, write_token)
 from mrobot_common import layout as L
 from sim.rmmt.procs import Stack
 
@@ -177,7 +177,7 @@ def _api(port):
 
 def _open(ctx, url):
     page = open_page(ctx, url, "window.scannerStats && scannerStats.snapshots > 2", UI_MS)
-    page.wait_for_function("document.getElementById('robot').value === '0'", timeout=UI_MS)
+    wait_js(page, "document.getElementById('robot').value === '0'", timeout=UI_MS)
     return page
 
 
@@ -193,46 +193,46 @@ def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner, ch
         a.wait_for_selector("#control-status.mine", timeout=UI_MS)
         a.fill("#scan-name", "browser")
         a.click("button[data-cmd='start']")
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === 'browser'", timeout=UI_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                   ".textContent === 'browser'", timeout=UI_MS)
         a.click("button[data-cmd='acquire']")
-        a.wait_for_function("scannerStats.samples >= 1", timeout=SIM_MS)
+        wait_js(a, "scannerStats.samples >= 1", timeout=SIM_MS)
         assert truth.tile() == (2, 2)
         # the thesis's key: f = one tile forward and acquire
         a.keyboard.press("f")
-        a.wait_for_function("scannerStats.samples >= 2", timeout=SIM_MS)
+        wait_js(a, "scannerStats.samples >= 2", timeout=SIM_MS)
         assert truth.tile() == (3, 2)                          # the simulated cart moved a tile
         assert _status(a, "tile").startswith("D3 (3, 2) heading 0")
         # l = turn 90 deg in the tile; an arrow = a nudge
         a.keyboard.press("l")
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='tile'] td:nth-child(2)\")"
-                            ".textContent.includes('heading 90')", timeout=SIM_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='tile'] td:nth-child(2)\")"
+                   ".textContent.includes('heading 90')", timeout=SIM_MS)
         assert truth.tile() == (3, 2)
         a.keyboard.press("ArrowRight")
-        a.wait_for_function("scannerStats.sent.includes('nudge-right')", timeout=UI_MS)
+        wait_js(a, "scannerStats.sent.includes('nudge-right')", timeout=UI_MS)
         # the camera's frames in the vision window
-        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
+        wait_js(a, "document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         # a gamepad: button A = f (the page polls the Gamepad API; here a pad is handed in)
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
-                            ".textContent === '-'", timeout=SIM_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
+                   ".textContent === '-'", timeout=SIM_MS)
         a.evaluate("scannerGamepad.poll([{id: 'test pad', connected: true, axes: [0, 0], "
                    "buttons: [{pressed: true, value: 1}]}], 1e9)")
         a.evaluate("scannerGamepad.poll([{id: 'test pad', connected: true, axes: [0, 0], "
                    "buttons: [{pressed: true, value: 1}]}], 1e9 + 100)")       # held: once
-        a.wait_for_function("scannerStats.samples >= 3", timeout=SIM_MS)
+        wait_js(a, "scannerStats.samples >= 3", timeout=SIM_MS)
         assert truth.tile() == (3, 3)
         assert a.evaluate("scannerStats.sent.filter(c => c === 'forward').length") == 2
-        a.wait_for_function("scannerStats.draws > 5", timeout=UI_MS)
+        wait_js(a, "scannerStats.draws > 5", timeout=UI_MS)
         a.screenshot(path=str(scanner["dir"] / "scanner_page.png"), full_page=True)
         assert (scanner["dir"] / "scanner_page.png").stat().st_size > 30000
         # a second page watches: refused, the keys do nothing
         b = _open(ctx, scanner["url"])
-        b.wait_for_function("document.getElementById('control-status').textContent.startsWith('watching (')",
-                            timeout=UI_MS)
+        wait_js(b, "document.getElementById('control-status').textContent.startsWith('watching (')",
+                timeout=UI_MS)
         b.click("#take-control")
-        b.wait_for_function("scannerStats.lastReply && scannerStats.lastReply.ok === false", timeout=UI_MS)
+        wait_js(b, "scannerStats.lastReply && scannerStats.lastReply.ok === false", timeout=UI_MS)
         b.keyboard.press("f")
-        b.wait_for_function("scannerStats.lastReply.text.includes('take control')", timeout=UI_MS)
+        wait_js(b, "scannerStats.lastReply.text.includes('take control')", timeout=UI_MS)
         b.screenshot(path=str(scanner["dir"] / "scanner_watcher.png"), full_page=True)
         # dead-man: the controlling page goes away while the cart moves (b: back to (3, 2);
         # (3, 4) ahead is a rack, which the daemon refuses)
@@ -240,10 +240,10 @@ def test_keys_move_the_cart_samples_arrive_and_the_dead_man_stops_it(scanner, ch
         wait_until(truth.moving, UI_MS / 1000, "the cart moving")
         n_stops = len(truth.stops)
         a.close()
-        b.wait_for_function("[...document.querySelectorAll('#events li')].some(li => "
-                            "li.textContent.includes('dead-man'))", timeout=UI_MS)
-        b.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === '(none open)'", timeout=UI_MS)
+        wait_js(b, "[...document.querySelectorAll('#events li')].some(li => "
+                   "li.textContent.includes('dead-man'))", timeout=UI_MS)
+        wait_js(b, "document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                   ".textContent === '(none open)'", timeout=UI_MS)
         assert truth.speed_after_stop(n_stops) < 0.01
         b.screenshot(path=str(scanner["dir"] / "scanner_dead_man.png"), full_page=True)
         assert a.errors == [] and b.errors == []
@@ -276,11 +276,11 @@ def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner, chro
     """After the first test the scan is closed (the dead-man stopped it)."""
     with context(chrome, timeout_ms=UI_MS) as ctx:
         a = _controlling_page(ctx, scanner)
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === '(none open)'", timeout=UI_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                   ".textContent === '(none open)'", timeout=UI_MS)
         a.keyboard.press("f")               # before a scan is open: the daemon refuses
-        a.wait_for_function("document.getElementById('events').textContent"
-                            ".includes('no scan open: press Start scan')", timeout=UI_MS)
+        wait_js(a, "document.getElementById('events').textContent"
+                   ".includes('no scan open: press Start scan')", timeout=UI_MS)
         assert "R0 refused forward" in _events(a)
         a.click("#release-control")
         assert a.errors == []
@@ -297,7 +297,7 @@ def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner, chrome):
         # the same page's plain key does send; the page handles keys in order, so once it
         # has sent this one, the ones before it sent nothing
         a.keyboard.press("ArrowLeft")
-        a.wait_for_function(f"scannerStats.sent.length >= {sent + 1}", timeout=UI_MS)
+        wait_js(a, f"scannerStats.sent.length >= {sent + 1}", timeout=UI_MS)
         assert a.evaluate(f"scannerStats.sent.slice({sent})") == ["nudge-left"]
         assert truth.tile() == tile
         a.click("#release-control")
@@ -310,18 +310,18 @@ def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, 
         a = _controlling_page(ctx, scanner)
         a.fill("#scan-name", "release")
         a.click("button[data-cmd='start']")
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                            ".textContent === 'release'", timeout=UI_MS)
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
-                            ".textContent === '-'", timeout=SIM_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                   ".textContent === 'release'", timeout=UI_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='running'] td:nth-child(2)\")"
+                   ".textContent === '-'", timeout=SIM_MS)
         go, back = _free_move(scanner)
         a.keyboard.press(go)
         a.keyboard.press(back)                                  # queued behind it
         wait_until(truth.moving, UI_MS / 1000, "the cart moving")
         n_stops = len(truth.stops)
         a.click("#release-control")
-        a.wait_for_function("document.getElementById('events').textContent"
-                            ".includes('released scanner:R0: stopping the cart')", timeout=UI_MS)
+        wait_js(a, "document.getElementById('events').textContent"
+                   ".includes('released scanner:R0: stopping the cart')", timeout=UI_MS)
         # the queued move must not start either: at rest until 4 s after the stop
         assert truth.speed_after_stop(n_stops, until_s=4.0) < 0.01
         st = scanner["api"]()["carts"]["0"]["status"]
@@ -337,39 +337,39 @@ def test_a_console_restart_greys_the_page_then_it_resynchronises(scanner, chrome
         a = _open(ctx, scanner["url"])
         n = len(scanner["api"]()["samples"]["0"])
         assert n >= 3
-        a.wait_for_function(f"scannerStats.samples >= {n}", timeout=UI_MS)
-        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
+        wait_js(a, f"scannerStats.samples >= {n}", timeout=UI_MS)
+        wait_js(a, "document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         a.click("#take-control")                                # the holder's page ...
         a.wait_for_selector("#control-status.mine", timeout=UI_MS)
         procs[0].kill()                                         # ... when the console dies
         procs[0].wait()
-        a.wait_for_function("document.body.classList.contains('offline')", timeout=UI_MS)
-        a.wait_for_function("document.querySelector(\"#status tr[data-key='state'] td:nth-child(2)\")"
-                            ".className === 'stale'", timeout=UI_MS)
+        wait_js(a, "document.body.classList.contains('offline')", timeout=UI_MS)
+        wait_js(a, "document.querySelector(\"#status tr[data-key='state'] td:nth-child(2)\")"
+                   ".className === 'stale'", timeout=UI_MS)
         ctl = a.inner_text("#control-status")            # never "someone else has control"
         assert "disconnected" in ctl and "has control" not in ctl, ctl
         for sel in ("#stop", "#take-control", "button[data-cmd='forward']", "#auto-start"):
             assert a.is_disabled(sel), sel
-        a.wait_for_function("document.getElementById('vision').classList.contains('stale')",
-                            timeout=UI_MS)                  # its age passes the limit too
+        wait_js(a, "document.getElementById('vision').classList.contains('stale')",
+                timeout=UI_MS)                  # its age passes the limit too
         age = _status(a, "status age")                          # the age keeps growing
-        a.wait_for_function("parseFloat(document.querySelector(\"#status tr[data-key='status age'] "
-                            f"td:nth-child(2)\").textContent) > parseFloat({json.dumps(age)})", timeout=UI_MS)
+        wait_js(a, "parseFloat(document.querySelector(\"#status tr[data-key='status age'] "
+                   f"td:nth-child(2)\").textContent) > parseFloat({json.dumps(age)})", timeout=UI_MS)
         a.screenshot(path=str(scanner["dir"] / "scanner_disconnected.png"), full_page=True)
         # the console comes back: events (numbered from 1 again), samples, video
         procs[0] = scanner["start_console"]()
-        a.wait_for_function("!document.body.classList.contains('offline')", timeout=SIM_MS)
-        a.wait_for_function("document.getElementById('events').textContent.includes('console restarted')",
-                            timeout=UI_MS)
+        wait_js(a, "!document.body.classList.contains('offline')", timeout=SIM_MS)
+        wait_js(a, "document.getElementById('events').textContent.includes('console restarted')",
+                timeout=UI_MS)
         assert "mine" not in a.eval_on_selector("#control-status", "e => e.className")
         a.click("#take-control")
-        a.wait_for_function("document.getElementById('events').textContent"
-                            ".includes('took control of scanner:R0')", timeout=UI_MS)
-        a.wait_for_function(f"(st.samples[0] || []).length >= {n}", timeout=UI_MS)
+        wait_js(a, "document.getElementById('events').textContent"
+                   ".includes('took control of scanner:R0')", timeout=UI_MS)
+        wait_js(a, f"(st.samples[0] || []).length >= {n}", timeout=UI_MS)
         assert "samples from the dataset" in (scanner["api"]()["carts"]["0"]["history"] or "")
         wait_until(lambda: scanner["api"]()["mjpeg_streams"] >= 1, UI_MS / 1000,
                    "the video stream reopened")
-        a.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
+        wait_js(a, "document.getElementById('video').naturalWidth > 0", timeout=UI_MS)
         assert not a.is_disabled("#stop")
         a.click("#release-control")
         a.screenshot(path=str(scanner["dir"] / "scanner_reconnected.png"), full_page=True)

@@ -19,7 +19,7 @@ import lcm
 
 import lcmtypes
 from console_browser import (TOKEN, CommandObserver, chromium, open_page, require_isolation,
-                             wait_until, write_token)
+                             wait_js, wait_until, write_token)
 from feed import LAB, Feed, console
 
 S = lcmtypes.rmmt_status_t
@@ -164,14 +164,14 @@ def test_two_carts_drawn_with_their_panels_control_of_one_and_a_silent_one_greye
             assert math.dist(drawn[1]["truth"], (5.0, 2.25)) < 1e-3        # heading sent to 3 decimals
             # control of R1 only: its panel selected, the keys go to R1 and nowhere else
             page.click("#carts .cartpanel[data-robot='1']")
-            page.wait_for_function("document.getElementById('robot').value === '1'", timeout=5000)
+            wait_js(page, "document.getElementById('robot').value === '1'", timeout=5000)
             assert page.inner_text("#cmd-robot") == "R1"
             page.click("#take-control")
-            page.wait_for_function("document.getElementById('control-status').textContent === 'you control R1'",
-                                   timeout=5000)
-            page.wait_for_function("document.querySelector(\"#carts .cartpanel[data-robot='1'] "
-                                   "tr[data-key='control'] td:nth-child(2)\").textContent === 'you'",
-                                   timeout=5000)
+            wait_js(page, "document.getElementById('control-status').textContent === 'you control R1'",
+                    timeout=5000)
+            wait_js(page, "document.querySelector(\"#carts .cartpanel[data-robot='1'] "
+                          "tr[data-key='control'] td:nth-child(2)\").textContent === 'you'",
+                    timeout=5000)
             assert _panel(page, 0, "control") == "nobody"
             before = len(observer.scanner)
             page.keyboard.press("f")
@@ -179,11 +179,11 @@ def test_two_carts_drawn_with_their_panels_control_of_one_and_a_silent_one_greye
             wait_until(lambda: len(observer.scanner) >= before + 2, 10, "two commands on the bus")
             # the other cart: the page watches it, its keys are refused and nothing goes out
             page.select_option("#robot", "0")
-            page.wait_for_function("document.getElementById('control-status').textContent.startsWith('watching')",
-                                   timeout=5000)
+            wait_js(page, "document.getElementById('control-status').textContent.startsWith('watching')",
+                    timeout=5000)
             page.keyboard.press("f")
-            page.wait_for_function("scannerStats.lastReply && scannerStats.lastReply.text.includes("
-                                   "'take control of scanner:R0')", timeout=5000)
+            wait_js(page, "scannerStats.lastReply && scannerStats.lastReply.text.includes("
+                          "'take control of scanner:R0')", timeout=5000)
             page.select_option("#robot", "1")
             page.click("#release-control")              # release means stop: to R1
             wait_until(lambda: any(c == lcmtypes.rmmt_cmd_t.CMD_STOP for _, _, c in observer.scanner),
@@ -194,11 +194,11 @@ def test_two_carts_drawn_with_their_panels_control_of_one_and_a_silent_one_greye
             page.screenshot(path=str(tmp_path / "scanner_carts.png"), full_page=True)
             # R1 stops reporting: grey on the map and in its panel, R0 stays live
             daemons.silence(1)
-            page.wait_for_function("document.querySelector(\"#carts .cartpanel[data-robot='1']\")"
-                                   ".classList.contains('stale')", timeout=10000)
-            page.wait_for_function("/no status for [3-9] s/.test(document.querySelector(\"#carts "
-                                   ".cartpanel[data-robot='1'] tr[data-key='freshness'] td:nth-child(2)\")"
-                                   ".textContent)", timeout=15000)
+            wait_js(page, "document.querySelector(\"#carts .cartpanel[data-robot='1']\")"
+                          ".classList.contains('stale')", timeout=10000)
+            wait_js(page, "/no status for [3-9] s/.test(document.querySelector(\"#carts "
+                          ".cartpanel[data-robot='1'] tr[data-key='freshness'] td:nth-child(2)\")"
+                          ".textContent)", timeout=15000)
             assert "stale" not in page.eval_on_selector("#carts .cartpanel[data-robot='0']", "e => e.className")
             assert _panel(page, 0, "freshness") == "live"
             wait_until(lambda: _drawn(page)[1]["stale"], 5, "R1 drawn stale")

@@ -23,8 +23,8 @@ import sys
 import urllib.request
 from pathlib import Path
 
-from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page,
-                             require_isolation, wait_until, write_token)
+from console_browser import (TOKEN, GroundTruth, chromium, free_port, open_page, require_isolation,
+                             wait_js, wait_until, write_token)
 from mrobot_common import auth
 from mrobot_common import layout as L
 from mrobot_common.simtime import bus_env
@@ -155,17 +155,17 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
             # control of R1: a scan, acquire, one tile forward (heading 180: to (7, 3))
             page.click("#carts .cartpanel[data-robot='1']")
             page.click("#take-control")
-            page.wait_for_function("document.getElementById('control-status').textContent === 'you control R1'",
-                                   timeout=UI_MS)
+            wait_js(page, "document.getElementById('control-status').textContent === 'you control R1'",
+                    timeout=UI_MS)
             page.fill("#scan-name", "two-carts")
             page.click("button[data-cmd='start']")
-            page.wait_for_function("document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
-                                   ".textContent === 'two-carts'", timeout=UI_MS)
+            wait_js(page, "document.querySelector(\"#status tr[data-key='scan'] td:nth-child(2)\")"
+                          ".textContent === 'two-carts'", timeout=UI_MS)
             page.click("button[data-cmd='acquire']")
-            page.wait_for_function("(st.samples[1] || []).length >= 1", timeout=SIM_MS)
+            wait_js(page, "(st.samples[1] || []).length >= 1", timeout=SIM_MS)
             n0 = len(truth.v[0])
             page.keyboard.press("f")
-            page.wait_for_function("(st.samples[1] || []).length >= 2", timeout=SIM_MS)
+            wait_js(page, "(st.samples[1] || []).length >= 2", timeout=SIM_MS)
             assert truth.tile(lay, 1) == (7, 3)
             assert truth.tile(lay, 0) == STARTS[0][:2]
             assert max(truth.v[0][n0:]) < 0.01, "robot 0 moved while only R1 was driven"
@@ -176,14 +176,14 @@ def test_two_real_carts_on_the_page_one_driven_one_silenced(tmp_path):
             wait_until(lambda: _panel(page, 1, "progress").startswith("2 / "), UI_MS / 1000,
                        "R1's panel at 2 tiles")
             page.click("#release-control")
-            page.wait_for_function("document.getElementById('events').textContent"
-                                   ".includes('released scanner:R1')", timeout=UI_MS)
+            wait_js(page, "document.getElementById('events').textContent"
+                          ".includes('released scanner:R1')", timeout=UI_MS)
             page.screenshot(path=str(tmp_path / "scanner_carts_stack.png"))
             # R0's daemon dies: R0 grey on the map and in its panel, R1 live
             kids["rmmt_daq0"].kill9()
-            page.wait_for_function("/no status for [3-9] s/.test(document.querySelector(\"#carts "
-                                   ".cartpanel[data-robot='0'] tr[data-key='freshness'] td:nth-child(2)\")"
-                                   ".textContent)", timeout=UI_MS)
+            wait_js(page, "/no status for [3-9] s/.test(document.querySelector(\"#carts "
+                          ".cartpanel[data-robot='0'] tr[data-key='freshness'] td:nth-child(2)\")"
+                          ".textContent)", timeout=UI_MS)
             assert "stale" in page.eval_on_selector("#carts .cartpanel[data-robot='0']", "e => e.className")
             assert "stale" not in page.eval_on_selector("#carts .cartpanel[data-robot='1']", "e => e.className")
             assert _panel(page, 1, "freshness") == "live"

@@ -6,6 +6,10 @@
 "use strict";
 
 const $ = (id) => document.getElementById(id);
+// the renderers run a few times a second: a text or class written only when it changes
+// (an element's textContent written, even with the same text, is laid out and painted again)
+function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+function setClass(el, cls) { if (el.className !== cls) el.className = cls; }
 
 const session = { ws: null, client: null, hbTimer: null, events: 0, mayControl: false,
                   connected: false, boot: null, staleS: 1.0, snapAt: null, signed: true };
@@ -100,17 +104,18 @@ function showEvents(snap) {
 function showControl(holder, mineText, canTake = true, pages = [], resource = null) {
   const cs = $("control-status");
   if (!session.connected) {            // what the console thinks is unknown now
-    cs.textContent = "disconnected: control unknown"; cs.className = "pill down";
+    setText(cs, "disconnected: control unknown"); setClass(cs, "pill down");
     $("take-control").disabled = true; $("release-control").disabled = true;
     showHandover([], null);
     return false;
   }
   const mine = !!holder && holder.client === session.client;
   const why = session.mayControl ? "" : "no token: watching only";
-  cs.textContent = mine ? mineText : holder ? `watching (${holder.name} has control${why ? "; " + why : ""})`
-    : why ? `watching (${why})` : "watching";
-  cs.title = session.mayControl ? "" : "open the address with ?token= that the console printed at start to control";
-  cs.className = mine ? "pill mine" : "pill";
+  setText(cs, mine ? mineText : holder ? `watching (${holder.name} has control${why ? "; " + why : ""})`
+    : why ? `watching (${why})` : "watching");
+  const title = session.mayControl ? "" : "open the address with ?token= that the console printed at start to control";
+  if (cs.title !== title) cs.title = title;
+  setClass(cs, mine ? "pill mine" : "pill");
   $("take-control").disabled = mine || !canTake || !session.mayControl;
   $("release-control").disabled = !mine;
   showHandover(mine ? pages.filter((p) => p.client !== session.client) : [], resource);

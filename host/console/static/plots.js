@@ -76,10 +76,10 @@ const Plots = (() => {
     plot($("plot-speed"), [["#90a4ae", 1, 1.5], ["#1565c0", 2, 2]], "m/s", []);
     plot($("plot-gap"), [["#c62828", 3, 2]], "m", [[0, "#b71c1c", "contact"]]);
     const last = hist[hist.length - 1];
-    $("plot-speed-text").textContent = last && last[2] !== null
-      ? `now: mean ${last[1].toFixed(2)}, fastest ${last[2].toFixed(2)} m/s` : "no speeds yet";
-    $("plot-gap-text").textContent = last && last[3] !== null
-      ? `now: ${last[3].toFixed(2)} m (R${last[4][0]}-R${last[4][1]})` : "fewer than two robots";
+    setText($("plot-speed-text"), last && last[2] !== null
+      ? `now: mean ${last[1].toFixed(2)}, fastest ${last[2].toFixed(2)} m/s` : "no speeds yet");
+    setText($("plot-gap-text"), last && last[3] !== null
+      ? `now: ${last[3].toFixed(2)} m (R${last[4][0]}-R${last[4][1]})` : "fewer than two robots");
   }
 
   return { add, draw, minGap };

@@ -58,7 +58,7 @@ function draw() {
   Heatmap.drawScale($("scale"));
   const counts = Object.entries(st.samples).filter(([, l]) => l.length);
   const n = counts.reduce((a, [, l]) => a + l.length, 0);
-  $("scale-text").textContent = n ? `${n} samples (${counts.map(([r, l]) => `R${r} ${l.length}`).join(", ")})` : "no samples yet";
+  setText($("scale-text"), n ? `${n} samples (${counts.map(([r, l]) => `R${r} ${l.length}`).join(", ")})` : "no samples yet");
   if (hover.at) showHover();
   stats.draws++;
 }
@@ -80,8 +80,6 @@ function select(rid) {
   st.robot = rid; $("robot").value = String(rid); st.dirty = true;
   renderStatus();
 }
-
-function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
 
 // one panel per cart: state, tile, progress n/N, links and freshness, refusals in words
 function cartRows(c, f, holder) {
@@ -125,7 +123,7 @@ function renderCarts(snap) {
       while (tr.cells.length < 2) tr.insertCell();
       tr.dataset.key = k; setText(tr.cells[0], k); setText(tr.cells[1], v);
       const cls = !f.stale && ((k === "links" && /down|error/.test(v)) || (k === "refused" && v !== "none")) ? "bad" : "";
-      if (tr.cells[1].className !== cls) tr.cells[1].className = cls;
+      setClass(tr.cells[1], cls);
     });
     marks += `${c.id}:${f.stale}:${f.stale ? Math.round(f.age ?? -1) : ""};`;
   }
@@ -157,10 +155,9 @@ function renderDetail(c) {
     const tr = tb.rows[i] || tb.insertRow();
     while (tr.cells.length < 2) tr.insertCell();
     tr.dataset.key = k;
-    if (tr.cells[0].textContent !== k) tr.cells[0].textContent = k;
-    if (tr.cells[1].textContent !== v) tr.cells[1].textContent = v;
-    tr.cells[1].className = stale ? "stale"
-      : (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "";
+    setText(tr.cells[0], k); setText(tr.cells[1], v);
+    setClass(tr.cells[1], stale ? "stale"
+      : (k === "links" && /down|error/.test(v)) || (k === "errors" && v !== "0") ? "bad" : "");
   });
 }
 
@@ -187,7 +184,7 @@ function renderStatus() {
                            snap.pages || [], res);
   for (const b of document.querySelectorAll("#pad button, .row button[data-cmd]")) b.disabled = !mine;
   const a = c && c.autoscan;
-  $("auto-status").textContent = a ? `${a.name}: ${a.phase}, ${a.acquired}/${a.targets ?? "?"} tiles, ${a.obstacles.length} obstacle(s)${a.error ? " - " + a.error : ""}` : "-";
+  setText($("auto-status"), a ? `${a.name}: ${a.phase}, ${a.acquired}/${a.targets ?? "?"} tiles, ${a.obstacles.length} obstacle(s)${a.error ? " - " + a.error : ""}` : "-");
   // vision window
   const cam = snap.camera[String(st.robot)];
   const img = $("video");
@@ -197,7 +194,7 @@ function renderStatus() {
     img.removeAttribute("src"); st.lastVideo = null;
   }
   const camAge = cam ? liveAge(cam.age) : null;
-  $("video-text").textContent = cam ? `${cam.camera}: ${cam.frames} frames, ${cam.width}x${cam.height}, ${fmtAge(camAge)} ago` : "no camera frames";
+  setText($("video-text"), cam ? `${cam.camera}: ${cam.frames} frames, ${cam.width}x${cam.height}, ${fmtAge(camAge)} ago` : "no camera frames");
   $("vision").classList.toggle("stale", isStale(camAge));
   showEvents(snap);
 }
@@ -231,7 +228,7 @@ const pad = window.scannerGamepad = {
     now = now === undefined ? performance.now() : now;
     const p = [...(pads || [])].find((x) => x && x.connected !== false);
     stats.gamepad = p ? p.id : null;
-    $("gamepad").textContent = p ? `gamepad: ${p.id.slice(0, 24)}` : "no gamepad";
+    setText($("gamepad"), p ? `gamepad: ${p.id.slice(0, 24)}` : "no gamepad");
     if (!p) return;
     const want = {};
     p.buttons.forEach((b, i) => { if (PAD_BUTTONS[i] && (b.pressed || b.value > 0.5)) want[PAD_BUTTONS[i]] = "button"; });

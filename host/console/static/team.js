@@ -9,6 +9,7 @@ const state = {
 // measured in the page; read by the tests and the benchmark
 const stats = window.consoleStats = {
   frames: 0, drawn: 0, snapshots: 0, fps: 0, robots: 0,
+  tables: 0,           // renderings of the tables and the stop status (4 Hz)
   latencyMs: [],       // per drawn snapshot: draw time - snapshot build time
   lastReply: null,
 };
@@ -45,9 +46,8 @@ function cmdText(c) {
 }
 
 function setCell(td, text, cls) {
-  if (td.textContent !== text) td.textContent = text;
-  const c = cls || "";
-  if (td.className !== c) td.className = c;
+  setText(td, text);
+  setClass(td, cls || "");
 }
 
 function renderTables() {
@@ -85,7 +85,7 @@ function renderTables() {
     cells.forEach(([t, c], i) => setCell(tr.cells[i], t, c));
   }
   for (const tr of rows.values()) tr.remove();
-  $("robot-count").textContent = String(snap.robots.length);
+  setText($("robot-count"), String(snap.robots.length));
   const pb = $("processes").tBodies[0];
   while (pb.rows.length > snap.processes.length) pb.deleteRow(-1);
   snap.processes.forEach((p, i) => {
@@ -97,6 +97,7 @@ function renderTables() {
   });
   renderControl(snap);
   showEvents(snap);
+  stats.tables++;
 }
 
 // Stop-all as the robots report it: "STOPPED" only when every robot's own state is at
@@ -112,9 +113,8 @@ function renderControl(snap) {
     text = `STOP SENT, ${n} of ${total} not at rest (${sa.by})`; cls = "pill engaged warn";
     lines = sa.not_stopped.map((r) => `R${r.id}: ${r.why}`);
   }
-  st.textContent = text; st.className = cls;
-  const want = lines.join("\n");
-  if (detail.textContent !== want) detail.textContent = want;
+  setText(st, text); setClass(st, cls);
+  setText(detail, lines.join("\n"));
   detail.style.whiteSpace = "pre-line";
   $("resume-all").disabled = !(mine && sa.engaged);
 }
@@ -132,7 +132,7 @@ function frame(t) {
   fpsFrames++;
   if (t - fpsT0 >= 1000) {
     stats.fps = fpsFrames * 1000 / (t - fpsT0); fpsFrames = 0; fpsT0 = t;
-    $("fps").textContent = `${stats.fps.toFixed(0)} fps`;
+    setText($("fps"), `${stats.fps.toFixed(0)} fps`);
   }
   requestAnimationFrame(frame);
 }
