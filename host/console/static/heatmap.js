@@ -168,19 +168,30 @@ const Heatmap = (() => {
     g.fillStyle = colour; g.fillText(text, x, y);
   }
 
-  // one cart: {cart (its snapshot entry), stale, label}; returns what was drawn
-  function drawCart(g, G, e) {
-    const c = e.cart, s = c.status, tp = G.tp;
-    const col = e.stale ? STALE : cartColour(c.id);
-    const out = { id: c.id, colour: col, stale: e.stale, tile: null, heading_deg: null, truth: null };
+  // what the map shows of one cart {cart (its snapshot entry), stale, label}: drawCart
+  // reads only this, so the page redraws the map only when it changes (cartsKey)
+  function cartView(e) {
+    const c = e.cart, s = c.status;
+    return { id: c.id, stale: e.stale, label: e.label,
+             status: s ? { tile: s.tile, blocked: s.blocked, pose_known: s.pose_known, cart: s.cart,
+                           heading_deg: s.heading_deg } : null,
+             obstacles: c.autoscan ? c.autoscan.obstacles : [], truth: c.truth };
+  }
+  const cartsKey = (carts) => JSON.stringify(carts.map(cartView));
+
+  // one cart (cartView); returns what was drawn
+  function drawCart(g, G, v) {
+    const s = v.status, tp = G.tp;
+    const col = v.stale ? STALE : cartColour(v.id);
+    const out = { id: v.id, colour: col, stale: v.stale, tile: null, heading_deg: null, truth: null };
     if (s) {
       g.strokeStyle = col; g.lineWidth = 3;                 // registered tile
-      g.setLineDash(e.stale ? [4, 3] : []);
+      g.setLineDash(v.stale ? [4, 3] : []);
       g.strokeRect(G.X(s.tile[0]) + 1.5, G.Y(s.tile[1] + 1) + 1.5, tp - 3, tp - 3);
       g.setLineDash([]);
       const obs = [];
       if (s.blocked) obs.push(s.blocked);
-      if (c.autoscan) obs.push(...c.autoscan.obstacles);
+      obs.push(...v.obstacles);
       for (const [x, y] of obs) cross(g, G.X(x) + tp / 2, G.Y(y + 1) + tp / 2, "#c62828", 3);
       const [mx, my, th] = cartPose(s, G.tile_m);
       const x = G.X(mx / G.tile_m), y = G.Y(my / G.tile_m);
@@ -190,13 +201,13 @@ const Heatmap = (() => {
       g.globalAlpha = 1;
       g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(0, 0); g.lineTo(0.45 * tp, 0); g.stroke();
       g.restore();
-      drawLabel(g, x + 0.35 * tp, y - 0.35 * tp, e.label, col);
+      drawLabel(g, x + 0.35 * tp, y - 0.35 * tp, v.label, col);
       out.tile = [Math.floor(mx / G.tile_m), Math.floor(my / G.tile_m)];
       out.heading_deg = Math.round(th * 180 / Math.PI);
       out.at = [x, y];
     }
-    if (c.truth && c.truth[0] !== null) {       // the cart's ground truth: behind the robot
-      const [rx, ry, th] = c.truth;
+    if (v.truth && v.truth[0] !== null) {       // the cart's ground truth: behind the robot
+      const [rx, ry, th] = v.truth;
       const x = rx + CART_OFFSET_M * Math.cos(th), y = ry + CART_OFFSET_M * Math.sin(th);
       out.truth = [x, y];
       g.setLineDash([]); cross(g, G.X(x / G.tile_m), G.Y(y / G.tile_m), "#fff", 5);
@@ -257,7 +268,7 @@ const Heatmap = (() => {
     drawInlets(g, G, layout, level);
     // the selected cart last (on top)
     const order = [...carts].sort((a, b) => (a.cart.id === selected) - (b.cart.id === selected));
-    stats.carts = order.map((e) => drawCart(g, G, e)).sort((a, b) => a.id - b.id);
+    stats.carts = order.map((e) => drawCart(g, G, cartView(e))).sort((a, b) => a.id - b.id);
     const sel = stats.carts.find((d) => d.id === selected) || stats.carts[0];
     stats.cartTruth = sel ? sel.truth : null;
     stats.draws++;
@@ -343,6 +354,6 @@ const Heatmap = (() => {
            `sample at ${when}, heading ${s.heading_deg}°; sensors ${s.valid}/72 valid`;
   }
 
-  return { draw, drawScale, setScale, fit, tileAt, describe, tileName, colour, scale, cartColour, STALE,
+  return { draw, cartsKey, drawScale, setScale, fit, tileAt, describe, tileName, colour, scale, cartColour, STALE,
            RECOMMENDED, ALLOWABLE, DEFAULT_SCALE };
 })();

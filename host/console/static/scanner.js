@@ -9,7 +9,7 @@
 const st = {
   snap: null, robot: null, layout: null, marks: "",
   samples: {},          // robot -> [sample], in order
-  dirty: true, lastVideo: null, videoOpened: 0,
+  dirty: true, cartsKey: null, lastVideo: null, videoOpened: 0,
 };
 const fmtAge = (a) => a === null ? "never" : `${a.toFixed(1)} s`;
 const stats = window.scannerStats = {
@@ -299,7 +299,11 @@ loadLayout();
 connect({
   stats,
   onMessage(m) {
-    if (m.type === "snapshot") { st.snap = m; stats.snapshots++; st.dirty = true; }
+    if (m.type === "snapshot") {
+      st.snap = m; stats.snapshots++;
+      const key = Heatmap.cartsKey(cartMarks(m));    // 20 a second; the carts change less often
+      if (key !== st.cartsKey) { st.cartsKey = key; st.dirty = true; }
+    }
     else if (m.type === "samples") {
       const list = st.samples[m.robot] || (st.samples[m.robot] = []);
       if (m.from === 0) list.length = 0;          // all of them again (read from the dataset)
