@@ -9,7 +9,7 @@
 const st = {
   snap: null, robot: null, layout: null, marks: "",
   samples: {},          // robot -> [sample], in order
-  dirty: true, cartsKey: null, lastVideo: null, videoOpened: 0,
+  dirty: true, framePending: false, cartsKey: null, lastVideo: null, videoOpened: 0,
 };
 const fmtAge = (a) => a === null ? "never" : `${a.toFixed(1)} s`;
 const stats = window.scannerStats = {
@@ -30,7 +30,7 @@ function command(cmd) {
 async function loadLayout() {
   try {
     const r = await fetch("/api/layout");
-    if (r.ok) { st.layout = await r.json(); st.dirty = true; }
+    if (r.ok) { st.layout = await r.json(); redraw(); }
   } catch (e) { /* no layout: tiles from the samples only */ }
 }
 
@@ -77,7 +77,7 @@ function showHover() {
 function cartOf(snap) { return snap && st.robot !== null ? snap.scanner[String(st.robot)] : null; }
 
 function select(rid) {
-  st.robot = rid; $("robot").value = String(rid); st.dirty = true;
+  st.robot = rid; $("robot").value = String(rid); redraw();
   renderStatus();
 }
 
@@ -127,7 +127,7 @@ function renderCarts(snap) {
     });
     marks += `${c.id}:${f.stale}:${f.stale ? Math.round(f.age ?? -1) : ""};`;
   }
-  if (marks !== st.marks) { st.marks = marks; st.dirty = true; }     // the map's grey carts and their ages
+  if (marks !== st.marks) { st.marks = marks; redraw(); }     // the map's grey carts and their ages
 }
 
 // the selected cart's full status
@@ -170,7 +170,7 @@ function renderStatus() {
     for (const id of ids) { const o = document.createElement("option"); o.value = id; o.textContent = "R" + id; sel.appendChild(o); }
     if (st.robot !== null) sel.value = String(st.robot);
   }
-  if (st.robot === null && ids.length) { st.robot = Number(ids[0]); sel.value = ids[0]; st.dirty = true; }
+  if (st.robot === null && ids.length) { st.robot = Number(ids[0]); sel.value = ids[0]; redraw(); }
   const colour = st.robot === null ? "#556" : Heatmap.cartColour(st.robot);
   $("robot-swatch").style.background = colour;
   setText($("cmd-robot"), st.robot === null ? "-" : `R${st.robot}`);
@@ -259,21 +259,21 @@ $("auto-stop").onclick = () => send({ type: "autoscan", robot: st.robot, action:
 $("robot").onchange = () => select(Number($("robot").value));
 LEVELS.forEach((h, i) => { const o = document.createElement("option"); o.value = i; o.textContent = `${h} ft`; $("level").appendChild(o); });
 $("level").value = "4";
-$("level").onchange = () => { st.dirty = true; };
+$("level").onchange = () => { redraw(); };
 $("scale-min").value = Heatmap.DEFAULT_SCALE[0]; $("scale-max").value = Heatmap.DEFAULT_SCALE[1];
 $("scale-min").onchange = $("scale-max").onchange = () => {
   if (!Heatmap.setScale(Number($("scale-min").value), Number($("scale-max").value)))
     addEvent("colour scale: max must exceed min by at least 0.5 °C", true);
-  st.dirty = true;
+  redraw();
 };
 $("scale-fit").onclick = () => {
   if (Heatmap.fit(st.samples)) { $("scale-min").value = Heatmap.scale.lo; $("scale-max").value = Heatmap.scale.hi; }
-  st.dirty = true;
+  redraw();
 };
 $("scale-reset").onclick = () => {
   Heatmap.setScale(...Heatmap.DEFAULT_SCALE);
   $("scale-min").value = Heatmap.DEFAULT_SCALE[0]; $("scale-max").value = Heatmap.DEFAULT_SCALE[1];
-  st.dirty = true;
+  redraw();
 };
 $("floor").addEventListener("mousemove", (e) => {
   const cv = $("floor"), r = cv.getBoundingClientRect();
@@ -286,14 +286,20 @@ $("floor").addEventListener("mouseleave", () => { hover.at = null; $("hover").hi
 // a video stream that fails (opened while the console was still coming back, a dropped
 // link) is opened again by the next status render, while the console has camera frames
 $("video").addEventListener("error", () => { st.lastVideo = null; stats.videoErrors++; });
-window.addEventListener("gamepadconnected", (e) => addEvent(`gamepad connected: ${e.gamepad.id}`, true));
+window.addEventListener("gamepadconnected", (e) => { addEvent(`gamepad connected: ${e.gamepad.id}`, true); wake(); });
 
+// An animation frame when the map has something new to draw, and every frame while a
+// gamepad is connected (the Gamepad API is polled): an idle page renders no frames.
+function wake() { if (!st.framePending) { st.framePending = true; requestAnimationFrame(frame); } }
+function redraw() { st.dirty = true; wake(); }
 function frame() {
-  if (navigator.getGamepads) pad.poll(navigator.getGamepads());
+  st.framePending = false;
+  const pads = navigator.getGamepads ? [...navigator.getGamepads()] : [];
+  pad.poll(pads);
   if (st.dirty) { st.dirty = false; draw(); }
-  requestAnimationFrame(frame);
+  if (pads.some((p) => p && p.connected !== false)) wake();
 }
-requestAnimationFrame(frame);
+wake();
 setInterval(() => renderStatus(), 250);      // looked up each time (bench_scanner_page times it)
 loadLayout();
 connect({
@@ -302,14 +308,14 @@ connect({
     if (m.type === "snapshot") {
       st.snap = m; stats.snapshots++;
       const key = Heatmap.cartsKey(cartMarks(m));    // 20 a second; the carts change less often
-      if (key !== st.cartsKey) { st.cartsKey = key; st.dirty = true; }
+      if (key !== st.cartsKey) { st.cartsKey = key; redraw(); }
     }
     else if (m.type === "samples") {
       const list = st.samples[m.robot] || (st.samples[m.robot] = []);
       if (m.from === 0) list.length = 0;          // all of them again (read from the dataset)
-      if (m.from === list.length) { list.push(...m.items); stats.samples += m.items.length; st.dirty = true; }
+      if (m.from === list.length) { list.push(...m.items); stats.samples += m.items.length; redraw(); }
     }
   },
   // the server sends every sample again on reconnect; the video stream died with the socket
-  onClose() { st.samples = {}; st.lastVideo = null; st.dirty = true; },
+  onClose() { st.samples = {}; st.lastVideo = null; redraw(); },
 });
