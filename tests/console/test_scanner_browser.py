@@ -23,8 +23,8 @@ from pathlib import Path
 import lcmtypes
 import pytest
 
-from console_browser import (TOKEN, GroundTruth, browser, context, free_port, open_page,
-                             require_isolation, wait_js, wait_until, write_token)
+from console_browser import (TOKEN, CommandObserver, GroundTruth, browser, context, free_port,
+                             open_page, require_isolation, wait_js, wait_until, write_token)
 from mrobot_common import layout as L
 from sim.rmmt.procs import Stack
 
@@ -287,21 +287,26 @@ def test_a_refusal_of_the_daemon_is_shown_in_words_with_what_to_do(scanner, chro
 
 
 def test_keys_with_ctrl_alt_or_meta_do_not_move_the_cart(scanner, chrome):
-    truth = scanner["truth"]
-    with context(chrome, timeout_ms=UI_MS) as ctx:
-        a = _controlling_page(ctx, scanner)
-        sent = a.evaluate("scannerStats.sent.length")
-        tile = truth.tile()
-        for k in ("Control+f", "Control+b", "Alt+l", "Meta+f", "Control+ArrowUp"):
-            a.keyboard.press(k)
-        # the same page's plain key does send; the page handles keys in order, so once it
-        # has sent this one, the ones before it sent nothing
-        a.keyboard.press("ArrowLeft")
-        wait_js(a, f"scannerStats.sent.length >= {sent + 1}", timeout=UI_MS)
-        assert a.evaluate(f"scannerStats.sent.slice({sent})") == ["nudge-left"]
-        assert truth.tile() == tile
-        a.click("#release-control")
-        assert a.errors == []
+    observer = CommandObserver()            # what the console sends the cart, on the bus
+    try:
+        with context(chrome, timeout_ms=UI_MS) as ctx:
+            a = _controlling_page(ctx, scanner)
+            sent, before = a.evaluate("scannerStats.sent.length"), observer.rmmt()
+            for k in ("Control+f", "Control+b", "Alt+l", "Meta+f", "Control+ArrowUp"):
+                a.keyboard.press(k)
+            # the same page's plain key does send; the page handles keys in order, so once
+            # it has sent this one, the ones before it sent nothing
+            a.keyboard.press("ArrowLeft")
+            wait_js(a, f"scannerStats.sent.length >= {sent + 1}", timeout=UI_MS)
+            assert a.evaluate(f"scannerStats.sent.slice({sent})") == ["nudge-left"]
+            # and what went out to the cart is that nudge alone (the cart's ground truth
+            # cannot tell: the nudge itself may carry it onto the next tile)
+            wait_until(lambda: observer.rmmt() > before, UI_MS / 1000, "the nudge on the bus")
+            assert [c for _, _, c in observer.scanner[before:]] == [lcmtypes.rmmt_cmd_t.CMD_NUDGE_LEFT]
+            a.click("#release-control")
+            assert a.errors == []
+    finally:
+        observer.close()
 
 
 def test_releasing_control_mid_move_stops_the_cart_and_drops_its_queue(scanner, chrome):
