@@ -96,22 +96,26 @@ class UdpmReceiver:
         read, its channel compared as bytes (no list, no name decoded; the clock's path,
         once a clock message in every participant and once an ack in the master)."""
         want = channel.encode("ascii") + b"\0"
-        start = 8 + len(want)
         recv = self.sock.recv
         for _ in range(most):
             try:
                 data = recv(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 return
-            if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
-                self.dropped += 1
-            elif data.startswith(want, 8):
-                self.received += 1
-                callback(channel, data[start:])
-            elif data.find(b"\0", 8) < 0:
-                self.dropped += 1
-            else:
-                self.received += 1
+            self._hand_on(data, channel, want, callback)
+
+    def _hand_on(self, data: bytes, channel: str, want: bytes, callback) -> None:
+        """One datagram of :meth:`dispatch`: counted, and handed on if it is ``channel``'s
+        (``want``: its name as bytes with the NUL)."""
+        if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
+            self.dropped += 1
+        elif data.startswith(want, 8):
+            self.received += 1
+            callback(channel, data[8 + len(want):])
+        elif data.find(b"\0", 8) < 0:
+            self.dropped += 1
+        else:
+            self.received += 1
 
     def set_wait(self, timeout_s: float) -> None:
         """How a read waits: ``timeout_s`` > 0, blocking up to that long (the kernel's receive
@@ -133,16 +137,7 @@ class UdpmReceiver:
             data = self.sock.recv(MAX_DATAGRAM)
         except (BlockingIOError, InterruptedError, TimeoutError):
             return False
-        want = channel.encode("ascii") + b"\0"
-        if len(data) < 9 or not data.startswith(_MAGIC_BYTES):
-            self.dropped += 1
-        elif data.startswith(want, 8):
-            self.received += 1
-            callback(channel, data[8 + len(want):])
-        elif data.find(b"\0", 8) < 0:
-            self.dropped += 1
-        else:
-            self.received += 1
+        self._hand_on(data, channel, channel.encode("ascii") + b"\0", callback)
         return True
 
     def _parse(self, data: bytes):
